@@ -1,0 +1,47 @@
+"""The ``shape-transfer`` command line.
+
+Local commands (run, evaluate) call the solver directly; remote commands
+(submit, status, download) talk to the HTTP service. Invalid input exits 2
+with one line on stderr.
+"""
+import argparse
+import sys
+
+from pydantic import ValidationError
+
+from solver.errors import InputError
+
+EXIT_INVALID = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from cli import local
+    parser = argparse.ArgumentParser(prog="shape-transfer", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    local.register(sub)
+    try:
+        from cli import remote
+    except ImportError:  # the HTTP client is optional for local runs
+        remote = None
+    if remote is not None:
+        remote.register(sub)
+    return parser
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, ValidationError):
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"]) or "options"
+        return f"options: {field}: {err['msg']}"
+    return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (InputError, ValidationError) as exc:
+        print(f"shape-transfer: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_INVALID
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,10 @@
+"""Contact-preserving shape transfer (Basset et al., MIG 2019).
+
+Pure numpy/scipy/libigl: no web or queue code lives here.
+"""
+from solver.errors import InputError
+from solver.options import TransferOptions, preset_options
+from solver.transfer import TransferInputs, TransferResult, Progress, transfer
+
+__all__ = ["InputError", "TransferOptions", "preset_options", "TransferInputs",
+           "TransferResult", "Progress", "transfer"]

@@ -1,0 +1,175 @@
+"""The contact term: repulsion (part–part, ground) and attraction (source contacts, ground).
+
+Every contact energy is a sum of squared one-sided residuals
+    r = max(0, u · (x_A − x_B) − offset)
+between a vertex A and a point B (a barycentric point on a face, a vertex, or
+nothing for the ground). The residuals, their directions and endpoints are
+what the rigid pose step differentiates.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from solver.inside import Penetrations, closest_points, candidates_in_bounds, find_penetrations
+from solver.segmentation import PartGeometry, Segmentation
+
+
+@dataclass(frozen=True)
+class SourceContacts:
+    """Contacts recorded once on source_pose.
+
+    pairs (c, 2): vertex i close to another part, and its closest vertex j there.
+    ground (g,): vertices within t of the ground.
+    """
+    pairs: np.ndarray
+    ground: np.ndarray
+
+
+@dataclass(frozen=True)
+class Residuals:
+    """Stacked residuals of one contact evaluation.
+
+    a (m,) vertex A; b_faces (m, 3), b_bary (m, 3) point B (ignored where
+    has_b is false); u (m, 3) direction; offset (m,); weight (m,);
+    kind (m,) 0 repulsion, 1 ground repulsion, 2 attraction, 3 ground attraction.
+    """
+    a: np.ndarray
+    b_faces: np.ndarray
+    b_bary: np.ndarray
+    has_b: np.ndarray
+    u: np.ndarray
+    offset: np.ndarray
+    weight: np.ndarray
+    kind: np.ndarray
+
+    def points(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions of the endpoints A (m, 3) and B (m, 3; zero where there is no B)."""
+        B = np.einsum("mk,mkj->mj", self.b_bary, V[self.b_faces]) * self.has_b[:, None]
+        return V[self.a], B
+
+    def values(self, V: np.ndarray) -> np.ndarray:
+        """(m,) the residuals r at positions V (frozen directions and pairs)."""
+        A, B = self.points(V)
+        return np.maximum(np.einsum("mj,mj->m", self.u, A - B) - self.offset, 0.0)
+
+    def energies(self, V: np.ndarray) -> tuple[float, float]:
+        """(repulsion, attraction) energies Σ w r² at positions V."""
+        e = self.weight * self.values(V) ** 2
+        return float(e[self.kind <= 1].sum()), float(e[self.kind >= 2].sum())
+
+
+def seam_neighbourhood(V: np.ndarray, F: np.ndarray, labels: np.ndarray, adjacency: np.ndarray,
+                       margin: float) -> np.ndarray:
+    """(k, n) bool: [q, i] when vertex i lies within ``margin`` of the seam between its part and adjacent part q."""
+    n_parts = adjacency.shape[0]
+    near = np.zeros((n_parts, len(V)), dtype=bool)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    a, b = labels[E[:, 0]], labels[E[:, 1]]
+    for p, q in zip(*np.nonzero(np.triu(adjacency))):
+        cross = ((a == p) & (b == q)) | ((a == q) & (b == p))
+        seam = np.unique(E[cross])
+        tree = cKDTree(V[seam])
+        for own, other in ((p, q), (q, p)):
+            idx = np.flatnonzero(labels == own)
+            dist, _ = tree.query(V[idx], distance_upper_bound=margin)
+            near[other, idx[np.isfinite(dist)]] = True
+    return near
+
+
+def testable_pairs(source_rest: np.ndarray, source_pose: np.ndarray, F: np.ndarray, seg: Segmentation,
+                   geo: PartGeometry, margin: float, method: str) -> np.ndarray:
+    """(k, n) bool: which (part, vertex) pairs count for penetrations and contacts.
+
+    Excluded: a vertex against its own part; against an adjacent part within
+    ``margin`` of their shared seam (measured on source_rest); and against an
+    adjacent part it is already inside in source_pose (the fold of a bent joint
+    belongs to the pose, so it is neither pushed out nor kept as a contact).
+    """
+    testable = np.ones((seg.n_parts, len(source_rest)), dtype=bool)
+    testable[seg.labels, np.arange(len(source_rest))] = False
+    testable &= ~seam_neighbourhood(source_rest, F, seg.labels, geo.adjacency, margin)
+    folds = find_penetrations(source_pose, geo, testable, method)
+    adjacent = geo.adjacency[seg.labels[folds.vertex], folds.part]
+    testable[folds.part[adjacent], folds.vertex[adjacent]] = False
+    return testable
+
+
+def heights(V: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(n,) coordinate of each vertex along the unit ``up`` vector."""
+    return V @ up
+
+
+def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: float,
+                    up: np.ndarray, ground: float | None) -> SourceContacts:
+    """Contacts of the pose V: vertices within t of another (testable) part, and of the ground."""
+    pairs = []
+    for q in range(testable.shape[0]):
+        cand = np.flatnonzero(testable[q])
+        surface = geo.surface(q)
+        cand = cand[candidates_in_bounds(V[cand], V[np.unique(surface)], tight=False, pad=t)]
+        if len(cand) == 0:
+            continue
+        dist, faces, bary = closest_points(V[cand], V, surface)
+        close = dist < t
+        j = faces[close, np.argmax(bary[close], axis=1)]
+        pairs.append(np.column_stack([cand[close], j]))
+    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2), np.int64)
+    grounded = np.zeros(0, np.int64) if ground is None else np.flatnonzero(np.abs(heights(V, up) - ground) < t)
+    return SourceContacts(pairs=pairs.astype(np.int64), ground=grounded)
+
+
+@dataclass(frozen=True)
+class ContactWeights:
+    repulsion: float
+    ground_repulsion: float
+    attraction: float
+    ground_attraction: float
+
+
+def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContacts, t: float,
+                      up: np.ndarray, ground: float | None, w: ContactWeights) -> Residuals:
+    """All active contact residuals at positions V.
+
+    Repulsion: a vertex inside part P, pulled along the frozen direction to its
+    closest point on P. Ground repulsion: a vertex below the ground. Attraction:
+    a source contact pair further apart than t. Ground attraction: a source
+    ground contact further than t from the ground.
+    """
+    blocks = []
+
+    def add(a, b_faces, b_bary, has_b, u, offset, weight, kind):
+        m = len(a)
+        blocks.append((a, b_faces, b_bary, np.full(m, has_b), u, offset, np.full(m, weight), np.full(m, kind)))
+
+    if len(pens):
+        q = np.einsum("mk,mkj->mj", pens.bary, V[pens.faces])
+        to_surface = q - V[pens.vertex]
+        u = -to_surface / np.maximum(np.linalg.norm(to_surface, axis=1, keepdims=True), 1e-300)
+        add(pens.vertex, pens.faces, pens.bary, True, u, np.zeros(len(pens)), w.repulsion, 0)
+    one_vertex = np.tile([1.0, 0.0, 0.0], (1, 1))
+    if ground is not None:
+        below = np.flatnonzero(heights(V, up) < ground)
+        add(below, np.zeros((len(below), 3), np.int64), np.zeros((len(below), 3)), False,
+            np.tile(-up, (len(below), 1)), np.full(len(below), -ground), w.ground_repulsion, 1)
+    if len(contacts.pairs):
+        i, j = contacts.pairs[:, 0], contacts.pairs[:, 1]
+        diff = V[i] - V[j]
+        dist = np.linalg.norm(diff, axis=1)
+        far = dist > t
+        u = diff[far] / dist[far, None]
+        add(i[far], np.repeat(j[far, None], 3, axis=1), np.repeat(one_vertex, far.sum(), axis=0), True,
+            u, np.full(far.sum(), t), w.attraction, 2)
+    if ground is not None and len(contacts.ground):
+        g = contacts.ground
+        side = np.sign(heights(V[g], up) - ground)
+        far = np.abs(heights(V[g], up) - ground) > t
+        g, side = g[far], side[far]
+        add(g, np.zeros((len(g), 3), np.int64), np.zeros((len(g), 3)), False,
+            side[:, None] * up, side * ground + t, w.ground_attraction, 3)
+    if not blocks:
+        z = np.zeros(0)
+        return Residuals(np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0, bool),
+                         np.zeros((0, 3)), z, z, np.zeros(0, np.int64))
+    cols = list(zip(*blocks))
+    return Residuals(*(np.concatenate(c) for c in cols))

@@ -1,0 +1,117 @@
+"""Which vertices lie inside which other part, and how deep.
+
+Two inside tests: libigl's fast winding number (default) and the paper's ray
+parity with bounding-box culling (trimesh ray queries, AABB or OBB per part,
+whichever is tighter). Both cull candidates with the part's bounds first.
+"""
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import trimesh
+
+from solver.segmentation import PartGeometry
+
+
+@dataclass(frozen=True)
+class Penetrations:
+    """Vertices inside a part they do not belong to.
+
+    vertex (m,) vertex index; part (m,) the part it is inside; faces (m, 3)
+    vertex indices of the closest face of that part; bary (m, 3) barycentric
+    coordinates of the closest point on it; depth (m,) distance to that point.
+    """
+    vertex: np.ndarray
+    part: np.ndarray
+    faces: np.ndarray
+    bary: np.ndarray
+    depth: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.vertex)
+
+
+def empty_penetrations() -> Penetrations:
+    return Penetrations(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64),
+                        np.zeros((0, 3)), np.zeros(0))
+
+
+def barycentric(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """(m, 3) barycentric coordinates of points P in triangles (A, B, C), each (m, 3)."""
+    v0, v1, v2 = B - A, C - A, P - A
+    d00 = np.einsum("ij,ij->i", v0, v0)
+    d01 = np.einsum("ij,ij->i", v0, v1)
+    d11 = np.einsum("ij,ij->i", v1, v1)
+    d20 = np.einsum("ij,ij->i", v2, v0)
+    d21 = np.einsum("ij,ij->i", v2, v1)
+    den = np.maximum(d00 * d11 - d01 * d01, 1e-300)
+    b1 = (d11 * d20 - d01 * d21) / den
+    b2 = (d00 * d21 - d01 * d20) / den
+    return np.column_stack([1 - b1 - b2, b1, b2])
+
+
+def closest_points(P: np.ndarray, V: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point of each P (m, 3) on the triangles ``faces`` of V.
+
+    Returns (distance (m,), closest face's vertex indices (m, 3), barycentric (m, 3)).
+    """
+    sq, idx, C = igl.point_mesh_squared_distance(P, V, faces)
+    F = faces[idx]
+    return np.sqrt(sq), F, barycentric(C, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+
+
+def _in_box(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.all((P >= lo) & (P <= hi), axis=1)
+
+
+def candidates_in_bounds(P: np.ndarray, box_points: np.ndarray, tight: bool, pad: float = 0.0) -> np.ndarray:
+    """(m,) bool: points of P inside the bounds of ``box_points`` grown by ``pad``.
+
+    tight: choose between the axis-aligned and the oriented box, whichever has
+    less volume (the paper's culling); otherwise the axis-aligned box.
+    """
+    lo, hi = box_points.min(0) - pad, box_points.max(0) + pad
+    if not tight:
+        return _in_box(P, lo, hi)
+    transform, extents = trimesh.bounds.oriented_bounds(box_points)
+    if np.prod(extents + 2 * pad) >= np.prod(hi - lo):
+        return _in_box(P, lo, hi)
+    local = trimesh.transform_points(P, transform)
+    half = extents / 2 + pad
+    return np.all(np.abs(local) <= half, axis=1)
+
+
+def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -> np.ndarray:
+    """(m,) bool: points P inside the closed surface (X, closed) by winding number or ray parity."""
+    if len(P) == 0:
+        return np.zeros(0, bool)
+    if method == "winding":
+        return igl.fast_winding_number(X, closed, P) > 0.5
+    mesh = trimesh.Trimesh(vertices=X, faces=closed, process=False)
+    return trimesh.ray.ray_triangle.RayMeshIntersector(mesh).contains_points(P)
+
+
+def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
+                      parts: np.ndarray | None = None) -> Penetrations:
+    """Every (vertex, part) with the vertex inside the part, among ``testable`` (k, n) pairs.
+
+    method: 'winding' or 'ray'. parts: restrict to these parts (default all).
+    """
+    X = geo.extended(V)
+    out = []
+    for q in range(testable.shape[0]) if parts is None else parts:
+        closed = geo.closed(q)
+        cand = np.flatnonzero(testable[q])
+        if len(cand) == 0:
+            continue
+        box_pts = X[np.unique(closed)]
+        cand = cand[candidates_in_bounds(V[cand], box_pts, tight=(method == "ray"))]
+        inside = cand[inside_part(V[cand], X, closed, method)]
+        if len(inside) == 0:
+            continue
+        depth, faces, bary = closest_points(V[inside], V, geo.surface(q))
+        out.append((inside, np.full(len(inside), q), faces, bary, depth))
+    if not out:
+        return empty_penetrations()
+    cols = list(zip(*out))
+    return Penetrations(*(np.concatenate(c) for c in cols))

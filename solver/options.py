@@ -1,0 +1,89 @@
+"""Solver options and the two presets.
+
+Lengths that are options are ratios of the character's height (the extent of
+``source_rest`` along the up axis), so no option depends on the mesh units.
+"""
+from typing import Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
+PresetName = Literal["default", "paper"]
+
+
+class TransferOptions(BaseModel):
+    """Every knob of the solver, with the ``default`` preset's values."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    preset: PresetName = Field("default", description="Preset these values started from.")
+    epsilon: float = Field(0.3, gt=0, le=1, description="Vertex step size ε of the shape+volume step.")
+    gamma_shape: float = Field(1.0, ge=0, description="Weight γ_shape of the shape term.")
+    gamma_volume: float = Field(1.0, ge=0, description="Weight γ_vol of the volume term.")
+    gamma_contact: float = Field(1.0, ge=0, description="Weight γ_C of the contact term.")
+    gamma_repulsion: float = Field(1.0, ge=0, description="γ_r: part-part penetration weight.")
+    gamma_ground_repulsion: float = Field(0.1, ge=0, description="γ_rg: below-ground weight.")
+    gamma_attraction: float = Field(1.0, ge=0, description="γ_a: kept-contact weight.")
+    gamma_ground_attraction: float = Field(0.1, ge=0, description="γ_ag: ground-contact weight.")
+    contact_threshold_ratio: float = Field(
+        0.005, gt=0, le=0.1,
+        description="Contact threshold t as a fraction of the character's height (0.005 ≈ 9 mm at 1.75 m).")
+    seam_margin_ratio: float = Field(
+        0.03, ge=0, le=0.2,
+        description="Vertices within this fraction of the height of the seam they share with an adjacent "
+                    "part are neither penetrations of nor contacts with that part (bent knees, elbows).")
+    max_iterations: int = Field(150, ge=1, le=5000, description="Iteration cap.")
+    min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
+    tolerance: float = Field(
+        1e-4, gt=0, description="Stop when the total energy's relative change stays below this.")
+    patience: int = Field(5, ge=1, description="Consecutive iterations below the tolerance needed to stop.")
+    shape_offsets: Literal["target", "delta"] = Field(
+        "delta",
+        description="'target': the paper's desired offsets ω_target. 'delta': ω_pose + ω_target − ω_source, "
+                    "which keeps the pose-dependent local offsets of the source pose (exact identity).")
+    inside_test: Literal["winding", "ray"] = Field(
+        "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
+    pose_step: Literal["gauss-newton", "gradient"] = Field(
+        "gauss-newton",
+        description="'gradient': the paper's one gradient-descent step on the rotations; "
+                    "'gauss-newton': a damped Gauss-Newton step on the same energy.")
+    pose_learning_rate: float = Field(
+        0.5, gt=0, description="Gradient step on the rotations ('gradient' pose step), in height-normalised units.")
+    pose_damping: float = Field(1e-3, gt=0, description="Levenberg damping of the 'gauss-newton' pose step.")
+    root_rotation: bool = Field(
+        False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
+    root_translation: bool = Field(
+        True, description="Let the whole body translate so the feet can stay on the ground when heights differ.")
+    up: UpAxis = Field("y", description="Up axis; the ground is orthogonal to it.")
+    ground: Union[Literal["auto", "none"], float] = Field(
+        "auto", description="'auto': lowest point of source_pose; 'none': no ground; a number: the height.")
+    snapshot_iterations: list[int] = Field(
+        default_factory=list, description="Iterations at which to keep a copy of the vertices.")
+
+    @field_validator("ground", mode="before")
+    @classmethod
+    def _ground(cls, value):
+        if isinstance(value, str) and value not in ("auto", "none"):
+            try:
+                return float(value)
+            except ValueError:
+                raise ValueError("ground must be 'auto', 'none' or a height") from None
+        return value
+
+
+PRESETS: dict[str, dict] = {
+    "default": {},
+    # As close to the paper's text as it allows: explicit steps with ε = 0.3 and
+    # unit weights, 500 iterations cap, ray parity, plain gradient on Θ,
+    # the root rotating about its centroid and the paper's own shape offsets.
+    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, shape_offsets="target",
+                  inside_test="ray", pose_step="gradient", root_rotation=True),
+}
+
+
+def preset_options(name: str = "default", **overrides) -> TransferOptions:
+    """Options of preset ``name`` with ``overrides`` applied (validated)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset '{name}' (use one of {', '.join(PRESETS)})")
+    values = {**PRESETS[name], **{k: v for k, v in overrides.items() if v is not None}, "preset": name}
+    return TransferOptions(**values)

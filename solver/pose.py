@@ -1,0 +1,107 @@
+"""The rigid pose step: rotations of the part tree about its joints (and a root translation).
+
+A small rotation θ_P about joint c_P moves every vertex x of P's subtree by
+θ_P × (x − c_P), so the residual u·(x_A − x_B) has the exact derivative
+(x_A − c_P) × u − (x_B − c_P) × u with respect to θ_P at θ = 0; no autodiff.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from solver.contact import Residuals
+from solver.segmentation import Segmentation
+
+MAX_ANGLE = 0.05  # radians per iteration: the linearisation holds and no step flips a limb
+
+
+@dataclass(frozen=True)
+class PoseModel:
+    """Which parts rotate, the ancestor table and the subtree of every part.
+
+    rotating (r,) part indices with a rotation variable; ancestors (k, k) bool;
+    subtree (k, n) bool vertex masks; translate: whether a translation follows.
+    """
+    rotating: np.ndarray
+    ancestors: np.ndarray
+    subtree: np.ndarray
+    order: np.ndarray
+    translate: bool
+
+    @property
+    def n_vars(self) -> int:
+        return 3 * len(self.rotating) + (3 if self.translate else 0)
+
+
+def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -> PoseModel:
+    anc = seg.ancestors()
+    rotating = np.array([p for p in seg.order() if p != seg.root or root_rotation], dtype=np.int64)
+    return PoseModel(rotating=rotating, ancestors=anc, subtree=anc[:, seg.labels], order=seg.order(),
+                     translate=root_translation)
+
+
+def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
+                      model: PoseModel) -> np.ndarray:
+    """(m, n_vars) derivative of every residual with respect to the pose variables at θ = 0."""
+    A, B = res.points(V)
+    part_a = labels[res.a]
+    # B moves with the part of its face's first vertex (faces of a part's surface all belong to it).
+    part_b = labels[res.b_faces[:, 0]]
+    J = np.zeros((len(res.a), model.n_vars))
+    for k, p in enumerate(model.rotating):
+        c = joints[p]
+        on_a = model.ancestors[p, part_a]
+        on_b = model.ancestors[p, part_b] & res.has_b
+        J[on_a, 3 * k:3 * k + 3] += np.cross(A[on_a] - c, res.u[on_a])
+        J[on_b, 3 * k:3 * k + 3] -= np.cross(B[on_b] - c, res.u[on_b])
+    if model.translate:
+        J[:, -3:] = res.u * (1.0 - res.has_b)[:, None]
+    return J
+
+
+def pose_gradient(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
+                  model: PoseModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Gradient of Σ w r² over the pose variables, with the Jacobian and residuals it used."""
+    r = res.values(V)
+    J = residual_jacobian(res, V, labels, joints, model)
+    return 2.0 * J.T @ (res.weight * r), J, r
+
+
+def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
+              method: str, learning_rate: float, damping: float) -> np.ndarray:
+    """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton."""
+    if len(res.a) == 0:
+        return np.zeros(model.n_vars)
+    grad, J, r = pose_gradient(res, V, labels, joints, model)
+    if method == "gradient":
+        delta = -learning_rate * grad
+    else:
+        H = J.T @ (res.weight[:, None] * J)
+        diag = np.diag(H)
+        reg = damping * (diag + diag.mean() + 1e-12)
+        delta = -np.linalg.solve(H + np.diag(reg), 0.5 * grad)
+    rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
+    angle = np.linalg.norm(rot, axis=1, keepdims=True)
+    rot *= np.minimum(1.0, MAX_ANGLE / np.maximum(angle, 1e-300))
+    return delta
+
+
+def apply_pose(V: np.ndarray, delta: np.ndarray, joints: np.ndarray, model: PoseModel) -> np.ndarray:
+    """Vertices after rotating each subtree about its joint (deepest first) and translating.
+
+    Deepest first composes the rotations the way the linearisation assumes:
+    a parent's rotation carries its already-rotated children along.
+    """
+    V = V.copy()
+    rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
+    depth_rank = {p: i for i, p in enumerate(model.order)}
+    for k in sorted(range(len(model.rotating)), key=lambda k: -depth_rank[model.rotating[k]]):
+        if not rot[k].any():
+            continue
+        p = model.rotating[k]
+        sub = model.subtree[p]
+        R = Rotation.from_rotvec(rot[k]).as_matrix()
+        V[sub] = joints[p] + (V[sub] - joints[p]) @ R.T
+    if model.translate:
+        V += delta[-3:]
+    return V

@@ -1,0 +1,266 @@
+"""Body-part segmentation: labels, the part tree, seams, joints and part closures.
+
+A segmentation labels every vertex with one part. Faces take the part of the
+majority of their vertices (ties: the smallest part index), so each part owns a
+set of faces whose boundary loops are its seams with other parts (and any holes
+of the template). Those loops are closed by fans from their centroids, making
+every part a closed surface for volumes and inside tests.
+"""
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+from solver.errors import InputError
+
+
+@dataclass(frozen=True)
+class Segmentation:
+    """Part labels and hierarchy of one template.
+
+    parts: part names; labels: (n,) part index per vertex; parent: (k,) parent
+    index per part, -1 for the root; root: root part index.
+    """
+    parts: tuple[str, ...]
+    labels: np.ndarray
+    parent: np.ndarray
+    root: int
+
+    @property
+    def n_parts(self) -> int:
+        return len(self.parts)
+
+    def order(self) -> np.ndarray:
+        """Part indices root first, every parent before its children."""
+        depth = np.zeros(self.n_parts, dtype=int)
+        for p in range(self.n_parts):
+            q = p
+            while self.parent[q] >= 0:
+                depth[p] += 1
+                q = self.parent[q]
+        return np.argsort(depth, kind="stable")
+
+    def ancestors(self) -> np.ndarray:
+        """(k, k) bool: [a, p] is true when a is p or one of p's ancestors."""
+        anc = np.eye(self.n_parts, dtype=bool)
+        for p in range(self.n_parts):
+            q = self.parent[p]
+            while q >= 0:
+                anc[q, p] = True
+                q = self.parent[q]
+        return anc
+
+    def to_json(self) -> dict:
+        return {"parts": list(self.parts), "labels": self.labels.tolist(),
+                "parents": {self.parts[p]: self.parts[q] for p, q in enumerate(self.parent) if q >= 0},
+                "root": self.parts[self.root]}
+
+
+def face_labels(F: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """(m,) part of each face: the majority label of its three vertices, else the smallest."""
+    L = labels[F]
+    a, b, c = L[:, 0], L[:, 1], L[:, 2]
+    out = np.minimum(np.minimum(a, b), c)
+    out = np.where(a == b, a, out)
+    out = np.where(b == c, b, out)
+    out = np.where(a == c, a, out)
+    return out
+
+
+def part_adjacency(F: np.ndarray, labels: np.ndarray, n_parts: int) -> np.ndarray:
+    """(k, k) bool: parts that share an edge of the mesh."""
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    a, b = labels[E[:, 0]], labels[E[:, 1]]
+    cross = a != b
+    adj = np.zeros((n_parts, n_parts), dtype=bool)
+    adj[a[cross], b[cross]] = True
+    return adj | adj.T
+
+
+def _parse_labels(raw, parts: list[str], n_vertices: int, source: str) -> np.ndarray:
+    if not isinstance(raw, list):
+        raise InputError(source, "'labels' must be a list with one part per vertex")
+    if len(raw) != n_vertices:
+        raise InputError(source, f"'labels' has {len(raw)} entries but the meshes have {n_vertices} vertices")
+    index = {name: i for i, name in enumerate(parts)}
+    try:
+        if all(isinstance(x, str) for x in raw):
+            labels = np.array([index[x] for x in raw], dtype=np.int64)
+        else:
+            labels = np.asarray(raw, dtype=np.int64)
+    except KeyError as exc:
+        raise InputError(source, f"'labels' names an unknown part {exc}") from None
+    except (TypeError, ValueError):
+        raise InputError(source, "'labels' must hold part indices or part names") from None
+    bad = (labels < 0) | (labels >= len(parts))
+    if bad.any():
+        raise InputError(source, f"'labels' entry {int(np.argmax(bad))} is {int(labels[bad][0])}, "
+                                 f"not a part index in 0..{len(parts) - 1}")
+    return labels
+
+
+def _infer_parents(adj: np.ndarray, root: int) -> np.ndarray:
+    """Breadth-first tree of the part adjacency graph rooted at ``root``."""
+    order, pred = breadth_first_order(sp.csr_matrix(adj.astype(np.int8)), root, directed=False)
+    parent = np.where(pred < 0, -1, pred).astype(np.int64)
+    parent[root] = -1
+    reached = np.zeros(len(adj), dtype=bool)
+    reached[order] = True
+    parent[~reached] = -2  # marks parts not connected to the tree
+    return parent
+
+
+def load_segmentation(data, n_vertices: int, F: np.ndarray, source: str = "segmentation.json") -> Segmentation:
+    """Parse and check a segmentation (a dict, JSON text/bytes or a path) for a template with faces F."""
+    if isinstance(data, (str, Path)) and Path(str(data)).suffix == ".json" and Path(str(data)).exists():
+        source = Path(str(data)).name
+        data = Path(str(data)).read_text()
+    if isinstance(data, (bytes, str)):
+        try:
+            data = json.loads(data)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise InputError(source, f"not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise InputError(source, "must be a JSON object with 'parts' and 'labels'")
+    parts = data.get("parts")
+    if not isinstance(parts, list) or not parts or not all(isinstance(p, str) for p in parts):
+        raise InputError(source, "'parts' must be a non-empty list of part names")
+    if len(set(parts)) != len(parts):
+        raise InputError(source, "'parts' has duplicate names")
+    labels = _parse_labels(data.get("labels"), parts, n_vertices, source)
+    counts = np.bincount(labels, minlength=len(parts))
+    if (counts == 0).any():
+        raise InputError(source, f"part '{parts[int(np.argmin(counts))]}' has no vertices")
+    index = {name: i for i, name in enumerate(parts)}
+    adj = part_adjacency(F, labels, len(parts))
+    root_name = data.get("root")
+    if root_name is not None and root_name not in index:
+        raise InputError(source, f"'root' names an unknown part '{root_name}'")
+    parents = data.get("parents")
+    if parents is None:
+        root = index[root_name] if root_name is not None else int(np.argmax(adj.sum(1)))
+        parent = _infer_parents(adj, root)
+    else:
+        if not isinstance(parents, dict):
+            raise InputError(source, "'parents' must map part names to parent part names")
+        parent = np.full(len(parts), -1, dtype=np.int64)
+        for child, par in parents.items():
+            if child not in index or par not in index:
+                raise InputError(source, f"'parents' names an unknown part ('{child}': '{par}')")
+            parent[index[child]] = index[par]
+        roots = [p for p in range(len(parts)) if parent[p] < 0]
+        if root_name is not None and index[root_name] not in roots:
+            raise InputError(source, f"'root' part '{root_name}' has a parent")
+        if len(roots) != 1:
+            raise InputError(source, f"'parents' must leave exactly one root, found {[parts[r] for r in roots]}")
+        root = roots[0]
+        for p in range(len(parts)):
+            seen, q = set(), p
+            while q >= 0:
+                if q in seen:
+                    raise InputError(source, f"'parents' has a cycle through '{parts[p]}'")
+                seen.add(q)
+                q = parent[q]
+        for p in range(len(parts)):
+            if parent[p] >= 0 and not adj[p, parent[p]]:
+                raise InputError(source, f"part '{parts[p]}' does not touch its parent '{parts[parent[p]]}'")
+    if (parent == -2).any():
+        raise InputError(source, f"part '{parts[int(np.argmax(parent == -2))]}' is not connected to the "
+                                 f"part tree rooted at '{parts[root]}'")
+    return Segmentation(parts=tuple(parts), labels=labels, parent=parent, root=root)
+
+
+@dataclass(frozen=True)
+class PartGeometry:
+    """Closed surfaces of all parts, as index arrays.
+
+    face_part: (m,) part of each mesh face. loop_average: (l, n) sparse matrix
+    whose row j averages the vertices of boundary loop j (its centroid).
+    closed_faces: (T, 3) triangles of every closed part, indexing the extended
+    vertex array [V; loop centroids]; closed_part: (T,) part of each;
+    closed_is_cap: (T,) true for the fan triangles. seam_vertices[p]: vertices
+    on the seam between p and its parent. adjacency: (k, k) parts sharing an edge.
+    """
+    face_part: np.ndarray
+    loop_average: sp.csr_matrix
+    closed_faces: np.ndarray
+    closed_part: np.ndarray
+    closed_is_cap: np.ndarray
+    seam_vertices: tuple[np.ndarray, ...]
+    adjacency: np.ndarray
+
+    def extended(self, V: np.ndarray) -> np.ndarray:
+        """(n + l, 3): V followed by the loop centroids at positions V."""
+        return np.vstack([V, self.loop_average @ V])
+
+    def surface(self, p: int) -> np.ndarray:
+        """(m_p, 3) the mesh faces of part p (no caps)."""
+        return self.closed_faces[(self.closed_part == p) & ~self.closed_is_cap]
+
+    def closed(self, p: int) -> np.ndarray:
+        """(m_p + f_p, 3) faces of part p closed by its caps, indexing ``extended(V)``."""
+        return self.closed_faces[self.closed_part == p]
+
+
+def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Boundary of a face set, grouped into loops (connected components of boundary edges).
+
+    Returns (loop vertex arrays, boundary edges (b, 2), loop index of each edge).
+    """
+    E = np.concatenate([Fp[:, [0, 1]], Fp[:, [1, 2]], Fp[:, [2, 0]]])
+    key = E[:, 0] * (1 << 32) + E[:, 1]
+    rkey = E[:, 1] * (1 << 32) + E[:, 0]
+    boundary = E[~np.isin(key, rkey)]
+    if len(boundary) == 0:
+        return [], boundary, np.zeros(0, dtype=np.int64)
+    verts, inv = np.unique(boundary, return_inverse=True)
+    inv = inv.reshape(-1, 2)
+    g = sp.coo_matrix((np.ones(len(inv)), (inv[:, 0], inv[:, 1])), shape=(len(verts),) * 2)
+    n_loops, comp = connected_components(g, directed=False)
+    return [verts[comp == j] for j in range(n_loops)], boundary, comp[inv[:, 0]]
+
+
+def part_geometry(F: np.ndarray, seg: Segmentation, n_vertices: int) -> PartGeometry:
+    """Faces, boundary loops, closing fans and parent seams of every part."""
+    fp = face_labels(F, seg.labels)
+    loops, closed, closed_part, is_cap, part_vertices = [], [], [], [], []
+    for p in range(seg.n_parts):
+        Fp = F[fp == p]
+        if len(Fp) == 0:
+            raise InputError("segmentation", f"part '{seg.parts[p]}' owns no face (too few vertices)")
+        part_loops, boundary, loop_of_edge = _boundary_loops(Fp)
+        # The fan reverses each boundary edge so the closed part stays consistently oriented.
+        centre = n_vertices + len(loops) + loop_of_edge
+        fan = np.column_stack([boundary[:, 1], boundary[:, 0], centre])
+        loops.extend(part_loops)
+        closed += [Fp, fan]
+        closed_part += [np.full(len(Fp) + len(fan), p)]
+        is_cap += [np.zeros(len(Fp), bool), np.ones(len(fan), bool)]
+        part_vertices.append(np.unique(Fp))
+    rows = np.concatenate([np.full(len(l), j) for j, l in enumerate(loops)]) if loops else np.zeros(0, int)
+    cols = np.concatenate(loops) if loops else np.zeros(0, int)
+    weights = np.concatenate([np.full(len(l), 1.0 / len(l)) for l in loops]) if loops else np.zeros(0)
+    loop_average = sp.csr_matrix((weights, (rows, cols)), shape=(len(loops), n_vertices))
+    seams = []
+    for p in range(seg.n_parts):
+        q = seg.parent[p]
+        s = np.zeros(0, np.int64) if q < 0 else np.intersect1d(part_vertices[p], part_vertices[q])
+        if q >= 0 and len(s) == 0:
+            raise InputError("segmentation",
+                             f"part '{seg.parts[p]}' shares no seam with its parent '{seg.parts[q]}'")
+        seams.append(s)
+    return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=np.vstack(closed),
+                        closed_part=np.concatenate(closed_part), closed_is_cap=np.concatenate(is_cap),
+                        seam_vertices=tuple(seams), adjacency=part_adjacency(F, seg.labels, seg.n_parts))
+
+
+def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:
+    """(k, 3) rotation centre per part: its parent seam's centroid; the root's own centroid."""
+    out = np.empty((seg.n_parts, 3))
+    for p in range(seg.n_parts):
+        idx = geo.seam_vertices[p] if seg.parent[p] >= 0 else np.flatnonzero(seg.labels == p)
+        out[p] = V[idx].mean(0)
+    return out

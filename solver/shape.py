@@ -1,0 +1,77 @@
+"""The shape term (Wuhrer et al. 2012): Laplacian offsets in local frames.
+
+Every mesh shares the template's connectivity, so the uniform Laplacian and
+the fixed neighbour that orients each frame are computed once from the faces.
+"""
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class ShapeOperator:
+    """Template data of the shape term.
+
+    mean: (n, n) sparse, row i averages the one-ring neighbours of vertex i.
+    neighbour: (n,) the fixed neighbour that orients f2 at each vertex
+    (the smallest-index neighbour, the same for every mesh).
+    """
+    faces: np.ndarray
+    mean: sp.csr_matrix
+    neighbour: np.ndarray
+
+
+def shape_operator(F: np.ndarray, n_vertices: int) -> ShapeOperator:
+    """Uniform neighbour-mean operator and fixed neighbours of the template faces F (m, 3)."""
+    A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
+    if A.shape[0] < n_vertices:  # unreferenced trailing vertices get no neighbours
+        A.resize((n_vertices, n_vertices))
+    A.data[:] = 1.0
+    A.sort_indices()
+    deg = np.asarray(A.sum(1)).ravel()
+    isolated = deg == 0
+    neighbour = np.where(isolated, np.arange(n_vertices), A.indices[np.minimum(A.indptr[:-1], len(A.indices) - 1)])
+    mean = sp.diags(np.where(isolated, 0.0, 1.0 / np.maximum(deg, 1))) @ A
+    return ShapeOperator(faces=F, mean=mean.tocsr(), neighbour=neighbour)
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(n, 3) unit area-weighted vertex normals."""
+    return igl.per_vertex_normals(V, F, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
+
+
+def local_frames(V: np.ndarray, op: ShapeOperator, normals: np.ndarray | None = None) -> np.ndarray:
+    """(n, 3, 3) frames: [:, 0] unit normal f1, [:, 1] fixed neighbour projected f2, [:, 2] f1 × f2."""
+    f1 = vertex_normals(V, op.faces) if normals is None else normals
+    e = V[op.neighbour] - V
+    f2 = e - np.einsum("ij,ij->i", e, f1)[:, None] * f1
+    f2 /= np.maximum(np.linalg.norm(f2, axis=1, keepdims=True), 1e-300)
+    return np.stack([f1, f2, np.cross(f1, f2)], axis=1)
+
+
+def laplacian_offsets(V: np.ndarray, op: ShapeOperator) -> np.ndarray:
+    """(n, 3) Δv = mean(neighbours) − v."""
+    return op.mean @ V - V
+
+
+def encode_shape(V: np.ndarray, op: ShapeOperator) -> np.ndarray:
+    """(n, 3) ω: Laplacian offsets expressed in the local frames of mesh V."""
+    return np.einsum("ikj,ij->ik", local_frames(V, op), laplacian_offsets(V, op))
+
+
+def desired_positions(V: np.ndarray, op: ShapeOperator, omega: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """(n, 3) d(v) = mean(neighbours) − Σ_k ω_k f_k with the current ``frames``."""
+    return op.mean @ V - np.einsum("ik,ikj->ij", omega, frames)
+
+
+def shape_energy(V: np.ndarray, desired: np.ndarray) -> float:
+    """E_shape = Σ |v − d(v)|²."""
+    return float(np.sum((V - desired) ** 2))
+
+
+def edge_lengths(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(e,) length of each unique undirected edge of F, in a fixed order."""
+    E = igl.edges(F)
+    return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)

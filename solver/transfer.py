@@ -1,0 +1,229 @@
+"""The iterative minimisation of paper section 5, for one pose.
+
+All lengths are divided by the character's height before solving and
+multiplied back after, so every step, threshold and energy is unit-free and
+the result does not depend on whether the meshes are in metres or centimetres.
+"""
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from solver.contact import ContactWeights, contact_residuals, heights, record_contacts, testable_pairs
+from solver.errors import InputError
+from solver.inside import find_penetrations
+from solver.mesh_io import read_mesh
+from solver.options import TransferOptions
+from solver.pose import apply_pose, pose_model, pose_step
+from solver.segmentation import Segmentation, joints, load_segmentation, part_geometry
+from solver.shape import desired_positions, encode_shape, local_frames, shape_energy, shape_operator, vertex_normals
+from solver.validate import check_mesh, check_same_template
+from solver.volume import part_areas, part_volumes, volume_direction, volume_energy
+
+TERMS = ("shape", "volume", "repulsion", "attraction", "total")
+INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
+
+
+@dataclass
+class TransferInputs:
+    """Validated inputs: three (n, 3) meshes sharing faces (m, 3), and a segmentation."""
+    source_rest: np.ndarray
+    source_pose: np.ndarray
+    target_rest: np.ndarray
+    faces: np.ndarray
+    segmentation: Segmentation
+
+
+@dataclass
+class Progress:
+    """What the progress callback receives after every iteration."""
+    iteration: int
+    max_iterations: int
+    energies: dict[str, float]
+    elapsed: float
+
+
+@dataclass
+class TransferResult:
+    """Result of one transfer; ``vertices`` is (n, 3) in the input's units and vertex order."""
+    vertices: np.ndarray
+    faces: np.ndarray
+    energy: dict[str, list[float]]
+    iterations: int
+    converged: bool
+    seconds: float
+    timings: dict[str, float]
+    contacts: dict[str, int]
+    penetrations: dict[str, int]
+    options: TransferOptions
+    snapshots: dict[int, np.ndarray] = field(default_factory=dict)
+
+    def report(self) -> dict:
+        """JSON-ready summary: everything but the vertex arrays."""
+        return {"iterations": self.iterations, "converged": self.converged, "seconds": self.seconds,
+                "timings": self.timings, "energy": self.energy, "contacts": self.contacts,
+                "penetrations": self.penetrations, "options": self.options.model_dump(),
+                "snapshot_iterations": sorted(self.snapshots)}
+
+
+def validate_inputs(meshes: dict[str, tuple[np.ndarray, np.ndarray]], segmentation,
+                    segmentation_name: str = "segmentation.json") -> TransferInputs:
+    """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation."""
+    for name, (V, F) in meshes.items():
+        check_mesh(name, V, F)
+    check_same_template(meshes)
+    (V_sr, F), (V_sp, _), (V_tr, _) = meshes.values()
+    seg = load_segmentation(segmentation, len(V_sr), F, source=segmentation_name)
+    return TransferInputs(V_sr, V_sp, V_tr, F, seg)
+
+
+def load_inputs(source_rest, source_pose, target_rest, segmentation) -> TransferInputs:
+    """Read and validate the three mesh files and the segmentation JSON file."""
+    meshes = {}
+    for key, path in zip(INPUT_NAMES, (source_rest, source_pose, target_rest)):
+        if not Path(path).exists():
+            raise InputError(str(path), "no such file")
+        meshes[Path(path).name if Path(path).name not in meshes else key] = read_mesh(path)
+    seg_path = Path(segmentation)
+    if not seg_path.exists():
+        raise InputError(str(segmentation), "no such file")
+    return validate_inputs(meshes, seg_path.read_bytes(), seg_path.name)
+
+
+def up_vector(axis: str) -> np.ndarray:
+    """Unit vector of an axis name such as 'y' or '-z'."""
+    v = np.zeros(3)
+    v["xyz".index(axis[-1])] = -1.0 if axis.startswith("-") else 1.0
+    return v
+
+
+def character_height(V: np.ndarray, up: np.ndarray) -> float:
+    """Extent of V along ``up``: the length every ratio option refers to."""
+    h = heights(V, up)
+    return float(h.max() - h.min())
+
+
+def ground_height(source_pose: np.ndarray, up: np.ndarray, ground) -> float | None:
+    """Ground height along ``up`` in input units, or None for no ground."""
+    if ground == "none":
+        return None
+    if ground == "auto":
+        return float(heights(source_pose, up).min())
+    return float(ground)
+
+
+class _Clock:
+    """Accumulates wall time by phase."""
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    def add(self, phase: str, start: float) -> float:
+        now = time.perf_counter()
+        self.totals[phase] = self.totals.get(phase, 0.0) + now - start
+        return now
+
+
+def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
+             progress: Callable[[Progress], None] | None = None) -> TransferResult:
+    """Morph ``source_pose`` into the shape of ``target_rest``, keeping contacts, removing penetrations.
+
+    progress is called after every iteration; an exception it raises stops the
+    solve and propagates (that is how callers cancel).
+    """
+    o = options or TransferOptions()
+    t0 = time.perf_counter()
+    clock = _Clock()
+    seg, F = inputs.segmentation, inputs.faces
+    up = up_vector(o.up)
+    scale = character_height(inputs.source_rest, up)
+    if scale <= 0:
+        raise InputError("source_rest", "has no extent along the up axis")
+    ground = ground_height(inputs.source_pose, up, o.ground)
+    ground = None if ground is None else ground / scale
+    source_rest, source_pose, target_rest = (m / scale for m in
+                                             (inputs.source_rest, inputs.source_pose, inputs.target_rest))
+    n = len(source_pose)
+    t = o.contact_threshold_ratio
+
+    tic = time.perf_counter()
+    op = shape_operator(F, n)
+    geo = part_geometry(F, seg, n)
+    omega = encode_shape(target_rest, op)
+    if o.shape_offsets == "delta":
+        omega = omega + encode_shape(source_pose, op) - encode_shape(source_rest, op)
+    target_volumes = part_volumes(target_rest, geo, seg.n_parts)
+    testable = testable_pairs(source_rest, source_pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
+    contacts = record_contacts(source_pose, geo, testable, t, up, ground)
+    model = pose_model(seg, o.root_rotation, o.root_translation)
+    weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
+                             o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
+    tic = clock.add("setup", tic)
+
+    V = source_pose.copy()
+    normals = vertex_normals(V, F)
+    frames = local_frames(V, op, normals)
+    pens = find_penetrations(V, geo, testable, o.inside_test)
+    res = contact_residuals(V, pens, contacts, t, up, ground, weights)
+    history = {k: [] for k in TERMS}
+    snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
+
+    def record(V, frames, res) -> dict[str, float]:
+        e_shape = o.gamma_shape * shape_energy(V, desired_positions(V, op, omega, frames))
+        e_vol = o.gamma_volume * volume_energy(part_volumes(V, geo, seg.n_parts), target_volumes)
+        e_rep, e_att = res.energies(V)
+        e = {"shape": e_shape, "volume": e_vol, "repulsion": e_rep, "attraction": e_att,
+             "total": e_shape + e_vol + e_rep + e_att}
+        for k, v in e.items():
+            history[k].append(v)
+        return e
+
+    record(V, frames, res)
+    tic = clock.add("energy", tic)
+    converged, calm, iteration = False, 0, 0
+    for iteration in range(1, o.max_iterations + 1):
+        # 1. vertex step on shape and volume, with the frames of the current mesh
+        desired = desired_positions(V, op, omega, frames)
+        dv = volume_direction(normals, seg.labels, part_volumes(V, geo, seg.n_parts), target_volumes,
+                              part_areas(V, geo, seg.n_parts))
+        V = V + o.epsilon * (o.gamma_shape * (desired - V) + o.gamma_volume * dv)
+        tic = clock.add("vertex_step", tic)
+        # 2. one step on the rigid pose of the part tree for the contact energy
+        pens = find_penetrations(V, geo, testable, o.inside_test)
+        tic = clock.add("inside_test", tic)
+        res = contact_residuals(V, pens, contacts, t, up, ground, weights)
+        c = joints(V, seg, geo)
+        delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping)
+        V = apply_pose(V, delta, c, model)
+        tic = clock.add("pose_step", tic)
+        # 3. frames of the new mesh, for the energy now and the next vertex step
+        normals = vertex_normals(V, F)
+        frames = local_frames(V, op, normals)
+        e = record(V, frames, res)
+        tic = clock.add("energy", tic)
+        if iteration in o.snapshot_iterations:
+            snapshots[iteration] = V * scale
+        if progress is not None:
+            progress(Progress(iteration, o.max_iterations, e, time.perf_counter() - t0))
+        previous = history["total"][-2]
+        calm = calm + 1 if abs(previous - e["total"]) <= o.tolerance * max(previous, 1e-300) else 0
+        if iteration >= o.min_iterations and calm >= o.patience:
+            converged = True
+            break
+
+    final_pens = find_penetrations(V, geo, testable, o.inside_test)
+    final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
+    kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))
+    below = 0 if ground is None else int(np.count_nonzero(heights(V, up) < ground - 1e-9))
+    clock.add("energy", tic)
+    return TransferResult(
+        vertices=V * scale, faces=F, energy=history, iterations=iteration, converged=converged,
+        seconds=time.perf_counter() - t0, timings=clock.totals,
+        contacts={"pairs": int(len(contacts.pairs)), "pairs_within_t": kept_pairs,
+                  "ground": int(len(contacts.ground)),
+                  "ground_within_t": int(len(contacts.ground) - np.count_nonzero(final_res.kind == 3))},
+        penetrations={"vertices_inside_other_parts": int(len(np.unique(final_pens.vertex))),
+                      "below_ground": below},
+        options=o, snapshots=snapshots)
