@@ -1,0 +1,43 @@
+"""The FastAPI application: ``create_app()`` wires settings, storage, queue, routes and errors.
+
+Run it with ``uvicorn --factory service.app:create_app`` (``make up`` does).
+"""
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.staticfiles import StaticFiles
+
+from service.errors import install_error_handlers
+from service.jobs import Jobs
+from service.queue import JobQueue
+from service.routes import events, examples, health, jobs, results
+from service.settings import Settings, get_settings
+from service.storage import Storage
+
+DEFAULT_STATIC = Path(__file__).parent / "static"
+
+DESCRIPTION = """Contact-preserving shape transfer (Basset et al., MIG 2019) as a job service.
+
+Upload the source rest and posed meshes, the target rest mesh and the segmentation; the transfer runs on an
+RQ worker; follow its progress and energies, then download the result as GLB, OBJ or PLY.
+Every 4xx answer is an `ErrorResponse` naming the field at fault and the reason."""
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """A ready application for ``settings`` (default: from the environment)."""
+    settings = settings or get_settings()
+    app = FastAPI(title="shape-transfer", version="1.0.0", description=DESCRIPTION)
+    storage = Storage(settings.storage_dir)
+    app.state.settings = settings
+    app.state.jobs = Jobs(settings, storage, JobQueue(settings))
+    install_error_handlers(app)
+    for module in (health, examples, jobs, events, results):
+        app.include_router(module.router)
+    mount_static(app, settings.static_dir or DEFAULT_STATIC)
+    return app
+
+
+def mount_static(app: FastAPI, folder: Path) -> None:
+    """Serve ``folder`` (the studio web page) at / when it exists; API routes keep precedence."""
+    if Path(folder).is_dir():
+        app.mount("/", StaticFiles(directory=folder, html=True), name="static")

@@ -1,0 +1,13 @@
+"""FastAPI dependencies: the deployment's objects, kept on app.state by create_app."""
+from fastapi import Request
+
+from service.jobs import Jobs
+from service.settings import Settings
+
+
+def jobs(request: Request) -> Jobs:
+    return request.app.state.jobs
+
+
+def settings(request: Request) -> Settings:
+    return request.app.state.settings

@@ -1,0 +1,61 @@
+"""The service's one error type and its JSON form (schemas.ErrorResponse) for every 4xx/5xx."""
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from solver.errors import InputError
+
+from service.schemas import ErrorDetail, ErrorResponse
+
+_CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "method_not_allowed",
+          409: "conflict", 413: "too_large", 415: "unsupported_media_type", 422: "invalid_input",
+          503: "not_ready"}
+
+
+class ApiError(Exception):
+    """An answer other than success: HTTP status plus an ErrorDetail."""
+
+    def __init__(self, status: int, reason: str, *, code: str | None = None, field: str | None = None,
+                 file: str | None = None, headers: dict | None = None):
+        super().__init__(reason)
+        self.status = status
+        self.detail = ErrorDetail(code=code or _CODES.get(status, "error"), field=field, file=file, reason=reason)
+        self.headers = headers
+
+    @classmethod
+    def from_input_error(cls, exc: InputError, uploaded_names: dict[str, str]) -> "ApiError":
+        """422 naming the form field (InputError.source) and, for a file, the client's file name."""
+        field = exc.source
+        code = "invalid_options" if field.startswith("options") else "invalid_input"
+        return cls(422, exc.reason, code=code, field=field, file=uploaded_names.get(field))
+
+
+def error_response(status: int, detail: ErrorDetail, headers: dict | None = None) -> JSONResponse:
+    return JSONResponse(ErrorResponse(detail=detail).model_dump(), status_code=status, headers=headers)
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    """Make ApiError, Starlette's HTTP errors and FastAPI's validation errors all answer ErrorResponse."""
+
+    @app.exception_handler(ApiError)
+    async def _api_error(request: Request, exc: ApiError):
+        return error_response(exc.status, exc.detail, exc.headers)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException):
+        reason = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
+        detail = ErrorDetail(code=_CODES.get(exc.status_code, "error"), reason=reason)
+        return error_response(exc.status_code, detail, getattr(exc, "headers", None))
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation_error(request: Request, exc: RequestValidationError):
+        err = exc.errors()[0]
+        loc = [str(x) for x in err.get("loc", ()) if x not in ("query", "path", "body", "header")]
+        detail = ErrorDetail(code="bad_request", field=".".join(loc) or None, reason=err.get("msg", "invalid request"))
+        return error_response(422, detail)
+
+
+def error_responses(*statuses: int) -> dict:
+    """OpenAPI ``responses`` entries documenting ErrorResponse for these statuses."""
+    return {s: {"model": ErrorResponse, "description": _CODES.get(s, "error").replace("_", " ")} for s in statuses}

@@ -1,0 +1,146 @@
+"""What the routes do with jobs: submit, read, list, cancel, and find their results.
+
+Routes stay thin: each one calls one method here. Nothing here touches
+geometry; inputs are validated by the solver's own functions (service.inputs).
+"""
+import csv
+import io
+import shutil
+from pathlib import Path
+
+from redis.exceptions import RedisError
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+
+from solver.errors import InputError
+
+from service.errors import ApiError
+from service.inputs import example_defaults, load_job_inputs, resolve_options
+from service.queue import JobQueue
+from service.schemas import FILE_FIELDS, TERMINAL, EnergyCurves, JobList, JobRecord, JobStatus
+from service.settings import Settings
+from service.status import job_status
+from service.storage import Storage, is_job_id, new_job_id, utcnow
+from service.uploads import ReceivedForm, receive_form
+
+
+class Jobs:
+    """Jobs of one deployment: its settings, storage folder and queue."""
+
+    def __init__(self, settings: Settings, storage: Storage, queue: JobQueue):
+        self.settings, self.storage, self.queue = settings, storage, queue
+
+    # -- submit ---------------------------------------------------------------
+    async def submit(self, request: Request, owner: str | None) -> JobStatus:
+        """Stream, validate, store and enqueue one submission; nothing is queued unless all of it is valid."""
+        job_id = new_job_id()
+        staging = self.storage.staging_dir(job_id)
+        try:
+            form = await receive_form(request, staging / "inputs", self.settings)
+            record = await run_in_threadpool(self._validated_record, job_id, staging, form, owner)
+            self.storage.write_record(record, staging)
+            self.storage.commit(job_id)
+        except BaseException:
+            self.storage.discard(job_id)
+            raise
+        try:
+            self.queue.enqueue(job_id)
+        except RedisError as exc:
+            shutil.rmtree(self.storage.job_dir(job_id), ignore_errors=True)
+            raise ApiError(503, f"the job queue is unavailable ({exc})") from None
+        return job_status(record, self.queue.fetch(job_id), self.storage)
+
+    def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
+        example = form.text.get("example") or None
+        if example is not None and form.files:
+            raise ApiError(422, "give either the four files or an example, not both", field="example")
+        if example is None:
+            missing = [f for f in FILE_FIELDS if f not in form.files]
+            if missing:
+                raise ApiError(422, f"missing file field(s): {', '.join(missing)} (or give example=<name>)",
+                               field=missing[0])
+        try:
+            defaults = example_defaults(self.settings.examples_dir, example) if example else {}
+            options = resolve_options(form.text.get("options"), defaults)
+            record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=example, files=form.files,
+                               uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"))
+            load_job_inputs(staging, record, self.settings.examples_dir)
+        except InputError as exc:
+            raise ApiError.from_input_error(exc, form.uploaded_names) from None
+        return record
+
+    # -- read -----------------------------------------------------------------
+    def record(self, job_id: str, owner: str | None) -> JobRecord:
+        """The job's record, or 404 if there is none or it belongs to another key."""
+        record = self.storage.read_record(job_id) if is_job_id(job_id) else None
+        if record is None or record.owner != owner:
+            raise ApiError(404, f"no job '{job_id}'")
+        return record
+
+    def status(self, job_id: str, owner: str | None) -> JobStatus:
+        return self._status(self.record(job_id, owner))
+
+    def _status(self, record: JobRecord) -> JobStatus:
+        if record.status in TERMINAL:
+            return job_status(record, None, self.storage)
+        try:
+            self.queue.reap_abandoned()
+            record = self.storage.read_record(record.id) or record  # the reaper may have just updated it
+            rq_job = self.queue.fetch(record.id)
+            cancel = self.queue.cancel_requested(record.id)
+        except RedisError as exc:
+            raise ApiError(503, f"the job queue is unavailable ({exc})") from None
+        return job_status(record, rq_job, self.storage, cancel)
+
+    def recent(self, owner: str | None, limit: int, offset: int) -> JobList:
+        """Recent jobs of ``owner``, newest first."""
+        records = [r for r in map(self.storage.read_record, self.storage.job_ids()) if r and r.owner == owner]
+        records.sort(key=lambda r: r.created_at, reverse=True)  # ids order by the second only
+        page = records[offset:offset + limit]
+        more = offset + limit < len(records)
+        return JobList(jobs=[self._status(r) for r in page], total=len(records), limit=limit, offset=offset,
+                       next=f"/v1/jobs?limit={limit}&offset={offset + limit}" if more else None)
+
+    # -- cancel ---------------------------------------------------------------
+    def cancel(self, job_id: str, owner: str | None) -> JobStatus:
+        """Cancel a queued job now, or ask a running one to stop (it does within progress_interval_s)."""
+        current = self.status(job_id, owner)
+        if current.status == "cancelled":
+            return current
+        if current.status in TERMINAL:
+            raise ApiError(409, f"job is already {current.status}")
+        try:
+            self.queue.request_cancel(job_id)
+            rq_job = self.queue.fetch(job_id)
+        except RedisError as exc:
+            raise ApiError(503, f"the job queue is unavailable ({exc})") from None
+        if rq_job is None or rq_job.get_status() == "canceled":
+            self.storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        return self.status(job_id, owner)
+
+    # -- results --------------------------------------------------------------
+    def energy(self, job_id: str, owner: str | None) -> EnergyCurves:
+        """Energy curves: complete once finished, partial while running."""
+        self.record(job_id, owner)
+        data = self.storage.read_json(job_id, "energy.json")
+        if data is None:
+            raise ApiError(409, "no energies yet: the job has not started iterating")
+        return EnergyCurves.model_validate(data)
+
+    @staticmethod
+    def energy_csv(curves: EnergyCurves) -> str:
+        out = io.StringIO()
+        writer = csv.writer(out, lineterminator="\n")
+        terms = list(curves.terms)
+        writer.writerow(["iteration", *terms])
+        for i, iteration in enumerate(curves.iterations):
+            writer.writerow([iteration, *(repr(curves.terms[t][i]) for t in terms)])
+        return out.getvalue()
+
+    def result_file(self, job_id: str, owner: str | None, fmt: str) -> Path:
+        """Path of result.<fmt> of a finished job; 409 before that."""
+        record = self.record(job_id, owner)
+        path = self.storage.file(job_id, f"result.{fmt}") if record.status == "finished" else None
+        if path is None:
+            raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")
+        return path

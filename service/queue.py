@@ -1,0 +1,85 @@
+"""RQ glue: the one place that knows how jobs are enqueued, inspected, cancelled and reaped.
+
+Decisions (see docs/service.md, "RQ decisions"):
+- the RQ job id is the service's job id, so Redis and storage agree;
+- ``Retry(max=retries)`` re-runs a job whose worker died; the job function
+  itself zeroes ``retries_left`` before re-raising its own errors, so only a
+  lost worker is retried, never a deterministic solver error;
+- cancelling sets a flag the running job polls (it stops itself cleanly
+  within ``progress_interval_s``) and cancels a still-queued RQ job outright;
+- an abandoned job (worker SIGKILLed) is found by StartedJobRegistry.cleanup,
+  which every worker runs each maintenance pass and the API also runs (rate
+  limited) when a job is read, so a job is never stuck ``running`` even with
+  no worker left alive.
+"""
+import time
+from datetime import datetime, timezone
+
+from redis import Redis
+from rq import Callback, Queue, Retry, Worker
+from rq.exceptions import NoSuchJobError
+from rq.job import Job
+from rq.registry import StartedJobRegistry
+from rq.timeouts import TimerDeathPenalty
+
+from service.settings import Settings
+
+JOB_FUNCTION = "worker.jobs.run_transfer"
+FAILURE_CALLBACK = "worker.jobs.record_abandoned"
+CANCEL_KEY = "shape-transfer:cancel:{}"
+
+
+def cancel_key(job_id: str) -> str:
+    """Redis key whose existence asks the job to stop."""
+    return CANCEL_KEY.format(job_id)
+
+
+class JobQueue:
+    """The queue of one deployment, with the settings that shape its jobs."""
+
+    def __init__(self, settings: Settings, redis: Redis | None = None):
+        self.settings = settings
+        self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=5)
+        self.queue = Queue(settings.queue_name, connection=self.redis)
+        self._last_reap = 0.0
+
+    def enqueue(self, job_id: str) -> Job:
+        s = self.settings
+        return self.queue.enqueue(
+            JOB_FUNCTION, job_id, job_id=job_id, description=f"shape transfer {job_id}",
+            job_timeout=s.job_timeout_s, result_ttl=s.result_ttl_s, failure_ttl=s.failure_ttl_s,
+            retry=Retry(max=s.retries) if s.retries else None, on_failure=Callback(FAILURE_CALLBACK))
+
+    def fetch(self, job_id: str) -> Job | None:
+        try:
+            return Job.fetch(job_id, connection=self.redis)
+        except NoSuchJobError:
+            return None
+
+    def request_cancel(self, job_id: str) -> None:
+        """Raise the cancel flag (seen by the running job) and drop the job if it is still queued."""
+        self.redis.set(cancel_key(job_id), 1, ex=self.settings.job_timeout_s + 3600)
+        job = self.fetch(job_id)
+        if job is not None and job.get_status() in ("queued", "deferred", "scheduled"):
+            job.cancel()
+
+    def cancel_requested(self, job_id: str) -> bool:
+        return bool(self.redis.exists(cancel_key(job_id)))
+
+    def alive_workers(self) -> int:
+        """Workers on this queue whose last heartbeat is recent enough to be alive."""
+        horizon = 3 * self.settings.worker_maintenance_interval_s + self.settings.worker_heartbeat_grace_s
+        now = datetime.now(timezone.utc)
+        alive = 0
+        for worker in Worker.all(queue=self.queue):
+            beat = worker.last_heartbeat
+            if beat is not None and (now - beat.replace(tzinfo=timezone.utc)).total_seconds() <= horizon:
+                alive += 1
+        return alive
+
+    def reap_abandoned(self) -> None:
+        """Retry or fail jobs whose worker stopped sending heartbeats (at most once per maintenance interval)."""
+        if time.monotonic() - self._last_reap < self.settings.worker_maintenance_interval_s:
+            return
+        self._last_reap = time.monotonic()
+        StartedJobRegistry(queue=self.queue, death_penalty_class=TimerDeathPenalty).cleanup()

@@ -1,0 +1,64 @@
+"""/v1/jobs/{id}/events: Server-Sent Events with progress and energies, ending with the final status.
+
+Events: ``status`` (a JobStatus, whenever the status changes), ``progress``
+(a Progress plus ``energies``, whenever the iteration changes) and, last,
+``done`` (the terminal JobStatus). The stream reads Redis every
+``events_poll_interval_s`` and sends a comment every 15 s to keep proxies open.
+"""
+import asyncio
+import json
+import time
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import StreamingResponse
+from starlette.concurrency import run_in_threadpool
+
+from service import deps
+from service.auth import caller
+from service.errors import error_responses
+from service.jobs import Jobs
+from service.schemas import TERMINAL
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+KEEPALIVE_S = 15.0
+
+
+def sse(event: str, data: dict) -> str:
+    """One Server-Sent Event."""
+    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), default=str)}\n\n"
+
+
+@router.get("/{job_id}/events", summary="Follow a job: progress and energies as they happen",
+            response_class=StreamingResponse,
+            responses={200: {"content": {"text/event-stream": {}}}, **error_responses(401, 404)})
+async def events(job_id: str, request: Request, owner: str | None = Depends(caller),
+                 jobs: Jobs = Depends(deps.jobs)) -> StreamingResponse:
+    jobs.record(job_id, owner)  # 404 before the stream starts
+    poll = jobs.settings.events_poll_interval_s
+
+    async def stream():
+        last_status, last_iteration, last_sent = None, None, time.monotonic()
+        while True:
+            status = await run_in_threadpool(jobs.status, job_id, owner)
+            if status.status in TERMINAL:
+                yield sse("done", status.model_dump(mode="json"))
+                return
+            out = []
+            if status.status != last_status:
+                out.append(sse("status", status.model_dump(mode="json")))
+                last_status = status.status
+            if status.progress is not None and status.progress.iteration != last_iteration:
+                out.append(sse("progress", {**status.progress.model_dump(), "energies": status.energies}))
+                last_iteration = status.progress.iteration
+            if not out and time.monotonic() - last_sent > KEEPALIVE_S:
+                out.append(": keepalive\n\n")
+            for chunk in out:
+                yield chunk
+                last_sent = time.monotonic()
+            if await request.is_disconnected():
+                return
+            await asyncio.sleep(poll)
+
+    return StreamingResponse(stream(), media_type="text/event-stream",
+                             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})

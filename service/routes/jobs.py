@@ -1,0 +1,51 @@
+"""/v1/jobs: submit, list, read and cancel jobs."""
+from fastapi import APIRouter, Depends, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
+
+from service import deps
+from service.auth import caller
+from service.errors import error_responses
+from service.jobs import Jobs
+from service.schemas import JobList, JobStatus, JobSubmitForm
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+_FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {
+    "schema": JobSubmitForm.model_json_schema(),
+    "encoding": {"options": {"contentType": "application/json"}}}}}}
+
+
+@router.post("", status_code=202, response_model=JobStatus, summary="Submit a transfer",
+             description="Multipart upload of `source_rest`, `source_pose`, `target_rest` and `segmentation` "
+                         "(or `example=<name>`), plus an optional `options` JSON object. Everything is validated "
+                         "before the job is queued; a refusal names the field and the reason.",
+             openapi_extra=_FORM, responses=error_responses(400, 401, 413, 415, 422, 503))
+async def submit(request: Request, response: Response, owner: str | None = Depends(caller),
+                 jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
+    status = await jobs.submit(request, owner)
+    response.headers["Location"] = status.links.self
+    return status
+
+
+@router.get("", response_model=JobList, summary="Recent jobs, newest first", responses=error_responses(401))
+def recent(limit: int = Query(20, ge=1), offset: int = Query(0, ge=0), owner: str | None = Depends(caller),
+           jobs: Jobs = Depends(deps.jobs)) -> JobList:
+    return jobs.recent(owner, min(limit, jobs.settings.jobs_page_max), offset)
+
+
+@router.get("/{job_id}", response_model=JobStatus, summary="Status, progress, energies and quality of a job",
+            responses=error_responses(401, 404, 503))
+def status(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
+    return jobs.status(job_id, owner)
+
+
+@router.delete("/{job_id}", response_model=JobStatus, status_code=202,
+               summary="Cancel a queued or running job",
+               description="A queued job is cancelled at once (200); a running one is asked to stop and does "
+                           "within a few iterations (202, `cancel_requested`).",
+               responses={200: {"model": JobStatus, "description": "Cancelled"}, **error_responses(401, 404, 409)})
+async def cancel(job_id: str, response: Response, owner: str | None = Depends(caller),
+                 jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
+    status = await run_in_threadpool(jobs.cancel, job_id, owner)
+    response.status_code = 200 if status.status == "cancelled" else 202
+    return status

@@ -1,0 +1,36 @@
+"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply}."""
+from typing import Literal
+
+from fastapi import APIRouter, Depends, Request
+from fastapi.responses import FileResponse, PlainTextResponse
+
+from service import deps
+from service.auth import caller
+from service.errors import error_responses
+from service.jobs import Jobs
+from service.schemas import EnergyCurves
+
+router = APIRouter(prefix="/v1/jobs", tags=["results"])
+
+MEDIA_TYPES = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream"}
+
+
+@router.get("/{job_id}/energy", response_model=EnergyCurves, summary="Energy per term per iteration",
+            description="JSON, or CSV (one row per iteration) with `Accept: text/csv` or `?format=csv`. "
+                        "Partial while the job runs.",
+            responses={200: {"content": {"text/csv": {}}}, **error_responses(401, 404, 409)})
+def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None = None,
+           owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)):
+    curves = jobs.energy(job_id, owner)
+    if format == "csv" or (format is None and "text/csv" in request.headers.get("accept", "")):
+        return PlainTextResponse(jobs.energy_csv(curves), media_type="text/csv")
+    return curves
+
+
+@router.get("/{job_id}/result.{fmt}", summary="The result mesh (vertex order of the inputs kept)",
+            response_class=FileResponse,
+            responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})
+def result(job_id: str, fmt: Literal["glb", "obj", "ply"], owner: str | None = Depends(caller),
+           jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
+    path = jobs.result_file(job_id, owner, fmt)
+    return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=f"{job_id}.{fmt}")

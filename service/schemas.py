@@ -1,0 +1,155 @@
+"""Every pydantic model of the service: request forms, responses, and the durable job record.
+
+The API, the worker and the OpenAPI document all take their shapes from here.
+"""
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel, Field
+
+JobStatusName = Literal["queued", "running", "finished", "failed", "cancelled"]
+TERMINAL: frozenset[str] = frozenset({"finished", "failed", "cancelled"})
+MESH_FIELDS = ("source_rest", "source_pose", "target_rest")
+FILE_FIELDS = (*MESH_FIELDS, "segmentation")
+RESULT_FORMATS = ("glb", "obj", "ply")
+
+
+class ErrorDetail(BaseModel):
+    """What went wrong with a request; the same shape for every 4xx answer."""
+    code: str = Field(description="Machine-readable kind: invalid_input, invalid_options, too_large, "
+                                  "not_found, conflict, unauthorized, not_ready, bad_request.")
+    field: str | None = Field(None, description="The multipart field or option at fault (e.g. source_pose, "
+                                                "options.max_iterations), if one is.")
+    file: str | None = Field(None, description="The uploaded file name of that field, if it is a file.")
+    reason: str = Field(description="Human-readable reason.")
+
+
+class ErrorResponse(BaseModel):
+    detail: ErrorDetail
+
+
+class JobSubmitForm(BaseModel):
+    """multipart/form-data body of POST /v1/jobs: four files, or `example`, plus optional options."""
+    source_rest: bytes | None = Field(None, json_schema_extra={"format": "binary"},
+                                      description="Source character in its rest pose (OBJ, PLY, OFF, glTF, GLB).")
+    source_pose: bytes | None = Field(None, json_schema_extra={"format": "binary"},
+                                      description="Source character in the pose to retarget, same template.")
+    target_rest: bytes | None = Field(None, json_schema_extra={"format": "binary"},
+                                      description="Target character in its rest pose, same template.")
+    segmentation: bytes | None = Field(None, json_schema_extra={"format": "binary"},
+                                       description="Segmentation JSON: parts, labels (one per vertex), parents, root.")
+    example: str | None = Field(None, description="Name of a bundled example case (GET /v1/examples) instead of files.")
+    options: str | None = Field(None, description='JSON object of solver options, e.g. {"preset": "paper", '
+                                                  '"max_iterations": 200, "up": "y", "ground": "auto"}.')
+
+
+class ProgressMeta(BaseModel):
+    """What a running job writes to its RQ job.meta, at most every progress_interval_s."""
+    attempt: int = 1
+    phase: Literal["loading", "solving", "writing"] = "loading"
+    iteration: int = 0
+    max_iterations: int = 0
+    elapsed_s: float = 0.0
+    energies: dict[str, float] = Field(default_factory=dict)
+
+
+class JobRecord(BaseModel):
+    """The durable record of one job: ``job.json`` in its storage folder.
+
+    Written atomically by the API (queued, cancelled), the worker (running,
+    finished, failed) and the failure callback (abandoned). It is what
+    answers once Redis has forgotten the job.
+    """
+    id: str
+    owner: str | None = Field(None, description="Hash of the API key that submitted the job, None without auth.")
+    created_at: datetime
+    status: JobStatusName = "queued"
+    example: str | None = None
+    files: dict[str, str] = Field(default_factory=dict, description="Form field -> file name in inputs/.")
+    uploaded_names: dict[str, str] = Field(default_factory=dict, description="Form field -> client's file name.")
+    options: dict = Field(default_factory=dict, description="Validated solver options (full TransferOptions dump).")
+    attempts: int = 0
+    worker: str | None = Field(None, description="Name of the RQ worker of the latest attempt.")
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    iterations: int | None = None
+    converged: bool | None = None
+    error: str | None = None
+
+
+class Progress(BaseModel):
+    phase: str = Field(description="loading, solving or writing.")
+    iteration: int
+    max_iterations: int
+    fraction: float = Field(description="iteration / max_iterations (the solver may converge earlier).")
+    elapsed_s: float
+    eta_s: float | None = Field(description="Time left if every remaining iteration runs: an upper bound.")
+
+
+class JobLinks(BaseModel):
+    self: str
+    events: str
+    energy: str
+    result_glb: str
+    result_obj: str
+    result_ply: str
+
+
+class JobStatus(BaseModel):
+    """GET /v1/jobs/{id}: where a job stands."""
+    id: str
+    status: JobStatusName
+    created_at: datetime
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    example: str | None = None
+    attempts: int = Field(0, description="Runs started so far (more than 1 after a worker died and it was retried).")
+    worker: str | None = Field(None, description="Name of the worker that ran (or runs) the latest attempt.")
+    queue_position: int | None = Field(None, description="Jobs ahead of this one in the queue (0 = next); queued only.")
+    progress: Progress | None = None
+    energies: dict[str, float] | None = Field(None, description="Latest energy per term (shape, volume, repulsion, "
+                                                                "attraction, total).")
+    error: str | None = Field(None, description="Why a failed job failed.")
+    cancel_requested: bool = False
+    iterations: int | None = None
+    converged: bool | None = None
+    quality: dict | None = Field(None, description="Quality report of the result (finished jobs).")
+    options: dict = Field(default_factory=dict)
+    links: JobLinks
+
+
+class JobList(BaseModel):
+    jobs: list[JobStatus]
+    total: int
+    limit: int
+    offset: int
+    next: str | None = Field(None, description="URL of the next page, if any.")
+
+
+class EnergyCurves(BaseModel):
+    """Energy per term per iteration; partial (complete=false) while the job runs."""
+    iterations: list[int]
+    terms: dict[str, list[float]]
+    complete: bool
+
+
+class ExampleCase(BaseModel):
+    name: str
+    description: str = ""
+    up: str | None = None
+    ground: str | float | None = None
+
+
+class ExampleList(BaseModel):
+    examples: list[ExampleCase]
+
+
+class Health(BaseModel):
+    status: Literal["ok"] = "ok"
+
+
+class Readiness(BaseModel):
+    ready: bool
+    redis: bool
+    workers: int = Field(description="Workers on the queue with a recent heartbeat.")
+    reason: str | None = None

@@ -1,0 +1,71 @@
+"""Service and worker settings, read from the environment (prefix ``SHAPE_TRANSFER_``).
+
+The API and the worker read the same settings, so one environment (or one
+``.env`` file) configures a whole deployment. Every field's description is
+the documentation: docs/service.md's settings table is generated from it.
+"""
+from functools import lru_cache
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+MiB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    """Everything an operator can set; defaults suit one machine on loopback."""
+
+    model_config = SettingsConfigDict(env_prefix="SHAPE_TRANSFER_", env_file=".env", extra="ignore")
+
+    redis_url: str = Field("redis://127.0.0.1:6379/0", description="Redis holding the queue, job state and progress.")
+    queue_name: str = Field("shape-transfer", description="RQ queue the API enqueues on and the workers listen to.")
+    storage_dir: Path = Field(Path("var/storage"), description=(
+        "Folder of job inputs and results (a shared volume when API and workers run on different machines). "
+        "Finished results live here, not only in Redis."))
+    examples_dir: Path = Field(Path("examples"), description="Folder of bundled example cases (`example=` submissions).")
+    max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
+    max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")
+    max_form_field_bytes: int = Field(64 * 1024, gt=0, description="Largest accepted text form field (`options`, `example`).")
+    job_timeout_s: int = Field(3600, gt=0, description="A job running longer than this is killed and failed (RQ job timeout).")
+    result_ttl_s: int = Field(7 * 86400, gt=0, description=(
+        "How long Redis keeps a finished job's RQ record; the results stay in storage_dir after it expires."))
+    failure_ttl_s: int = Field(7 * 86400, gt=0, description="How long Redis keeps a failed job's RQ record and traceback.")
+    retries: int = Field(1, ge=0, description=(
+        "How many times a job whose worker died (SIGKILL, lost machine) is re-run before it is failed. "
+        "Errors raised by the solver itself are never retried."))
+    api_keys: Annotated[list[str], NoDecode] = Field(default_factory=list, description=(
+        "Accepted API keys, comma-separated. Empty: no authentication (then bind to loopback only). "
+        "With keys, every /v1 request needs one (X-API-Key or Authorization: Bearer) and a key sees only its own jobs."))
+    host: str = Field("127.0.0.1", description="Address `make up` binds the API to.")
+    port: int = Field(8000, gt=0, lt=65536, description="Port `make up` binds the API to.")
+    progress_interval_s: float = Field(0.5, gt=0, description=(
+        "Least time between two progress writes to Redis by a running job; also how often it checks for a cancel."))
+    events_poll_interval_s: float = Field(0.5, gt=0, description="How often an /events stream reads the job's progress from Redis.")
+    worker_maintenance_interval_s: int = Field(5, ge=1, description=(
+        "Seconds between a worker's maintenance passes (abandoned-job detection, registry cleanup) and between "
+        "its heartbeats; RQ's default is 600."))
+    worker_heartbeat_grace_s: int = Field(10, ge=1, description=(
+        "A running job whose worker has not sent a heartbeat for this long (plus one maintenance interval) is "
+        "abandoned: it is retried or failed. RQ's built-in grace is 60 s."))
+    jobs_page_max: int = Field(100, ge=1, description="Largest page size of GET /v1/jobs.")
+    static_dir: Path | None = Field(None, description=(
+        "Folder served at / (the studio web page); unset: service/static if it exists, else nothing."))
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, value):
+        if isinstance(value, str):
+            return [k.strip() for k in value.split(",") if k.strip()]
+        return value
+
+    @property
+    def jobs_dir(self) -> Path:
+        return self.storage_dir / "jobs"
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process-wide settings, read once from the environment."""
+    return Settings()

@@ -1,0 +1,69 @@
+"""Where a job stands, from its durable record (storage) and its live RQ job (Redis).
+
+The record wins once it is terminal (finished, failed, cancelled): that is
+what survives Redis. Before that, RQ's status and job.meta tell queued or
+running and the progress; a job Redis has forgotten without a terminal
+record can never finish, so it is reported failed with that reason.
+"""
+from rq.job import Job
+
+from service.schemas import TERMINAL, JobLinks, JobRecord, JobStatus, Progress, ProgressMeta
+from service.storage import Storage
+
+_RQ_TO_STATUS = {"queued": "queued", "deferred": "queued", "scheduled": "queued", "started": "running",
+                 "finished": "finished", "failed": "failed", "stopped": "cancelled", "canceled": "cancelled"}
+LOST = "the queue has no record of this unfinished job (Redis was reset or its record expired); submit it again"
+
+
+def job_links(job_id: str) -> JobLinks:
+    base = f"/v1/jobs/{job_id}"
+    return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
+                    result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply")
+
+
+def _rq_error(job: Job) -> str:
+    result = job.latest_result()
+    text = (result.exc_string if result is not None else None) or "failed"
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    return lines[-1] if lines else "failed"
+
+
+def _progress(meta: ProgressMeta) -> Progress:
+    fraction = meta.iteration / meta.max_iterations if meta.max_iterations else 0.0
+    eta = meta.elapsed_s / meta.iteration * (meta.max_iterations - meta.iteration) if meta.iteration else None
+    return Progress(phase=meta.phase, iteration=meta.iteration, max_iterations=meta.max_iterations,
+                    fraction=round(fraction, 4), elapsed_s=round(meta.elapsed_s, 3),
+                    eta_s=None if eta is None else round(eta, 3))
+
+
+def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_requested: bool = False) -> JobStatus:
+    """The JobStatus of one job (reads Redis via rq_job and, once finished, the report in storage)."""
+    status, error, progress, energies, position = record.status, record.error, None, None, None
+    if status not in TERMINAL:
+        if rq_job is None:
+            status, error = "failed", LOST
+        else:
+            status = _RQ_TO_STATUS.get(rq_job.get_status(refresh=False) or "", "queued")
+            if status == "failed":
+                error = record.error or _rq_error(rq_job)
+            elif status == "queued":
+                position = rq_job.get_position()
+            raw = rq_job.meta.get("progress")
+            if raw and status == "running":
+                meta = ProgressMeta.model_validate(raw)
+                progress, energies = _progress(meta), meta.energies or None
+    quality = None
+    if status == "finished":
+        report = storage.read_json(record.id, "report.json") or {}
+        quality = report.get("quality")
+        energies = report.get("final_energies")
+        n = record.iterations or 0
+        seconds = report.get("seconds", 0.0)
+        progress = Progress(phase="done", iteration=n, max_iterations=record.options.get("max_iterations", n),
+                            fraction=1.0, elapsed_s=round(seconds, 3), eta_s=0.0)
+    return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
+                     finished_at=record.finished_at, example=record.example, attempts=record.attempts, worker=record.worker,
+                     queue_position=position, progress=progress, energies=energies, error=error,
+                     cancel_requested=cancel_requested and status not in TERMINAL,
+                     iterations=record.iterations, converged=record.converged, quality=quality,
+                     options=record.options, links=job_links(record.id))

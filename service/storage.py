@@ -1,0 +1,110 @@
+"""Job folders in the storage directory, and their atomic writes.
+
+Layout (``storage_dir``)::
+
+    incoming/<id>/         uploads being streamed in; renamed to jobs/<id> once valid
+    jobs/<id>/job.json     the durable JobRecord
+    jobs/<id>/inputs/      the uploaded files (source_rest.obj, ..., segmentation.json)
+    jobs/<id>/result.glb|.obj|.ply, energy.json, report.json   written by the worker
+
+Every file is written by temporary file + rename, so a reader sees either the
+old or the new content, never half a file; job.json is written last, so once
+it says ``finished`` every result file is complete.
+"""
+import json
+import re
+import secrets
+import shutil
+from datetime import datetime, timezone
+from pathlib import Path
+
+from solver.mesh_io import write_bytes_atomic
+
+from service.schemas import JobRecord
+
+_ID = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{10}$")
+
+
+def new_job_id() -> str:
+    """Time-sortable, unguessable id: UTC timestamp + 40 random bits."""
+    return f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{secrets.token_hex(5)}"
+
+
+def is_job_id(value: str) -> bool:
+    """True for strings new_job_id could have made (so no path tricks reach the file system)."""
+    return bool(_ID.match(value))
+
+
+class Storage:
+    """The storage directory of one deployment."""
+
+    def __init__(self, root: Path):
+        self.root = Path(root)
+        self.jobs = self.root / "jobs"
+        self.incoming = self.root / "incoming"
+
+    def job_dir(self, job_id: str) -> Path:
+        if not is_job_id(job_id):
+            raise ValueError(f"not a job id: {job_id!r}")
+        return self.jobs / job_id
+
+    def staging_dir(self, job_id: str) -> Path:
+        """A fresh folder for the uploads of a job being submitted."""
+        path = self.incoming / job_id
+        (path / "inputs").mkdir(parents=True)
+        return path
+
+    def commit(self, job_id: str) -> Path:
+        """Move a validated staging folder into jobs/ (one rename: the job appears whole)."""
+        self.jobs.mkdir(parents=True, exist_ok=True)
+        target = self.job_dir(job_id)
+        (self.incoming / job_id).rename(target)
+        return target
+
+    def discard(self, job_id: str) -> None:
+        """Remove a staging folder after a refused submission."""
+        shutil.rmtree(self.incoming / job_id, ignore_errors=True)
+
+    def read_record(self, job_id: str) -> JobRecord | None:
+        try:
+            return JobRecord.model_validate_json(self.job_dir(job_id).joinpath("job.json").read_bytes())
+        except (FileNotFoundError, ValueError):
+            return None
+
+    def write_record(self, record: JobRecord, folder: Path | None = None) -> None:
+        """Write job.json atomically (into ``folder`` while the job is still being staged)."""
+        folder = folder or self.job_dir(record.id)
+        write_bytes_atomic(folder / "job.json", record.model_dump_json(indent=1).encode())
+
+    def update_record(self, job_id: str, **changes) -> JobRecord | None:
+        """Read, change and rewrite job.json; None if the job has no record."""
+        record = self.read_record(job_id)
+        if record is None:
+            return None
+        record = record.model_copy(update=changes)
+        self.write_record(record)
+        return record
+
+    def write_json(self, job_id: str, name: str, data) -> None:
+        write_bytes_atomic(self.job_dir(job_id) / name, json.dumps(data, indent=1).encode())
+
+    def read_json(self, job_id: str, name: str):
+        path = self.job_dir(job_id) / name
+        return json.loads(path.read_bytes()) if path.exists() else None
+
+    def write_file(self, job_id: str, name: str, data: bytes) -> None:
+        write_bytes_atomic(self.job_dir(job_id) / name, data)
+
+    def file(self, job_id: str, name: str) -> Path | None:
+        path = self.job_dir(job_id) / name
+        return path if path.is_file() else None
+
+    def job_ids(self) -> list[str]:
+        """Every committed job id, newest first."""
+        if not self.jobs.exists():
+            return []
+        return sorted((p.name for p in self.jobs.iterdir() if is_job_id(p.name)), reverse=True)
+
+
+def utcnow() -> datetime:
+    return datetime.now(timezone.utc)

@@ -1,0 +1,113 @@
+"""A job over HTTP, end to end: it runs on a separate worker process, streams progress, and its GLB validates."""
+import json
+import shutil
+import subprocess
+
+import httpx
+import numpy as np
+import pytest
+
+from service_helpers import EXAMPLE, REPO, submit, wait_status
+from solver.mesh_io import read_mesh
+
+
+def sse_events(client: httpx.Client, path: str) -> list[tuple[str, dict]]:
+    """Every (event, data) of a Server-Sent Events stream, until the server closes it."""
+    events, event = [], None
+    with client.stream("GET", path, timeout=60) as r:
+        assert r.status_code == 200
+        assert r.headers["content-type"].startswith("text/event-stream")
+        for line in r.iter_lines():
+            if line.startswith("event: "):
+                event = line[7:]
+            elif line.startswith("data: "):
+                events.append((event, json.loads(line[6:])))
+    return events
+
+
+def gltf_report(path) -> dict:
+    node = shutil.which("node")
+    if node is None or not (REPO / "node_modules" / "gltf-validator").exists():
+        pytest.fail("the glTF validator is not installed: run `npm ci` in the repository")
+    out = subprocess.run([node, str(REPO / "tests" / "gltf_validate.mjs"), str(path)], capture_output=True,
+                         check=True, timeout=60)
+    return json.loads(out.stdout)
+
+
+def test_job_runs_on_a_worker_streams_progress_and_its_glb_validates(client, one_worker, case_files, tmp_path):
+    accepted = submit(client, case_files, max_iterations=25, min_iterations=25)
+    job_id = accepted["id"]
+    assert accepted["status"] in ("queued", "running")
+    assert accepted["links"]["self"] == f"/v1/jobs/{job_id}"
+
+    events = sse_events(client, accepted["links"]["events"])
+    iterations = [data["iteration"] for event, data in events if event == "progress"]
+    assert len(iterations) >= 3 and iterations == sorted(iterations) and iterations[0] < iterations[-1] <= 25
+    assert all(set(data["energies"]) >= {"shape", "volume", "total"}
+               for event, data in events if event == "progress" and data["phase"] == "solving")
+    final_event, final = events[-1]
+    assert final_event == "done" and final["status"] == "finished", final
+
+    status = client.get(f"/v1/jobs/{job_id}").json()
+    assert status["worker"] == one_worker.main  # the worker subprocess, not this test process
+    assert status["progress"]["fraction"] == 1.0 and status["iterations"] == 25 and status["attempts"] == 1
+    assert {"penetration", "contacts", "shape"} <= set(status["quality"])
+    assert set(status["energies"]) == {"shape", "volume", "repulsion", "attraction", "total"}
+
+    glb = client.get(status["links"]["result_glb"])
+    assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+    (tmp_path / "result.glb").write_bytes(glb.content)
+    report = gltf_report(tmp_path / "result.glb")
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert report["info"]["version"] == "2.0"
+
+    V_glb, F_glb = read_mesh(glb.content, "result.glb")
+    V_obj, F_obj = read_mesh(client.get(status["links"]["result_obj"]).content, "result.obj")
+    V_ply, _ = read_mesh(client.get(status["links"]["result_ply"]).content, "result.ply")
+    _, F_in = read_mesh(case_files["source_pose"])
+    assert np.array_equal(F_glb, F_in) and np.array_equal(F_obj, F_in)  # vertex order kept
+    assert np.allclose(V_glb, V_obj, atol=1e-5) and np.allclose(V_ply, V_obj, atol=1e-5)
+
+    curves = client.get(status["links"]["energy"]).json()
+    assert curves["complete"] and curves["iterations"] == list(range(26))
+    assert len(curves["terms"]["total"]) == 26
+    csv = client.get(status["links"]["energy"], headers={"Accept": "text/csv"})
+    assert csv.headers["content-type"].startswith("text/csv")
+    rows = csv.text.strip().splitlines()
+    assert rows[0] == "iteration,shape,volume,repulsion,attraction,total" and len(rows) == 27
+    assert client.get(status["links"]["energy"], params={"format": "csv"}).text == csv.text
+
+
+def test_example_case_by_name(client, one_worker):
+    examples = client.get("/v1/examples").json()["examples"]
+    assert EXAMPLE in {e["name"] for e in examples} and all(e["description"] for e in examples)
+    r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": json.dumps({"max_iterations": 3})})
+    assert r.status_code == 202, r.text
+    assert r.headers["location"] == f"/v1/jobs/{r.json()['id']}"
+    done = wait_status(client, r.json()["id"], {"finished", "failed"})
+    assert done["status"] == "finished", done
+    assert done["example"] == EXAMPLE and done["options"]["up"] == "y"
+
+
+def test_recent_jobs_are_paginated(client, one_worker):
+    ids = [client.post("/v1/jobs", data={"example": EXAMPLE, "options": '{"max_iterations": 1}'}).json()["id"]
+           for _ in range(3)]
+    first = client.get("/v1/jobs", params={"limit": 2}).json()
+    assert [j["id"] for j in first["jobs"]] == ids[::-1][:2] and first["total"] >= 3
+    second = client.get(first["next"]).json()
+    assert second["offset"] == 2 and second["jobs"][0]["id"] == ids[0]
+    for job_id in ids:
+        wait_status(client, job_id, {"finished"})
+
+
+def test_unknown_job_is_404_with_the_error_schema(client):
+    for path in ("/v1/jobs/20000101T000000-0000000000", "/v1/jobs/../../etc", "/v1/jobs/nope/result.glb"):
+        r = client.get(path)
+        assert r.status_code == 404, path
+        assert r.json()["detail"]["code"] == "not_found"
+
+
+def test_probes(client, one_worker):
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz")
+    assert ready.status_code == 200 and ready.json()["ready"] and ready.json()["workers"] >= 1

@@ -1,0 +1,22 @@
+"""openapi/openapi.json is the app's schema (regenerate with ``make openapi``)."""
+import json
+
+from service.app import create_app
+from service.openapi import PATH, document
+from service.settings import Settings
+
+
+def test_committed_openapi_matches_the_app():
+    assert PATH.exists(), "openapi/openapi.json is missing: run make openapi"
+    assert json.loads(PATH.read_text()) == create_app(Settings()).openapi(), "run make openapi"
+    assert PATH.read_text() == document()
+
+
+def test_openapi_documents_the_upload_form_and_errors():
+    doc = create_app(Settings()).openapi()
+    post = doc["paths"]["/v1/jobs"]["post"]
+    form = post["requestBody"]["content"]["multipart/form-data"]["schema"]["properties"]
+    assert {"source_rest", "source_pose", "target_rest", "segmentation", "example", "options"} <= set(form)
+    assert post["responses"]["422"]["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorResponse")
+    assert {"/v1/jobs/{job_id}/events", "/v1/jobs/{job_id}/energy", "/v1/jobs/{job_id}/result.{fmt}",
+            "/healthz", "/readyz", "/v1/examples"} <= set(doc["paths"])

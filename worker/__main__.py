@@ -1,0 +1,38 @@
+"""``python -m worker``: one RQ worker on the service's queue, configured by the SHAPE_TRANSFER_ settings.
+
+Scale by starting more of them, on this machine or others that share Redis
+and the storage folder. SIGTERM finishes the current job then exits (RQ's
+warm shutdown); a second SIGTERM or a SIGKILL abandons it, and a live
+worker (or the API) retries or fails it within seconds.
+"""
+import argparse
+import os
+import secrets
+import socket
+
+from redis import Redis
+
+import worker.jobs  # noqa: F401 -- imported once here so every forked horse starts with the solver loaded
+from service.settings import get_settings
+from worker.rq_worker import TransferWorker
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m worker", description=__doc__.splitlines()[0])
+    parser.add_argument("--name", help="worker name, unique among live and recently dead workers "
+                                       "(default: host-pid-random)")
+    parser.add_argument("--burst", action="store_true", help="exit once the queue is empty")
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(argv)
+    s = get_settings()
+    interval = s.worker_maintenance_interval_s
+    w = TransferWorker([s.queue_name], connection=Redis.from_url(s.redis_url),
+                       name=args.name or f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(3)}",
+                       maintenance_interval=interval, job_monitoring_interval=interval,
+                       worker_ttl=max(interval + 15, 30), heartbeat_grace_s=s.worker_heartbeat_grace_s,
+                       default_result_ttl=s.result_ttl_s)
+    w.work(burst=args.burst, logging_level=args.log_level)
+
+
+if __name__ == "__main__":
+    main()

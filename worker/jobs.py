@@ -1,0 +1,99 @@
+"""The transfer job: a plain importable function RQ runs as ``worker.jobs.run_transfer(job_id)``.
+
+It reads the job's inputs from the storage folder, runs the solver with a
+bounded-rate progress callback, and writes result.glb/.obj/.ply, energy.json
+and report.json atomically, then job.json last (its ``finished`` is the
+commit point). Errors of its own are final: it zeroes the RQ job's
+``retries_left`` before re-raising, so RQ retries only a job whose worker
+died (see record_abandoned).
+"""
+import logging
+
+from rq import get_current_job
+from rq.exceptions import AbandonedJobError
+from rq.job import Job
+from rq.timeouts import JobTimeoutException
+
+from service.inputs import load_job_inputs
+from service.schemas import RESULT_FORMATS
+from service.settings import get_settings
+from service.storage import Storage, utcnow
+from solver.mesh_io import mesh_bytes
+from solver.metrics import quality_report
+from solver.options import TransferOptions
+from solver.transfer import TransferInputs, TransferResult, transfer
+from worker.progress import JobCancelled, ProgressReporter
+
+log = logging.getLogger(__name__)
+
+
+def run_transfer(job_id: str) -> dict:
+    """Run the transfer of stored job ``job_id``; returns a small summary (RQ keeps it as the job's result)."""
+    settings = get_settings()
+    storage = Storage(settings.storage_dir)
+    job = get_current_job()
+    record = storage.read_record(job_id)
+    if record is None:
+        raise RuntimeError(f"job {job_id} has no job.json under {storage.root} (is storage_dir shared with the API?)")
+    if record.status == "cancelled":
+        return {"status": "cancelled"}
+    record = storage.update_record(job_id, status="running", attempts=record.attempts + 1, started_at=utcnow(),
+                                   worker=job.worker_name, error=None)
+    reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
+    try:
+        reporter.phase("loading", record.options.get("max_iterations"))
+        inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir)
+        options = TransferOptions(**record.options)
+        result = transfer(inputs, options, progress=reporter)
+        reporter.phase("writing")
+        write_results(storage, job_id, inputs, result, options)
+    except JobCancelled:
+        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        log.info("job %s cancelled", job_id)
+        return {"status": "cancelled"}
+    except Exception as exc:
+        job.retries_left = 0  # deterministic: running it again would fail again
+        reason = (f"timed out after {settings.job_timeout_s} s (job_timeout_s)"
+                  if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
+        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
+        raise
+    storage.update_record(job_id, status="finished", finished_at=utcnow(), iterations=result.iterations,
+                          converged=result.converged)
+    return {"status": "finished", "iterations": result.iterations, "converged": result.converged}
+
+
+def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,
+                  options: TransferOptions) -> None:
+    """The result meshes, the complete energy curves and the report, each written atomically."""
+    for fmt in RESULT_FORMATS:
+        storage.write_file(job_id, f"result.{fmt}", mesh_bytes(result.vertices, result.faces, fmt))
+    n = len(result.energy["total"])
+    storage.write_json(job_id, "energy.json", {"iterations": list(range(n)), "terms": result.energy,
+                                               "complete": True})
+    report = result.report()
+    report.pop("energy")  # energy.json has it
+    report["final_energies"] = {term: values[-1] for term, values in result.energy.items()}
+    # penetrations, contacts kept, shape and volume error against the target
+    report["quality"] = quality_report(inputs, result.vertices, options)
+    storage.write_json(job_id, "report.json", report)
+
+
+def record_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> None:
+    """RQ failure callback: note in job.json that the job's worker died (retried or failed).
+
+    RQ calls it from whichever process runs StartedJobRegistry.cleanup (a
+    worker's maintenance pass or the API) for a job whose heartbeat expired.
+    Other failures are recorded by run_transfer itself.
+    """
+    if exc_type is None or not issubclass(exc_type, AbandonedJobError):
+        return
+    storage = Storage(get_settings().storage_dir)
+    if job.retries_left:
+        storage.update_record(job.id, status="queued",
+                              error=f"worker lost during attempt; retrying ({job.retries_left} retries left)")
+    else:
+        record = storage.read_record(job.id)
+        attempts = record.attempts if record else "?"
+        storage.update_record(job.id, status="failed", finished_at=utcnow(),
+                              error=f"the worker running this job stopped responding (killed or lost) after "
+                                    f"{attempts} attempt(s); no retries left")
