@@ -3,11 +3,11 @@ import json
 import sys
 from pathlib import Path
 
-from solver.cases import load_case
+from solver.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.mesh_io import WRITE_FORMATS, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, preset_options
-from solver.transfer import load_inputs, transfer, validate_inputs
+from solver.transfer import load_inputs, transfer
 
 
 def register(sub) -> None:
@@ -31,10 +31,7 @@ def register(sub) -> None:
 def inputs_from_args(args):
     """TransferInputs from --case or the four input files."""
     if args.case is not None:
-        case = load_case(args.case)
-        m = case.meshes
-        meshes = {k: (m[k], case.faces) for k in ("source_rest", "source_pose", "target_rest")}
-        return validate_inputs(meshes, case.segmentation, f"{args.case}/segmentation.json")
+        return case_inputs(load_case(args.case))
     missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "source_pose", "target_rest", "segmentation")
                if getattr(args, k) is None]
     if missing:

@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from solver.errors import InputError
+from solver.options import TransferOptions, preset_options
+from solver.transfer import TransferInputs, validate_inputs
 
 MESH_KEYS = ("source_rest", "source_pose", "target_rest", "target_pose_naive")
 
@@ -52,3 +54,14 @@ def load_case(path) -> Case:
 def list_cases(root) -> list[Path]:
     """Case folders under ``root``, sorted by name."""
     return sorted(p.parent for p in Path(root).glob("*/case.npz"))
+
+
+def case_inputs(case: Case) -> TransferInputs:
+    """The case's three input meshes and segmentation as validated TransferInputs."""
+    meshes = {k: (case.meshes[k], case.faces) for k in ("source_rest", "source_pose", "target_rest")}
+    return validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json")
+
+
+def case_options(case: Case, preset: str = "default", **overrides) -> TransferOptions:
+    """Options of ``preset`` with the case's up axis and ground (case.json), then ``overrides``."""
+    return preset_options(preset, **{"up": case.info.get("up"), "ground": case.info.get("ground"), **overrides})

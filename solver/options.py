@@ -18,6 +18,14 @@ class TransferOptions(BaseModel):
 
     preset: PresetName = Field("default", description="Preset these values started from.")
     epsilon: float = Field(0.3, gt=0, le=1, description="Vertex step size ε of the shape+volume step.")
+    shape_term: Literal["laplacian", "arap"] = Field(
+        "arap",
+        description="'laplacian': the paper's local-frame Laplacian offsets (Wuhrer et al. 2012) with explicit "
+                    "steps; 'arap': as-rigid-as-possible to target_rest, a local-global step factorised once.")
+    arap_proximal: float = Field(
+        0.005, gt=0, description="Proximal weight α of the 'arap' step (smaller: bigger steps).")
+    vertex_substeps: int = Field(
+        1, ge=1, le=20, description="Shape+volume steps per pose step (the paper: 1); each recomputes the frames.")
     gamma_shape: float = Field(1.0, ge=0, description="Weight γ_shape of the shape term.")
     gamma_volume: float = Field(1.0, ge=0, description="Weight γ_vol of the volume term.")
     gamma_contact: float = Field(1.0, ge=0, description="Weight γ_C of the contact term.")
@@ -48,7 +56,7 @@ class TransferOptions(BaseModel):
         description="'gradient': the paper's one gradient-descent step on the rotations; "
                     "'gauss-newton': a damped Gauss-Newton step on the same energy.")
     pose_learning_rate: float = Field(
-        0.5, gt=0, description="Gradient step on the rotations ('gradient' pose step), in height-normalised units.")
+        0.01, gt=0, description="Gradient step on the rotations ('gradient' pose step), in height-normalised units.")
     pose_damping: float = Field(1e-3, gt=0, description="Levenberg damping of the 'gauss-newton' pose step.")
     root_rotation: bool = Field(
         False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
@@ -76,8 +84,8 @@ PRESETS: dict[str, dict] = {
     # As close to the paper's text as it allows: explicit steps with ε = 0.3 and
     # unit weights, 500 iterations cap, ray parity, plain gradient on Θ,
     # the root rotating about its centroid and the paper's own shape offsets.
-    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, shape_offsets="target",
-                  inside_test="ray", pose_step="gradient", root_rotation=True),
+    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, shape_term="laplacian",
+                  shape_offsets="target", inside_test="ray", pose_step="gradient", root_rotation=True),
 }
 
 

@@ -12,7 +12,8 @@ from scipy.spatial.transform import Rotation
 from solver.contact import Residuals
 from solver.segmentation import Segmentation
 
-MAX_ANGLE = 0.05  # radians per iteration: the linearisation holds and no step flips a limb
+MAX_ANGLE = 0.01  # radians per iteration: the linearisation holds and limbs do not oscillate
+MAX_SHIFT = 0.005  # root translation per iteration, in character heights (about 9 mm)
 
 
 @dataclass(frozen=True)
@@ -43,17 +44,18 @@ def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -
 def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
                       model: PoseModel) -> np.ndarray:
     """(m, n_vars) derivative of every residual with respect to the pose variables at θ = 0."""
-    A, B = res.points(V)
     part_a = labels[res.a]
-    # B moves with the part of its face's first vertex (faces of a part's surface all belong to it).
-    part_b = labels[res.b_faces[:, 0]]
+    corners = labels[res.b_faces]
     J = np.zeros((len(res.a), model.n_vars))
     for k, p in enumerate(model.rotating):
         c = joints[p]
         on_a = model.ancestors[p, part_a]
-        on_b = model.ancestors[p, part_b] & res.has_b
-        J[on_a, 3 * k:3 * k + 3] += np.cross(A[on_a] - c, res.u[on_a])
-        J[on_b, 3 * k:3 * k + 3] -= np.cross(B[on_b] - c, res.u[on_b])
+        J[on_a, 3 * k:3 * k + 3] += np.cross(V[res.a[on_a]] - c, res.u[on_a])
+        # B is a barycentric point whose corners may sit on different parts at a seam.
+        for corner in range(3):
+            on_b = model.ancestors[p, corners[:, corner]] & res.has_b
+            w = res.b_bary[on_b, corner, None]
+            J[on_b, 3 * k:3 * k + 3] -= w * np.cross(V[res.b_faces[on_b, corner]] - c, res.u[on_b])
     if model.translate:
         J[:, -3:] = res.u * (1.0 - res.has_b)[:, None]
     return J
@@ -78,11 +80,18 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
     else:
         H = J.T @ (res.weight[:, None] * J)
         diag = np.diag(H)
+        # Only rotations are damped: translating the whole body changes no joint angle, so when
+        # both could lower a floating foot the step prefers moving the body to bending a leg.
         reg = damping * (diag + diag.mean() + 1e-12)
+        if model.translate:
+            reg[-3:] = 1e-12 * (diag.mean() + 1e-12)
         delta = -np.linalg.solve(H + np.diag(reg), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)
     rot *= np.minimum(1.0, MAX_ANGLE / np.maximum(angle, 1e-300))
+    if model.translate:
+        shift = np.linalg.norm(delta[-3:])
+        delta[-3:] *= min(1.0, MAX_SHIFT / max(shift, 1e-300))
     return delta
 
 

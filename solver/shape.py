@@ -75,3 +75,33 @@ def edge_lengths(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(e,) length of each unique undirected edge of F, in a fixed order."""
     E = igl.edges(F)
     return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+
+
+@dataclass(frozen=True)
+class LaplacianShape:
+    """The paper's shape term (weight γ_shape) and its explicit step v + ε(γ_s(d(v) − v) + γ_v d_v)."""
+    op: ShapeOperator
+    omega: np.ndarray
+    weight: float
+
+    def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """The local frames of V: what the energy and the next step need."""
+        return local_frames(V, self.op, normals)
+
+    def energy(self, V: np.ndarray, frames: np.ndarray) -> float:
+        return self.weight * shape_energy(V, desired_positions(V, self.op, self.omega, frames))
+
+    def step(self, V: np.ndarray, frames: np.ndarray, epsilon: float, volume) -> np.ndarray:
+        """One explicit step; ``volume`` is a solver.volume.VolumeGap."""
+        desired = desired_positions(V, self.op, self.omega, frames)
+        return V + epsilon * (self.weight * (desired - V) + volume.direction())
+
+
+def laplacian_shape(source_rest: np.ndarray, source_pose: np.ndarray, target_rest: np.ndarray, F: np.ndarray,
+                    offsets: str, weight: float) -> LaplacianShape:
+    """Encode the target (offsets 'target') or the target's rest-shape difference (offsets 'delta')."""
+    op = shape_operator(F, len(target_rest))
+    omega = encode_shape(target_rest, op)
+    if offsets == "delta":
+        omega = omega + encode_shape(source_pose, op) - encode_shape(source_rest, op)
+    return LaplacianShape(op=op, omega=omega, weight=weight)

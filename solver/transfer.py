@@ -18,9 +18,10 @@ from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import apply_pose, pose_model, pose_step
 from solver.segmentation import Segmentation, joints, load_segmentation, part_geometry
-from solver.shape import desired_positions, encode_shape, local_frames, shape_energy, shape_operator, vertex_normals
+from solver.arap import arap_shape
+from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
-from solver.volume import part_areas, part_volumes, volume_direction, volume_energy
+from solver.volume import VolumeGap, part_areas, part_volume_gradients, part_volumes, volume_energy
 
 TERMS = ("shape", "volume", "repulsion", "attraction", "total")
 INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
@@ -149,11 +150,12 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     t = o.contact_threshold_ratio
 
     tic = time.perf_counter()
-    op = shape_operator(F, n)
     geo = part_geometry(F, seg, n)
-    omega = encode_shape(target_rest, op)
-    if o.shape_offsets == "delta":
-        omega = omega + encode_shape(source_pose, op) - encode_shape(source_rest, op)
+    if o.shape_term == "arap":
+        shape = arap_shape(target_rest, F, lambda V: part_volume_gradients(V, geo, seg.n_parts),
+                           o.arap_proximal, o.gamma_shape)
+    else:
+        shape = laplacian_shape(source_rest, source_pose, target_rest, F, o.shape_offsets, o.gamma_shape)
     target_volumes = part_volumes(target_rest, geo, seg.n_parts)
     testable = testable_pairs(source_rest, source_pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
     contacts = record_contacts(source_pose, geo, testable, t, up, ground)
@@ -164,14 +166,14 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
 
     V = source_pose.copy()
     normals = vertex_normals(V, F)
-    frames = local_frames(V, op, normals)
+    aux = shape.prepare(V, normals)
     pens = find_penetrations(V, geo, testable, o.inside_test)
     res = contact_residuals(V, pens, contacts, t, up, ground, weights)
     history = {k: [] for k in TERMS}
     snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
 
-    def record(V, frames, res) -> dict[str, float]:
-        e_shape = o.gamma_shape * shape_energy(V, desired_positions(V, op, omega, frames))
+    def record(V, aux, res) -> dict[str, float]:
+        e_shape = shape.energy(V, aux)
         e_vol = o.gamma_volume * volume_energy(part_volumes(V, geo, seg.n_parts), target_volumes)
         e_rep, e_att = res.energies(V)
         e = {"shape": e_shape, "volume": e_vol, "repulsion": e_rep, "attraction": e_att,
@@ -180,15 +182,18 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
             history[k].append(v)
         return e
 
-    record(V, frames, res)
+    record(V, aux, res)
     tic = clock.add("energy", tic)
     converged, calm, iteration = False, 0, 0
     for iteration in range(1, o.max_iterations + 1):
-        # 1. vertex step on shape and volume, with the frames of the current mesh
-        desired = desired_positions(V, op, omega, frames)
-        dv = volume_direction(normals, seg.labels, part_volumes(V, geo, seg.n_parts), target_volumes,
-                              part_areas(V, geo, seg.n_parts))
-        V = V + o.epsilon * (o.gamma_shape * (desired - V) + o.gamma_volume * dv)
+        # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
+        for sub in range(o.vertex_substeps):
+            if sub:
+                normals = vertex_normals(V, F)
+                aux = shape.prepare(V, normals)
+            gap = VolumeGap(part_volumes(V, geo, seg.n_parts), target_volumes, part_areas(V, geo, seg.n_parts),
+                            seg.labels, normals, o.gamma_volume)
+            V = shape.step(V, aux, o.epsilon, gap)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
         pens = find_penetrations(V, geo, testable, o.inside_test)
@@ -200,8 +205,8 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
         normals = vertex_normals(V, F)
-        frames = local_frames(V, op, normals)
-        e = record(V, frames, res)
+        aux = shape.prepare(V, normals)
+        e = record(V, aux, res)
         tic = clock.add("energy", tic)
         if iteration in o.snapshot_iterations:
             snapshots[iteration] = V * scale

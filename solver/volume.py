@@ -1,4 +1,6 @@
 """The volume term: per-part volumes of the fan-closed parts and the volume step."""
+from dataclasses import dataclass
+
 import numpy as np
 
 from solver.segmentation import PartGeometry
@@ -37,3 +39,34 @@ def volume_direction(normals: np.ndarray, labels: np.ndarray, volumes: np.ndarra
     """
     offset = (target - volumes) / np.maximum(areas, 1e-300)
     return normals * offset[labels][:, None]
+
+
+@dataclass(frozen=True)
+class VolumeGap:
+    """What a shape step needs to close the volume gap: per-part volumes (k,) now and
+    of the target, part areas (k,), vertex labels (n,) and unit normals (n, 3), and γ_vol."""
+    current: np.ndarray
+    target: np.ndarray
+    areas: np.ndarray
+    labels: np.ndarray
+    normals: np.ndarray
+    weight: float
+
+    def direction(self) -> np.ndarray:
+        """(n, 3) γ_vol · d_v."""
+        return self.weight * volume_direction(self.normals, self.labels, self.current, self.target, self.areas)
+
+
+def part_volume_gradients(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
+    """(n, 3, k) exact ∂V_P/∂v of every closed part's volume; caps pass theirs to their loop vertices."""
+    X = geo.extended(V)
+    T = X[geo.closed_faces]
+    n_ext = len(X)
+    grad = np.zeros((n_ext, 3, n_parts))
+    for corner in range(3):
+        b, c = T[:, (corner + 1) % 3], T[:, (corner + 2) % 3]
+        contrib = np.cross(b, c) / 6.0
+        np.add.at(grad, (geo.closed_faces[:, corner], slice(None), geo.closed_part), contrib)
+    n = len(V)
+    cap = grad[n:].reshape(n_ext - n, -1)
+    return grad[:n] + (geo.loop_average.T @ cap).reshape(n, 3, n_parts)
