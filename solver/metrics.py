@@ -1,0 +1,203 @@
+"""Quality measures of a transfer result, identical for the solver and every baseline.
+
+Every measure reuses the solver's own definitions, so a number here means what
+the solver optimised (or failed to):
+
+- thresholds: the contact threshold t = contact_threshold_ratio × height and
+  the seam margin = seam_margin_ratio × height, with height the extent of
+  source_rest along the up axis; the ground is options.ground ('auto': lowest
+  point of source_pose).
+- inside test: always libigl's winding number, whatever options.inside_test
+  says, so that the 'paper' preset (ray parity) and the 'default' preset are
+  measured the same way.
+- which (part, vertex) pairs count: solver.contact.testable_pairs. A vertex
+  inside a NON-adjacent part always counts, even where the source pose
+  already does it. A vertex inside an ADJACENT part counts only away from
+  their shared seam (beyond the margin, on source_rest) and where source_pose
+  is not already inside it: such folds (a bent knee) are part of the pose.
+- contacts: solver.contact.record_contacts on source_pose with t. A pair
+  (vertex i, closest vertex j) is kept when i is within 2t of the surface
+  point it touched in source_pose (the same barycentric point of the same
+  face, followed into the result); a ground contact when it is within 2t of
+  the ground. The surface point rather than vertex j, because |v_i − v_j|
+  exceeds 2t for a few pairs of source_pose itself where faces are large.
+
+Lengths are reported in thousandths of the input's units (``*_mm``: millimetres
+for meshes in metres, the project's convention); ratios in percent.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+
+from solver.cases import Case, case_inputs
+from solver.contact import SourceContacts, heights, record_contacts, testable_pairs
+from solver.inside import Penetrations, closest_points, find_penetrations
+from solver.options import TransferOptions
+from solver.segmentation import PartGeometry, part_geometry
+from solver.shape import edge_lengths
+from solver.transfer import TransferInputs, character_height, ground_height, up_vector
+from solver.volume import part_volumes
+
+INSIDE_TEST = "winding"
+KEPT_FACTOR = 2.0  # a contact is kept within KEPT_FACTOR × t
+MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
+# Below the ground by less than this fraction of the height is rounding (float32 files), not sinking.
+GROUND_TOLERANCE = 1e-6
+
+
+@dataclass(frozen=True)
+class MetricSetup:
+    """What the measures need from the case alone, computed once and shared by every method.
+
+    faces (m, 3); labels (n,); geo: the closed parts; testable (k, n): counted
+    (part, vertex) pairs; contacts: source_pose's contacts, with contact_faces
+    (c, 3) and contact_bary (c, 3) the surface point of each pair; up (3,);
+    ground height or None, the character's height, contact threshold t and
+    seam margin, in input units; target_edges (e,) and target_volumes (k,) of
+    target_rest.
+    """
+    faces: np.ndarray
+    labels: np.ndarray
+    parts: tuple[str, ...]
+    geo: PartGeometry
+    testable: np.ndarray
+    contacts: SourceContacts
+    contact_faces: np.ndarray
+    contact_bary: np.ndarray
+    up: np.ndarray
+    ground: float | None
+    height: float
+    t: float
+    margin: float
+    target_edges: np.ndarray
+    target_volumes: np.ndarray
+
+
+def contact_points(V: np.ndarray, geo: PartGeometry, testable: np.ndarray,
+                   pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Faces (c, 3) and barycentric coordinates (c, 3) of the surface point where each pair (i, j) touched on V.
+
+    record_contacts keeps only j, the closest face's main vertex; the point is
+    found again by its own query: V[i]'s closest point on each testable part's
+    surface, where that face holds j. A pair not found stays at vertex j.
+    """
+    i, j = pairs.T
+    faces, bary = np.repeat(j[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (len(pairs), 1))
+    best = np.full(len(pairs), np.inf)
+    for q in range(testable.shape[0]):
+        surface = geo.surface(q)
+        sel = np.flatnonzero(testable[q, i] & np.isin(j, surface))
+        if len(sel) == 0:
+            continue
+        dist, f, b = closest_points(V[i[sel]], V, surface)
+        found = (f == j[sel, None]).any(axis=1) & (dist < best[sel])
+        faces[sel[found]], bary[sel[found]], best[sel[found]] = f[found], b[found], dist[found]
+    return faces, bary
+
+
+def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetup:
+    """Thresholds, counted pairs, source contacts and target measures of one case."""
+    up = up_vector(options.up)
+    height = character_height(inputs.source_rest, up)
+    t, margin = options.contact_threshold_ratio * height, options.seam_margin_ratio * height
+    seg, F, n = inputs.segmentation, inputs.faces, len(inputs.source_rest)
+    geo = part_geometry(F, seg, n)
+    ground = ground_height(inputs.source_pose, up, options.ground)
+    testable = testable_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
+    contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground)
+    contact_faces, contact_bary = contact_points(inputs.source_pose, geo, testable, contacts.pairs)
+    return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,
+                       contacts=contacts, contact_faces=contact_faces, contact_bary=contact_bary,
+                       up=up, ground=ground, height=height, t=t, margin=margin,
+                       target_edges=edge_lengths(inputs.target_rest, F),
+                       target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts))
+
+
+def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:
+    """Count, fraction of n, max and mean depth (mm) of the distinct vertices, each at its deepest."""
+    deepest = np.zeros(n)
+    np.maximum.at(deepest, vertex, depth)
+    hit = np.unique(vertex)
+    return {"vertices": int(len(hit)), "fraction": len(hit) / n,
+            "max_depth_mm": float(deepest[hit].max() * MM) if len(hit) else 0.0,
+            "mean_depth_mm": float(deepest[hit].mean() * MM) if len(hit) else 0.0}
+
+
+def counted_penetrations(V: np.ndarray, setup: MetricSetup) -> tuple[Penetrations, np.ndarray]:
+    """Penetrations of V among the counted pairs, and (m,) bool: whether each is into an adjacent part."""
+    pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST)
+    return pens, setup.geo.adjacency[setup.labels[pens.vertex], pens.part]
+
+
+def penetration_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
+    """Vertices inside non-adjacent parts, inside adjacent parts off the seam, and below the ground."""
+    pens, adjacent = counted_penetrations(V, setup)
+    out = {"non_adjacent": _depth_summary(pens.vertex[~adjacent], pens.depth[~adjacent], len(V)),
+           "adjacent_off_seam": _depth_summary(pens.vertex[adjacent], pens.depth[adjacent], len(V)),
+           "below_ground": None}
+    if setup.ground is not None:
+        below = setup.ground - heights(V, setup.up)
+        sunk = below > GROUND_TOLERANCE * setup.height
+        out["below_ground"] = {"vertices": int(sunk.sum()),
+                               "max_depth_mm": float(below[sunk].max() * MM) if sunk.any() else 0.0}
+    return out
+
+
+def kept_contacts(V: np.ndarray, setup: MetricSetup) -> tuple[np.ndarray, np.ndarray]:
+    """(c,) bool per source contact pair and (g,) per ground contact: still within 2t in V."""
+    touched = np.einsum("ck,ckj->cj", setup.contact_bary, V[setup.contact_faces])
+    pairs = np.linalg.norm(V[setup.contacts.pairs[:, 0]] - touched, axis=1) <= KEPT_FACTOR * setup.t
+    ground = np.zeros(0, bool) if setup.ground is None else \
+        np.abs(heights(V[setup.contacts.ground], setup.up) - setup.ground) <= KEPT_FACTOR * setup.t
+    return pairs, ground
+
+
+def contact_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
+    """How many of source_pose's contact pairs and ground contacts are kept (fraction None when there are none)."""
+    pairs, ground = kept_contacts(V, setup)
+    return {"pairs": int(len(pairs)), "pairs_kept": int(pairs.sum()),
+            "pairs_kept_fraction": float(pairs.mean()) if len(pairs) else None,
+            "ground": int(len(ground)), "ground_kept": int(ground.sum()),
+            "ground_kept_fraction": float(ground.mean()) if len(ground) else None}
+
+
+def shape_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
+    """Relative edge-length error against target_rest (mean, p95) and per-part volume error (mean, max), in %."""
+    edge = np.abs(edge_lengths(V, setup.faces) / setup.target_edges - 1.0) * 100
+    vol = np.abs(part_volumes(V, setup.geo, len(setup.parts)) / setup.target_volumes - 1.0) * 100
+    return {"edge_error_mean_pct": float(edge.mean()), "edge_error_p95_pct": float(np.percentile(edge, 95)),
+            "volume_error_mean_pct": float(vol.mean()), "volume_error_max_pct": float(vol.max()),
+            "volume_error_worst_part": setup.parts[int(np.argmax(vol))]}
+
+
+def pose_error(V: np.ndarray, reference: np.ndarray) -> dict:
+    """Mean and max distance (mm) between corresponding vertices of V and ``reference``, both (n, 3)."""
+    d = np.linalg.norm(V - reference, axis=1) * MM
+    return {"error_mean_mm": float(d.mean()), "error_max_mm": float(d.max())}
+
+
+def measure(V: np.ndarray, setup: MetricSetup) -> dict:
+    """Every measure that needs no ground truth, JSON-ready."""
+    return {"penetration": penetration_metrics(V, setup), "contacts": contact_metrics(V, setup),
+            "shape": shape_metrics(V, setup),
+            "thresholds": {"contact_t_mm": setup.t * MM, "kept_within_mm": KEPT_FACTOR * setup.t * MM,
+                           "seam_margin_mm": setup.margin * MM,
+                           "ground": None if setup.ground is None else setup.ground * MM,
+                           "inside_test": INSIDE_TEST}}
+
+
+def quality_report(inputs: TransferInputs, vertices: np.ndarray, options: TransferOptions) -> dict:
+    """JSON-ready quality measures of the result ``vertices`` (n, 3) on ``inputs``, with options' thresholds."""
+    return measure(np.asarray(vertices, dtype=np.float64), metric_setup(inputs, options))
+
+
+def evaluate_case(case: Case, vertices: np.ndarray, options: TransferOptions,
+                  setup: MetricSetup | None = None) -> dict:
+    """quality_report on a bundled case, plus the pose error against target_pose_naive where it is ground truth.
+
+    setup: a metric_setup of this case and options, to share it between several results.
+    """
+    V = np.asarray(vertices, dtype=np.float64)
+    report = measure(V, setup or metric_setup(case_inputs(case), options))
+    report["pose"] = pose_error(V, case.meshes["target_pose_naive"]) if case.naive_is_ground_truth else None
+    return report
