@@ -66,15 +66,36 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, alpha: float) -> Ar
                     incidence=incidence, signed=signed, alpha=alpha, solve=factorized(A))
 
 
+def polar_rotations(S: np.ndarray, iterations: int = 6) -> np.ndarray:
+    """(n, 3, 3) rotation nearest to each S (n, 3, 3): the orthogonal polar factor.
+
+    Scaled Newton iteration X ← (γX + (γX)^-T)/2 with closed-form 3×3 cofactors,
+    several times faster than a batched SVD; the few matrices whose polar factor
+    is a reflection (det S < 0) or that are singular fall back to the SVD with
+    the smallest singular direction flipped.
+    """
+    X = S / np.maximum(np.linalg.norm(S, axis=(1, 2), keepdims=True), 1e-300)
+    for _ in range(iterations):
+        C = np.stack([np.cross(X[:, 1], X[:, 2]), np.cross(X[:, 2], X[:, 0]), np.cross(X[:, 0], X[:, 1])], axis=1)
+        det = np.einsum("ij,ij->i", X[:, 0], C[:, 0])
+        bad = np.abs(det) < 1e-12
+        det[bad] = 1.0
+        gamma = np.abs(det) ** (-1.0 / 3.0)
+        X = 0.5 * (gamma[:, None, None] * X + C / (gamma * det)[:, None, None])
+    odd = (np.linalg.det(X) < 0.5) | ~np.isfinite(X).all(axis=(1, 2))
+    if odd.any():
+        U, _, Wt = np.linalg.svd(S[odd])
+        flip = np.linalg.det(U @ Wt) < 0
+        U[flip, :, 2] *= -1
+        X[odd] = U @ Wt
+    return X
+
+
 def fit_rotations(step: ArapStep, V: np.ndarray) -> np.ndarray:
     """(n, 3, 3) per-vertex rotation that best maps the reference spokes onto V's spokes."""
     i, j = step.edges[:, 0], step.edges[:, 1]
-    cov = step.weights[:, None, None] * np.einsum("ea,eb->eab", V[i] - V[j], step.reference)
-    S = (step.incidence @ cov.reshape(-1, 9)).reshape(-1, 3, 3)
-    U, _, Wt = np.linalg.svd(S)
-    flip = np.linalg.det(U @ Wt) < 0
-    U[flip, :, 2] *= -1
-    return U @ Wt
+    cov = (step.weights[:, None] * (V[i] - V[j]))[:, :, None] * step.reference[:, None, :]
+    return polar_rotations((step.incidence @ cov.reshape(-1, 9)).reshape(-1, 3, 3))
 
 
 def arap_energy(step: ArapStep, V: np.ndarray, R: np.ndarray) -> float:

@@ -91,21 +91,29 @@ def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -
     return trimesh.ray.ray_triangle.RayMeshIntersector(mesh).contains_points(P)
 
 
-def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
-                      parts: np.ndarray | None = None) -> Penetrations:
+def part_bounds(X: np.ndarray, geo: PartGeometry, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 3) lower and upper corners of every closed part's axis-aligned box at extended positions X."""
+    lo = np.array([X[geo.points(q)].min(0) for q in range(n_parts)])
+    hi = np.array([X[geo.points(q)].max(0) for q in range(n_parts)])
+    return lo, hi
+
+
+def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> Penetrations:
     """Every (vertex, part) with the vertex inside the part, among ``testable`` (k, n) pairs.
 
-    method: 'winding' or 'ray'. parts: restrict to these parts (default all).
+    method: 'winding' (axis-aligned culling) or 'ray' (the paper's ray parity
+    with the tighter of the axis-aligned and oriented boxes).
     """
     X = geo.extended(V)
+    n_parts = testable.shape[0]
+    lo, hi = part_bounds(X, geo, n_parts)
+    in_box = testable & np.all((V[None] >= lo[:, None]) & (V[None] <= hi[:, None]), axis=2)
     out = []
-    for q in range(testable.shape[0]) if parts is None else parts:
+    for q in np.flatnonzero(in_box.any(axis=1)):
         closed = geo.closed(q)
-        cand = np.flatnonzero(testable[q])
-        if len(cand) == 0:
-            continue
-        box_pts = X[np.unique(closed)]
-        cand = cand[candidates_in_bounds(V[cand], box_pts, tight=(method == "ray"))]
+        cand = np.flatnonzero(in_box[q])
+        if method == "ray":
+            cand = cand[candidates_in_bounds(V[cand], X[geo.points(q)], tight=True)]
         inside = cand[inside_part(V[cand], X, closed, method)]
         if len(inside) == 0:
             continue

@@ -191,6 +191,9 @@ class PartGeometry:
     closed_is_cap: np.ndarray
     seam_vertices: tuple[np.ndarray, ...]
     adjacency: np.ndarray
+    part_closed: tuple[np.ndarray, ...] = ()
+    part_surface: tuple[np.ndarray, ...] = ()
+    part_points: tuple[np.ndarray, ...] = ()
 
     def extended(self, V: np.ndarray) -> np.ndarray:
         """(n + l, 3): V followed by the loop centroids at positions V."""
@@ -198,11 +201,15 @@ class PartGeometry:
 
     def surface(self, p: int) -> np.ndarray:
         """(m_p, 3) the mesh faces of part p (no caps)."""
-        return self.closed_faces[(self.closed_part == p) & ~self.closed_is_cap]
+        return self.part_surface[p]
 
     def closed(self, p: int) -> np.ndarray:
         """(m_p + f_p, 3) faces of part p closed by its caps, indexing ``extended(V)``."""
-        return self.closed_faces[self.closed_part == p]
+        return self.part_closed[p]
+
+    def points(self, p: int) -> np.ndarray:
+        """Indices into ``extended(V)`` of the points of part p's closed surface."""
+        return self.part_points[p]
 
 
 def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
@@ -252,9 +259,14 @@ def part_geometry(F: np.ndarray, seg: Segmentation, n_vertices: int) -> PartGeom
             raise InputError("segmentation",
                              f"part '{seg.parts[p]}' shares no seam with its parent '{seg.parts[q]}'")
         seams.append(s)
-    return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=np.vstack(closed),
-                        closed_part=np.concatenate(closed_part), closed_is_cap=np.concatenate(is_cap),
-                        seam_vertices=tuple(seams), adjacency=part_adjacency(F, seg.labels, seg.n_parts))
+    closed_faces, closed_part, is_cap = np.vstack(closed), np.concatenate(closed_part), np.concatenate(is_cap)
+    # The per-part arrays are sliced once here: the inside tests ask for them every iteration.
+    part_closed = tuple(closed_faces[closed_part == p] for p in range(seg.n_parts))
+    part_surface = tuple(closed_faces[(closed_part == p) & ~is_cap] for p in range(seg.n_parts))
+    return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
+                        closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
+                        adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
+                        part_surface=part_surface, part_points=tuple(np.unique(c) for c in part_closed))
 
 
 def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:

@@ -1,0 +1,24 @@
+"""Shared helpers for the solver tests: bundled cases and one cached transfer per (case, options)."""
+from functools import lru_cache
+from pathlib import Path
+
+from solver.cases import case_inputs, case_options, load_case
+from solver.transfer import transfer
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@lru_cache(maxsize=None)
+def case(name: str):
+    return load_case(EXAMPLES / name)
+
+
+@lru_cache(maxsize=None)
+def inputs(name: str):
+    return case_inputs(case(name))
+
+
+@lru_cache(maxsize=None)
+def solved(name: str, preset: str = "default", **overrides):
+    """TransferResult of ``name`` with the case's up axis and ground; cached for the session."""
+    return transfer(inputs(name), case_options(case(name), preset, **overrides))

@@ -1,0 +1,107 @@
+"""Mesh reading keeps vertex order; bad files and mismatched inputs get one clear message."""
+import json
+
+import numpy as np
+import pytest
+
+from solver.errors import InputError
+from solver.mesh_io import mesh_bytes, read_mesh, write_mesh
+from solver.transfer import load_inputs, validate_inputs
+from solver_cases import case
+
+
+@pytest.fixture(scope="module")
+def body():
+    c = case("arms_down_thin_to_big")
+    return c.meshes["source_rest"], c.faces, c.segmentation
+
+
+@pytest.mark.parametrize("ext", ["obj", "ply", "glb", "off"])
+def test_round_trip_keeps_vertex_order(tmp_path, body, ext):
+    V, F, _ = body
+    path = tmp_path / f"body.{ext}"
+    if ext == "off":
+        path.write_bytes(_off(V, F))
+    else:
+        write_mesh(path, V, F)
+    V2, F2 = read_mesh(path)
+    assert V2.shape == V.shape and np.array_equal(F2, F)
+    assert np.abs(V2 - V).max() < 1e-5
+
+
+def _off(V, F) -> bytes:
+    lines = ["OFF", f"{len(V)} {len(F)} 0"] + [f"{x:.7f} {y:.7f} {z:.7f}" for x, y, z in V]
+    lines += [f"3 {a} {b} {c}" for a, b, c in F]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def test_obj_with_per_corner_uvs_keeps_its_vertices():
+    """A vertex used with two UVs must not be split: the file's vertex order is the correspondence."""
+    obj = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\nvt 0.5 0.5\n" \
+          b"f 1/1 2/2 3/3\nf 2/5 4/4 3/3\n"
+    V, F = read_mesh(obj, "uv.obj")
+    assert np.array_equal(V, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]])
+    assert np.array_equal(F, [[0, 1, 2], [1, 3, 2]])
+
+
+@pytest.mark.parametrize("data,name,words", [
+    (b"", "empty.ply", "empty"),
+    (b"hello, I am not a mesh", "notes.obj", "no triangle"),
+    (b"glTF\x02\x00\x00\x00\xff\xff", "cut.glb", "readable GLB"),
+    (b"v 0 0 0\n", "mesh.stl", "unsupported"),
+])
+def test_unreadable_files_name_the_file(data, name, words):
+    with pytest.raises(InputError) as err:
+        read_mesh(data, name)
+    assert str(err.value).startswith(name) and words in str(err.value)
+
+
+def test_vertex_count_mismatch_message(tmp_path, body):
+    V, F, seg = body
+    write_mesh(tmp_path / "source_rest.ply", V, F)
+    keep = F.max(axis=1) < len(V) - 1
+    write_mesh(tmp_path / "source_pose.ply", V[:-1], F[keep])
+    write_mesh(tmp_path / "target_rest.ply", V, F)
+    (tmp_path / "seg.json").write_text(json.dumps(seg))
+    with pytest.raises(InputError) as err:
+        load_inputs(tmp_path / "source_rest.ply", tmp_path / "source_pose.ply", tmp_path / "target_rest.ply",
+                    tmp_path / "seg.json")
+    assert str(err.value) == f"source_pose.ply: {len(V) - 1} vertices, source_rest.ply has {len(V)}"
+
+
+def _meshes(V, F, **replace):
+    m = {"source_rest": (V, F), "source_pose": (V, F), "target_rest": (V, F)}
+    m.update(replace)
+    return m
+
+
+def test_nan_and_face_errors(body):
+    V, F, seg = body
+    bad = V.copy()
+    bad[7, 1] = np.nan
+    with pytest.raises(InputError, match=r"^target_rest: vertex 7 has a non-finite coordinate"):
+        validate_inputs(_meshes(V, F, target_rest=(bad, F)), seg)
+    F2 = F.copy()
+    F2[3, 0] = len(V) + 5
+    with pytest.raises(InputError, match="^source_pose: face index .* out of range"):
+        validate_inputs(_meshes(V, F, source_pose=(V, F2)), seg)
+    F3 = F.copy()
+    F3[10] = F3[11]
+    with pytest.raises(InputError, match="^target_rest: face 10 differs from source_rest"):
+        validate_inputs(_meshes(V, F, target_rest=(V, F3)), seg)
+
+
+@pytest.mark.parametrize("edit,words", [
+    (lambda s: s.update(labels=s["labels"][:-3]), "'labels' has"),
+    (lambda s: s.update(labels=[0] * len(s["labels"])), "has no vertices"),
+    (lambda s: s.update(labels=["nope"] + [s["parts"][i] for i in s["labels"][1:]]), "unknown part"),
+    (lambda s: s.update(parents={**s["parents"], "head": "foot_l"}), "does not touch its parent"),
+    (lambda s: s.update(parents={k: v for k, v in s["parents"].items() if k != "neck"}), "exactly one root"),
+])
+def test_segmentation_errors(body, edit, words):
+    V, F, seg = body
+    seg = json.loads(json.dumps(seg))
+    edit(seg)
+    with pytest.raises(InputError) as err:
+        validate_inputs(_meshes(V, F), seg, "seg.json")
+    assert str(err.value).startswith("seg.json: ") and words in str(err.value)
