@@ -2,7 +2,8 @@
 
 The API and the worker read the same settings, so one environment (or one
 ``.env`` file) configures a whole deployment. Every field's description is
-the documentation: docs/service.md's settings table is generated from it.
+its documentation; docs/service.md's settings table repeats them (a test
+checks that it lists every setting).
 """
 from functools import lru_cache
 from pathlib import Path

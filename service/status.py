@@ -62,8 +62,8 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
         progress = Progress(phase="done", iteration=n, max_iterations=record.options.get("max_iterations", n),
                             fraction=1.0, elapsed_s=round(seconds, 3), eta_s=0.0)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
-                     finished_at=record.finished_at, example=record.example, attempts=record.attempts, worker=record.worker,
-                     queue_position=position, progress=progress, energies=energies, error=error,
+                     finished_at=record.finished_at, example=record.example, attempts=record.attempts,
+                     worker=record.worker, queue_position=position, progress=progress, energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL,
                      iterations=record.iterations, converged=record.converged, quality=quality,
                      options=record.options, links=job_links(record.id))

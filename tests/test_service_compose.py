@@ -28,3 +28,4 @@ def test_compose_file():
         env = service["environment"]
         assert env["SHAPE_TRANSFER_REDIS_URL"] == "redis://redis:6379/0" and env["SHAPE_TRANSFER_STORAGE_DIR"] == "/data"
     assert (REPO / "Dockerfile").exists()
+

@@ -111,3 +111,22 @@ def test_probes(client, one_worker):
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz")
     assert ready.status_code == 200 and ready.json()["ready"] and ready.json()["workers"] >= 1
+
+
+def test_finished_jobs_outlive_their_redis_records(client, one_worker, settings):
+    """Once finished, status, quality and results come from storage: Redis forgetting the job changes nothing."""
+    from service.queue import JobQueue
+    from service.storage import Storage
+    r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": '{"max_iterations": 2}'})
+    done = wait_status(client, r.json()["id"], {"finished"})
+    JobQueue(settings).fetch(done["id"]).delete()  # as after a Redis reset or once result_ttl_s has passed
+    again = client.get(done["links"]["self"]).json()
+    assert again["status"] == "finished" and again["quality"] == done["quality"] and again["iterations"] == 2
+    assert client.get(done["links"]["result_glb"]).status_code == 200
+    assert client.get(done["links"]["energy"]).json()["complete"]
+
+    # an unfinished job Redis no longer knows can never run: it is reported failed, with the reason
+    storage = Storage(settings.storage_dir)
+    storage.update_record(done["id"], status="queued")
+    lost = client.get(done["links"]["self"]).json()
+    assert lost["status"] == "failed" and "no record of this unfinished job" in lost["error"]

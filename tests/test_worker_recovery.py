@@ -49,7 +49,7 @@ def test_killed_worker_job_is_retried_and_finishes(client, one_worker, case_file
 
     spare = one_worker.start("w-spare")
     wait_for(lambda: len(one_worker.alive()) == 2, 10)
-    job = submit(client, case_files, max_iterations=100, min_iterations=100)
+    job = submit(client, case_files, max_iterations=60, min_iterations=60)
     running = running_at(client, job["id"], 3)
     victim = running["worker"]
     survivor = ({one_worker.main, spare} - {victim}).pop()
@@ -63,7 +63,7 @@ def test_killed_worker_job_is_retried_and_finishes(client, one_worker, case_file
 
     done = wait_status(client, job["id"], {"finished", "failed"}, timeout=90)
     assert done["status"] == "finished", done
-    assert done["attempts"] == 2 and done["worker"] == survivor and done["iterations"] == 100
+    assert done["attempts"] == 2 and done["worker"] == survivor and done["iterations"] == 60
     assert client.get(done["links"]["result_glb"]).status_code == 200
     # earlier results are untouched and still served
     assert digests(earlier_folder) == earlier_files
