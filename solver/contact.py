@@ -77,7 +77,7 @@ def seam_neighbourhood(V: np.ndarray, F: np.ndarray, labels: np.ndarray, adjacen
     return near
 
 
-def testable_pairs(source_rest: np.ndarray, source_pose: np.ndarray, F: np.ndarray, seg: Segmentation,
+def checked_pairs(source_rest: np.ndarray, source_pose: np.ndarray, F: np.ndarray, seg: Segmentation,
                    geo: PartGeometry, margin: float, method: str) -> np.ndarray:
     """(k, n) bool: which (part, vertex) pairs count for penetrations and contacts.
 

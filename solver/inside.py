@@ -1,14 +1,15 @@
 """Which vertices lie inside which other part, and how deep.
 
 Two inside tests: libigl's fast winding number (default) and the paper's ray
-parity with bounding-box culling (trimesh ray queries, AABB or OBB per part,
-whichever is tighter). Both cull candidates with the part's bounds first.
+parity with bounding-box culling (trimesh's Embree ray queries, AABB or OBB per
+part, whichever is tighter). Both cull candidates with the part's bounds first.
 """
 from dataclasses import dataclass
 
 import igl
 import numpy as np
 import trimesh
+from trimesh.ray import ray_pyembree
 
 from solver.segmentation import PartGeometry
 
@@ -67,18 +68,20 @@ def _in_box(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 def candidates_in_bounds(P: np.ndarray, box_points: np.ndarray, tight: bool, pad: float = 0.0) -> np.ndarray:
     """(m,) bool: points of P inside the bounds of ``box_points`` grown by ``pad``.
 
-    tight: choose between the axis-aligned and the oriented box, whichever has
-    less volume (the paper's culling); otherwise the axis-aligned box.
+    tight: choose between the axis-aligned box and an oriented one (along the
+    principal axes of the points, an O(n) fit), whichever has less volume: the
+    paper's culling. Otherwise the axis-aligned box.
     """
     lo, hi = box_points.min(0) - pad, box_points.max(0) + pad
     if not tight:
         return _in_box(P, lo, hi)
-    transform, extents = trimesh.bounds.oriented_bounds(box_points)
-    if np.prod(extents + 2 * pad) >= np.prod(hi - lo):
+    centre = box_points.mean(0)
+    _, axes = np.linalg.eigh(np.cov((box_points - centre).T))
+    local = (box_points - centre) @ axes
+    olo, ohi = local.min(0) - pad, local.max(0) + pad
+    if np.prod(ohi - olo) >= np.prod(hi - lo):
         return _in_box(P, lo, hi)
-    local = trimesh.transform_points(P, transform)
-    half = extents / 2 + pad
-    return np.all(np.abs(local) <= half, axis=1)
+    return _in_box((P - centre) @ axes, olo, ohi)
 
 
 def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -> np.ndarray:
@@ -88,7 +91,7 @@ def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -
     if method == "winding":
         return igl.fast_winding_number(X, closed, P) > 0.5
     mesh = trimesh.Trimesh(vertices=X, faces=closed, process=False)
-    return trimesh.ray.ray_triangle.RayMeshIntersector(mesh).contains_points(P)
+    return ray_pyembree.RayMeshIntersector(mesh).contains_points(P)
 
 
 def part_bounds(X: np.ndarray, geo: PartGeometry, n_parts: int) -> tuple[np.ndarray, np.ndarray]:

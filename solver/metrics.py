@@ -10,7 +10,7 @@ the solver optimised (or failed to):
 - inside test: always libigl's winding number, whatever options.inside_test
   says, so that the 'paper' preset (ray parity) and the 'default' preset are
   measured the same way.
-- which (part, vertex) pairs count: solver.contact.testable_pairs. A vertex
+- which (part, vertex) pairs count: solver.contact.checked_pairs. A vertex
   inside a NON-adjacent part always counts, even where the source pose
   already does it. A vertex inside an ADJACENT part counts only away from
   their shared seam (beyond the margin, on source_rest) and where source_pose
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.cases import Case, case_inputs
-from solver.contact import SourceContacts, heights, record_contacts, testable_pairs
+from solver.contact import SourceContacts, heights, record_contacts, checked_pairs
 from solver.inside import Penetrations, closest_points, find_penetrations
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, part_geometry
@@ -103,7 +103,7 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     seg, F, n = inputs.segmentation, inputs.faces, len(inputs.source_rest)
     geo = part_geometry(F, seg, n)
     ground = ground_height(inputs.source_pose, up, options.ground)
-    testable = testable_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
+    testable = checked_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
     contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground)
     contact_faces, contact_bary = contact_points(inputs.source_pose, geo, testable, contacts.pairs)
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,

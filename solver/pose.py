@@ -79,12 +79,14 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         delta = -learning_rate * grad
     else:
         H = J.T @ (res.weight[:, None] * J)
-        diag = np.diag(H)
-        # Only rotations are damped: translating the whole body changes no joint angle, so when
-        # both could lower a floating foot the step prefers moving the body to bending a leg.
-        reg = damping * (diag + diag.mean() + 1e-12)
+        # Damping by the trace of each variable's 3×3 block (not its diagonal) keeps the step
+        # independent of the world axes, so rotating the inputs rotates the result.
+        block = np.repeat(np.diag(H).reshape(-1, 3).mean(axis=1), 3)
+        reg = damping * (block + block.mean() + 1e-12)
         if model.translate:
-            reg[-3:] = 1e-12 * (diag.mean() + 1e-12)
+            # Only rotations are damped: translating the whole body changes no joint angle, so when
+            # both could lower a floating foot the step prefers moving the body to bending a leg.
+            reg[-3:] = 1e-12 * (block.mean() + 1e-12)
         delta = -np.linalg.solve(H + np.diag(reg), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)

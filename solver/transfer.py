@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from solver.contact import ContactWeights, contact_residuals, heights, record_contacts, testable_pairs
+from solver.contact import ContactWeights, contact_residuals, heights, record_contacts, checked_pairs
 from solver.errors import InputError
 from solver.inside import find_penetrations
 from solver.mesh_io import read_mesh
@@ -157,7 +157,7 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     else:
         shape = laplacian_shape(source_rest, source_pose, target_rest, F, o.shape_offsets, o.gamma_shape)
     target_volumes = part_volumes(target_rest, geo, seg.n_parts)
-    testable = testable_pairs(source_rest, source_pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
+    testable = checked_pairs(source_rest, source_pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
     contacts = record_contacts(source_pose, geo, testable, t, up, ground)
     model = pose_model(seg, o.root_rotation, o.root_translation)
     weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,

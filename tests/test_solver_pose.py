@@ -1,0 +1,56 @@
+"""The rigid pose step: exact analytic Jacobian, and contact energy going down."""
+import numpy as np
+import pytest
+
+from solver.contact import ContactWeights, contact_residuals, record_contacts, checked_pairs
+from solver.inside import find_penetrations
+from solver.pose import apply_pose, pose_model, pose_step, residual_jacobian
+from solver.segmentation import joints, part_geometry
+from solver_cases import case, inputs
+
+CASE = "hands_on_hips_thin_to_big"
+UP = np.array([0.0, 1.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def setup():
+    """Contact residuals of the naive transfer (it penetrates) against the source's contacts, in heights."""
+    inp = inputs(CASE)
+    h = np.ptp(inp.source_rest[:, 1])
+    rest, pose, V = inp.source_rest / h, inp.source_pose / h, case(CASE).meshes["target_pose_naive"] / h
+    seg, F = inp.segmentation, inp.faces
+    geo = part_geometry(F, seg, len(V))
+    testable = checked_pairs(rest, pose, F, seg, geo, 0.03, "winding")
+    ground = pose[:, 1].min() + 0.004  # a little above the feet, so ground repulsion is active too
+    contacts = record_contacts(pose, geo, testable, 0.005, UP, ground)
+    pens = find_penetrations(V, geo, testable, "winding")
+    res = contact_residuals(V, pens, contacts, 0.005, UP, ground, ContactWeights(1.0, 0.1, 1.0, 0.1))
+    model = pose_model(seg, root_rotation=True, root_translation=True)
+    return V, seg, geo, res, model
+
+
+def test_every_kind_of_residual_is_present(setup):
+    _, _, _, res, _ = setup
+    assert set(np.unique(res.kind)) >= {0, 1, 3}
+
+
+def test_jacobian_matches_finite_differences(setup):
+    V, seg, geo, res, model = setup
+    c = joints(V, seg, geo)
+    J = residual_jacobian(res, V, seg.labels, c, model)
+    linear = lambda X: np.einsum("mj,mj->m", res.u, np.subtract(*res.points(X))) - res.offset
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        delta = rng.normal(size=model.n_vars) * 1e-6
+        change = linear(apply_pose(V, delta, c, model)) - linear(V)
+        assert np.abs(change - J @ delta).max() < 1e-3 * np.abs(J @ delta).max()
+
+
+@pytest.mark.parametrize("method,rate", [("gauss-newton", 0.0), ("gradient", 0.01)])
+def test_one_step_lowers_the_contact_energy(setup, method, rate):
+    V, seg, geo, res, model = setup
+    c = joints(V, seg, geo)
+    before = sum(res.energies(V))
+    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3),
+                                        c, model)))
+    assert after < before
