@@ -146,6 +146,10 @@ class ArapShape:
     solved: np.ndarray | None = None
     steps: int = 0
 
+    def for_pose(self, pose: np.ndarray) -> "ArapShape":
+        """A fresh term for one solve: the factorisation is shared, the volume state is not."""
+        return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients)
+
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """The best local rotations at V."""
         return fit_rotations(self.data, V)

@@ -6,7 +6,7 @@ between a vertex A and a point B (a barycentric point on a face, a vertex, or
 nothing for the ground). The residuals, their directions and endpoints are
 what the rigid pose step differentiates.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -21,9 +21,20 @@ class SourceContacts:
 
     pairs (c, 2): vertex i close to another part, and its closest vertex j there.
     ground (g,): vertices within t of the ground.
+    pinned (p,), pinned_at (p, 3): ground contacts of an animation that were
+    also ground contacts in the previous frame, held at that frame's result
+    positions (paper section 6) instead of only at the ground's height.
     """
     pairs: np.ndarray
     ground: np.ndarray
+    pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    pinned_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+    def pin(self, vertices: np.ndarray, positions: np.ndarray) -> "SourceContacts":
+        """These contacts with the ground contacts among ``vertices`` pinned at ``positions`` (p, 3)."""
+        keep = np.isin(vertices, self.ground)
+        return SourceContacts(pairs=self.pairs, ground=self.ground[~np.isin(self.ground, vertices[keep])],
+                              pinned=vertices[keep], pinned_at=positions[keep])
 
 
 @dataclass(frozen=True)
@@ -32,7 +43,8 @@ class Residuals:
 
     a (m,) vertex A; b_faces (m, 3), b_bary (m, 3) point B (ignored where
     has_b is false); u (m, 3) direction; offset (m,); weight (m,);
-    kind (m,) 0 repulsion, 1 ground repulsion, 2 attraction, 3 ground attraction.
+    kind (m,) 0 repulsion, 1 ground repulsion, 2 attraction, 3 ground attraction,
+    4 pinned ground contact.
     """
     a: np.ndarray
     b_faces: np.ndarray
@@ -134,7 +146,8 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
     Repulsion: a vertex inside part P, pulled along the frozen direction to its
     closest point on P. Ground repulsion: a vertex below the ground. Attraction:
     a source contact pair further apart than t. Ground attraction: a source
-    ground contact further than t from the ground.
+    ground contact further than t from the ground. Pinned: a pinned ground
+    contact further than t from its pin.
     """
     blocks = []
 
@@ -167,6 +180,13 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
         g, side = g[far], side[far]
         add(g, np.zeros((len(g), 3), np.int64), np.zeros((len(g), 3)), False,
             side[:, None] * up, side * ground + t, w.ground_attraction, 3)
+    if len(contacts.pinned):
+        diff = V[contacts.pinned] - contacts.pinned_at
+        dist = np.linalg.norm(diff, axis=1)
+        far = dist > t
+        u = diff[far] / dist[far, None]
+        add(contacts.pinned[far], np.zeros((far.sum(), 3), np.int64), np.zeros((far.sum(), 3)), False,
+            u, np.einsum("mj,mj->m", u, contacts.pinned_at[far]) + t, w.ground_attraction, 4)
     if not blocks:
         z = np.zeros(0)
         return Residuals(np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0, bool),

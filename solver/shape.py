@@ -79,10 +79,21 @@ def edge_lengths(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class LaplacianShape:
-    """The paper's shape term (weight γ_shape) and its explicit step v + ε(γ_s(d(v) − v) + γ_v d_v)."""
+    """The paper's shape term (weight γ_shape) and its explicit step v + ε(γ_s(d(v) − v) + γ_v d_v).
+
+    omega: the desired offsets; with 'delta' offsets the template holds
+    ω_target − ω_source and ``for_pose`` adds the pose's own ω_pose.
+    """
     op: ShapeOperator
     omega: np.ndarray
     weight: float
+    add_pose_offsets: bool
+
+    def for_pose(self, pose: np.ndarray) -> "LaplacianShape":
+        """The term for solving ``pose`` (n, 3)."""
+        if not self.add_pose_offsets:
+            return self
+        return LaplacianShape(self.op, self.omega + encode_shape(pose, self.op), self.weight, False)
 
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """The local frames of V: what the energy and the next step need."""
@@ -97,11 +108,11 @@ class LaplacianShape:
         return V + epsilon * (self.weight * (desired - V) + volume.direction())
 
 
-def laplacian_shape(source_rest: np.ndarray, source_pose: np.ndarray, target_rest: np.ndarray, F: np.ndarray,
-                    offsets: str, weight: float) -> LaplacianShape:
+def laplacian_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, offsets: str,
+                    weight: float) -> LaplacianShape:
     """Encode the target (offsets 'target') or the target's rest-shape difference (offsets 'delta')."""
     op = shape_operator(F, len(target_rest))
     omega = encode_shape(target_rest, op)
     if offsets == "delta":
-        omega = omega + encode_shape(source_pose, op) - encode_shape(source_rest, op)
-    return LaplacianShape(op=op, omega=omega, weight=weight)
+        omega = omega - encode_shape(source_rest, op)
+    return LaplacianShape(op=op, omega=omega, weight=weight, add_pose_offsets=offsets == "delta")

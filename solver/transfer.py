@@ -16,8 +16,8 @@ from solver.errors import InputError
 from solver.inside import find_penetrations
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
-from solver.pose import apply_pose, pose_model, pose_step
-from solver.segmentation import Segmentation, joints, load_segmentation, part_geometry
+from solver.pose import PoseModel, apply_pose, pose_model, pose_step
+from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.arap import arap_shape
 from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
@@ -127,6 +127,52 @@ class _Clock:
         return now
 
 
+@dataclass
+class Template:
+    """What depends only on the rest shapes and the options, in height units: reused by every pose.
+
+    scale: the character's height (input units per solver unit); ground: the
+    ground height in solver units or None; shape: the shape term (its
+    factorisation is the costly part of a setup).
+    """
+    options: TransferOptions
+    faces: np.ndarray
+    segmentation: Segmentation
+    up: np.ndarray
+    scale: float
+    source_rest: np.ndarray
+    geometry: PartGeometry
+    shape: object
+    target_volumes: np.ndarray
+    model: PoseModel
+    weights: ContactWeights
+    seconds: float
+
+
+def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray, seg: Segmentation,
+                     options: TransferOptions | None = None) -> Template:
+    """Set up the solve of any pose of this source onto this target (arrays (n, 3), input units)."""
+    o = options or TransferOptions()
+    tic = time.perf_counter()
+    up = up_vector(o.up)
+    scale = character_height(source_rest, up)
+    if scale <= 0:
+        raise InputError("source_rest", "has no extent along the up axis")
+    rest, target = source_rest / scale, target_rest / scale
+    geo = part_geometry(faces, seg, len(rest))
+    if o.shape_term == "arap":
+        shape = arap_shape(target, faces, lambda V: part_volume_gradients(V, geo, seg.n_parts),
+                           o.arap_proximal, o.gamma_shape)
+    else:
+        shape = laplacian_shape(rest, target, faces, o.shape_offsets, o.gamma_shape)
+    weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
+                             o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
+    return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest, geometry=geo,
+                    shape=shape, target_volumes=part_volumes(target, geo, seg.n_parts),
+                    model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
+                    seconds=time.perf_counter() - tic)
+
+
 def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
              progress: Callable[[Progress], None] | None = None) -> TransferResult:
     """Morph ``source_pose`` into the shape of ``target_rest``, keeping contacts, removing penetrations.
@@ -134,37 +180,40 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     progress is called after every iteration; an exception it raises stops the
     solve and propagates (that is how callers cancel).
     """
-    o = options or TransferOptions()
-    t0 = time.perf_counter()
+    template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
+    return solve_pose(template, inputs.source_pose, progress=progress, setup_seconds=template.seconds)
+
+
+def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,
+               start: np.ndarray | None = None, pins: tuple[np.ndarray, np.ndarray] | None = None,
+               setup_seconds: float = 0.0) -> TransferResult:
+    """The iteration of paper section 5 for one pose (n, 3) of the template's source.
+
+    start: (n, 3) vertices to start from instead of source_pose (a warm start,
+    e.g. the previous frame's result carried by the source's motion).
+    pins: (vertex indices (p,), positions (p, 3)): ground contacts held where
+    the previous frame put them (paper section 6). All in input units.
+    """
+    o, tp = template.options, template
+    t0 = time.perf_counter() - setup_seconds
     clock = _Clock()
-    seg, F = inputs.segmentation, inputs.faces
-    up = up_vector(o.up)
-    scale = character_height(inputs.source_rest, up)
-    if scale <= 0:
-        raise InputError("source_rest", "has no extent along the up axis")
-    ground = ground_height(inputs.source_pose, up, o.ground)
+    clock.totals["setup"] = setup_seconds
+    seg, F, geo, up, scale = tp.segmentation, tp.faces, tp.geometry, tp.up, tp.scale
+    ground = ground_height(source_pose, up, o.ground)
     ground = None if ground is None else ground / scale
-    source_rest, source_pose, target_rest = (m / scale for m in
-                                             (inputs.source_rest, inputs.source_pose, inputs.target_rest))
-    n = len(source_pose)
+    pose = source_pose / scale
     t = o.contact_threshold_ratio
 
     tic = time.perf_counter()
-    geo = part_geometry(F, seg, n)
-    if o.shape_term == "arap":
-        shape = arap_shape(target_rest, F, lambda V: part_volume_gradients(V, geo, seg.n_parts),
-                           o.arap_proximal, o.gamma_shape)
-    else:
-        shape = laplacian_shape(source_rest, source_pose, target_rest, F, o.shape_offsets, o.gamma_shape)
-    target_volumes = part_volumes(target_rest, geo, seg.n_parts)
-    testable = checked_pairs(source_rest, source_pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
-    contacts = record_contacts(source_pose, geo, testable, t, up, ground)
-    model = pose_model(seg, o.root_rotation, o.root_translation)
-    weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
-                             o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
+    shape = tp.shape.for_pose(pose)
+    testable = checked_pairs(tp.source_rest, pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
+    contacts = record_contacts(pose, geo, testable, t, up, ground)
+    if pins is not None:
+        contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
+    model, weights, target_volumes = tp.model, tp.weights, tp.target_volumes
     tic = clock.add("setup", tic)
 
-    V = source_pose.copy()
+    V = pose.copy() if start is None else np.asarray(start, float) / scale
     normals = vertex_normals(V, F)
     aux = shape.prepare(V, normals)
     pens = find_penetrations(V, geo, testable, o.inside_test)
@@ -228,7 +277,9 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
         seconds=time.perf_counter() - t0, timings=clock.totals,
         contacts={"pairs": int(len(contacts.pairs)), "pairs_within_t": kept_pairs,
                   "ground": int(len(contacts.ground)),
-                  "ground_within_t": int(len(contacts.ground) - np.count_nonzero(final_res.kind == 3))},
+                  "ground_within_t": int(len(contacts.ground) - np.count_nonzero(final_res.kind == 3)),
+                  "pinned": int(len(contacts.pinned)),
+                  "pinned_within_t": int(len(contacts.pinned) - np.count_nonzero(final_res.kind == 4))},
         penetrations={"vertices_inside_other_parts": int(len(np.unique(final_pens.vertex))),
                       "below_ground": below},
         options=o, snapshots=snapshots)
