@@ -28,15 +28,16 @@ VOLUME_REFRESH = 5  # steps between recomputations of Z = (L + αI)⁻¹ G
 class ArapStep:
     """Template data of the ARAP step.
 
-    edges (e, 2); weights (e,) clamped cotangent weights (mean 1); reference (e, 3)
-    edge vectors of target_rest; incidence (n, e) sparse, +1 at both ends of every
-    edge (sums per-edge terms onto vertices); signed (n, e) sparse, +1 at the first
-    end and −1 at the second; solve: the factorised (L + αI).
+    edges (e, 2); weights (e,) clamped cotangent weights (mean 1); target (e, 3)
+    edge vectors v_i − v_j of target_rest; first, second (n, e) sparse
+    incidences of each edge's first and second vertex; signed = first − second;
+    solve: the factorised (L + αI).
     """
     edges: np.ndarray
     weights: np.ndarray
-    reference: np.ndarray
-    incidence: sp.csr_matrix
+    target: np.ndarray
+    first: sp.csr_matrix
+    second: sp.csr_matrix
     signed: sp.csr_matrix
     alpha: float
     solve: object
@@ -55,15 +56,25 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, alpha: float) -> Ar
     w = np.maximum(w, 1e-2 * np.abs(w).mean())
     w = w / w.mean()
     e = np.arange(len(i))
-    incidence = sp.csr_matrix((np.ones(2 * len(i)), (np.concatenate([i, j]), np.concatenate([e, e]))),
-                              shape=(n, len(i)))
-    signed = sp.csr_matrix((np.concatenate([np.ones(len(i)), -np.ones(len(i))]),
-                            (np.concatenate([i, j]), np.concatenate([e, e]))), shape=(n, len(i)))
+    first = sp.csr_matrix((np.ones(len(i)), (i, e)), shape=(n, len(i)))
+    second = sp.csr_matrix((np.ones(len(i)), (j, e)), shape=(n, len(i)))
+    signed = (first - second).tocsr()
     L = signed @ sp.diags(w) @ signed.T
     A = (L + alpha * sp.identity(n)).tocsc()
     return ArapStep(edges=np.column_stack([i, j]).astype(np.int64), weights=w,
-                    reference=reference_vertices[i] - reference_vertices[j],
-                    incidence=incidence, signed=signed, alpha=alpha, solve=factorized(A))
+                    target=reference_vertices[i] - reference_vertices[j],
+                    first=first, second=second, signed=signed, alpha=alpha, solve=factorized(A))
+
+
+def _cofactors(X: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) cofactor matrices: row r is the cross product of the other two rows (det·X^-T)."""
+    a, b, c = X[:, 0], X[:, 1], X[:, 2]
+    C = np.empty_like(X)
+    for out, (p, q) in zip(range(3), ((b, c), (c, a), (a, b))):
+        C[:, out, 0] = p[:, 1] * q[:, 2] - p[:, 2] * q[:, 1]
+        C[:, out, 1] = p[:, 2] * q[:, 0] - p[:, 0] * q[:, 2]
+        C[:, out, 2] = p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]
+    return C
 
 
 def polar_rotations(S: np.ndarray, iterations: int = 6) -> np.ndarray:
@@ -76,7 +87,7 @@ def polar_rotations(S: np.ndarray, iterations: int = 6) -> np.ndarray:
     """
     X = S / np.maximum(np.linalg.norm(S, axis=(1, 2), keepdims=True), 1e-300)
     for _ in range(iterations):
-        C = np.stack([np.cross(X[:, 1], X[:, 2]), np.cross(X[:, 2], X[:, 0]), np.cross(X[:, 0], X[:, 1])], axis=1)
+        C = _cofactors(X)
         det = np.einsum("ij,ij->i", X[:, 0], C[:, 0])
         bad = np.abs(det) < 1e-12
         det[bad] = 1.0
@@ -91,28 +102,47 @@ def polar_rotations(S: np.ndarray, iterations: int = 6) -> np.ndarray:
     return X
 
 
-def fit_rotations(step: ArapStep, V: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) per-vertex rotation that best maps the reference spokes onto V's spokes."""
+def fit_rotations(step: ArapStep, V: np.ndarray, ref_first: np.ndarray, ref_second: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) per-vertex rotation that best maps the reference spokes onto V's spokes.
+
+    ref_first, ref_second (e, 3): the reference of every edge vector v_i − v_j as
+    seen from its first and from its second vertex.
+    """
     i, j = step.edges[:, 0], step.edges[:, 1]
-    cov = (step.weights[:, None] * (V[i] - V[j]))[:, :, None] * step.reference[:, None, :]
-    return polar_rotations((step.incidence @ cov.reshape(-1, 9)).reshape(-1, 3, 3))
+    d = (step.weights[:, None] * (V[i] - V[j]))[:, :, None]
+    S = step.first @ (d * ref_first[:, None, :]).reshape(-1, 9) + step.second @ (d * ref_second[:, None, :]).reshape(-1, 9)
+    return polar_rotations(S.reshape(-1, 3, 3))
 
 
-def arap_energy(step: ArapStep, V: np.ndarray, R: np.ndarray) -> float:
+def arap_energy(step: ArapStep, V: np.ndarray, R: np.ndarray, ref_first: np.ndarray, ref_second: np.ndarray) -> float:
     """E_arap at V with rotations R (n, 3, 3), both spokes of every edge."""
     i, j = step.edges[:, 0], step.edges[:, 1]
     d = V[i] - V[j]
-    ri = np.einsum("eab,eb->ea", R[i], step.reference)
-    rj = np.einsum("eab,eb->ea", R[j], step.reference)
+    ri = np.einsum("eab,eb->ea", R[i], ref_first)
+    rj = np.einsum("eab,eb->ea", R[j], ref_second)
     return float(np.sum(step.weights * (np.sum((d - ri) ** 2, 1) + np.sum((d - rj) ** 2, 1))) / 2)
 
 
-def apply_arap_step(step: ArapStep, R: np.ndarray, proximal: np.ndarray) -> np.ndarray:
+def apply_arap_step(step: ArapStep, R: np.ndarray, proximal: np.ndarray, ref_first: np.ndarray,
+                    ref_second: np.ndarray) -> np.ndarray:
     """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step)."""
     i, j = step.edges[:, 0], step.edges[:, 1]
-    ref = (0.5 * step.weights)[:, None] * step.reference
-    b = step.signed @ np.einsum("eab,eb->ea", R[i] + R[j], ref) + step.alpha * proximal
+    rotated = np.einsum("eab,eb->ea", R[i], ref_first) + np.einsum("eab,eb->ea", R[j], ref_second)
+    b = step.signed @ ((0.5 * step.weights)[:, None] * rotated) + step.alpha * proximal
     return np.column_stack([step.solve(b[:, k]) for k in range(3)])
+
+
+def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Spoke references e_target + (R_iᵀ e_pose − e_rest): the target's edges plus the pose's own
+    non-rigid deformation of the source (R_i: the source's local rotation from rest to pose).
+
+    With the source's rest shape as target they reproduce the pose exactly.
+    """
+    i, j = step.edges[:, 0], step.edges[:, 1]
+    rest, posed = source_rest[i] - source_rest[j], pose[i] - pose[j]
+    R = fit_rotations(step, pose, rest, rest)
+    return (step.target + np.einsum("eba,eb->ea", R[i], posed) - rest,
+            step.target + np.einsum("eba,eb->ea", R[j], posed) - rest)
 
 
 def solve_columns(step: ArapStep, B: np.ndarray) -> np.ndarray:
@@ -120,62 +150,92 @@ def solve_columns(step: ArapStep, B: np.ndarray) -> np.ndarray:
     return np.column_stack([step.solve(B[:, k]) for k in range(B.shape[1])])
 
 
-def volume_constrained(y: np.ndarray, G: np.ndarray, Z: np.ndarray, gap: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class VolumeConstraint:
+    """The linearised part-volume constraint of the global step.
+
+    gradients (3n, k) ∂V_P/∂x flattened per vertex (x, y, z); solved (3n, k)
+    = (L + αI)⁻¹ gradients per coordinate; schur (k, k) = (Gᵀ Z)⁻¹.
+    """
+    gradients: np.ndarray
+    solved: np.ndarray
+    schur: np.ndarray
+
+
+def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
+    """Factor the constraint of the volume gradients G (n, 3, k): 3k back-solves."""
+    n, _, k = G.shape
+    # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one solve.
+    Z = solve_columns(step, G.reshape(n, 3 * k)).reshape(3 * n, k)
+    Gf = G.reshape(3 * n, k)
+    return VolumeConstraint(gradients=Gf, solved=Z, schur=np.linalg.inv(Gf.T @ Z + 1e-18 * np.eye(k)))
+
+
+def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray) -> np.ndarray:
     """(n, 3) the displacement y corrected so that the linearised volumes change by ``gap`` (k,).
 
-    G (n, 3, k) volume gradients and Z = (L + αI)⁻¹ G, per coordinate: the
-    minimiser of the step's quadratic subject to Σ G_P·x = gap_P for every part.
+    The minimiser of the step's quadratic subject to Σ G_P·x = gap_P for every
+    part (Lagrange multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀy), x = y + Zλ).
     """
-    n, _, k = G.shape
-    Gf, Zf = G.reshape(3 * n, k), Z.reshape(3 * n, k)
-    lam = np.linalg.solve(Gf.T @ Zf + 1e-18 * np.eye(k), gap - Gf.T @ y.reshape(-1))
-    return y + (Zf @ lam).reshape(n, 3)
+    lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
+    return y + (c.solved @ lam).reshape(y.shape)
 
 
 @dataclass
 class ArapShape:
     """The ARAP shape term with the interface of solver.shape.LaplacianShape.
 
-    gradients (n, 3, k) and their solves (n, 3, k) are the volume constraint's
-    state, refreshed every VOLUME_REFRESH steps by ``volume_gradients``.
+    ref_first, ref_second (e, 3): the spoke references of the pose being solved
+    (see ``for_pose``); constraint: the volume constraint's state, refreshed
+    every VOLUME_REFRESH steps from ``volume_gradients``.
     """
     data: ArapStep
     weight: float
     volume_gradients: object
-    gradients: np.ndarray | None = None
-    solved: np.ndarray | None = None
+    source_rest: np.ndarray
+    offsets: str
+    ref_first: np.ndarray | None = None
+    ref_second: np.ndarray | None = None
+    constraint: VolumeConstraint | None = None
     steps: int = 0
 
     def for_pose(self, pose: np.ndarray) -> "ArapShape":
-        """A fresh term for one solve: the factorisation is shared, the volume state is not."""
-        return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients)
+        """A fresh term for solving ``pose`` (n, 3): the factorisation is shared, the rest is not.
+
+        offsets 'target': every spoke's reference is the target's edge;
+        'delta': the target's edge plus the pose's own deformation of the source.
+        """
+        if self.offsets == "delta":
+            first, second = pose_residual_references(self.data, self.source_rest, pose)
+        else:
+            first = second = self.data.target
+        return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients,
+                         source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second)
 
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """The best local rotations at V."""
-        return fit_rotations(self.data, V)
+        return fit_rotations(self.data, V, self.ref_first, self.ref_second)
 
     def energy(self, V: np.ndarray, rotations: np.ndarray) -> float:
         """γ_shape · E_arap (the proximal α already carries 1/γ_shape in the solve)."""
-        return self.weight * arap_energy(self.data, V, rotations)
+        return self.weight * arap_energy(self.data, V, rotations, self.ref_first, self.ref_second)
 
     def step(self, V: np.ndarray, rotations: np.ndarray, epsilon: float, volume) -> np.ndarray:
         """Global solve that also closes ε·γ_vol of every part's volume gap (γ_vol ≤ 1 per step)."""
         if self.steps % VOLUME_REFRESH == 0:
-            G = self.volume_gradients(V)
-            n, _, k = G.shape
-            # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one solve.
-            Z = solve_columns(self.data, G.reshape(n, 3 * k)).reshape(n, 3, k)
-            self.gradients, self.solved = G, Z
+            self.constraint = volume_constraint(self.data, self.volume_gradients(V))
         self.steps += 1
-        y = apply_arap_step(self.data, rotations, V) - V
+        y = apply_arap_step(self.data, rotations, V, self.ref_first, self.ref_second) - V
         gap = min(epsilon * volume.weight, 1.0) * (volume.target - volume.current)
-        return V + volume_constrained(y, self.gradients, self.solved, gap)
+        return V + volume_constrained(y, self.constraint, gap)
 
 
-def arap_shape(target_rest: np.ndarray, F: np.ndarray, volume_gradients, alpha: float, weight: float) -> ArapShape:
+def arap_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, volume_gradients, alpha: float,
+               weight: float, offsets: str) -> ArapShape:
     """ARAP towards target_rest; a larger γ_shape (weight) means a weaker proximal pull α/γ_shape.
 
     volume_gradients: V -> (n, 3, k) gradients of the part volumes.
     """
     data = arap_step(target_rest, F, alpha / max(weight, 1e-300))
-    return ArapShape(data=data, weight=weight, volume_gradients=volume_gradients)
+    return ArapShape(data=data, weight=weight, volume_gradients=volume_gradients, source_rest=source_rest,
+                     offsets=offsets)

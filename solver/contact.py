@@ -19,13 +19,17 @@ from solver.segmentation import PartGeometry, Segmentation
 class SourceContacts:
     """Contacts recorded once on source_pose.
 
-    pairs (c, 2): vertex i close to another part, and its closest vertex j there.
+    pairs (c, 2): vertex i close to another part, and its closest vertex j there;
+    faces (c, 3), bary (c, 3): the surface point that vertex i touched (the
+    attraction holds i to that point, which follows its face).
     ground (g,): vertices within t of the ground.
     pinned (p,), pinned_at (p, 3): ground contacts of an animation that were
     also ground contacts in the previous frame, held at that frame's result
     positions (paper section 6) instead of only at the ground's height.
     """
     pairs: np.ndarray
+    faces: np.ndarray
+    bary: np.ndarray
     ground: np.ndarray
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     pinned_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -33,7 +37,8 @@ class SourceContacts:
     def pin(self, vertices: np.ndarray, positions: np.ndarray) -> "SourceContacts":
         """These contacts with the ground contacts among ``vertices`` pinned at ``positions`` (p, 3)."""
         keep = np.isin(vertices, self.ground)
-        return SourceContacts(pairs=self.pairs, ground=self.ground[~np.isin(self.ground, vertices[keep])],
+        return SourceContacts(pairs=self.pairs, faces=self.faces, bary=self.bary,
+                              ground=self.ground[~np.isin(self.ground, vertices[keep])],
                               pinned=vertices[keep], pinned_at=positions[keep])
 
 
@@ -115,7 +120,7 @@ def heights(V: np.ndarray, up: np.ndarray) -> np.ndarray:
 def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: float,
                     up: np.ndarray, ground: float | None) -> SourceContacts:
     """Contacts of the pose V: vertices within t of another (testable) part, and of the ground."""
-    pairs = []
+    found = []
     for q in range(testable.shape[0]):
         cand = np.flatnonzero(testable[q])
         surface = geo.surface(q)
@@ -124,11 +129,17 @@ def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: f
             continue
         dist, faces, bary = closest_points(V[cand], V, surface)
         close = dist < t
-        j = faces[close, np.argmax(bary[close], axis=1)]
-        pairs.append(np.column_stack([cand[close], j]))
-    pairs = np.concatenate(pairs) if pairs else np.zeros((0, 2), np.int64)
+        found.append((cand[close], faces[close], bary[close], dist[close]))
+    vertex, faces, bary, dist = (np.concatenate(c) for c in zip(*found)) if found else (
+        np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0))
+    # A vertex near two parts keeps its closest contact only: one point to hold it to.
+    order = np.lexsort((dist, vertex))
+    first = order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
+    vertex, faces, bary = vertex[first], faces[first], bary[first]
+    j = faces[np.arange(len(faces)), np.argmax(bary, axis=1)] if len(faces) else np.zeros(0, np.int64)
     grounded = np.zeros(0, np.int64) if ground is None else np.flatnonzero(np.abs(heights(V, up) - ground) < t)
-    return SourceContacts(pairs=pairs.astype(np.int64), ground=grounded)
+    return SourceContacts(pairs=np.column_stack([vertex, j]).astype(np.int64), faces=faces, bary=bary,
+                          ground=grounded)
 
 
 @dataclass(frozen=True)
@@ -145,7 +156,7 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
 
     Repulsion: a vertex inside part P, pulled along the frozen direction to its
     closest point on P. Ground repulsion: a vertex below the ground. Attraction:
-    a source contact pair further apart than t. Ground attraction: a source
+    a source contact further than t from the surface point it touched. Ground attraction: a source
     ground contact further than t from the ground. Pinned: a pinned ground
     contact further than t from its pin.
     """
@@ -160,19 +171,17 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
         to_surface = q - V[pens.vertex]
         u = -to_surface / np.maximum(np.linalg.norm(to_surface, axis=1, keepdims=True), 1e-300)
         add(pens.vertex, pens.faces, pens.bary, True, u, np.zeros(len(pens)), w.repulsion, 0)
-    one_vertex = np.tile([1.0, 0.0, 0.0], (1, 1))
     if ground is not None:
         below = np.flatnonzero(heights(V, up) < ground)
         add(below, np.zeros((len(below), 3), np.int64), np.zeros((len(below), 3)), False,
             np.tile(-up, (len(below), 1)), np.full(len(below), -ground), w.ground_repulsion, 1)
     if len(contacts.pairs):
-        i, j = contacts.pairs[:, 0], contacts.pairs[:, 1]
-        diff = V[i] - V[j]
+        i = contacts.pairs[:, 0]
+        diff = V[i] - np.einsum("ck,ckj->cj", contacts.bary, V[contacts.faces])
         dist = np.linalg.norm(diff, axis=1)
         far = dist > t
         u = diff[far] / dist[far, None]
-        add(i[far], np.repeat(j[far, None], 3, axis=1), np.repeat(one_vertex, far.sum(), axis=0), True,
-            u, np.full(far.sum(), t), w.attraction, 2)
+        add(i[far], contacts.faces[far], contacts.bary[far], True, u, np.full(far.sum(), t), w.attraction, 2)
     if ground is not None and len(contacts.ground):
         g = contacts.ground
         side = np.sign(heights(V[g], up) - ground)

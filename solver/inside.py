@@ -113,11 +113,12 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
     in_box = testable & np.all((V[None] >= lo[:, None]) & (V[None] <= hi[:, None]), axis=2)
     out = []
     for q in np.flatnonzero(in_box.any(axis=1)):
-        closed = geo.closed(q)
         cand = np.flatnonzero(in_box[q])
+        # The part alone as a compact mesh: the winding-number tree is built over its points only.
+        Xq = X[geo.points(q)]
         if method == "ray":
-            cand = cand[candidates_in_bounds(V[cand], X[geo.points(q)], tight=True)]
-        inside = cand[inside_part(V[cand], X, closed, method)]
+            cand = cand[candidates_in_bounds(V[cand], Xq, tight=True)]
+        inside = cand[inside_part(V[cand], Xq, geo.local_closed(q), method)]
         if len(inside) == 0:
             continue
         depth, faces, bary = closest_points(V[inside], V, geo.surface(q))

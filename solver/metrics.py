@@ -18,9 +18,10 @@ the solver optimised (or failed to):
 - contacts: solver.contact.record_contacts on source_pose with t. A pair
   (vertex i, closest vertex j) is kept when i is within 2t of the surface
   point it touched in source_pose (the same barycentric point of the same
-  face, followed into the result); a ground contact when it is within 2t of
-  the ground. The surface point rather than vertex j, because |v_i − v_j|
-  exceeds 2t for a few pairs of source_pose itself where faces are large.
+  face, followed into the result: the point the solver's attraction holds it
+  to); a ground contact when it is within 2t of the ground. The surface point
+  rather than vertex j, because |v_i − v_j| exceeds 2t for a few pairs of
+  source_pose itself where faces are large.
 
 Lengths are reported in thousandths of the input's units (``*_mm``: millimetres
 for meshes in metres, the project's convention); ratios in percent.
@@ -31,7 +32,7 @@ import numpy as np
 
 from solver.cases import Case, case_inputs
 from solver.contact import SourceContacts, heights, record_contacts, checked_pairs
-from solver.inside import Penetrations, closest_points, find_penetrations
+from solver.inside import Penetrations, find_penetrations
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, part_geometry
 from solver.shape import edge_lengths
@@ -50,8 +51,8 @@ class MetricSetup:
     """What the measures need from the case alone, computed once and shared by every method.
 
     faces (m, 3); labels (n,); geo: the closed parts; testable (k, n): counted
-    (part, vertex) pairs; contacts: source_pose's contacts, with contact_faces
-    (c, 3) and contact_bary (c, 3) the surface point of each pair; up (3,);
+    (part, vertex) pairs; contacts: source_pose's contacts (with the surface
+    point each pair touched); up (3,);
     ground height or None, the character's height, contact threshold t and
     seam margin, in input units; target_edges (e,) and target_volumes (k,) of
     target_rest.
@@ -62,8 +63,6 @@ class MetricSetup:
     geo: PartGeometry
     testable: np.ndarray
     contacts: SourceContacts
-    contact_faces: np.ndarray
-    contact_bary: np.ndarray
     up: np.ndarray
     ground: float | None
     height: float
@@ -71,28 +70,6 @@ class MetricSetup:
     margin: float
     target_edges: np.ndarray
     target_volumes: np.ndarray
-
-
-def contact_points(V: np.ndarray, geo: PartGeometry, testable: np.ndarray,
-                   pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Faces (c, 3) and barycentric coordinates (c, 3) of the surface point where each pair (i, j) touched on V.
-
-    record_contacts keeps only j, the closest face's main vertex; the point is
-    found again by its own query: V[i]'s closest point on each testable part's
-    surface, where that face holds j. A pair not found stays at vertex j.
-    """
-    i, j = pairs.T
-    faces, bary = np.repeat(j[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (len(pairs), 1))
-    best = np.full(len(pairs), np.inf)
-    for q in range(testable.shape[0]):
-        surface = geo.surface(q)
-        sel = np.flatnonzero(testable[q, i] & np.isin(j, surface))
-        if len(sel) == 0:
-            continue
-        dist, f, b = closest_points(V[i[sel]], V, surface)
-        found = (f == j[sel, None]).any(axis=1) & (dist < best[sel])
-        faces[sel[found]], bary[sel[found]], best[sel[found]] = f[found], b[found], dist[found]
-    return faces, bary
 
 
 def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetup:
@@ -105,9 +82,8 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     ground = ground_height(inputs.source_pose, up, options.ground)
     testable = checked_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
     contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground)
-    contact_faces, contact_bary = contact_points(inputs.source_pose, geo, testable, contacts.pairs)
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,
-                       contacts=contacts, contact_faces=contact_faces, contact_bary=contact_bary,
+                       contacts=contacts,
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
                        target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts))
@@ -145,7 +121,7 @@ def penetration_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
 
 def kept_contacts(V: np.ndarray, setup: MetricSetup) -> tuple[np.ndarray, np.ndarray]:
     """(c,) bool per source contact pair and (g,) per ground contact: still within 2t in V."""
-    touched = np.einsum("ck,ckj->cj", setup.contact_bary, V[setup.contact_faces])
+    touched = np.einsum("ck,ckj->cj", setup.contacts.bary, V[setup.contacts.faces])
     pairs = np.linalg.norm(V[setup.contacts.pairs[:, 0]] - touched, axis=1) <= KEPT_FACTOR * setup.t
     ground = np.zeros(0, bool) if setup.ground is None else \
         np.abs(heights(V[setup.contacts.ground], setup.up) - setup.ground) <= KEPT_FACTOR * setup.t

@@ -26,6 +26,12 @@ class TransferOptions(BaseModel):
         0.005, gt=0, description="Proximal weight α of the 'arap' step (smaller: bigger steps).")
     vertex_substeps: int = Field(
         1, ge=1, le=20, description="Shape+volume steps per pose step (the paper: 1); each recomputes the frames.")
+    start: Literal["auto", "source_pose", "deformation_transfer"] = Field(
+        "auto",
+        description="Where the iteration starts: 'source_pose' (the paper); 'deformation_transfer' (the pose "
+                    "transferred onto the target, Sumner & Popović 2004); 'auto': deformation transfer when the "
+                    "source pose has no contact between parts (it carries the target's own rest-pose limb "
+                    "directions), the source pose otherwise (its contacts are what must be kept).")
     gamma_shape: float = Field(1.0, ge=0, description="Weight γ_shape of the shape term.")
     gamma_volume: float = Field(1.0, ge=0, description="Weight γ_vol of the volume term.")
     gamma_contact: float = Field(1.0, ge=0, description="Weight γ_C of the contact term.")
@@ -40,15 +46,17 @@ class TransferOptions(BaseModel):
         0.03, ge=0, le=0.2,
         description="Vertices within this fraction of the height of the seam they share with an adjacent "
                     "part are neither penetrations of nor contacts with that part (bent knees, elbows).")
-    max_iterations: int = Field(150, ge=1, le=5000, description="Iteration cap.")
+    max_iterations: int = Field(50, ge=1, le=5000, description="Iteration cap.")
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
     tolerance: float = Field(
-        1e-4, gt=0, description="Stop when the total energy's relative change stays below this.")
-    patience: int = Field(5, ge=1, description="Consecutive iterations below the tolerance needed to stop.")
+        2e-3, gt=0, description="Stop when the total energy's relative change stays below this.")
+    patience: int = Field(3, ge=1, description="Consecutive iterations below the tolerance needed to stop.")
     shape_offsets: Literal["target", "delta"] = Field(
         "delta",
-        description="'target': the paper's desired offsets ω_target. 'delta': ω_pose + ω_target − ω_source, "
-                    "which keeps the pose-dependent local offsets of the source pose (exact identity).")
+        description="'target': the target's own local shape and part volumes (the paper). 'delta': the "
+                    "target's rest-shape difference added to the pose (Laplacian ω_pose + ω_target − ω_source; "
+                    "ARAP spokes e_target + R_iᵀe_pose − e_rest; volumes scaled by the pose's own change), "
+                    "which keeps the pose's non-rigid deformation and is exact with the source as target.")
     inside_test: Literal["winding", "ray"] = Field(
         "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
     pose_step: Literal["gauss-newton", "gradient"] = Field(
@@ -84,8 +92,9 @@ PRESETS: dict[str, dict] = {
     # As close to the paper's text as it allows: explicit steps with ε = 0.3 and
     # unit weights, 500 iterations cap, ray parity, plain gradient on Θ,
     # the root rotating about its centroid and the paper's own shape offsets.
-    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, shape_term="laplacian",
-                  shape_offsets="target", inside_test="ray", pose_step="gradient", root_rotation=True),
+    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, patience=5, shape_term="laplacian",
+                  start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
+                  root_rotation=True),
 }
 
 

@@ -194,6 +194,7 @@ class PartGeometry:
     part_closed: tuple[np.ndarray, ...] = ()
     part_surface: tuple[np.ndarray, ...] = ()
     part_points: tuple[np.ndarray, ...] = ()
+    part_local_closed: tuple[np.ndarray, ...] = ()
 
     def extended(self, V: np.ndarray) -> np.ndarray:
         """(n + l, 3): V followed by the loop centroids at positions V."""
@@ -210,6 +211,10 @@ class PartGeometry:
     def points(self, p: int) -> np.ndarray:
         """Indices into ``extended(V)`` of the points of part p's closed surface."""
         return self.part_points[p]
+
+    def local_closed(self, p: int) -> np.ndarray:
+        """Part p's closed faces indexing ``extended(V)[points(p)]``: a compact mesh of the part alone."""
+        return self.part_local_closed[p]
 
 
 def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
@@ -263,10 +268,12 @@ def part_geometry(F: np.ndarray, seg: Segmentation, n_vertices: int) -> PartGeom
     # The per-part arrays are sliced once here: the inside tests ask for them every iteration.
     part_closed = tuple(closed_faces[closed_part == p] for p in range(seg.n_parts))
     part_surface = tuple(closed_faces[(closed_part == p) & ~is_cap] for p in range(seg.n_parts))
+    points = [np.unique(c) for c in part_closed]
     return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
                         closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
                         adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
-                        part_surface=part_surface, part_points=tuple(np.unique(c) for c in part_closed))
+                        part_surface=part_surface, part_points=tuple(points),
+                        part_local_closed=tuple(np.searchsorted(p, c) for p, c in zip(points, part_closed)))
 
 
 def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:

@@ -1,7 +1,7 @@
 """The shape term (Wuhrer et al. 2012): Laplacian offsets in local frames.
 
 Every mesh shares the template's connectivity, so the uniform Laplacian and
-the fixed neighbour that orients each frame are computed once from the faces.
+the fixed neighbour that orients each frame are computed once for the template.
 """
 from dataclasses import dataclass
 
@@ -15,16 +15,23 @@ class ShapeOperator:
     """Template data of the shape term.
 
     mean: (n, n) sparse, row i averages the one-ring neighbours of vertex i.
-    neighbour: (n,) the fixed neighbour that orients f2 at each vertex
-    (the smallest-index neighbour, the same for every mesh).
+    neighbour: (n,) the fixed neighbour that orients f2 at each vertex, the
+    same for every mesh.
     """
     faces: np.ndarray
     mean: sp.csr_matrix
     neighbour: np.ndarray
 
 
-def shape_operator(F: np.ndarray, n_vertices: int) -> ShapeOperator:
-    """Uniform neighbour-mean operator and fixed neighbours of the template faces F (m, 3)."""
+def shape_operator(F: np.ndarray, reference: np.ndarray) -> ShapeOperator:
+    """Uniform neighbour-mean operator of the template faces F (m, 3) and its fixed neighbours.
+
+    The fixed neighbour of a vertex is the one whose edge is most orthogonal to
+    the normal on ``reference`` (n, 3), e.g. source_rest: a neighbour nearly along
+    the normal gives an f2 that swings with tiny motions, and the explicit step
+    then amplifies round-off (seen on the eyes).
+    """
+    n_vertices = len(reference)
     A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
     if A.shape[0] < n_vertices:  # unreferenced trailing vertices get no neighbours
         A.resize((n_vertices, n_vertices))
@@ -32,7 +39,16 @@ def shape_operator(F: np.ndarray, n_vertices: int) -> ShapeOperator:
     A.sort_indices()
     deg = np.asarray(A.sum(1)).ravel()
     isolated = deg == 0
-    neighbour = np.where(isolated, np.arange(n_vertices), A.indices[np.minimum(A.indptr[:-1], len(A.indices) - 1)])
+    rows = np.repeat(np.arange(n_vertices), np.diff(A.indptr))
+    e = reference[A.indices] - reference[rows]
+    normal = vertex_normals(reference, F)[rows]
+    e /= np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-300)
+    tangential = np.linalg.norm(e - np.einsum("ij,ij->i", e, normal)[:, None] * normal, axis=1)
+    best = np.full(n_vertices, -1.0)
+    np.maximum.at(best, rows, tangential)
+    pick = np.flatnonzero(tangential == best[rows])
+    neighbour = np.arange(n_vertices)
+    neighbour[rows[pick][::-1]] = A.indices[pick][::-1]  # the first best in index order wins
     mean = sp.diags(np.where(isolated, 0.0, 1.0 / np.maximum(deg, 1))) @ A
     return ShapeOperator(faces=F, mean=mean.tocsr(), neighbour=neighbour)
 
@@ -111,7 +127,7 @@ class LaplacianShape:
 def laplacian_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, offsets: str,
                     weight: float) -> LaplacianShape:
     """Encode the target (offsets 'target') or the target's rest-shape difference (offsets 'delta')."""
-    op = shape_operator(F, len(target_rest))
+    op = shape_operator(F, source_rest)
     omega = encode_shape(target_rest, op)
     if offsets == "delta":
         omega = omega - encode_shape(source_rest, op)

@@ -24,6 +24,9 @@ from solver.validate import check_mesh, check_same_template
 from solver.volume import VolumeGap, part_areas, part_volume_gradients, part_volumes, volume_energy
 
 TERMS = ("shape", "volume", "repulsion", "attraction", "total")
+# An energy this small (in character heights squared) counts as zero for the convergence test,
+# so that a pose already at its optimum (the identity transfer) stops instead of chasing round-off.
+ENERGY_FLOOR = 1e-12
 INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
 
 
@@ -141,9 +144,11 @@ class Template:
     up: np.ndarray
     scale: float
     source_rest: np.ndarray
+    target_rest: np.ndarray
     geometry: PartGeometry
     shape: object
     target_volumes: np.ndarray
+    rest_volumes: np.ndarray
     model: PoseModel
     weights: ContactWeights
     seconds: float
@@ -161,14 +166,16 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
     rest, target = source_rest / scale, target_rest / scale
     geo = part_geometry(faces, seg, len(rest))
     if o.shape_term == "arap":
-        shape = arap_shape(target, faces, lambda V: part_volume_gradients(V, geo, seg.n_parts),
-                           o.arap_proximal, o.gamma_shape)
+        shape = arap_shape(rest, target, faces, lambda V: part_volume_gradients(V, geo, seg.n_parts),
+                           o.arap_proximal, o.gamma_shape, o.shape_offsets)
     else:
         shape = laplacian_shape(rest, target, faces, o.shape_offsets, o.gamma_shape)
     weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
                              o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
-    return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest, geometry=geo,
+    return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
+                    target_rest=target, geometry=geo,
                     shape=shape, target_volumes=part_volumes(target, geo, seg.n_parts),
+                    rest_volumes=part_volumes(rest, geo, seg.n_parts),
                     model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
                     seconds=time.perf_counter() - tic)
 
@@ -182,6 +189,15 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     """
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
     return solve_pose(template, inputs.source_pose, progress=progress, setup_seconds=template.seconds)
+
+
+def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarray:
+    """(n, 3) deformation transfer of source_pose onto the target (input units): the start of a pose
+    with no contact, where it carries the target's own rest-pose convention (limb directions)."""
+    from solver.deformation_transfer import deformation_transfer  # it builds on this module's inputs
+    s = template.scale
+    return deformation_transfer(TransferInputs(template.source_rest * s, source_pose,
+                                               template.target_rest * s, template.faces, template.segmentation))
 
 
 def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,
@@ -210,9 +226,16 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     contacts = record_contacts(pose, geo, testable, t, up, ground)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
-    model, weights, target_volumes = tp.model, tp.weights, tp.target_volumes
+    model, weights = tp.model, tp.weights
+    target_volumes = tp.target_volumes
+    if o.shape_offsets == "delta":
+        # the pose's own volume change (skin compressed at a bent joint) carries over to the target
+        target_volumes = target_volumes * part_volumes(pose, geo, seg.n_parts) / tp.rest_volumes
     tic = clock.add("setup", tic)
 
+    if start is None and (o.start == "deformation_transfer" or (o.start == "auto" and len(contacts.pairs) == 0)):
+        start = pose_transfer_start(tp, source_pose)
+        tic = clock.add("setup", tic)
     V = pose.copy() if start is None else np.asarray(start, float) / scale
     normals = vertex_normals(V, F)
     aux = shape.prepare(V, normals)
@@ -262,7 +285,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         if progress is not None:
             progress(Progress(iteration, o.max_iterations, e, time.perf_counter() - t0))
         previous = history["total"][-2]
-        calm = calm + 1 if abs(previous - e["total"]) <= o.tolerance * max(previous, 1e-300) else 0
+        calm = calm + 1 if abs(previous - e["total"]) <= o.tolerance * max(previous, ENERGY_FLOOR) else 0
         if iteration >= o.min_iterations and calm >= o.patience:
             converged = True
             break

@@ -1,0 +1,448 @@
+"""Pose sequences (paper section 6): per-frame transfer, warm starts, pinned feet, temporal filter.
+
+Arrays in, arrays out; reading and writing files is solver.sequence_io.
+
+- One ground for the whole sequence: with ``ground='auto'`` the lowest point
+  over *all* source frames (a per-frame ground would move under a jump).
+- Frame 0 (and the first frame of every chunk) starts cold, from the source
+  frame. Frame k > 0 starts from the previous result carried by the source's
+  per-part rigid motion: for each part P, R_P is the best rotation (Kabsch) of
+  the source part from frame k-1 to frame k, and the start is
+  ``source_k + R_P (result_{k-1} - source_{k-1})`` per vertex of P: the
+  previous frame's shape offset turned with its part and laid on the new
+  source frame, so seams stay closed (the offsets of two adjacent parts
+  differ by (R_P - R_Q) times a small offset, not times the distance to the
+  joint). Warm frames run between ``warm_min_iterations`` and
+  ``warm_max_iterations`` iterations.
+- Ground contacts present at frames k-1 and k (|height - ground| < t on the
+  source, t the contact threshold) are pinned at their frame k-1 result
+  positions: solve_pose's ``pins``, the term max(|v_k - v_{k-1}| - t, 0)².
+- After solving, a zero-phase Butterworth low-pass (scipy filtfilt) of every
+  vertex trajectory removes the per-frame jitter. The filter would pull a
+  planted foot towards its neighbours in time (it smears the moment it lands
+  and lifts off), so with ``lock_pins`` the pinned vertices are put back where
+  the solve held them, and the difference fades out smoothly around them
+  (see ``lock_pinned``).
+"""
+import dataclasses
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from solver.contact import heights
+from solver.errors import InputError
+from solver.options import TransferOptions
+from solver.transfer import Progress, Template, solve_pose, up_vector
+
+DEFAULT_FPS = 30.0
+# Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
+LOCK_RADIUS_RATIO = 0.03
+
+
+class SequenceOptions(BaseModel):
+    """How a pose sequence is solved and smoothed (the per-frame solve takes TransferOptions)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    fps: float | None = Field(None, gt=0, le=1000, description=(
+        "Frame rate of the sequence; unset: the file's own (glTF animation), else 30."))
+    warm_start: bool = Field(True, description=(
+        "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
+        "(false: every frame starts cold from its source frame, with the full iteration budget)."))
+    warm_min_iterations: int = Field(3, ge=1, description="Least iterations of a warm-started frame.")
+    warm_max_iterations: int = Field(25, ge=1, description="Iteration cap of a warm-started frame.")
+    pin_ground: bool = Field(True, description=(
+        "Pin ground contacts present at frames k-1 and k to their frame k-1 result (paper section 6)."))
+    filter: bool = Field(True, description="Low-pass filter the vertex trajectories after solving.")
+    cutoff_hz: float = Field(6.0, gt=0, description="Cut-off frequency of the Butterworth low-pass, Hz.")
+    filter_order: int = Field(2, ge=1, le=8, description=(
+        "Butterworth order; filtfilt runs it forwards and backwards (zero phase, twice the order)."))
+    filter_signal: Literal["positions", "offsets"] = Field("positions", description=(
+        "'positions': filter the result trajectories (the paper). 'offsets': filter result - source and add "
+        "the source back, so the source's own motion passes unfiltered and only the solver's jitter is removed."))
+    lock_pins: bool = Field(True, description=(
+        "After filtering, hold every pinned ground contact where it was in the previous frame, the correction "
+        "fading out over the foot (feet do not slide)."))
+    chunk_frames: int = Field(16, ge=0, description=(
+        "Solve the sequence in chunks of this many frames, each starting cold (0: one warm-started chain). The "
+        "service runs the chunks in parallel; the local run solves the same chunks one after the other, so both "
+        "give the same result whatever the number of workers."))
+    chunk_overlap: int = Field(4, ge=0, description=(
+        "Frames before its own that a chunk also solves, to warm up its chain; the last chunk_blend of them are "
+        "cross-faded with the previous chunk's, the others discarded."))
+    chunk_blend: int = Field(2, ge=0, description="Overlap frames cross-faded between consecutive chunks.")
+
+
+@dataclass
+class SequenceProgress:
+    """What the progress callback of a sequence receives after every iteration of every frame."""
+    frame: int            # index in the sequence (0-based)
+    frames: int           # frames in the sequence
+    done: int             # frames finished before this one
+    iteration: int
+    max_iterations: int
+    energies: dict[str, float]
+    elapsed: float
+
+
+@dataclass
+class FrameReport:
+    """Per-frame figures: JSON-ready via dataclasses.asdict."""
+    frame: int
+    warm: bool
+    iterations: int
+    converged: bool
+    seconds: float
+    pinned: int
+    contacts: dict
+    penetrations: dict
+    final_energy: float
+    chunk: int = 0
+
+
+@dataclass
+class SolvedFrames:
+    """Raw per-frame results of a run of consecutive frames (before filtering).
+
+    vertices (F, n, 3); pinned (F, n) bool: the vertices held at the previous
+    frame's result in each frame.
+    """
+    vertices: np.ndarray
+    pinned: np.ndarray
+    reports: list[FrameReport]
+    seconds: float
+
+
+@dataclass
+class SequenceResult:
+    """A retargeted sequence: ``frames`` (F, n, 3) filtered (or raw if not), in the input's units."""
+    frames: np.ndarray
+    raw: np.ndarray
+    faces: np.ndarray
+    fps: float
+    ground: float | None
+    pinned: np.ndarray
+    reports: list[FrameReport]
+    seconds: float
+    options: TransferOptions
+    sequence_options: SequenceOptions
+    timings: dict = field(default_factory=dict)
+
+    def report(self) -> dict:
+        reports = [dataclasses.asdict(r) for r in self.reports]
+        warm = [r["seconds"] for r in reports if r["warm"]]
+        cold = [r["seconds"] for r in reports if not r["warm"]]
+        return {"frames": len(self.frames), "fps": self.fps, "ground": self.ground, "seconds": self.seconds,
+                "timings": self.timings,
+                "seconds_per_frame": {"cold_mean": float(np.mean(cold)) if cold else None,
+                                      "warm_mean": float(np.mean(warm)) if warm else None},
+                "iterations_per_frame": {
+                    "cold_mean": float(np.mean([r["iterations"] for r in reports if not r["warm"]] or [np.nan])),
+                    "warm_mean": float(np.mean([r["iterations"] for r in reports if r["warm"]] or [np.nan]))},
+                "per_frame": reports, "options": self.options.model_dump(),
+                "sequence_options": self.sequence_options.model_dump()}
+
+
+# -- checks and the shared ground ---------------------------------------------------------
+
+def check_frames(frames, n_vertices: int, name: str = "source_frames") -> np.ndarray:
+    """(F, n, 3) float64 frames, or InputError naming the first bad frame."""
+    frames = np.asarray(frames)
+    if frames.ndim != 3 or frames.shape[2] != 3:
+        raise InputError(name, f"frames must be an array (frames, vertices, 3), got shape {frames.shape}")
+    if len(frames) == 0:
+        raise InputError(name, "has no frames")
+    if frames.shape[1] != n_vertices:
+        raise InputError(name, f"frame 0 has {frames.shape[1]} vertices, source_rest has {n_vertices}")
+    frames = frames.astype(np.float64)
+    bad = ~np.isfinite(frames).all(axis=(1, 2))
+    if bad.any():
+        raise InputError(name, f"frame {int(np.argmax(bad))} has non-finite coordinates")
+    return frames
+
+
+def sequence_ground(frames: np.ndarray, options: TransferOptions) -> float | None:
+    """The ground height of the whole sequence in input units: options.ground, 'auto' = lowest point of all frames."""
+    if options.ground == "none":
+        return None
+    if options.ground == "auto":
+        return float(min(heights(f, up_vector(options.up)).min() for f in frames))
+    return float(options.ground)
+
+
+def with_sequence_ground(options: TransferOptions, ground: float | None) -> TransferOptions:
+    """options with the ground fixed to a number (or 'none'), the same for every frame."""
+    return options.model_copy(update={"ground": "none" if ground is None else float(ground)})
+
+
+# -- warm start: per-part rigid motion ----------------------------------------------------
+
+def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t."""
+    R = np.tile(np.eye(3), (n_parts, 1, 1))
+    t = np.zeros((n_parts, 3))
+    for p in range(n_parts):
+        idx = np.flatnonzero(labels == p)
+        if len(idx) < 3:
+            if len(idx):
+                t[p] = (b[idx] - a[idx]).mean(0)
+            continue
+        ca, cb = a[idx].mean(0), b[idx].mean(0)
+        H = (a[idx] - ca).T @ (b[idx] - cb)
+        U, _, Vt = np.linalg.svd(H)
+        d = np.sign(np.linalg.det(Vt.T @ U.T))
+        Rp = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+        R[p], t[p] = Rp, cb - Rp @ ca
+    return R, t
+
+
+def carry_forward(previous_result: np.ndarray, previous_source: np.ndarray, source: np.ndarray,
+                  labels: np.ndarray, n_parts: int) -> np.ndarray:
+    """Warm start of a frame: source + R_P (previous_result - previous_source) per vertex of part P."""
+    R, _ = part_motions(previous_source, source, labels, n_parts)
+    offset = previous_result - previous_source
+    return source + np.einsum("nij,nj->ni", R[labels], offset)
+
+
+def ground_contacts(V: np.ndarray, up: np.ndarray, ground: float | None, t: float) -> np.ndarray:
+    """(n,) bool: vertices within t of the ground (solver.contact.record_contacts's definition)."""
+    if ground is None:
+        return np.zeros(len(V), bool)
+    return np.abs(heights(V, up) - ground) < t
+
+
+# -- the per-frame loop ---------------------------------------------------------------------
+
+def sequence_template(template: Template, ground: float | None) -> Template:
+    """The template with one numeric ground for every frame (options.ground fixed)."""
+    return dataclasses.replace(template, options=with_sequence_ground(template.options, ground))
+
+
+def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | None = None,
+                 progress: Callable[[SequenceProgress], None] | None = None, frame_offset: int = 0,
+                 total_frames: int | None = None) -> SolvedFrames:
+    """Solve consecutive source frames (F, n, 3), the first cold, the others warm (if seq.warm_start).
+
+    template must have a numeric ground (see sequence_template) so that every
+    frame shares it. frame_offset/total_frames: where these frames sit in the
+    whole sequence, for progress only (chunks of a longer sequence).
+    """
+    seq = seq or SequenceOptions()
+    o = template.options
+    if o.ground == "auto":
+        raise ValueError("solve_frames needs one ground for all frames: use sequence_template(template, ground)")
+    seg = template.segmentation
+    labels, k = seg.labels, seg.n_parts
+    up = template.up
+    ground = None if o.ground == "none" else float(o.ground)
+    t_abs = o.contact_threshold_ratio * template.scale
+    warm_tp = dataclasses.replace(template, options=o.model_copy(update={
+        "min_iterations": min(seq.warm_min_iterations, seq.warm_max_iterations),
+        "max_iterations": seq.warm_max_iterations}))
+    total = total_frames or (frame_offset + len(frames))
+    tic = time.perf_counter()
+    out = np.empty_like(frames)
+    pinned = np.zeros(frames.shape[:2], bool)
+    reports: list[FrameReport] = []
+    previous_contacts = None
+    anchor = np.zeros(frames.shape[1:])
+    for f, source in enumerate(frames):
+        warm = f > 0 and seq.warm_start
+        contacts_now = ground_contacts(source, up, ground, t_abs)
+        pins = None
+        if f > 0 and seq.pin_ground and ground is not None:
+            held = np.flatnonzero(contacts_now & previous_contacts)
+            # a contact that was already pinned keeps its pin (no drift by up to t a frame); a new one is
+            # pinned where frame f-1 put it
+            fresh = ~pinned[f - 1, held]
+            anchor[held[fresh]] = out[f - 1][held[fresh]]
+            if len(held):
+                pins = (held, anchor[held])
+                pinned[f, held] = True
+        start = carry_forward(out[f - 1], frames[f - 1], source, labels, k) if warm else None
+
+        def step(p: Progress, f=f):
+            if progress is not None:
+                progress(SequenceProgress(frame=frame_offset + f, frames=total, done=frame_offset + f,
+                                          iteration=p.iteration, max_iterations=p.max_iterations,
+                                          energies=p.energies, elapsed=time.perf_counter() - tic))
+
+        result = solve_pose(warm_tp if warm else template, source, progress=step, start=start, pins=pins)
+        out[f] = result.vertices
+        previous_contacts = contacts_now
+        reports.append(FrameReport(frame=frame_offset + f, warm=warm, iterations=result.iterations,
+                                   converged=result.converged, seconds=result.seconds,
+                                   pinned=int(pinned[f].sum()), contacts=result.contacts,
+                                   penetrations=result.penetrations,
+                                   final_energy=float(result.energy["total"][-1])))
+    return SolvedFrames(vertices=out, pinned=pinned, reports=reports, seconds=time.perf_counter() - tic)
+
+
+# -- the temporal filter --------------------------------------------------------------------
+
+def lowpass(X: np.ndarray, fps: float, cutoff_hz: float, order: int = 2) -> np.ndarray:
+    """Zero-phase Butterworth low-pass of X along axis 0 (frames); X unchanged if too short or cutoff ≥ Nyquist."""
+    from scipy.signal import butter, filtfilt
+    nyquist = 0.5 * fps
+    if cutoff_hz >= nyquist or len(X) < 2:
+        return X.copy()
+    b, a = butter(order, cutoff_hz / nyquist)
+    padlen = min(3 * max(len(a), len(b)), len(X) - 1)
+    return filtfilt(b, a, X, axis=0, padlen=padlen, padtype="odd")
+
+
+def lock_pinned(filtered: np.ndarray, pinned: np.ndarray, radius: float) -> np.ndarray:
+    """Filtered frames with every vertex pinned in frame k held where it is in frame k-1 (after this lock).
+
+    The filter and the pin's slack (the pinned term is free within t) let a
+    planted vertex move by a small correction c from one frame to the next.
+    Moving the pinned vertices alone back would dent the surface at the border
+    of the pinned set, so each vertex within 3 radius of a pinned one moves by
+    c of its nearest pinned vertex times exp(-(d / radius)²), d the distance
+    to it: exactly c on the pins, fading smoothly to 0 across the foot.
+    """
+    from scipy.spatial import cKDTree
+    out = filtered.copy()
+    for f in range(1, len(out)):
+        idx = np.flatnonzero(pinned[f])
+        if len(idx) == 0:
+            continue
+        correction = out[f - 1, idx] - out[f, idx]
+        dist, nearest = cKDTree(out[f, idx]).query(out[f], distance_upper_bound=3 * radius)
+        near = np.isfinite(dist)
+        w = np.exp(-(dist[near] / radius) ** 2)
+        out[f, near] += w[:, None] * correction[nearest[near]]
+        out[f, idx] = out[f - 1, idx]
+    return out
+
+
+def smooth_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: float, seq: SequenceOptions,
+                  lock_radius: float) -> np.ndarray:
+    """The temporal filter of seq applied to raw results (F, n, 3), then the pins locked (if seq.lock_pins).
+
+    lock_radius: input units (see lock_pinned); LOCK_RADIUS_RATIO of the character's height.
+    """
+    out = raw.copy()
+    if seq.filter and len(raw) >= 3:
+        if seq.filter_signal == "offsets":
+            out = source + lowpass(raw - source, fps, seq.cutoff_hz, seq.filter_order)
+        else:
+            out = lowpass(raw, fps, seq.cutoff_hz, seq.filter_order)
+    if seq.lock_pins and pinned.any():
+        out = lock_pinned(out, pinned, lock_radius)
+    return out
+
+
+# -- chunks ---------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Chunk:
+    """Chunk ``index`` solves frames [first, stop) and owns [start, stop) (first <= start)."""
+    index: int
+    first: int
+    start: int
+    stop: int
+
+    @property
+    def frames(self) -> int:
+        return self.stop - self.first
+
+
+def chunk_plan(n_frames: int, seq: SequenceOptions) -> list[Chunk]:
+    """The chunks of a sequence of n_frames: a function of the frame count and seq only, never of the workers."""
+    size = seq.chunk_frames if seq.chunk_frames > 0 else n_frames
+    chunks = []
+    for c, start in enumerate(range(0, n_frames, size)):
+        chunks.append(Chunk(c, max(0, start - seq.chunk_overlap), start, min(n_frames, start + size)))
+    return chunks
+
+
+def assemble_chunks(plan: list[Chunk], solved: list[SolvedFrames], seq: SequenceOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Raw frames (F, n, 3) and pinned flags (F, n) of a chunked solve.
+
+    Each frame comes from the chunk that owns it, except the last chunk_blend
+    frames before a chunk's start, which blend the previous chunk's result
+    into this chunk's with weights 1/(b+1) ... b/(b+1): a chunk's cold start
+    differs from the previous chunk's warm chain by a few mm (the solver is
+    not converged to that precision), and the fade spreads the difference over
+    the blend instead of a jump. Pinned flags are the owner's, or of either
+    chunk in the blend.
+    """
+    n_frames = plan[-1].stop
+    raw = np.empty((n_frames, *solved[0].vertices.shape[1:]))
+    pinned = np.zeros(raw.shape[:2], bool)
+    for chunk, part in zip(plan, solved):
+        own = slice(chunk.start, chunk.stop)
+        raw[own] = part.vertices[chunk.start - chunk.first:]
+        pinned[own] = part.pinned[chunk.start - chunk.first:]
+    for chunk, part in zip(plan[1:], solved[1:]):
+        blend = min(seq.chunk_blend, chunk.start - chunk.first)
+        for j in range(blend):
+            f = chunk.start - blend + j
+            w = (j + 1) / (blend + 1)
+            mine = part.vertices[f - chunk.first]
+            raw[f] = (1 - w) * raw[f] + w * mine
+            pinned[f] |= part.pinned[f - chunk.first]
+    return raw, pinned
+
+
+def solve_chunk(template: Template, frames: np.ndarray, chunk: Chunk, seq: SequenceOptions,
+                progress: Callable[[SequenceProgress], None] | None = None) -> SolvedFrames:
+    """Solve the frames of one chunk (template with the sequence's ground, see sequence_template)."""
+    solved = solve_frames(template, frames[chunk.first:chunk.stop], seq, progress, frame_offset=chunk.first,
+                          total_frames=len(frames))
+    for r in solved.reports:
+        r.chunk = chunk.index
+    return solved
+
+
+# -- everything -----------------------------------------------------------------------------
+
+def retarget_sequence(template: Template, frames: np.ndarray, seq: SequenceOptions | None = None,
+                      fps: float | None = None,
+                      progress: Callable[[SequenceProgress], None] | None = None) -> SequenceResult:
+    """Retarget a sequence of source frames (F, n, 3) of template's source: solve every chunk, then filter.
+
+    fps: the sequence's frame rate (seq.fps wins if set; default 30). The
+    chunks are solved one after the other; the service solves the same chunks
+    in parallel and assembles them the same way (worker.sequence_jobs).
+    """
+    seq = seq or SequenceOptions()
+    frames = check_frames(frames, len(template.source_rest))
+    rate = float(seq.fps or fps or DEFAULT_FPS)
+    tic = time.perf_counter()
+    ground = sequence_ground(frames, template.options)
+    tp = sequence_template(template, ground)
+    plan = chunk_plan(len(frames), seq)
+    solved = [solve_chunk(tp, frames, chunk, seq, progress) for chunk in plan]
+    raw, pinned = assemble_chunks(plan, solved, seq)
+    t_solve = time.perf_counter() - tic
+    smoothed = smooth_frames(raw, frames, pinned, rate, seq, LOCK_RADIUS_RATIO * template.scale)
+    reports = [r for chunk, part in zip(plan, solved) for r in part.reports]
+    return SequenceResult(frames=smoothed, raw=raw, faces=template.faces, fps=rate, ground=ground,
+                          pinned=pinned, reports=reports, seconds=time.perf_counter() - tic,
+                          options=tp.options, sequence_options=seq,
+                          timings={"setup": template.seconds, "solve": t_solve,
+                                   "filter": time.perf_counter() - tic - t_solve})
+
+
+# -- measures -------------------------------------------------------------------------------
+
+def second_difference(frames: np.ndarray) -> float:
+    """Mean |x_{k+1} - 2 x_k + x_{k-1}| over vertices and inner frames (input units): jitter/acceleration."""
+    if len(frames) < 3:
+        return 0.0
+    return float(np.linalg.norm(frames[2:] - 2 * frames[1:-1] + frames[:-2], axis=2).mean())
+
+
+def pin_drift(frames: np.ndarray, pinned: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(F,) largest horizontal motion, from frame k-1 to k, of the vertices pinned in frame k (0 where none)."""
+    drift = np.zeros(len(frames))
+    for f in np.flatnonzero(pinned.any(axis=1)):
+        d = frames[f, pinned[f]] - frames[f - 1, pinned[f]]
+        d -= np.outer(d @ up, up)
+        drift[f] = np.linalg.norm(d, axis=1).max()
+    return drift

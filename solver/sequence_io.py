@@ -1,0 +1,425 @@
+"""Reading and writing pose sequences: a zip of per-frame meshes, an .npz, a glTF/GLB with morph targets.
+
+Every reader returns ``FrameSequence(frames (F, n, 3) float64, fps or None,
+faces or None)`` with the vertex order of the file, and refuses a file whose
+frames do not all have the same vertex count, naming the file and the frame.
+
+- ``.zip``: one mesh per frame (OBJ, PLY, OFF, glTF, GLB), in the natural
+  order of the member names (``frame_2`` before ``frame_10``); folders,
+  hidden files and ``__MACOSX`` are skipped.
+- ``.npz``: ``frames`` (F, n, 3), or ``first_frame`` (n, 3) plus
+  ``frame_deltas`` (F-1, n, 3) (frame k = frame k-1 + delta k, the compact
+  form of examples/sequences), optionally ``fps`` and ``faces``.
+- ``.glb`` / ``.gltf`` (embedded buffers): the first mesh whose first
+  primitive has morph targets (Blender shape keys exported to glTF). With a
+  ``weights`` animation of that mesh's node, one frame per keyframe:
+  base + Σ w_j target_j, and the frame rate from the keyframe times; without
+  one, one frame per morph target (base + target_j). Node transforms are not
+  applied (as solver.mesh_io).
+
+The animated GLB written here is the converse: the first frame is the base
+mesh, every later frame k a morph target (frame_k - frame_0, POSITION and
+NORMAL), and one animation drives the node's weights with one-hot keyframes
+at k / fps, LINEAR: between two keyframes the mesh blends linearly between
+the two frames.
+"""
+import base64
+import io
+import re
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+import numpy as np
+
+from solver.errors import InputError
+from solver.mesh_io import READ_FORMATS, read_mesh, write_bytes_atomic
+
+SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
+WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip")
+
+
+@dataclass
+class FrameSequence:
+    frames: np.ndarray          # (F, n, 3) float64
+    fps: float | None = None
+    faces: np.ndarray | None = None
+
+
+def sequence_format(name: str) -> str:
+    ext = Path(name).suffix.lower().lstrip(".")
+    if ext not in SEQUENCE_FORMATS:
+        raise InputError(Path(name).name, f"unsupported sequence format '.{ext}' "
+                                          f"(use one of {', '.join('.' + f for f in SEQUENCE_FORMATS)})")
+    return ext
+
+
+def read_sequence(path, name: str | None = None) -> FrameSequence:
+    """Read a pose sequence from a path or raw bytes (``name`` picks the format and names the file in errors)."""
+    if isinstance(path, (bytes, bytearray)):
+        data, name = bytes(path), name or "frames"
+    else:
+        name = name or Path(path).name
+        if not Path(path).exists():
+            raise InputError(name, "no such file")
+        data = Path(path).read_bytes()
+    ext = sequence_format(name)
+    if not data:
+        raise InputError(name, "file is empty")
+    reader = {"zip": _read_zip, "npz": _read_npz, "glb": _read_gltf, "gltf": _read_gltf}[ext]
+    seq = reader(data, name)
+    seq.frames = _checked(seq.frames, name)
+    return seq
+
+
+def _checked(frames, name: str) -> np.ndarray:
+    frames = np.asarray(frames)
+    if frames.ndim != 3 or frames.shape[2] != 3:
+        raise InputError(name, f"frames must be (frames, vertices, 3), got shape {frames.shape}")
+    if len(frames) == 0:
+        raise InputError(name, "has no frames")
+    bad = ~np.isfinite(frames).all(axis=(1, 2))
+    if bad.any():
+        raise InputError(name, f"frame {int(np.argmax(bad))} has non-finite coordinates")
+    return frames.astype(np.float64)
+
+
+def check_sequence_template(seq: FrameSequence, n_vertices: int, faces: np.ndarray, name: str) -> None:
+    """InputError unless every frame has n_vertices vertices (and the file's faces, if any, are the template's)."""
+    if seq.frames.shape[1] != n_vertices:
+        raise InputError(name, f"frame 0 has {seq.frames.shape[1]} vertices, source_rest has {n_vertices}")
+    if seq.faces is not None and not np.array_equal(np.asarray(seq.faces), faces):
+        raise InputError(name, "its faces differ from source_rest's (the frames must share the template)")
+
+
+# -- zip ------------------------------------------------------------------------------------
+
+def _natural_key(name: str):
+    return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
+
+
+def _read_zip(data: bytes, name: str) -> FrameSequence:
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile as exc:
+        raise InputError(name, f"not a readable zip archive ({exc})") from None
+    members = []
+    for info in archive.infolist():
+        path = PurePosixPath(info.filename)
+        if info.is_dir() or "__MACOSX" in path.parts or any(p.startswith(".") for p in path.parts):
+            continue
+        if path.suffix.lower().lstrip(".") in READ_FORMATS:
+            members.append(info.filename)
+    if not members:
+        raise InputError(name, f"contains no mesh files ({', '.join('.' + f for f in READ_FORMATS)})")
+    members.sort(key=_natural_key)
+    frames, faces = [], None
+    for k, member in enumerate(members):
+        where = f"{name}: frame {k} ({member})"
+        try:
+            V, F = read_mesh(archive.read(member), PurePosixPath(member).name)
+        except InputError as exc:
+            raise InputError(where, exc.reason) from None
+        if faces is None:
+            faces = F
+        elif len(V) != len(frames[0]):
+            raise InputError(where, f"{len(V)} vertices, frame 0 ({members[0]}) has {len(frames[0])}")
+        elif not np.array_equal(F, faces):
+            raise InputError(where, f"its faces differ from frame 0's ({members[0]})")
+        frames.append(V)
+    return FrameSequence(np.stack(frames), None, faces)
+
+
+# -- npz ------------------------------------------------------------------------------------
+
+def _read_npz(data: bytes, name: str) -> FrameSequence:
+    try:
+        npz = np.load(io.BytesIO(data), allow_pickle=False)
+    except Exception as exc:
+        raise InputError(name, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
+    with npz:
+        keys = set(npz.files)
+        if "frames" in keys:
+            frames = np.asarray(npz["frames"], dtype=np.float64)
+        elif {"first_frame", "frame_deltas"} <= keys:
+            first = np.asarray(npz["first_frame"], dtype=np.float64)
+            deltas = np.asarray(npz["frame_deltas"], dtype=np.float64)
+            if first.ndim != 2 or deltas.ndim != 3 or deltas.shape[1:] != first.shape:
+                raise InputError(name, f"frame_deltas {deltas.shape} do not match first_frame {first.shape}")
+            frames = np.concatenate([first[None], first[None] + np.cumsum(deltas, axis=0)])
+        else:
+            raise InputError(name, f"no 'frames' array (found: {', '.join(sorted(keys)) or 'nothing'})")
+        fps = float(npz["fps"]) if "fps" in keys else None
+        faces = np.asarray(npz["faces"], dtype=np.int64) if "faces" in keys else None
+    return FrameSequence(frames, fps, faces)
+
+
+def encode_frame_deltas(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first_frame float32 (n, 3), frame_deltas float16 (F-1, n, 3)), each delta taken against the *decoded*
+    previous frame, so rounding does not accumulate (error per frame ≤ half a float16 step of one delta)."""
+    first = frames[0].astype(np.float32)
+    decoded = first.astype(np.float64)
+    deltas = np.empty((len(frames) - 1, *frames.shape[1:]), np.float16)
+    for k in range(1, len(frames)):
+        deltas[k - 1] = (frames[k] - decoded).astype(np.float16)
+        decoded = decoded + deltas[k - 1].astype(np.float64)
+    return first, deltas
+
+
+# -- glTF -----------------------------------------------------------------------------------
+
+_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
+_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+
+
+def _buffer_bytes(gltf, index: int, name: str) -> bytes:
+    buf = gltf.buffers[index]
+    if buf.uri is None:
+        blob = gltf.binary_blob()
+        if blob is None:
+            raise InputError(name, "its buffer has no data (no GLB binary chunk)")
+        return blob
+    if buf.uri.startswith("data:"):
+        return base64.b64decode(buf.uri.split(",", 1)[1])
+    raise InputError(name, f"refers to an external buffer '{buf.uri}': upload a .glb or a .gltf with embedded buffers")
+
+
+def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
+    """The accessor's data as a (count, width) float64 array (normalized integers mapped to [0, 1] / [-1, 1])."""
+    acc = gltf.accessors[index]
+    dtype = np.dtype(_COMPONENTS[acc.componentType])
+    width = _WIDTH[acc.type]
+    out = np.zeros((acc.count, width))
+
+    def view_array(view_index, offset, count, dt, w):
+        view = gltf.bufferViews[view_index]
+        if view.buffer not in buffers:
+            buffers[view.buffer] = _buffer_bytes(gltf, view.buffer, name)
+        raw = buffers[view.buffer]
+        start = (view.byteOffset or 0) + (offset or 0)
+        stride = view.byteStride or dt.itemsize * w
+        if count and start + stride * (count - 1) + dt.itemsize * w > len(raw):
+            raise InputError(name, f"accessor {index} reads past the end of its buffer")
+        arr = np.ndarray((count, w), dtype=dt, buffer=raw, offset=start, strides=(stride, dt.itemsize))
+        return arr.astype(np.float64)
+
+    if acc.bufferView is not None:
+        out = view_array(acc.bufferView, acc.byteOffset, acc.count, dtype, width)
+    if acc.sparse is not None and acc.sparse.count:
+        s = acc.sparse
+        idx = view_array(s.indices.bufferView, s.indices.byteOffset, s.count,
+                         np.dtype(_COMPONENTS[s.indices.componentType]), 1)[:, 0].astype(np.int64)
+        out = out.copy()
+        out[idx] = view_array(s.values.bufferView, s.values.byteOffset, s.count, dtype, width)
+    if acc.normalized and dtype.kind in "iu":
+        info = np.iinfo(dtype)
+        out = np.maximum(out / info.max, -1.0)
+    return out
+
+
+def _read_gltf(data: bytes, name: str) -> FrameSequence:
+    from pygltflib import GLTF2
+    try:
+        gltf = GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
+            GLTF2.gltf_from_json(data.decode("utf-8"))
+    except Exception as exc:
+        raise InputError(name, f"not a readable glTF file ({type(exc).__name__}: {exc})") from None
+    buffers: dict = {}
+    mesh_index = next((m for m, mesh in enumerate(gltf.meshes or [])
+                       if mesh.primitives and mesh.primitives[0].targets), None)
+    if mesh_index is None:
+        raise InputError(name, "has no mesh with morph targets (export the animation as shape keys / morph targets)")
+    prim = gltf.meshes[mesh_index].primitives[0]
+    if prim.mode not in (None, 4):
+        raise InputError(name, f"mesh {mesh_index}: primitive mode {prim.mode} is not triangles")
+    try:
+        base = _accessor(gltf, prim.attributes.POSITION, name, buffers)
+        targets = []
+        for j, target in enumerate(prim.targets):
+            position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
+            if position is None:
+                raise InputError(name, f"morph target {j} has no POSITION")
+            delta = _accessor(gltf, position, name, buffers)
+            if len(delta) != len(base):
+                raise InputError(name, f"morph target {j} has {len(delta)} vertices, the mesh has {len(base)}")
+            targets.append(delta)
+        faces = None
+        if prim.indices is not None:
+            faces = _accessor(gltf, prim.indices, name, buffers)[:, 0].astype(np.int64).reshape(-1, 3)
+    except (IndexError, KeyError, TypeError, ValueError) as exc:
+        raise InputError(name, f"malformed glTF accessors ({type(exc).__name__}: {exc})") from None
+    targets = np.stack(targets)  # (T, n, 3)
+
+    nodes = [i for i, node in enumerate(gltf.nodes or []) if node.mesh == mesh_index]
+    sampler = None
+    for anim in gltf.animations or []:
+        for channel in anim.channels:
+            if channel.target.path == "weights" and channel.target.node in nodes:
+                sampler = anim.samplers[channel.sampler]
+                break
+        if sampler is not None:
+            break
+    if sampler is None:  # no animation: one frame per morph target
+        return FrameSequence(base[None] + targets, None, faces)
+    times = _accessor(gltf, sampler.input, name, buffers)[:, 0]
+    weights = _accessor(gltf, sampler.output, name, buffers).reshape(-1)
+    T = len(targets)
+    if sampler.interpolation == "CUBICSPLINE":
+        weights = weights.reshape(len(times), 3, T)[:, 1]  # (in-tangent, value, out-tangent)
+    elif len(weights) != len(times) * T:
+        raise InputError(name, f"the weights animation has {len(weights)} values for {len(times)} keyframes "
+                               f"of {T} morph targets")
+    weights = weights.reshape(len(times), T)
+    frames = base[None] + np.einsum("kt,tnj->knj", weights, targets)
+    fps = None
+    if len(times) > 1:
+        step = float(np.median(np.diff(times)))
+        fps = round(1.0 / step, 3) if step > 0 else None
+    return FrameSequence(frames, fps, faces)
+
+
+def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.zeros_like(V)
+    for c in range(3):
+        np.add.at(vn, F[:, c], fn)
+    norm = np.linalg.norm(vn, axis=1, keepdims=True)
+    return np.where(norm > 0, vn / np.maximum(norm, 1e-300), np.array([0.0, 1.0, 0.0]))
+
+
+def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: bool = True,
+                 name: str = "shape-transfer") -> bytes:
+    """GLB of one mesh whose frames are morph targets, with a LINEAR one-hot weights animation at ``fps``."""
+    import pygltflib as g
+    frames = np.asarray(frames, dtype=np.float32)
+    F_ = np.asarray(faces, dtype=np.uint32).reshape(-1)
+    n_frames, n = frames.shape[:2]
+    blob = bytearray()
+    views, accessors = [], []
+
+    def add(array: np.ndarray, acc_type: str, component: int, target: int | None, minmax: bool = False) -> int:
+        nonlocal blob
+        while len(blob) % 4:
+            blob += b"\0"
+        data = np.ascontiguousarray(array).tobytes()
+        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
+        blob += data
+        width = _WIDTH[acc_type]
+        flat = np.asarray(array).reshape(-1, width)
+        acc = g.Accessor(bufferView=len(views) - 1, componentType=component, count=len(flat), type=acc_type)
+        if minmax:
+            acc.min = [float(x) for x in flat.min(0)]
+            acc.max = [float(x) for x in flat.max(0)]
+        accessors.append(acc)
+        return len(accessors) - 1
+
+    base = frames[0]
+    indices = add(F_, g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER, minmax=False)
+    attributes = g.Attributes(POSITION=add(base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True))
+    faces64 = np.asarray(faces, dtype=np.int64)
+    if normals:
+        base_normals = _vertex_normals(base.astype(np.float64), faces64).astype(np.float32)
+        attributes.NORMAL = add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+    targets = []
+    for k in range(1, n_frames):
+        target = {"POSITION": add(frames[k] - base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)}
+        if normals:
+            nk = _vertex_normals(frames[k].astype(np.float64), faces64).astype(np.float32)
+            target["NORMAL"] = add(nk - base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+        targets.append(target)
+    primitive = g.Primitive(attributes=attributes, indices=indices, mode=g.TRIANGLES, targets=targets or None)
+    mesh = g.Mesh(name=name, primitives=[primitive], weights=[0.0] * len(targets) or None,
+                  extras={"targetNames": [f"frame_{k:04d}" for k in range(1, n_frames)]} if targets else None)
+    animations = []
+    if targets:
+        times = (np.arange(n_frames, dtype=np.float32) / np.float32(fps)).astype(np.float32)
+        weights = np.zeros((n_frames, len(targets)), np.float32)
+        weights[np.arange(1, n_frames), np.arange(len(targets))] = 1.0
+        t_in = add(times, g.SCALAR, g.FLOAT, None, minmax=True)
+        w_out = add(weights.reshape(-1), g.SCALAR, g.FLOAT, None)
+        animations.append(g.Animation(name="retargeted", samplers=[g.AnimationSampler(
+            input=t_in, output=w_out, interpolation="LINEAR")], channels=[g.AnimationChannel(
+                sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))]))
+    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="shape-transfer"), scene=0,
+                   scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name=name)], meshes=[mesh],
+                   accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))],
+                   animations=animations or None,
+                   extras={"fps": float(fps), "frames": int(n_frames)})
+    gltf.set_binary_blob(bytes(blob))
+    return b"".join(gltf.save_to_bytes())
+
+
+def npz_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, **extra) -> bytes:
+    """Compressed .npz: frames float32 (F, n, 3), faces int32, fps, plus ``extra`` arrays."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, frames=np.asarray(frames, np.float32), faces=np.asarray(faces, np.int32),
+                        fps=np.float64(fps), **extra)
+    return buf.getvalue()
+
+
+def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: str = "frame") -> bytes:
+    """A zip of one mesh per frame, frame_0000.<fmt> ..., in frame order."""
+    from solver.mesh_io import mesh_bytes
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        width = max(4, len(str(len(frames) - 1)))
+        for k, V in enumerate(frames):
+            archive.writestr(f"{prefix}_{k:0{width}d}.{fmt}", mesh_bytes(V, faces, fmt))
+    return buf.getvalue()
+
+
+def sequence_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, fmt: str) -> bytes:
+    """The sequence encoded as an animated GLB, an .npz or a zip of PLY frames."""
+    if fmt == "glb":
+        return animated_glb(frames, faces, fps)
+    if fmt == "npz":
+        return npz_bytes(frames, faces, fps)
+    if fmt == "zip":
+        return zip_bytes(frames, faces)
+    raise InputError(f"result.{fmt}", f"unsupported sequence output (use one of {', '.join(WRITE_SEQUENCE_FORMATS)})")
+
+
+def write_sequence(path, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
+    """Write the sequence to ``path`` (.glb, .npz or .zip, by its extension) atomically."""
+    path = Path(path)
+    fmt = path.suffix.lower().lstrip(".")
+    if fmt not in WRITE_SEQUENCE_FORMATS:
+        raise InputError(path.name, f"unsupported sequence output '.{fmt}' "
+                                    f"(use one of {', '.join('.' + f for f in WRITE_SEQUENCE_FORMATS)})")
+    write_bytes_atomic(path, sequence_bytes(frames, faces, fps, fmt))
+
+
+@dataclass
+class SequenceCase:
+    """A bundled sequence folder (examples/sequences/<name>/, see tools/make_sequences.py)."""
+    name: str
+    path: Path
+    frames: np.ndarray          # (F, n, 3) float64
+    fps: float
+    faces: np.ndarray
+    source_rest: np.ndarray
+    target_rest: np.ndarray
+    segmentation: dict
+    info: dict
+
+
+def load_sequence_case(path) -> SequenceCase:
+    """Load examples/sequences/<name>/: sequence.npz, segmentation.json, case.json."""
+    import json
+    path = Path(path)
+    npz_path = path / "sequence.npz"
+    if not npz_path.exists():
+        raise InputError(str(path), "not a sequence folder (no sequence.npz)")
+    seq = read_sequence(npz_path)
+    with np.load(npz_path) as data:
+        source_rest = data["source_rest"].astype(np.float64)
+        target_rest = data["target_rest"].astype(np.float64)
+    info_path = path / "case.json"
+    info = json.loads(info_path.read_text()) if info_path.exists() else {}
+    return SequenceCase(name=info.get("name", path.name), path=path, frames=seq.frames, fps=seq.fps or 30.0,
+                        faces=seq.faces, source_rest=source_rest, target_rest=target_rest,
+                        segmentation=json.loads((path / "segmentation.json").read_text()), info=info)
+
+
+def list_sequence_cases(root) -> list[Path]:
+    return sorted(p.parent for p in Path(root).glob("*/sequence.npz"))
