@@ -1,11 +1,11 @@
-"""Local commands: ``run`` solves one transfer on this machine."""
+"""Local commands: ``run`` solves one transfer (or a pose sequence, --source-frames) on this machine."""
 import json
 import sys
 from pathlib import Path
 
 from solver.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.mesh_io import WRITE_FORMATS, write_bytes_atomic, write_mesh
+from solver.mesh_io import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, preset_options
 from solver.transfer import load_inputs, transfer
 
@@ -15,9 +15,13 @@ def register(sub) -> None:
     run.add_argument("--case", type=Path, help="a bundled example folder instead of the four inputs")
     run.add_argument("--source-rest", type=Path)
     run.add_argument("--source-pose", type=Path)
+    run.add_argument("--source-frames", type=Path,
+                     help="a pose sequence instead of --source-pose: .zip of per-frame meshes, .npz (frames), "
+                          ".glb/.gltf with morph targets; then --out is .glb (animated), .npz or .zip")
     run.add_argument("--target-rest", type=Path)
     run.add_argument("--segmentation", type=Path)
-    run.add_argument("--out", type=Path, required=True, help="result mesh (.ply, .obj or .glb)")
+    run.add_argument("--out", type=Path, required=True,
+                     help="result mesh (.ply, .obj or .glb); for a sequence .glb, .npz or .zip")
     run.add_argument("--report", type=Path, help="write a JSON report here")
     run.add_argument("--preset", choices=sorted(PRESETS), default="default")
     run.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"])
@@ -25,6 +29,13 @@ def register(sub) -> None:
     run.add_argument("--max-iters", type=int)
     run.add_argument("--options", type=Path, help="JSON file of further solver options")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    seq = run.add_argument_group("sequences (with --source-frames)")
+    seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30)")
+    seq.add_argument("--cutoff", type=float, help="low-pass cut-off, Hz (default 6)")
+    seq.add_argument("--no-filter", action="store_true", help="no temporal filter")
+    seq.add_argument("--chunk-frames", type=int, help="frames per chunk, each started cold (default 16; 0: one chain)")
+    seq.add_argument("--warm-iters", type=int, help="iteration cap of a warm-started frame (default 25)")
+    seq.add_argument("--sequence-options", type=Path, help="JSON file of further sequence options")
     run.set_defaults(func=cmd_run)
 
 
@@ -52,7 +63,21 @@ def _progress_bar(total: int, quiet: bool):
     return bar, update
 
 
+def _json_file(path: Path | None) -> dict:
+    if path is None:
+        return {}
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(str(path), f"not a JSON object of options ({exc})") from None
+    if not isinstance(values, dict):
+        raise InputError(str(path), "must be a JSON object of options")
+    return values
+
+
 def cmd_run(args) -> int:
+    if args.source_frames is not None:
+        return cmd_run_sequence(args)
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     extra = {}
@@ -76,4 +101,76 @@ def cmd_run(args) -> int:
     print(f"{args.out}: {result.iterations} iterations, converged={result.converged}, "
           f"{result.seconds:.1f} s, contacts within t {result.contacts['pairs_within_t']}/{result.contacts['pairs']}, "
           f"vertices inside other parts {result.penetrations['vertices_inside_other_parts']}")
+    return 0
+
+
+def cmd_run_sequence(args) -> int:
+    """``run --source-frames``: retarget a pose sequence (solver.sequence) and write it animated."""
+    from solver.segmentation import load_segmentation
+    from solver.sequence import SequenceOptions, retarget_sequence
+    from solver.sequence_io import WRITE_SEQUENCE_FORMATS, check_sequence_template, read_sequence, write_sequence
+    from solver.transfer import prepare_template
+    from solver.validate import check_mesh, check_same_template
+
+    if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
+        raise InputError(str(args.out), "a sequence's output must end in one of "
+                                        + ", ".join("." + f for f in WRITE_SEQUENCE_FORMATS))
+    if args.source_pose is not None or args.case is not None:
+        raise InputError("command line", "give --source-frames or --source-pose/--case, not both")
+    missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "target_rest", "segmentation")
+               if getattr(args, k) is None]
+    if missing:
+        raise InputError("command line", f"missing {', '.join(missing)}")
+    options = preset_options(args.preset, **{**_json_file(args.options), "up": args.up, "ground": args.ground,
+                                             "max_iterations": args.max_iters})
+    seq_values = _json_file(args.sequence_options)
+    for key, value in (("fps", args.fps), ("cutoff_hz", args.cutoff), ("chunk_frames", args.chunk_frames),
+                       ("warm_max_iterations", args.warm_iters)):
+        if value is not None:
+            seq_values[key] = value
+    if args.no_filter:
+        seq_values["filter"] = False
+    seq = SequenceOptions(**seq_values)
+    meshes = {}
+    for key in ("source_rest", "target_rest"):
+        path = getattr(args, key)
+        if not path.exists():
+            raise InputError(str(path), "no such file")
+        meshes[path.name if path.name not in meshes else key] = read_mesh(path)
+    for name, (V, F) in meshes.items():
+        check_mesh(name, V, F)
+    check_same_template(meshes)
+    (V_sr, F), (V_tr, _) = meshes.values()
+    if not args.segmentation.exists():
+        raise InputError(str(args.segmentation), "no such file")
+    seg = load_segmentation(args.segmentation.read_bytes(), len(V_sr), F, source=args.segmentation.name)
+    frames = read_sequence(args.source_frames)
+    check_sequence_template(frames, len(V_sr), F, args.source_frames.name)
+    template = prepare_template(V_sr, V_tr, F, seg, options)
+
+    bar = None
+    if not args.quiet and sys.stderr.isatty():
+        from tqdm import tqdm
+        bar = tqdm(total=len(frames.frames), unit="frame", file=sys.stderr, leave=False)
+
+    def update(p):
+        if bar is not None:
+            bar.n = p.done
+            bar.set_postfix_str(f"frame {p.frame} it {p.iteration}", refresh=False)
+            bar.refresh()
+    try:
+        result = retarget_sequence(template, frames.frames, seq, fps=frames.fps, progress=update)
+    finally:
+        if bar is not None:
+            bar.close()
+    write_sequence(args.out, result.frames, result.faces, result.fps)
+    report = result.report()
+    if args.report is not None:
+        from solver.sequence_metrics import temporal_quality
+        report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)
+        write_bytes_atomic(args.report, json.dumps(report, indent=1, default=float).encode())
+    per = report["seconds_per_frame"]
+    print(f"{args.out}: {len(result.frames)} frames at {result.fps:g} fps, {result.seconds:.1f} s "
+          f"(cold frame {per['cold_mean'] or 0:.1f} s, warm frame {per['warm_mean'] or 0:.1f} s), "
+          f"filter {'off' if not seq.filter else f'{seq.cutoff_hz:g} Hz'}")
     return 0
