@@ -40,6 +40,8 @@ from solver.transfer import Progress, Template, solve_pose, up_vector
 DEFAULT_FPS = 30.0
 # Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
 LOCK_RADIUS_RATIO = 0.03
+# Edge rings over which the warm start blends the rotations of two parts at their seam.
+SEAM_RINGS = 16
 
 
 class SequenceOptions(BaseModel):
@@ -199,12 +201,39 @@ def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int)
     return R, t
 
 
+def seam_weights(faces: np.ndarray, labels: np.ndarray, n_parts: int, rings: int = SEAM_RINGS) -> np.ndarray:
+    """(n, k) per-vertex part weights: the one-hot labels averaged ``rings`` times over the mesh's edges.
+
+    Rows sum to 1; a vertex further than ``rings`` edges from every seam keeps weight 1 on its own part.
+    """
+    import scipy.sparse as sp
+    n = len(labels)
+    E = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
+    A.data[:] = 1.0
+    A = A + sp.identity(n, format="csr")
+    A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
+    W = np.zeros((n, n_parts))
+    W[np.arange(n), labels] = 1.0
+    for _ in range(rings):
+        W = A @ W
+    return W
+
+
 def carry_forward(previous_result: np.ndarray, previous_source: np.ndarray, source: np.ndarray,
-                  labels: np.ndarray, n_parts: int) -> np.ndarray:
-    """Warm start of a frame: source + R_P (previous_result - previous_source) per vertex of part P."""
+                  labels: np.ndarray, n_parts: int, weights: np.ndarray | None = None) -> np.ndarray:
+    """Warm start of a frame: source + R (previous_result - previous_source), R the rotation of each part.
+
+    weights (n, k) (see seam_weights) blends the rotated offsets of the parts
+    near a seam, so that the start has no step there; None: each vertex turns
+    with its own part only.
+    """
     R, _ = part_motions(previous_source, source, labels, n_parts)
     offset = previous_result - previous_source
-    return source + np.einsum("nij,nj->ni", R[labels], offset)
+    if weights is None:
+        return source + np.einsum("nij,nj->ni", R[labels], offset)
+    rotated = np.einsum("kij,nj->nki", R, offset)  # (n, k, 3): the offset turned by every part
+    return source + np.einsum("nk,nki->ni", weights, rotated)
 
 
 def ground_contacts(V: np.ndarray, up: np.ndarray, ground: float | None, t: float) -> np.ndarray:
@@ -243,6 +272,7 @@ def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | 
         "min_iterations": min(seq.warm_min_iterations, seq.warm_max_iterations),
         "max_iterations": seq.warm_max_iterations}))
     total = total_frames or (frame_offset + len(frames))
+    blend = seam_weights(template.faces, labels, k) if seq.warm_start and len(frames) > 1 else None
     tic = time.perf_counter()
     out = np.empty_like(frames)
     pinned = np.zeros(frames.shape[:2], bool)
@@ -262,7 +292,7 @@ def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | 
             if len(held):
                 pins = (held, anchor[held])
                 pinned[f, held] = True
-        start = carry_forward(out[f - 1], frames[f - 1], source, labels, k) if warm else None
+        start = carry_forward(out[f - 1], frames[f - 1], source, labels, k, blend) if warm else None
 
         def step(p: Progress, f=f):
             if progress is not None:
