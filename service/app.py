@@ -10,11 +10,13 @@ from fastapi.staticfiles import StaticFiles
 from service.errors import install_error_handlers
 from service.jobs import Jobs
 from service.queue import JobQueue
-from service.routes import events, examples, health, jobs, results
+from service.routes import events, examples, health, jobs, results, views
 from service.settings import Settings, get_settings
 from service.storage import Storage
 
 DEFAULT_STATIC = Path(__file__).parent / "static"
+# `npm ci` installs three.js here (package.json); the Dockerfile copies it to the same place in the image
+DEFAULT_THREE = Path(__file__).resolve().parents[1] / "node_modules" / "three"
 
 DESCRIPTION = """Contact-preserving shape transfer (Basset et al., MIG 2019) as a job service.
 
@@ -31,10 +33,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.jobs = Jobs(settings, storage, JobQueue(settings))
     install_error_handlers(app)
-    for module in (health, examples, jobs, events, results):
+    for module in (health, examples, jobs, events, results, views):
         app.include_router(module.router)
+    mount_vendor(app, settings.three_dir or DEFAULT_THREE)  # before "/": the page's mount would catch it
     mount_static(app, settings.static_dir or DEFAULT_STATIC)
     return app
+
+
+def mount_vendor(app: FastAPI, three: Path) -> None:
+    """Serve the installed three.js package at /vendor/three (the page's import map points there), so the
+    page works offline: no CDN. Only build/ and examples/jsm/ are reachable (what the page imports)."""
+    for sub, url in (("build", "/vendor/three/build"), ("examples/jsm", "/vendor/three/examples/jsm")):
+        if (Path(three) / sub).is_dir():
+            app.mount(url, StaticFiles(directory=Path(three) / sub), name=f"three-{sub.replace('/', '-')}")
 
 
 def mount_static(app: FastAPI, folder: Path) -> None:

@@ -13,7 +13,7 @@ from pydantic import ValidationError
 
 from solver.cases import case_inputs, list_cases, load_case
 from solver.errors import InputError
-from solver.mesh_io import read_mesh
+from solver.mesh_io import mesh_bytes, read_mesh
 from solver.options import TransferOptions, preset_options
 from solver.transfer import TransferInputs, validate_inputs
 
@@ -86,3 +86,14 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path) -> Tran
             raise InputError(field, exc.reason) from None
     segmentation = (folder / "inputs" / record.files["segmentation"]).read_bytes()
     return validate_inputs(meshes, segmentation, "segmentation")
+
+
+def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str) -> bytes:
+    """Input mesh ``field`` (source_rest, source_pose, target_rest) of a stored job, encoded as GLB for viewers."""
+    if record.example is not None:
+        case = load_case(example_dir(examples_dir, record.example))
+        V, F = case.meshes[field], case.faces
+    else:
+        name = record.files[field]
+        V, F = read_mesh((folder / "inputs" / name).read_bytes(), name)
+    return mesh_bytes(V, F, "glb")

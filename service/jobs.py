@@ -15,9 +15,10 @@ from starlette.requests import Request
 from solver.errors import InputError
 
 from service.errors import ApiError
-from service.inputs import example_defaults, load_job_inputs, resolve_options
+from service.inputs import example_defaults, input_mesh_glb, load_job_inputs, resolve_options
 from service.queue import JobQueue
-from service.schemas import FILE_FIELDS, TERMINAL, EnergyCurves, JobList, JobRecord, JobStatus
+from service.schemas import (FILE_FIELDS, TERMINAL, EnergyCurves, Highlights, JobList, JobRecord, JobStatus,
+                             SnapshotList)
 from service.settings import Settings
 from service.status import job_status
 from service.storage import Storage, is_job_id, new_job_id, utcnow
@@ -143,4 +144,47 @@ class Jobs:
         path = self.storage.file(job_id, f"result.{fmt}") if record.status == "finished" else None
         if path is None:
             raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")
+        return path
+
+    def _finished(self, job_id: str, owner: str | None) -> JobRecord:
+        record = self.record(job_id, owner)
+        if record.status != "finished":
+            raise ApiError(409, f"job is {self._status(record).status}: this exists once it has finished")
+        return record
+
+    def highlights(self, job_id: str, owner: str | None) -> Highlights:
+        """Per-vertex flags of a finished job's result (highlights.json, written by the worker)."""
+        self._finished(job_id, owner)
+        data = self.storage.read_json(job_id, "highlights.json")
+        if data is None:
+            raise ApiError(404, "this job has no highlights (it ran before the worker wrote them)")
+        return Highlights.model_validate(data)
+
+    def snapshots(self, job_id: str, owner: str | None) -> SnapshotList:
+        """Iterations a finished job kept (empty unless options.snapshot_iterations asked for some)."""
+        self._finished(job_id, owner)
+        folder = self.storage.job_dir(job_id) / "snapshots"
+        found = sorted(int(p.stem) for p in folder.glob("*.glb") if p.stem.isdigit()) if folder.is_dir() else []
+        return SnapshotList(iterations=found,
+                            links={str(i): f"/v1/jobs/{job_id}/snapshots/{i}.glb" for i in found})
+
+    def snapshot_file(self, job_id: str, owner: str | None, iteration: int) -> Path:
+        self._finished(job_id, owner)
+        path = self.storage.file(job_id, f"snapshots/{iteration}.glb")
+        if path is None:
+            raise ApiError(404, f"no snapshot of iteration {iteration} (GET /v1/jobs/{job_id}/snapshots lists them)")
+        return path
+
+    def input_glb(self, job_id: str, owner: str | None, field: str) -> Path:
+        """Input mesh ``field`` as GLB, converted once and kept in the job folder (views/<field>.glb)."""
+        record = self.record(job_id, owner)
+        name = f"views/{field}.glb"
+        path = self.storage.file(job_id, name)
+        if path is None:
+            try:
+                data = input_mesh_glb(self.storage.job_dir(job_id), record, self.settings.examples_dir, field)
+            except InputError as exc:  # the example was removed since the job ran
+                raise ApiError(404, exc.reason, field=field) from None
+            self.storage.write_file(job_id, name, data)
+            path = self.storage.file(job_id, name)
         return path

@@ -93,6 +93,9 @@ class JobLinks(BaseModel):
     result_glb: str
     result_obj: str
     result_ply: str
+    highlights: str
+    snapshots: str
+    inputs: dict[str, str] = Field(description="Input meshes as GLB, by field (source_rest, source_pose, target_rest).")
 
 
 class JobStatus(BaseModel):
@@ -131,6 +134,23 @@ class EnergyCurves(BaseModel):
     iterations: list[int]
     terms: dict[str, list[float]]
     complete: bool
+
+
+class Highlights(BaseModel):
+    """Vertex index lists of a finished job's result, for colouring it (the studio's viewer)."""
+    vertex_count: int
+    penetrating: list[int] = Field(description="Vertices inside a part they must not enter (the quality report's "
+                                               "penetrations).")
+    below_ground: list[int] = Field(description="Vertices under the ground.")
+    contacts_kept: list[int] = Field(description="Vertices of source_pose's contacts (pairs and ground) kept in the "
+                                                 "result (within 2t).")
+    contacts_lost: list[int] = Field(description="Vertices of source_pose's contacts the result lost.")
+
+
+class SnapshotList(BaseModel):
+    """Iterations whose vertices a finished job kept (options.snapshot_iterations), each fetchable as GLB."""
+    iterations: list[int]
+    links: dict[str, str] = Field(description="Iteration -> URL of its GLB.")
 
 
 class ExampleCase(BaseModel):

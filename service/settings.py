@@ -53,6 +53,9 @@ class Settings(BaseSettings):
     jobs_page_max: int = Field(100, ge=1, description="Largest page size of GET /v1/jobs.")
     static_dir: Path | None = Field(None, description=(
         "Folder served at / (the studio web page); unset: service/static if it exists, else nothing."))
+    three_dir: Path | None = Field(None, description=(
+        "Folder of the `three` npm package (three.js, its GLTFLoader), served at /vendor/three for the studio "
+        "page's 3D viewer; unset: node_modules/three of the project (after `npm ci`) if it exists."))
 
     @field_validator("api_keys", mode="before")
     @classmethod

@@ -7,7 +7,7 @@ record can never finish, so it is reported failed with that reason.
 """
 from rq.job import Job
 
-from service.schemas import TERMINAL, JobLinks, JobRecord, JobStatus, Progress, ProgressMeta
+from service.schemas import MESH_FIELDS, TERMINAL, JobLinks, JobRecord, JobStatus, Progress, ProgressMeta
 from service.storage import Storage
 
 _RQ_TO_STATUS = {"queued": "queued", "deferred": "queued", "scheduled": "queued", "started": "running",
@@ -18,7 +18,9 @@ LOST = "the queue has no record of this unfinished job (Redis was reset or its r
 def job_links(job_id: str) -> JobLinks:
     base = f"/v1/jobs/{job_id}"
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
-                    result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply")
+                    result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply",
+                    highlights=f"{base}/highlights", snapshots=f"{base}/snapshots",
+                    inputs={name: f"{base}/inputs/{name}.glb" for name in MESH_FIELDS})
 
 
 def _rq_error(job: Job) -> str:

@@ -1,8 +1,10 @@
 """The transfer job: a plain importable function RQ runs as ``worker.jobs.run_transfer(job_id)``.
 
 It reads the job's inputs from the storage folder, runs the solver with a
-bounded-rate progress callback, and writes result.glb/.obj/.ply, energy.json
-and report.json atomically, then job.json last (its ``finished`` is the
+bounded-rate progress callback, and writes result.glb/.obj/.ply, energy.json,
+report.json, highlights.json (per-vertex flags for the studio's viewer) and
+snapshots/<iteration>.glb (when options.snapshot_iterations asked for them)
+atomically, then job.json last (its ``finished`` is the
 commit point). Errors of its own are final: it zeroes the RQ job's
 ``retries_left`` before re-raising, so RQ retries only a job whose worker
 died (see record_abandoned).
@@ -19,7 +21,8 @@ from service.schemas import RESULT_FORMATS
 from service.settings import get_settings
 from service.storage import Storage, utcnow
 from solver.mesh_io import mesh_bytes
-from solver.metrics import quality_report
+from solver.highlights import highlights
+from solver.metrics import measure, metric_setup
 from solver.options import TransferOptions
 from solver.transfer import TransferInputs, TransferResult, transfer
 from worker.progress import JobCancelled, ProgressReporter
@@ -64,17 +67,23 @@ def run_transfer(job_id: str) -> dict:
 
 def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,
                   options: TransferOptions) -> None:
-    """The result meshes, the complete energy curves and the report, each written atomically."""
+    """The result meshes, snapshots, the complete energy curves, the report and the highlights, each atomic."""
     for fmt in RESULT_FORMATS:
         storage.write_file(job_id, f"result.{fmt}", mesh_bytes(result.vertices, result.faces, fmt))
+    # GLB only: the studio page scrubs through them in its viewer (paper Fig. 5d)
+    for iteration, vertices in sorted(result.snapshots.items()):
+        storage.write_file(job_id, f"snapshots/{iteration}.glb", mesh_bytes(vertices, result.faces, "glb"))
     n = len(result.energy["total"])
     storage.write_json(job_id, "energy.json", {"iterations": list(range(n)), "terms": result.energy,
                                                "complete": True})
     report = result.report()
     report.pop("energy")  # energy.json has it
     report["final_energies"] = {term: values[-1] for term, values in result.energy.items()}
-    # penetrations, contacts kept, shape and volume error against the target
-    report["quality"] = quality_report(inputs, result.vertices, options)
+    # penetrations, contacts kept, shape and volume error against the target; one setup for both files
+    setup = metric_setup(inputs, options)
+    vertices = result.vertices.astype("float64")
+    report["quality"] = measure(vertices, setup)
+    storage.write_json(job_id, "highlights.json", highlights(vertices, setup))
     storage.write_json(job_id, "report.json", report)
 
 

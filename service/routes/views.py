@@ -1,0 +1,49 @@
+"""What the studio page's viewer needs of a job: its inputs as GLB, result highlights, iteration snapshots."""
+from typing import Literal
+
+from fastapi import APIRouter, Depends
+from fastapi.responses import FileResponse
+from starlette.concurrency import run_in_threadpool
+
+from service import deps
+from service.auth import caller
+from service.errors import error_responses
+from service.jobs import Jobs
+from service.schemas import Highlights, SnapshotList
+
+router = APIRouter(prefix="/v1/jobs", tags=["views"])
+
+GLB = {200: {"content": {"model/gltf-binary": {}}}}
+
+
+@router.get("/{job_id}/inputs/{name}.glb", summary="An input mesh of the job as GLB",
+            description="`source_rest`, `source_pose` or `target_rest`, uploaded or of the job's example, "
+                        "converted to GLB (vertex order kept) for viewers.",
+            response_class=FileResponse, responses={**GLB, **error_responses(401, 404)})
+async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "target_rest"],
+                     owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
+    path = await run_in_threadpool(jobs.input_glb, job_id, owner, name)
+    return FileResponse(path, media_type="model/gltf-binary", filename=f"{job_id}-{name}.glb")
+
+
+@router.get("/{job_id}/highlights", response_model=Highlights, summary="Penetrating and contact vertices of the result",
+            description="Vertex index lists (the quality report's definitions) to colour the result: "
+                        "penetrating and below-ground vertices, contact vertices kept and lost.",
+            responses=error_responses(401, 404, 409))
+def highlights(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Highlights:
+    return jobs.highlights(job_id, owner)
+
+
+@router.get("/{job_id}/snapshots", response_model=SnapshotList, summary="Iterations kept as snapshots",
+            description="Iterations listed in the job's `options.snapshot_iterations` (empty if none were asked).",
+            responses=error_responses(401, 404, 409))
+def snapshots(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> SnapshotList:
+    return jobs.snapshots(job_id, owner)
+
+
+@router.get("/{job_id}/snapshots/{iteration}.glb", summary="The vertices at one kept iteration, as GLB",
+            response_class=FileResponse, responses={**GLB, **error_responses(401, 404, 409)})
+def snapshot(job_id: str, iteration: int, owner: str | None = Depends(caller),
+             jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
+    path = jobs.snapshot_file(job_id, owner, iteration)
+    return FileResponse(path, media_type="model/gltf-binary", filename=f"{job_id}-iteration-{iteration}.glb")

@@ -1,0 +1,70 @@
+"""What the studio's viewer reads: input meshes as GLB, result highlights, iteration snapshots."""
+import json
+
+import numpy as np
+import trimesh
+
+from service_helpers import REPO, wait_status
+
+EXAMPLE = "hands_on_hips_thin_to_big"
+
+
+def glb_vertices(data: bytes) -> np.ndarray:
+    scene = trimesh.load(trimesh.util.wrap_as_stream(data), file_type="glb", process=False)
+    mesh = scene if isinstance(scene, trimesh.Trimesh) else next(iter(scene.geometry.values()))
+    return np.asarray(mesh.vertices)
+
+
+def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
+    from solver.cases import load_case
+    case = load_case(REPO / "examples" / EXAMPLE)
+    options = {"max_iterations": 4, "min_iterations": 4, "snapshot_iterations": [0, 2, 4, 99]}
+    r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": json.dumps(options)})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    links = job["links"]
+    assert links["inputs"]["source_pose"] == f"/v1/jobs/{job['id']}/inputs/source_pose.glb"
+
+    # inputs exist from the start, vertex order kept
+    r = client.get(links["inputs"]["source_pose"])
+    assert r.status_code == 200 and r.headers["content-type"] == "model/gltf-binary"
+    np.testing.assert_allclose(glb_vertices(r.content), case.meshes["source_pose"], atol=1e-6)
+    assert client.get(f"/v1/jobs/{job['id']}/inputs/source_pose.glb").content == r.content  # cached, same bytes
+    assert client.get(f"/v1/jobs/{job['id']}/inputs/result.glb").status_code == 422
+    assert client.get(links["highlights"]).status_code in (409, 200)
+
+    wait_status(client, job["id"], {"finished"}, 60)
+    h = client.get(links["highlights"]).json()
+    n = len(case.meshes["source_rest"])
+    assert h["vertex_count"] == n
+    for key in ("penetrating", "below_ground", "contacts_kept", "contacts_lost"):
+        assert all(0 <= i < n for i in h[key]) and h[key] == sorted(set(h[key])), key
+    assert not set(h["contacts_kept"]) & set(h["contacts_lost"])
+    quality = client.get(links["self"]).json()["quality"]
+    assert len(h["contacts_kept"]) + len(h["contacts_lost"]) > 0  # hands on hips, feet on the ground
+    assert len(h["below_ground"]) == (quality["penetration"]["below_ground"] or {}).get("vertices", 0)
+
+    snaps = client.get(links["snapshots"]).json()
+    assert snaps["iterations"] == [0, 2, 4]  # 99 was never reached
+    r = client.get(snaps["links"]["0"])
+    assert r.status_code == 200
+    assert glb_vertices(r.content).shape == (n, 3)
+    assert client.get(f"/v1/jobs/{job['id']}/snapshots/3.glb").json()["detail"]["code"] == "not_found"
+
+
+def test_highlights_list_what_the_quality_report_counts():
+    from solver.cases import case_inputs, load_case
+    from solver.highlights import highlights
+    from solver.metrics import measure, metric_setup
+    from solver.options import preset_options
+    case = load_case(REPO / "examples" / EXAMPLE)
+    setup = metric_setup(case_inputs(case), preset_options("default"))
+    V = case.meshes["target_pose_naive"]  # the naive transfer: hands sink into the hips
+    h, q = highlights(V, setup), measure(V, setup)
+    pen = q["penetration"]
+    # a vertex inside both kinds of part is counted once in the list, once per kind in the report
+    assert max(pen["non_adjacent"]["vertices"], pen["adjacent_off_seam"]["vertices"]) <= len(h["penetrating"]) \
+        <= pen["non_adjacent"]["vertices"] + pen["adjacent_off_seam"]["vertices"]
+    assert len(h["penetrating"]) > 0
+    assert len(h["below_ground"]) == (pen["below_ground"] or {}).get("vertices", 0)
+    assert len(h["contacts_kept"]) >= q["contacts"]["ground_kept"] > 0
