@@ -1,4 +1,11 @@
 # One image for the API and the worker (docker-compose.yml picks the command).
+
+# three.js for the studio page, from the npm registry (package-lock.json); dev tools (the glTF validator) left out
+FROM node:20-slim AS web
+WORKDIR /web
+COPY package.json package-lock.json ./
+RUN npm ci --omit=dev --no-audit --no-fund
+
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
@@ -13,6 +20,8 @@ COPY worker ./worker
 COPY cli ./cli
 RUN pip install .
 COPY examples ./examples
+# where create_app looks for it (service/../node_modules/three): served at /vendor/three
+COPY --from=web /web/node_modules/three ./node_modules/three
 COPY openapi ./openapi
 
 RUN useradd --create-home --uid 1000 app && mkdir -p /data && chown app /data

@@ -10,14 +10,14 @@ HOST     := $(or $(SHAPE_TRANSFER_HOST),127.0.0.1)
 PORT     := $(or $(SHAPE_TRANSFER_PORT),8000)
 URL      := http://$(HOST):$(PORT)
 
-.PHONY: up down test openapi venv
+.PHONY: up down test openapi venv chromium screenshots
 
 venv: $(VENV)/.installed
 
 # creates the venv if missing, (re)installs the project when pyproject.toml changed
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
-	$(PY) -m pip install -q -e '.[dev]'
+	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 $(PY) -m pip install -q -e '.[dev]'
 	touch $@
 
 node_modules/.package-lock.json: package-lock.json
@@ -64,3 +64,11 @@ test: venv node_modules/.package-lock.json
 
 openapi: venv
 	$(PY) -m service.openapi
+
+# The browser the studio page tests drive (tests/test_studio_page.py): Debian's, never a downloaded build.
+chromium:
+	test -x /usr/bin/chromium || { apt-get update -qq && apt-get install -y -qq chromium; }
+
+# Rewrites docs/screenshots/studio-running.png and studio-finished.png from a real run of the page.
+screenshots: venv node_modules/.package-lock.json chromium
+	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/test_studio_page.py -k example

@@ -1,0 +1,203 @@
+// Three side-by-side 3D views (source pose, target at rest, result) with linked cameras.
+// One WebGL canvas drawn in three scissored viewports with ONE camera and ONE OrbitControls: the cameras are
+// linked by construction, and a single WebGL context is cheap (software rendering included).
+import * as THREE from 'three';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+
+const BASE = new THREE.Color('#c9c2b8');
+const RED = new THREE.Color('#e02020');
+const GREEN = new THREE.Color('#18a53a');
+const AMBER = new THREE.Color('#f0a020');
+const UP = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1], '-x': [-1, 0, 0], '-y': [0, -1, 0], '-z': [0, 0, -1] };
+export const VIEWS = ['source_pose', 'target_rest', 'result'];
+
+export class Viewer {
+  constructor(canvas, { headers = {} } = {}) {
+    this.canvas = canvas;
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+    this.renderer.setScissorTest(true);
+    this.camera = new THREE.PerspectiveCamera(30, 1, 0.01, 1000);
+    this.controls = new OrbitControls(this.camera, canvas);
+    this.controls.addEventListener('change', () => this.render());
+    this.loader = new GLTFLoader();
+    this.loader.setRequestHeader(headers);
+    this.scenes = Object.fromEntries(VIEWS.map((name) => [name, makeScene()]));
+    this.meshes = {};
+    this.highlights = null;
+    this.highlightOn = false;
+    new ResizeObserver(() => this.resize()).observe(canvas);
+    this.resize();
+  }
+
+  clear() {
+    for (const name of VIEWS) this.setMesh(name, null);
+    this.highlights = null;
+    this.render();
+  }
+
+  // Load GLB urls {source_pose, target_rest, result} (any subset) and frame them all.
+  async load(urls, up = 'y') {
+    const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name, await this.loadGeometry(url)]));
+    for (const [name, geometry] of entries) this.setMesh(name, geometry);
+    this.frame(up);
+  }
+
+  async loadGeometry(url) {
+    const gltf = await this.loader.loadAsync(url);
+    let geometry = null;
+    gltf.scene.traverse((o) => { if (!geometry && o.isMesh) geometry = o.geometry; });
+    if (!geometry) throw new Error(`${url}: no mesh`);
+    if (!geometry.attributes.normal) geometry.computeVertexNormals();
+    return geometry;
+  }
+
+  setMesh(name, geometry) {
+    const scene = this.scenes[name];
+    if (this.meshes[name]) {
+      scene.remove(this.meshes[name]);
+      this.meshes[name].userData.dots?.geometry.dispose();
+      this.meshes[name].geometry.dispose();
+    }
+    delete this.meshes[name];
+    if (!geometry) return;
+    const n = geometry.attributes.position.count;
+    geometry.setAttribute('color', new THREE.BufferAttribute(new Float32Array(n * 3), 3));
+    const material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0.0,
+                                                      side: THREE.DoubleSide });
+    this.meshes[name] = new THREE.Mesh(geometry, material);
+    scene.add(this.meshes[name]);
+    this.paint(name);
+  }
+
+  // Swap the result's vertex positions for those of a snapshot (same template: same count and order).
+  async showResultPositions(url) {
+    const mesh = this.meshes.result;
+    if (!mesh) return;
+    const geometry = await this.loadGeometry(url);
+    mesh.geometry.attributes.position.array.set(geometry.attributes.position.array);
+    mesh.geometry.attributes.position.needsUpdate = true;
+    mesh.geometry.computeVertexNormals();
+    mesh.geometry.computeBoundingSphere();
+    geometry.dispose();
+    this.render();
+  }
+
+  // highlights: GET /v1/jobs/{id}/highlights (vertex index lists of the result)
+  setHighlights(highlights) {
+    this.highlights = highlights;
+    for (const name of VIEWS) this.paint(name);
+    this.render();
+  }
+
+  showHighlights(on) {
+    this.highlightOn = on;
+    for (const name of VIEWS) this.paint(name);
+    this.render();
+  }
+
+  // Colour one mesh: base colour, then (toggle on) lost contacts amber, kept green, penetrations red last so
+  // they win. On the source pose every contact vertex is green: those are the contacts to keep.
+  // Penetrating vertices are inside another part and contact vertices face it (palms on hips, soles on the
+  // ground), so the surface colour alone is mostly hidden: the flagged vertices are also drawn as dots on top.
+  paint(name) {
+    const mesh = this.meshes[name];
+    if (!mesh) return;
+    const colours = mesh.geometry.attributes.color;
+    for (let i = 0; i < colours.count; i++) colours.setXYZ(i, BASE.r, BASE.g, BASE.b);
+    const h = this.highlights;
+    const flagged = [];
+    const set = (ids, c) => {
+      for (const i of ids) if (i < colours.count) { colours.setXYZ(i, c.r, c.g, c.b); flagged.push(i); }
+    };
+    if (this.highlightOn && h) {
+      if (name === 'result') {
+        set(h.contacts_lost, AMBER);
+        set(h.contacts_kept, GREEN);
+        set(h.penetrating, RED);
+        set(h.below_ground, RED);
+      } else if (name === 'source_pose') {
+        set(h.contacts_lost, GREEN);
+        set(h.contacts_kept, GREEN);
+      }
+    }
+    colours.needsUpdate = true;
+    this.setDots(name, flagged);
+  }
+
+  // Dots at the flagged vertices, drawn over everything (depthTest off). They share the mesh's position and
+  // colour attributes, so a snapshot's positions move them too.
+  setDots(name, ids) {
+    const mesh = this.meshes[name];
+    if (mesh.userData.dots) { mesh.remove(mesh.userData.dots); mesh.userData.dots.geometry.dispose(); }
+    mesh.userData.dots = null;
+    if (!ids.length) return;
+    const geometry = new THREE.BufferGeometry();
+    geometry.setAttribute('position', mesh.geometry.attributes.position);
+    geometry.setAttribute('color', mesh.geometry.attributes.color);
+    geometry.setIndex([...new Set(ids)]);
+    const material = new THREE.PointsMaterial({ size: 4, sizeAttenuation: false, vertexColors: true,
+                                                depthTest: false, transparent: true, opacity: 0.9 });
+    mesh.userData.dots = new THREE.Points(geometry, material);
+    mesh.userData.dots.renderOrder = 1;
+    mesh.add(mesh.userData.dots);
+  }
+
+  // Point the shared camera at the union of the meshes' boxes, looking at the character's front.
+  frame(up = 'y') {
+    const box = new THREE.Box3();
+    for (const mesh of Object.values(this.meshes)) box.expandByObject(mesh);
+    if (box.isEmpty()) return;
+    const center = box.getCenter(new THREE.Vector3());
+    const size = box.getSize(new THREE.Vector3()).length();
+    const upVector = new THREE.Vector3(...(UP[up] || UP.y));
+    this.camera.up.copy(upVector);
+    // front: a horizontal axis orthogonal to up (+z for y-up characters, -y for z-up ones)
+    const front = Math.abs(upVector.z) > 0.5 ? new THREE.Vector3(0, -1, 0) : new THREE.Vector3(0, 0, 1);
+    const distance = size / (2 * Math.tan((this.camera.fov * Math.PI) / 360)) * 0.95;
+    this.camera.position.copy(center).addScaledVector(front, distance);
+    this.camera.near = distance / 100; this.camera.far = distance * 100;
+    this.camera.updateProjectionMatrix();
+    this.controls.target.copy(center);
+    this.controls.update();
+    this.render();
+  }
+
+  resize() {
+    const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
+    if (!w || !h) return;
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / VIEWS.length / h;
+    this.camera.updateProjectionMatrix();
+    this.render();
+  }
+
+  render() {
+    const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
+    const vw = Math.floor(w / VIEWS.length);
+    VIEWS.forEach((name, k) => {
+      this.renderer.setViewport(k * vw, 0, vw, h);
+      this.renderer.setScissor(k * vw, 0, vw, h);
+      this.renderer.render(this.scenes[name], this.camera);
+    });
+  }
+}
+
+function makeScene() {
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color('#f4f6f8');
+  scene.add(new THREE.HemisphereLight('#ffffff', '#8a8070', 1.6));
+  const key = new THREE.DirectionalLight('#ffffff', 1.8);
+  key.position.set(1, 2, 3);
+  scene.add(key);
+  return scene;
+}
+
+// Whether this browser can give WebGL at all (else the page says so instead of throwing).
+export function webglAvailable() {
+  try {
+    const c = document.createElement('canvas');
+    return !!(c.getContext('webgl2') || c.getContext('webgl'));
+  } catch { return false; }
+}
