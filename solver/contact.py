@@ -117,12 +117,18 @@ def heights(V: np.ndarray, up: np.ndarray) -> np.ndarray:
     return V @ up
 
 
-def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: float,
-                    up: np.ndarray, ground: float | None) -> SourceContacts:
-    """Contacts of the pose V: vertices within t of another (testable) part, and of the ground."""
+def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: float, up: np.ndarray,
+                    ground: float | None, labels: np.ndarray, adjacent: bool = False) -> SourceContacts:
+    """Contacts of the pose V: vertices within t of another (testable) part, and of the ground.
+
+    adjacent: also record contacts with an adjacent part (labels (n,) tell the
+    vertex's part). Off by default: beyond the seam margin these are the folds
+    of a joint (the armpit, the back of a bent knee), whose extent follows each
+    body's shape rather than the pose.
+    """
     found = []
     for q in range(testable.shape[0]):
-        cand = np.flatnonzero(testable[q])
+        cand = np.flatnonzero(testable[q] & (adjacent | ~geo.adjacency[q, labels]))
         surface = geo.surface(q)
         cand = cand[candidates_in_bounds(V[cand], V[np.unique(surface)], tight=False, pad=t)]
         if len(cand) == 0:

@@ -15,7 +15,8 @@ the solver optimised (or failed to):
   already does it. A vertex inside an ADJACENT part counts only away from
   their shared seam (beyond the margin, on source_rest) and where source_pose
   is not already inside it: such folds (a bent knee) are part of the pose.
-- contacts: solver.contact.record_contacts on source_pose with t. A pair
+- contacts: solver.contact.record_contacts on source_pose with t, between
+  non-adjacent parts (adjacent parts touch at their joint's fold). A pair
   (vertex i, closest vertex j) is kept when i is within 2t of the surface
   point it touched in source_pose (the same barycentric point of the same
   face, followed into the result: the point the solver's attraction holds it
@@ -81,7 +82,7 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     geo = part_geometry(F, seg, n)
     ground = ground_height(inputs.source_pose, up, options.ground)
     testable = checked_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
-    contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground)
+    contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,
                        contacts=contacts,
                        up=up, ground=ground, height=height, t=t, margin=margin,

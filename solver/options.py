@@ -42,6 +42,9 @@ class TransferOptions(BaseModel):
     contact_threshold_ratio: float = Field(
         0.005, gt=0, le=0.1,
         description="Contact threshold t as a fraction of the character's height (0.005 ≈ 9 mm at 1.75 m).")
+    adjacent_contacts: bool = Field(
+        False, description="Also hold contacts between adjacent parts beyond the seam margin (the paper does); "
+                           "by default they count as folds of the joint, whose extent follows the body's shape.")
     seam_margin_ratio: float = Field(
         0.03, ge=0, le=0.2,
         description="Vertices within this fraction of the height of the seam they share with an adjacent "
@@ -66,6 +69,10 @@ class TransferOptions(BaseModel):
     pose_learning_rate: float = Field(
         0.01, gt=0, description="Gradient step on the rotations ('gradient' pose step), in height-normalised units.")
     pose_damping: float = Field(1e-3, gt=0, description="Levenberg damping of the 'gauss-newton' pose step.")
+    pose_max_angle: float = Field(
+        0.03, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
+    pose_max_shift: float = Field(
+        0.005, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     root_rotation: bool = Field(
         False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
     root_translation: bool = Field(
@@ -94,7 +101,7 @@ PRESETS: dict[str, dict] = {
     # the root rotating about its centroid and the paper's own shape offsets.
     "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, patience=5, shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
-                  root_rotation=True),
+                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True),
 }
 
 

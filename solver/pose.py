@@ -12,8 +12,6 @@ from scipy.spatial.transform import Rotation
 from solver.contact import Residuals
 from solver.segmentation import Segmentation
 
-MAX_ANGLE = 0.01  # radians per iteration: the linearisation holds and limbs do not oscillate
-MAX_SHIFT = 0.005  # root translation per iteration, in character heights (about 9 mm)
 
 
 @dataclass(frozen=True)
@@ -70,8 +68,12 @@ def pose_gradient(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.
 
 
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
-              method: str, learning_rate: float, damping: float) -> np.ndarray:
-    """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton."""
+              method: str, learning_rate: float, damping: float, max_angle: float, max_shift: float) -> np.ndarray:
+    """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
+
+    Each part's rotation is clamped to ``max_angle`` radians and the translation
+    to ``max_shift`` (solver units), so the linearisation holds.
+    """
     if len(res.a) == 0:
         return np.zeros(model.n_vars)
     grad, J, r = pose_gradient(res, V, labels, joints, model)
@@ -90,10 +92,10 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         delta = -np.linalg.solve(H + np.diag(reg), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)
-    rot *= np.minimum(1.0, MAX_ANGLE / np.maximum(angle, 1e-300))
+    rot *= np.minimum(1.0, max_angle / np.maximum(angle, 1e-300))
     if model.translate:
         shift = np.linalg.norm(delta[-3:])
-        delta[-3:] *= min(1.0, MAX_SHIFT / max(shift, 1e-300))
+        delta[-3:] *= min(1.0, max_shift / max(shift, 1e-300))
     return delta
 
 

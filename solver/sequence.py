@@ -76,6 +76,9 @@ class SequenceOptions(BaseModel):
         "Frames before its own that a chunk also solves, to warm up its chain; the last chunk_blend of them are "
         "cross-faded with the previous chunk's, the others discarded."))
     chunk_blend: int = Field(2, ge=0, description="Overlap frames cross-faded between consecutive chunks.")
+    quality_every: int = Field(1, ge=0, description=(
+        "The service measures every this-many-th result frame (penetrations, contacts, shape; about 1 s a frame "
+        "on a 14k-vertex body); 0: none."))
 
 
 @dataclass

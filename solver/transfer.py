@@ -223,7 +223,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     tic = time.perf_counter()
     shape = tp.shape.for_pose(pose)
     testable = checked_pairs(tp.source_rest, pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
-    contacts = record_contacts(pose, geo, testable, t, up, ground)
+    contacts = record_contacts(pose, geo, testable, t, up, ground, seg.labels, o.adjacent_contacts)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
     model, weights = tp.model, tp.weights
@@ -272,7 +272,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
-        delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping)
+        delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
+                          o.pose_max_angle, o.pose_max_shift)
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step

@@ -22,7 +22,7 @@ def setup():
     geo = part_geometry(F, seg, len(V))
     testable = checked_pairs(rest, pose, F, seg, geo, 0.03, "winding")
     ground = pose[:, 1].min() + 0.004  # a little above the feet, so ground repulsion is active too
-    contacts = record_contacts(pose, geo, testable, 0.005, UP, ground)
+    contacts = record_contacts(pose, geo, testable, 0.005, UP, ground, seg.labels)
     pens = find_penetrations(V, geo, testable, "winding")
     res = contact_residuals(V, pens, contacts, 0.005, UP, ground, ContactWeights(1.0, 0.1, 1.0, 0.1))
     model = pose_model(seg, root_rotation=True, root_translation=True)
@@ -51,6 +51,6 @@ def test_one_step_lowers_the_contact_energy(setup, method, rate):
     V, seg, geo, res, model = setup
     c = joints(V, seg, geo)
     before = sum(res.energies(V))
-    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3),
+    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3, 0.05, 0.005),
                                         c, model)))
     assert after < before
