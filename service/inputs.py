@@ -94,6 +94,8 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
         case = load_case(example_dir(examples_dir, record.example))
         V, F = case.meshes[field], case.faces
     else:
-        name = record.files[field]
+        name = record.files.get(field)
+        if name is None:  # e.g. a sequence job has source_frames instead of source_pose
+            raise InputError(field, f"this job has no {field} input")
         V, F = read_mesh((folder / "inputs" / name).read_bytes(), name)
     return mesh_bytes(V, F, "glb")
