@@ -19,6 +19,9 @@ from service.inputs import example_defaults, input_mesh_glb, load_job_inputs, re
 from service.queue import JobQueue
 from service.schemas import (FILE_FIELDS, TERMINAL, EnergyCurves, Highlights, JobList, JobRecord, JobStatus,
                              SnapshotList)
+from service.sequences import (FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
+                               sequence_record, sequence_status)
+from service.schemas import RESULT_FORMATS
 from service.settings import Settings
 from service.status import job_status
 from service.storage import Storage, is_job_id, new_job_id, utcnow
@@ -45,13 +48,26 @@ class Jobs:
             self.storage.discard(job_id)
             raise
         try:
-            self.queue.enqueue(job_id)
+            if record.kind == "sequence":
+                enqueue_sequence(self.queue, record)
+            else:
+                self.queue.enqueue(job_id)
         except RedisError as exc:
             shutil.rmtree(self.storage.job_dir(job_id), ignore_errors=True)
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None
-        return job_status(record, self.queue.fetch(job_id), self.storage)
+        return self._status(record)
 
     def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
+        if FRAMES_FIELD in form.files:
+            if form.text.get("example"):
+                raise ApiError(422, "give either the files or an example, not both", field="example")
+            try:
+                options = resolve_options(form.text.get("options"))
+                return sequence_record(job_id, staging, form, owner, options, utcnow())
+            except InputError as exc:
+                raise ApiError.from_input_error(exc, form.uploaded_names) from None
+        if form.text.get("sequence"):
+            raise ApiError(422, "sequence options need a source_frames file", field="sequence")
         example = form.text.get("example") or None
         if example is not None and form.files:
             raise ApiError(422, "give either the four files or an example, not both", field="example")
@@ -82,6 +98,12 @@ class Jobs:
         return self._status(self.record(job_id, owner))
 
     def _status(self, record: JobRecord) -> JobStatus:
+        if record.kind == "sequence":
+            try:
+                cancel = record.status not in TERMINAL and self.queue.cancel_requested(record.id)
+                return sequence_status(record, self.queue, self.storage, cancel)
+            except RedisError as exc:
+                raise ApiError(503, f"the job queue is unavailable ({exc})") from None
         if record.status in TERMINAL:
             return job_status(record, None, self.storage)
         try:
@@ -112,6 +134,8 @@ class Jobs:
             raise ApiError(409, f"job is already {current.status}")
         try:
             self.queue.request_cancel(job_id)
+            if current.kind == "sequence":
+                cancel_chunks(self.queue, self.record(job_id, owner))
             rq_job = self.queue.fetch(job_id)
         except RedisError as exc:
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None
@@ -141,6 +165,9 @@ class Jobs:
     def result_file(self, job_id: str, owner: str | None, fmt: str) -> Path:
         """Path of result.<fmt> of a finished job; 409 before that."""
         record = self.record(job_id, owner)
+        formats = SEQUENCE_RESULT_FORMATS if record.kind == "sequence" else RESULT_FORMATS
+        if fmt not in formats:
+            raise ApiError(404, f"a {record.kind} job's results are {', '.join('result.' + f for f in formats)}")
         path = self.storage.file(job_id, f"result.{fmt}") if record.status == "finished" else None
         if path is None:
             raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")

@@ -41,12 +41,18 @@ class JobSubmitForm(BaseModel):
     example: str | None = Field(None, description="Name of a bundled example case (GET /v1/examples) instead of files.")
     options: str | None = Field(None, description='JSON object of solver options, e.g. {"preset": "paper", '
                                                   '"max_iterations": 200, "up": "y", "ground": "auto"}.')
+    source_frames: bytes | None = Field(None, json_schema_extra={"format": "binary"}, description=(
+        "A pose sequence instead of source_pose (an animation job): .zip of per-frame meshes (natural name "
+        "order), .npz with a `frames` array (frames, vertices, 3), or .glb/.gltf whose mesh animates morph "
+        "targets. The result is an animated GLB (result.glb), result.npz and result.zip."))
+    sequence: str | None = Field(None, description='JSON object of sequence options (with source_frames), e.g. '
+                                                   '{"fps": 30, "cutoff_hz": 6, "filter": true, "chunk_frames": 16}.')
 
 
 class ProgressMeta(BaseModel):
     """What a running job writes to its RQ job.meta, at most every progress_interval_s."""
     attempt: int = 1
-    phase: Literal["loading", "solving", "writing"] = "loading"
+    phase: Literal["loading", "solving", "writing", "measuring"] = "loading"
     iteration: int = 0
     max_iterations: int = 0
     elapsed_s: float = 0.0
@@ -75,6 +81,8 @@ class JobRecord(BaseModel):
     iterations: int | None = None
     converged: bool | None = None
     error: str | None = None
+    kind: Literal["pose", "sequence"] = Field("pose", description="One pose, or a pose sequence (source_frames).")
+    sequence: dict | None = Field(None, description="Sequence jobs: frames, fps, ground, sequence options, chunks.")
 
 
 class Progress(BaseModel):
@@ -84,6 +92,9 @@ class Progress(BaseModel):
     fraction: float = Field(description="iteration / max_iterations (the solver may converge earlier).")
     elapsed_s: float
     eta_s: float | None = Field(description="Time left if every remaining iteration runs: an upper bound.")
+    frames_done: int | None = Field(None, description="Sequence jobs: frames solved so far by all chunks (then "
+                                                      "iteration counts frames too).")
+    frames: int | None = Field(None, description="Sequence jobs: frames the chunks solve (overlaps included).")
 
 
 class JobLinks(BaseModel):
@@ -91,8 +102,10 @@ class JobLinks(BaseModel):
     events: str
     energy: str
     result_glb: str
-    result_obj: str
-    result_ply: str
+    result_obj: str | None = Field(None, description="One-pose jobs only.")
+    result_ply: str | None = Field(None, description="One-pose jobs only.")
+    result_npz: str | None = Field(None, description="Sequence jobs: frames (F, n, 3), faces, fps.")
+    result_zip: str | None = Field(None, description="Sequence jobs: one PLY per frame.")
     highlights: str
     snapshots: str
     inputs: dict[str, str] = Field(description="Input meshes as GLB, by field (source_rest, source_pose, target_rest).")
@@ -119,6 +132,9 @@ class JobStatus(BaseModel):
     quality: dict | None = Field(None, description="Quality report of the result (finished jobs).")
     options: dict = Field(default_factory=dict)
     links: JobLinks
+    kind: Literal["pose", "sequence"] = "pose"
+    frames: int | None = Field(None, description="Sequence jobs: frames in the sequence.")
+    fps: float | None = Field(None, description="Sequence jobs: frame rate of the result's animation.")
 
 
 class JobList(BaseModel):

@@ -19,7 +19,9 @@ from service.errors import ApiError
 from service.schemas import FILE_FIELDS
 from service.settings import Settings
 
-TEXT_FIELDS = ("options", "example")
+TEXT_FIELDS = ("options", "example", "sequence")
+# a pose sequence instead of source_pose (service.sequences)
+UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames")
 
 
 @dataclass
@@ -70,13 +72,13 @@ class _FormSink:
         _, params = parse_options_header(self._headers.get(b"content-disposition", b""))
         name = params.get(b"name", b"").decode("utf-8", "replace")
         filename = params.get(b"filename")
-        if name not in FILE_FIELDS and name not in TEXT_FIELDS:
-            raise ApiError(400, f"unknown form field '{name}' (expected {', '.join(FILE_FIELDS + TEXT_FIELDS)})",
+        if name not in UPLOAD_FIELDS and name not in TEXT_FIELDS:
+            raise ApiError(400, f"unknown form field '{name}' (expected {', '.join(UPLOAD_FIELDS + TEXT_FIELDS)})",
                            field=name or None)
         if name in self.form.files or name in self.form.text:
             raise ApiError(400, f"form field '{name}' given twice", field=name)
         self._name, self._size = name, 0
-        if name in FILE_FIELDS:
+        if name in UPLOAD_FIELDS:
             if filename is None:
                 raise ApiError(422, "must be a file upload (a part with a filename)", field=name)
             client_name = Path(filename.decode("utf-8", "replace").replace("\\", "/")).name or name

@@ -1,4 +1,4 @@
-"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply}."""
+"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip}."""
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Request
@@ -12,7 +12,8 @@ from service.schemas import EnergyCurves
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
 
-MEDIA_TYPES = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream"}
+MEDIA_TYPES = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream",
+               "npz": "application/octet-stream", "zip": "application/zip"}
 
 
 @router.get("/{job_id}/energy", response_model=EnergyCurves, summary="Energy per term per iteration",
@@ -28,9 +29,12 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
 
 
 @router.get("/{job_id}/result.{fmt}", summary="The result mesh (vertex order of the inputs kept)",
+            description="One-pose jobs: glb, obj, ply. Sequence jobs: glb (one mesh, the frames as morph targets, "
+                        "a weights animation at the sequence's frame rate), npz (frames, faces, fps), zip (one PLY "
+                        "per frame).",
             response_class=FileResponse,
             responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})
-def result(job_id: str, fmt: Literal["glb", "obj", "ply"], owner: str | None = Depends(caller),
+def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip"], owner: str | None = Depends(caller),
            jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
     path = jobs.result_file(job_id, owner, fmt)
     return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=f"{job_id}.{fmt}")

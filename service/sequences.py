@@ -1,0 +1,212 @@
+"""Sequence jobs: a pose sequence split into chunks that run as RQ jobs in parallel, then one assembly job.
+
+A submission with a ``source_frames`` file (instead of ``source_pose``) is a
+sequence job. It is validated whole before anything is queued (every frame's
+vertex count, the template, the options), then
+
+- the chunks of solver.sequence.chunk_plan (a function of the frame count and
+  the sequence options only, so the result never depends on how many workers
+  happen to run) are enqueued as RQ jobs ``<id>_chunk<k>``
+  (worker.sequence_jobs.run_chunk); any idle worker takes one;
+- one job with the service's id (worker.sequence_jobs.assemble) depends on
+  all of them (RQ ``depends_on``): it blends the chunks' overlaps, filters
+  the trajectories, locks the pinned feet, measures every frame and writes
+  result.glb (animated), result.npz and result.zip.
+
+Progress is per frame: the frames solved so far by all chunks (their overlap
+frames included) out of all the frames the chunks solve.
+"""
+import json
+from pathlib import Path
+
+from pydantic import ValidationError
+from rq import Callback, Retry
+from rq.job import Dependency, Job
+from rq.exceptions import NoSuchJobError
+
+from solver.errors import InputError
+from solver.mesh_io import read_mesh
+from solver.segmentation import load_segmentation
+from solver.sequence import Chunk, SequenceOptions, chunk_plan, sequence_ground
+from solver.sequence_io import check_sequence_template, read_sequence
+from solver.validate import check_mesh, check_same_template
+
+from service.schemas import TERMINAL, JobRecord, JobStatus, Progress
+from service.status import _RQ_TO_STATUS, job_links
+from service.storage import Storage
+
+FRAMES_FIELD = "source_frames"
+SEQUENCE_TEXT = "sequence"
+SEQUENCE_FILE_FIELDS = ("source_rest", "target_rest", "segmentation", FRAMES_FIELD)
+CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
+ASSEMBLE_FUNCTION = "worker.sequence_jobs.assemble"
+CHUNK_FAILURE_CALLBACK = "worker.sequence_jobs.chunk_abandoned"
+ASSEMBLE_FAILURE_CALLBACK = "worker.jobs.record_abandoned"
+SEQUENCE_RESULT_FORMATS = ("glb", "npz", "zip")
+
+
+def chunk_job_id(job_id: str, index: int) -> str:
+    return f"{job_id}_chunk{index}"
+
+
+def resolve_sequence_options(text: str | None) -> SequenceOptions:
+    """SequenceOptions from the form's ``sequence`` JSON text (errors name ``sequence.<option>``)."""
+    values = {}
+    if text:
+        try:
+            values = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(SEQUENCE_TEXT, f"not valid JSON ({exc})") from None
+        if not isinstance(values, dict):
+            raise InputError(SEQUENCE_TEXT, "must be a JSON object of sequence options")
+    try:
+        return SequenceOptions(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise InputError(f"{SEQUENCE_TEXT}.{where}" if where else SEQUENCE_TEXT, err["msg"]) from None
+
+
+def load_sequence_inputs(folder: Path, record: JobRecord):
+    """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job, validated."""
+    meshes = {}
+    for field in ("source_rest", "target_rest"):
+        name = record.files[field]
+        try:
+            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name)
+        except InputError as exc:
+            raise InputError(field, exc.reason) from None
+    for field, (V, F) in meshes.items():
+        check_mesh(field, V, F)
+    check_same_template(meshes)
+    (V_sr, F), (V_tr, _) = meshes.values()
+    seg = load_segmentation((folder / "inputs" / record.files["segmentation"]).read_bytes(), len(V_sr), F,
+                            source="segmentation")
+    name = record.files[FRAMES_FIELD]
+    try:
+        frames = read_sequence((folder / "inputs" / name).read_bytes(), name)
+        check_sequence_template(frames, len(V_sr), F, name)
+    except InputError as exc:
+        raise InputError(FRAMES_FIELD, exc.reason) from None
+    return V_sr, V_tr, F, seg, frames
+
+
+def sequence_record(job_id: str, staging: Path, form, owner, options, created_at) -> JobRecord:
+    """The validated JobRecord of a sequence submission (InputError naming the field otherwise)."""
+    if "source_pose" in form.files:
+        raise InputError("source_pose", "give source_frames (a sequence) or source_pose (one pose), not both")
+    missing = [f for f in SEQUENCE_FILE_FIELDS if f not in form.files]
+    if missing:
+        raise InputError(missing[0], f"missing file field(s): {', '.join(missing)}")
+    seq = resolve_sequence_options(form.text.get(SEQUENCE_TEXT))
+    record = JobRecord(id=job_id, owner=owner, created_at=created_at, files=form.files,
+                       uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
+                       kind="sequence")
+    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record)
+    ground = sequence_ground(frames.frames, options)
+    fps = float(seq.fps or frames.fps or 30.0)
+    plan = chunk_plan(len(frames.frames), seq)
+    record.sequence = {"frames": len(frames.frames), "fps": fps, "ground": ground,
+                       "options": seq.model_dump(mode="json"),
+                       "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop,
+                                   "rq_id": chunk_job_id(job_id, c.index)} for c in plan]}
+    return record
+
+
+def record_chunks(record: JobRecord) -> list[Chunk]:
+    return [Chunk(c["index"], c["first"], c["start"], c["stop"]) for c in record.sequence["chunks"]]
+
+
+def enqueue_sequence(queue, record: JobRecord) -> Job:
+    """Enqueue every chunk job and the assembly job that depends on them all; returns the assembly job."""
+    s, q = queue.settings, queue.queue
+    common = dict(result_ttl=s.result_ttl_s, failure_ttl=s.failure_ttl_s,
+                  retry=Retry(max=s.retries) if s.retries else None)
+    chunks = []
+    for c in record.sequence["chunks"]:
+        chunks.append(q.enqueue(CHUNK_FUNCTION, record.id, c["index"], job_id=c["rq_id"],
+                                description=f"shape transfer {record.id} chunk {c['index']}",
+                                job_timeout=s.job_timeout_s, on_failure=Callback(CHUNK_FAILURE_CALLBACK),
+                                **common))
+    return q.enqueue(ASSEMBLE_FUNCTION, record.id, job_id=record.id, description=f"shape transfer {record.id} assembly",
+                     job_timeout=s.job_timeout_s, depends_on=Dependency(jobs=chunks, enqueue_at_front=True),
+                     on_failure=Callback(ASSEMBLE_FAILURE_CALLBACK), **common)
+
+
+def cancel_chunks(queue, record: JobRecord) -> None:
+    """Drop the still-queued chunk jobs of a cancelled sequence (running ones stop on the cancel flag)."""
+    for c in record.sequence["chunks"]:
+        try:
+            job = Job.fetch(c["rq_id"], connection=queue.redis)
+        except NoSuchJobError:
+            continue
+        if job.get_status() in ("queued", "deferred", "scheduled"):
+            job.cancel()
+
+
+def _fetch(redis, job_id: str) -> Job | None:
+    try:
+        return Job.fetch(job_id, connection=redis)
+    except NoSuchJobError:
+        return None
+
+
+def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested: bool = False) -> JobStatus:
+    """The JobStatus of a sequence job: progress summed over its chunks, in frames."""
+    chunks = record.sequence["chunks"]
+    total = sum(c["stop"] - c["first"] for c in chunks)
+    status, error, progress, energies, quality = record.status, record.error, None, None, None
+    if status not in TERMINAL:
+        assembly = _fetch(queue.redis, record.id)
+        if assembly is None:
+            status, error = "failed", "the queue has no record of this unfinished job (Redis was reset or its " \
+                                      "record expired); submit it again"
+        else:
+            done, elapsed, phase, started = 0, 0.0, "loading", False
+            for c in chunks:
+                job = _fetch(queue.redis, c["rq_id"])
+                state = job.get_status(refresh=False) if job is not None else None
+                meta = (job.meta.get("progress") if job is not None else None) or {}
+                if state == "finished":
+                    done += c["stop"] - c["first"]
+                else:
+                    done += meta.get("frames_done", 0)
+                if state in ("started", "finished"):
+                    started = True
+                elapsed = max(elapsed, meta.get("elapsed_s", 0.0))
+                if meta.get("energies"):
+                    energies = meta["energies"]
+            a_state = assembly.get_status(refresh=False)
+            if a_state == "started":
+                phase = (assembly.meta.get("progress") or {}).get("phase", "writing")
+                status = "running"
+            elif started:
+                phase, status = "solving", "running"
+            else:
+                status = _RQ_TO_STATUS.get(a_state or "", "queued")
+                if status == "failed":
+                    error = record.error or "failed"
+            eta = elapsed / done * (total - done) if done else None
+            progress = Progress(phase=phase, iteration=done, max_iterations=total,
+                                fraction=round(done / total, 4) if total else 0.0, elapsed_s=round(elapsed, 3),
+                                eta_s=None if eta is None else round(eta, 3), frames_done=done, frames=total)
+    if status == "finished":
+        report = storage.read_json(record.id, "report.json") or {}
+        quality = report.get("quality")
+        seconds = report.get("seconds", 0.0)
+        progress = Progress(phase="done", iteration=total, max_iterations=total, fraction=1.0,
+                            elapsed_s=round(seconds, 3), eta_s=0.0, frames_done=total, frames=total)
+    return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
+                     finished_at=record.finished_at, example=record.example, attempts=record.attempts,
+                     worker=record.worker, queue_position=None, progress=progress, energies=energies, error=error,
+                     cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
+                     converged=record.converged, quality=quality, options=record.options,
+                     links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
+                     fps=record.sequence["fps"])
+
+
+def sequence_links(job_id: str):
+    links = job_links(job_id)
+    base = f"/v1/jobs/{job_id}"
+    return links.model_copy(update={"result_obj": None, "result_ply": None, "result_npz": f"{base}/result.npz",
+                                    "result_zip": f"{base}/result.zip"})

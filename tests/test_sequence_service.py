@@ -1,0 +1,83 @@
+"""A sequence job through the real service: chunks on two worker processes, one assembly, an animated GLB."""
+import io
+import json
+
+import numpy as np
+import pytest
+
+from sequence_helpers import FAST, walk
+from service_helpers import wait_for, wait_status
+from solver.mesh_io import mesh_bytes, read_mesh
+from solver.options import preset_options
+from solver.segmentation import load_segmentation
+from solver.sequence import SequenceOptions, retarget_sequence
+from solver.sequence_io import npz_bytes, read_sequence
+from solver.transfer import prepare_template
+from test_service_jobs import gltf_report
+
+SEQ = dict(chunk_frames=3, chunk_overlap=1, chunk_blend=1, warm_max_iterations=2, warm_min_iterations=1)
+
+
+@pytest.fixture
+def two_workers(one_worker, settings):
+    from rq import Worker
+
+    from service.queue import JobQueue
+    name = one_worker.start("w-extra")
+    queue = JobQueue(settings)
+    wait_for(lambda: Worker.find_by_key(Worker.redis_worker_namespace_prefix + name, connection=queue.redis), 30,
+             what=f"{name} to register")
+    return one_worker
+
+
+@pytest.fixture(scope="module")
+def sequence_files():
+    c = walk()
+    return {"source_rest": ("rest.ply", mesh_bytes(c.source_rest, c.faces, "ply")),
+            "target_rest": ("target.ply", mesh_bytes(c.target_rest, c.faces, "ply")),
+            "segmentation": ("seg.json", json.dumps(c.segmentation).encode()),
+            "source_frames": ("walk.npz", npz_bytes(c.frames[:6], c.faces, 30.0))}
+
+
+def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers, sequence_files, tmp_path):
+    r = client.post("/v1/jobs", files=sequence_files,
+                    data={"options": json.dumps(FAST), "sequence": json.dumps(SEQ)})
+    assert r.status_code == 202, r.text
+    accepted = r.json()
+    assert accepted["kind"] == "sequence" and accepted["frames"] == 6 and accepted["fps"] == 30.0
+    job_id = accepted["id"]
+    seen = []
+
+    def progressed():
+        s = client.get(f"/v1/jobs/{job_id}").json()
+        if s["progress"] and s["status"] == "running":
+            seen.append(s["progress"]["frames_done"])
+        return s if s["status"] in ("finished", "failed") else None
+    done = wait_for(progressed, 120, interval=0.2, what="the sequence job to finish")
+    assert done["status"] == "finished", done
+    assert done["progress"]["frames"] == 7 and done["progress"]["fraction"] == 1.0  # 6 frames + 1 overlap
+    assert seen == sorted(seen)
+
+    glb = client.get(f"/v1/jobs/{job_id}/result.glb")
+    assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+    (tmp_path / "seq.glb").write_bytes(glb.content)
+    report = gltf_report(tmp_path / "seq.glb")
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert report["info"]["animationCount"] == 1
+    served = read_sequence(glb.content, "seq.glb")
+    assert served.frames.shape == (6, 13718, 3) and served.fps == 30.0
+    npz = read_sequence(client.get(f"/v1/jobs/{job_id}/result.npz").content, "r.npz")
+    zipped = read_sequence(client.get(f"/v1/jobs/{job_id}/result.zip").content, "r.zip")
+    assert np.allclose(npz.frames, served.frames, atol=1e-5) and np.allclose(zipped.frames, npz.frames, atol=1e-5)
+    assert client.get(f"/v1/jobs/{job_id}/result.obj").status_code == 404
+    assert done["quality"]["summary"]["penetrating_vertices"]["worst_frame"] in range(6)
+    assert done["quality"]["temporal"]["foot_sliding_mm"]["max"] < 5.0
+
+    # the same sequence solved here, one chunk after the other: the same result
+    V_sr, F = read_mesh(sequence_files["source_rest"][1], "rest.ply")
+    V_tr, _ = read_mesh(sequence_files["target_rest"][1], "target.ply")
+    frames = read_sequence(sequence_files["source_frames"][1], "walk.npz")
+    seg = load_segmentation(sequence_files["segmentation"][1], len(V_sr), F)
+    local = retarget_sequence(prepare_template(V_sr, V_tr, F, seg, preset_options("default", **FAST)),
+                              frames.frames, SequenceOptions(**SEQ), fps=frames.fps)
+    assert np.abs(local.frames - npz.frames).max() < 1e-3  # within 1 mm

@@ -1,0 +1,200 @@
+"""The jobs of a sequence (service.sequences): one per chunk, then the assembly.
+
+``run_chunk(job_id, index)`` solves the frames of one chunk (its overlap
+included) and writes chunks/<index>.npz: the raw result vertices (float64),
+the pinned flags and the per-frame reports. ``assemble(job_id)`` runs once
+every chunk has finished (RQ depends_on): it blends the overlaps, filters,
+locks the pinned feet exactly as solver.sequence.retarget_sequence does, so a
+sequence job gives what ``shape-transfer run --source-frames`` gives, then
+measures every frame and writes result.glb (animated), result.npz,
+result.zip, report.json and energy.json, and job.json last.
+
+A chunk's own error fails the whole job at once (job.json ``failed``, the
+assembly cancelled); a chunk whose worker died is retried by RQ like any job.
+"""
+import io
+import json
+import logging
+import time
+
+import numpy as np
+from rq import get_current_job
+from rq.exceptions import AbandonedJobError, NoSuchJobError
+from rq.job import Job
+from rq.timeouts import JobTimeoutException
+
+from service.queue import cancel_key
+from service.sequences import load_sequence_inputs, record_chunks
+from service.settings import get_settings
+from service.storage import Storage, utcnow
+from solver.options import TransferOptions
+from solver.sequence import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptions, SequenceProgress, SolvedFrames,
+                             assemble_chunks, sequence_template, smooth_frames, solve_chunk)
+from solver.sequence_io import sequence_bytes
+from solver.sequence_metrics import frame_quality, summarise, temporal_quality
+from solver.transfer import prepare_template
+from worker.progress import JobCancelled
+
+log = logging.getLogger(__name__)
+
+
+class ChunkProgress:
+    """Progress callback of a chunk: frames done in job.meta at most every progress_interval_s; cancel checks."""
+
+    def __init__(self, job: Job, parent_id: str, chunk_first: int, interval_s: float):
+        self.job, self.parent_id, self.first, self.interval_s = job, parent_id, chunk_first, interval_s
+        self._last = 0.0
+        self.meta = {"frames_done": 0, "frame": chunk_first, "iteration": 0, "max_iterations": 0, "elapsed_s": 0.0}
+
+    def __call__(self, p: SequenceProgress) -> None:
+        self.meta.update(frames_done=p.done - self.first, frame=p.frame, iteration=p.iteration,
+                         max_iterations=p.max_iterations, elapsed_s=p.elapsed,
+                         energies={k: float(v) for k, v in p.energies.items()})
+        if time.monotonic() - self._last >= self.interval_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._last = time.monotonic()
+        self.job.meta["progress"] = dict(self.meta)
+        self.job.save_meta()
+        if self.job.connection.exists(cancel_key(self.parent_id)):
+            raise JobCancelled(self.parent_id)
+
+
+def _fail(storage: Storage, job, job_id: str, reason: str) -> None:
+    storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
+    try:
+        Job.fetch(job_id, connection=job.connection).cancel()  # the assembly would wait forever
+    except NoSuchJobError:
+        pass
+
+
+def run_chunk(job_id: str, index: int) -> dict:
+    """Solve chunk ``index`` of sequence job ``job_id``."""
+    settings = get_settings()
+    storage = Storage(settings.storage_dir)
+    job = get_current_job()
+    record = storage.read_record(job_id)
+    if record is None:
+        raise RuntimeError(f"job {job_id} has no job.json under {storage.root}")
+    if record.status in ("cancelled", "failed"):
+        return {"status": record.status}
+    if record.status == "queued":
+        record = storage.update_record(job_id, status="running", started_at=utcnow(), attempts=1,
+                                       worker=job.worker_name, error=None)
+    chunk = record_chunks(record)[index]
+    reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
+    try:
+        reporter.flush()
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record)
+        options = TransferOptions(**record.options)
+        seq = SequenceOptions(**record.sequence["options"])
+        template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
+        solved = solve_chunk(template, frames.frames, chunk, seq, reporter)
+        reporter.meta["frames_done"] = chunk.frames
+        buf = io.BytesIO()
+        np.savez(buf, vertices=solved.vertices, pinned=np.packbits(solved.pinned, axis=1),
+                 n_vertices=np.int64(solved.pinned.shape[1]), seconds=np.float64(solved.seconds),
+                 reports=np.frombuffer(json.dumps([r.__dict__ for r in solved.reports]).encode(), np.uint8),
+                 worker=np.frombuffer((job.worker_name or "").encode(), np.uint8))
+        storage.write_file(job_id, f"chunks/{index}.npz", buf.getvalue())
+        reporter.flush()
+    except JobCancelled:
+        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        return {"status": "cancelled"}
+    except Exception as exc:
+        job.retries_left = 0
+        reason = (f"chunk {index} timed out after {settings.job_timeout_s} s (job_timeout_s)"
+                  if isinstance(exc, JobTimeoutException) else f"chunk {index}: {type(exc).__name__}: {exc}")
+        _fail(storage, job, job_id, reason)
+        raise
+    return {"status": "finished", "chunk": index, "frames": chunk.frames}
+
+
+def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames, str]:
+    with np.load(storage.job_dir(job_id) / "chunks" / f"{index}.npz") as data:
+        n = int(data["n_vertices"])
+        pinned = np.unpackbits(data["pinned"], axis=1, count=n).astype(bool)
+        reports = [FrameReport(**r) for r in json.loads(data["reports"].tobytes().decode())]
+        solved = SolvedFrames(vertices=data["vertices"], pinned=pinned, reports=reports,
+                              seconds=float(data["seconds"]))
+        return solved, data["worker"].tobytes().decode()
+
+
+def assemble(job_id: str) -> dict:
+    """Blend, filter, lock and write the result of sequence job ``job_id`` (its chunks have all finished)."""
+    settings = get_settings()
+    storage = Storage(settings.storage_dir)
+    job = get_current_job()
+    record = storage.read_record(job_id)
+    if record is None:
+        raise RuntimeError(f"job {job_id} has no job.json under {storage.root}")
+    if record.status in ("cancelled", "failed"):
+        return {"status": record.status}
+
+    def phase(name: str) -> None:
+        job.meta["progress"] = {"phase": name}
+        job.save_meta()
+        if job.connection.exists(cancel_key(job_id)):
+            raise JobCancelled(job_id)
+    try:
+        tic = time.perf_counter()
+        phase("writing")
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record)
+        options = TransferOptions(**record.options)
+        seq = SequenceOptions(**record.sequence["options"])
+        plan = record_chunks(record)
+        loaded = [_load_chunk(storage, job_id, c.index) for c in plan]
+        solved = [s for s, _ in loaded]
+        raw, pinned = assemble_chunks(plan, solved, seq)
+        template = prepare_template(V_sr, V_tr, F, seg, options)
+        fps = record.sequence["fps"]
+        result = smooth_frames(raw, frames.frames, pinned, fps, seq, LOCK_RADIUS_RATIO * template.scale)
+        for fmt in ("glb", "npz", "zip"):
+            storage.write_file(job_id, f"result.{fmt}", sequence_bytes(result, F, fps, fmt))
+        phase("measuring")
+        seq_options = options.model_copy(update={"ground": "none" if record.sequence["ground"] is None
+                                                 else record.sequence["ground"]})
+        measured = list(range(0, len(result), seq.quality_every)) if seq.quality_every else []
+        per_frame = frame_quality(V_sr, V_tr, F, seg.to_json(), frames.frames, result, seq_options, measured)
+        reports = [r.__dict__ for s in solved for r in s.reports]
+        warm = [r for r in reports if r["warm"]]
+        cold = [r for r in reports if not r["warm"]]
+        report = {
+            "frames": len(result), "fps": fps, "ground": record.sequence["ground"],
+            "seconds": sum(s.seconds for s in solved) + time.perf_counter() - tic,
+            "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop, "worker": w,
+                        "seconds": s.seconds} for c, (s, w) in zip(plan, loaded)],
+            "seconds_per_frame": {"cold_mean": float(np.mean([r["seconds"] for r in cold])) if cold else None,
+                                  "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
+            "per_frame": reports,
+            "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
+                        "temporal": temporal_quality(frames.frames, result, pinned, options.up, raw)},
+            "options": record.options, "sequence_options": record.sequence["options"]}
+        storage.write_json(job_id, "report.json", report)
+        owned = [r for c, s in zip(plan, solved) for r in s.reports if r.frame >= c.start]  # one per frame
+        storage.write_json(job_id, "energy.json", {"iterations": [r.frame for r in owned],
+                                                   "terms": {"total": [r.final_energy for r in owned]},
+                                                   "complete": True})
+    except JobCancelled:
+        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        return {"status": "cancelled"}
+    except Exception as exc:
+        job.retries_left = 0
+        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=f"{type(exc).__name__}: {exc}")
+        raise
+    storage.update_record(job_id, status="finished", finished_at=utcnow(),
+                          iterations=int(sum(r["iterations"] for r in reports)),
+                          converged=all(r["converged"] for r in reports))
+    return {"status": "finished", "frames": len(result)}
+
+
+def chunk_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> None:
+    """RQ failure callback of a chunk job: its worker died; once out of retries, the sequence job fails."""
+    if exc_type is None or not issubclass(exc_type, AbandonedJobError):
+        return
+    parent = job.id.split("_chunk")[0]
+    storage = Storage(get_settings().storage_dir)
+    if not job.retries_left:
+        storage.update_record(parent, status="failed", finished_at=utcnow(),
+                              error=f"the worker running {job.id} stopped responding (killed or lost); no retries left")
