@@ -36,8 +36,8 @@ A sequence folder holds
                      solver.sequence_io.read_sequence / load_sequence_case read it.
   segmentation.json  the 17-part segmentation (as examples/*/);
   case.json          name, description, fps, frames, up, ground, bodies, motion.
-float32 frames would take ~4.6 MB for 36 frames (compressed); the float16
-deltas take ~2 MB.
+float32 frames would take 5.3 MB for 36 frames (compressed); the float16
+deltas take 1.3-2.2 MB.
 """
 from __future__ import annotations
 
