@@ -83,3 +83,23 @@ def test_glb_morph_targets_without_animation_give_one_frame_per_target():
     gltf.meshes[0].primitives[0].targets = None
     with pytest.raises(InputError, match="no mesh with morph targets"):
         read_sequence(b"".join(gltf.save_to_bytes()), "static.glb")
+
+
+def test_animated_glb_plays_in_three_js(tmp_path):
+    import shutil
+    import subprocess
+
+    from service_helpers import REPO
+    if shutil.which("node") is None or not (REPO / "node_modules" / "three").exists():
+        pytest.fail("three.js is not installed: run `npm ci` in the repository")
+    path = tmp_path / "anim.glb"
+    write_sequence(path, FRAMES, F, 12.0)
+    out = subprocess.run(["node", str(REPO / "tests" / "three_play.mjs"), str(path), "0", str(0.5 / 12), "0.25"],
+                         capture_output=True, text=True, check=True, timeout=60, cwd=REPO)
+    played = json.loads(out.stdout)
+    assert abs(played["duration"] - 6 / 12) < 1e-6 and played["vertices"] == 6
+    assert set(played["morphAttributes"]) == {"position", "normal"}
+    w0, w_half, w3 = (np.array(w) for w in played["influences"])
+    assert not w0.any()  # frame 0 is the base mesh
+    assert np.allclose(w_half, np.eye(6)[0] * 0.5, atol=1e-6)  # half-way to frame 1: linear blend
+    assert np.allclose(w3, np.eye(6)[2], atol=1e-6)  # frame 3 = morph target 2
