@@ -43,11 +43,13 @@ class ArapStep:
     solve: object
 
 
-def arap_step(reference_vertices: np.ndarray, F: np.ndarray, alpha: float) -> ArapStep:
+def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray, alpha: float) -> ArapStep:
     """Factorise the global step of ARAP towards ``reference_vertices`` (n, 3) with proximal weight α.
 
     Cotangent weights are clamped at a small positive value so obtuse triangles
-    cannot make the system indefinite, and normalised to mean 1.
+    cannot make the system indefinite, and normalised to mean 1; the bridges
+    (b, 2) tying loose components to the body (solver.components) are edges of
+    weight 1.
     """
     n = len(reference_vertices)
     C = -igl.cotmatrix(reference_vertices, F).tocoo()
@@ -55,6 +57,7 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, alpha: float) -> Ar
     i, j, w = C.row[upper], C.col[upper], C.data[upper]
     w = np.maximum(w, 1e-2 * np.abs(w).mean())
     w = w / w.mean()
+    i, j, w = np.r_[i, bridges[:, 0]], np.r_[j, bridges[:, 1]], np.r_[w, np.ones(len(bridges))]
     e = np.arange(len(i))
     first = sp.csr_matrix((np.ones(len(i)), (i, e)), shape=(n, len(i)))
     second = sp.csr_matrix((np.ones(len(i)), (j, e)), shape=(n, len(i)))
@@ -230,12 +233,12 @@ class ArapShape:
         return V + volume_constrained(y, self.constraint, gap)
 
 
-def arap_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, volume_gradients, alpha: float,
-               weight: float, offsets: str) -> ArapShape:
+def arap_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, bridges: np.ndarray,
+               volume_gradients, alpha: float, weight: float, offsets: str) -> ArapShape:
     """ARAP towards target_rest; a larger γ_shape (weight) means a weaker proximal pull α/γ_shape.
 
     volume_gradients: V -> (n, 3, k) gradients of the part volumes.
     """
-    data = arap_step(target_rest, F, alpha / max(weight, 1e-300))
+    data = arap_step(target_rest, F, bridges, alpha / max(weight, 1e-300))
     return ArapShape(data=data, weight=weight, volume_gradients=volume_gradients, source_rest=source_rest,
                      offsets=offsets)

@@ -68,7 +68,9 @@ class TransferOptions(BaseModel):
                     "'gauss-newton': a damped Gauss-Newton step on the same energy.")
     pose_learning_rate: float = Field(
         0.01, gt=0, description="Gradient step on the rotations ('gradient' pose step), in height-normalised units.")
-    pose_damping: float = Field(1e-3, gt=0, description="Levenberg damping of the 'gauss-newton' pose step.")
+    pose_damping: float = Field(
+        0.1, gt=0, description="Levenberg damping of the 'gauss-newton' pose step, relative to how much of the "
+                                "body each rotation moves.")
     pose_max_angle: float = Field(
         0.03, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
     pose_max_shift: float = Field(

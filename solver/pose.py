@@ -67,6 +67,31 @@ def pose_gradient(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.
     return 2.0 * J.T @ (res.weight * r), J, r
 
 
+def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel) -> np.ndarray:
+    """(3r, 3r) block-diagonal M: δ_aᵀ M_aa δ_a = Σ over part a's subtree of |displacement|² that
+    rotating part a alone by δ_a causes (r rotating parts).
+
+    M_aa = Σ_v [|r|² I − r rᵀ], r = v − c_a over the subtree, from per-subtree sums
+    (count, Σv, Σvvᵀ). Only the diagonal blocks: the coupled metric would make a
+    child counter-rotate to keep still whatever its parent moves.
+    """
+    n_parts = len(model.order)
+    count = np.zeros(n_parts)
+    first = np.zeros((n_parts, 3))
+    second = np.zeros((n_parts, 3, 3))
+    np.add.at(count, labels, 1.0)
+    np.add.at(first, labels, V)
+    np.add.at(second, labels, V[:, :, None] * V[:, None, :])
+    anc = model.ancestors.astype(float)  # [a, p]: a is p or above it, so rows sum subtrees
+    count, first, second = anc @ count, anc @ first, np.einsum("ap,pij->aij", anc, second)
+    M = np.zeros((3 * len(model.rotating),) * 2)
+    for x, a in enumerate(model.rotating):
+        c, N, S1, S2 = joints[a], count[a], first[a], second[a]
+        outer = S2 - np.outer(S1, c) - np.outer(c, S1) + N * np.outer(c, c)
+        M[3 * x:3 * x + 3, 3 * x:3 * x + 3] = np.trace(outer) * np.eye(3) - outer
+    return M
+
+
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
               method: str, learning_rate: float, damping: float, max_angle: float, max_shift: float) -> np.ndarray:
     """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
@@ -81,15 +106,18 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         delta = -learning_rate * grad
     else:
         H = J.T @ (res.weight[:, None] * J)
-        # Damping by the trace of each variable's 3×3 block (not its diagonal) keeps the step
-        # independent of the world axes, so rotating the inputs rotates the result.
-        block = np.repeat(np.diag(H).reshape(-1, 3).mean(axis=1), 3)
-        reg = damping * (block + block.mean() + 1e-12)
+        # Levenberg damping by how much of the body each rotation moves: among the rotations that
+        # fix the contacts it prefers those that move the least of it (the forearm rather than
+        # the spine), and it is independent of the world axes.
+        M = displacement_metric(V, labels, joints, model)
+        D = np.zeros_like(H)
+        k = 3 * len(model.rotating)
+        D[:k, :k] = M * (np.trace(H) / max(np.trace(M), 1e-300))
         if model.translate:
-            # Only rotations are damped: translating the whole body changes no joint angle, so when
+            # The translation is not damped: moving the whole body changes no joint angle, so when
             # both could lower a floating foot the step prefers moving the body to bending a leg.
-            reg[-3:] = 1e-12 * (block.mean() + 1e-12)
-        delta = -np.linalg.solve(H + np.diag(reg), 0.5 * grad)
+            D[k:, k:] = 1e-12 * np.eye(3) * (np.trace(H) / len(H) + 1e-12)
+        delta = -np.linalg.solve(H + damping * D + 1e-12 * np.eye(len(H)), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)
     rot *= np.minimum(1.0, max_angle / np.maximum(angle, 1e-300))

@@ -19,6 +19,7 @@ from solver.options import TransferOptions
 from solver.pose import PoseModel, apply_pose, pose_model, pose_step
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.arap import arap_shape
+from solver.components import component_bridges
 from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
 from solver.volume import VolumeGap, part_areas, part_volume_gradients, part_volumes, volume_energy
@@ -165,11 +166,12 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
         raise InputError("source_rest", "has no extent along the up axis")
     rest, target = source_rest / scale, target_rest / scale
     geo = part_geometry(faces, seg, len(rest))
+    bridges = component_bridges(rest, faces)
     if o.shape_term == "arap":
-        shape = arap_shape(rest, target, faces, lambda V: part_volume_gradients(V, geo, seg.n_parts),
+        shape = arap_shape(rest, target, faces, bridges, lambda V: part_volume_gradients(V, geo, seg.n_parts),
                            o.arap_proximal, o.gamma_shape, o.shape_offsets)
     else:
-        shape = laplacian_shape(rest, target, faces, o.shape_offsets, o.gamma_shape)
+        shape = laplacian_shape(rest, target, faces, bridges, o.shape_offsets, o.gamma_shape)
     weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
                              o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
     return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
