@@ -29,6 +29,12 @@ def component_bridges(V: np.ndarray, F: np.ndarray, k: int = BRIDGES_PER_VERTEX)
     if len(loose) == 0:
         return np.zeros((0, 2), np.int64)
     body_index = np.flatnonzero(body)
-    _, nearest = cKDTree(V[body_index]).query(V[loose], k=k)
-    nearest = np.asarray(nearest).reshape(len(loose), k)
-    return np.column_stack([np.repeat(loose, k), body_index[nearest.ravel()]]).astype(np.int64)
+    extra = min(k + 4, len(body_index))
+    dist, nearest = cKDTree(V[body_index]).query(V[loose], k=extra)
+    dist, nearest = np.asarray(dist).reshape(len(loose), extra), np.asarray(nearest).reshape(len(loose), extra)
+    # Equal distances (a symmetric template) go to the smaller index, so round-off in a rotated
+    # copy of the mesh cannot pick other bridges.
+    scale = float(np.ptp(V, axis=0).max()) or 1.0
+    order = np.lexsort((nearest, np.round(dist / (1e-9 * scale))), axis=1)[:, :k]
+    chosen = np.take_along_axis(nearest, order, axis=1)
+    return np.column_stack([np.repeat(loose, k), body_index[chosen.ravel()]]).astype(np.int64)

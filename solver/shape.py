@@ -49,9 +49,11 @@ def shape_operator(F: np.ndarray, reference: np.ndarray, bridges: np.ndarray) ->
     tangential = np.linalg.norm(e - np.einsum("ij,ij->i", e, normal)[:, None] * normal, axis=1)
     best = np.full(n_vertices, -1.0)
     np.maximum.at(best, rows, tangential)
-    pick = np.flatnonzero(tangential == best[rows])
+    # Near-ties go to the smallest index, so that round-off (a rotated copy of the inputs)
+    # cannot change the choice.
+    pick = np.flatnonzero(tangential >= best[rows] - 1e-6)
     neighbour = np.arange(n_vertices)
-    neighbour[rows[pick][::-1]] = A.indices[pick][::-1]  # the first best in index order wins
+    neighbour[rows[pick][::-1]] = A.indices[pick][::-1]
     mean = sp.diags(np.where(isolated, 0.0, 1.0 / np.maximum(deg, 1))) @ A
     return ShapeOperator(faces=F, mean=mean.tocsr(), neighbour=neighbour)
 
