@@ -60,6 +60,10 @@ class TransferOptions(BaseModel):
                     "target's rest-shape difference added to the pose (Laplacian ω_pose + ω_target − ω_source; "
                     "ARAP spokes e_target + R_iᵀe_pose − e_rest; volumes scaled by the pose's own change), "
                     "which keeps the pose's non-rigid deformation and is exact with the source as target.")
+    volume_targets: Literal["target", "delta"] = Field(
+        "target",
+        description="'target': each part holds the target's rest volume (the paper). 'delta': the target's "
+                    "rest volume scaled by the part's own volume change in the source pose (exact identity).")
     inside_test: Literal["winding", "ray"] = Field(
         "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
     pose_step: Literal["gauss-newton", "gradient"] = Field(

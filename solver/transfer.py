@@ -230,7 +230,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
     model, weights = tp.model, tp.weights
     target_volumes = tp.target_volumes
-    if o.shape_offsets == "delta":
+    if o.volume_targets == "delta":
         # the pose's own volume change (skin compressed at a bent joint) carries over to the target
         target_volumes = target_volumes * part_volumes(pose, geo, seg.n_parts) / tp.rest_volumes
     tic = clock.add("setup", tic)
