@@ -101,6 +101,22 @@ def part_bounds(X: np.ndarray, geo: PartGeometry, n_parts: int) -> tuple[np.ndar
     return lo, hi
 
 
+def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float) -> np.ndarray:
+    """(k, n) bool: the (part, vertex) ``pairs`` with the vertex within ``margin`` of the closed part.
+
+    Between two refreshes of this set, only these pairs need an inside test, as
+    long as nothing moves by more than the margin relative to a part.
+    """
+    X = geo.extended(V)
+    lo, hi = part_bounds(X, geo, pairs.shape[0])
+    near = pairs & np.all((V[None] >= lo[:, None] - margin) & (V[None] <= hi[:, None] + margin), axis=2)
+    for q in np.flatnonzero(near.any(axis=1)):
+        cand = np.flatnonzero(near[q])
+        sq, _, _ = igl.point_mesh_squared_distance(V[cand], X[geo.points(q)], geo.local_closed(q))
+        near[q, cand[sq > margin * margin]] = False
+    return near
+
+
 def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> Penetrations:
     """Every (vertex, part) with the vertex inside the part, among ``testable`` (k, n) pairs.
 

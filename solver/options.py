@@ -23,7 +23,7 @@ class TransferOptions(BaseModel):
         description="'laplacian': the paper's local-frame Laplacian offsets (Wuhrer et al. 2012) with explicit "
                     "steps; 'arap': as-rigid-as-possible to target_rest, a local-global step factorised once.")
     arap_proximal: float = Field(
-        0.005, gt=0, description="Proximal weight α of the 'arap' step (smaller: bigger steps).")
+        0.001, gt=0, description="Proximal weight α of the 'arap' step (smaller: bigger steps).")
     vertex_substeps: int = Field(
         1, ge=1, le=20, description="Shape+volume steps per pose step (the paper: 1); each recomputes the frames.")
     start: Literal["auto", "source_pose", "deformation_transfer"] = Field(
@@ -49,7 +49,7 @@ class TransferOptions(BaseModel):
         0.03, ge=0, le=0.2,
         description="Vertices within this fraction of the height of the seam they share with an adjacent "
                     "part are neither penetrations of nor contacts with that part (bent knees, elbows).")
-    max_iterations: int = Field(50, ge=1, le=5000, description="Iteration cap.")
+    max_iterations: int = Field(30, ge=1, le=5000, description="Iteration cap.")
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
     tolerance: float = Field(
         2e-3, gt=0, description="Stop when the total energy's relative change stays below this.")
@@ -66,6 +66,12 @@ class TransferOptions(BaseModel):
                     "rest volume scaled by the part's own volume change in the source pose (exact identity).")
     inside_test: Literal["winding", "ray"] = Field(
         "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
+    inside_refresh: int = Field(
+        4, ge=1, le=50,
+        description="Iterations between full inside tests; in between only the pairs found within "
+                    "inside_margin_ratio of a part are tested (1: every pair every iteration, the paper).")
+    inside_margin_ratio: float = Field(
+        0.02, gt=0, le=0.5, description="Distance, as a fraction of the height, that makes a pair 'near'.")
     pose_step: Literal["gauss-newton", "gradient"] = Field(
         "gauss-newton",
         description="'gradient': the paper's one gradient-descent step on the rotations; "
@@ -76,9 +82,9 @@ class TransferOptions(BaseModel):
         0.1, gt=0, description="Levenberg damping of the 'gauss-newton' pose step, relative to how much of the "
                                 "body each rotation moves.")
     pose_max_angle: float = Field(
-        0.03, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
+        0.05, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
     pose_max_shift: float = Field(
-        0.005, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
+        0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     root_rotation: bool = Field(
         False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
     root_translation: bool = Field(
@@ -107,7 +113,7 @@ PRESETS: dict[str, dict] = {
     # the root rotating about its centroid and the paper's own shape offsets.
     "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, patience=5, shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
-                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True),
+                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1),
 }
 
 

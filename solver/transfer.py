@@ -13,7 +13,7 @@ import numpy as np
 
 from solver.contact import ContactWeights, contact_residuals, heights, record_contacts, checked_pairs
 from solver.errors import InputError
-from solver.inside import find_penetrations
+from solver.inside import find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import PoseModel, apply_pose, pose_model, pose_step
@@ -270,7 +270,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             V = shape.step(V, aux, o.epsilon, gap)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
-        pens = find_penetrations(V, geo, testable, o.inside_test)
+        if o.inside_refresh == 1:
+            tested = testable
+        elif (iteration - 1) % o.inside_refresh == 0:
+            tested = near_pairs(V, geo, testable, o.inside_margin_ratio)
+        pens = find_penetrations(V, geo, tested, o.inside_test)
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
