@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.cases import Case, case_inputs
-from solver.contact import SourceContacts, heights, record_contacts, checked_pairs
+from solver.contact import SourceContacts, checked_pairs, heights, record_contacts
 from solver.inside import Penetrations, find_penetrations
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, part_geometry

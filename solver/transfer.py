@@ -11,15 +11,15 @@ from typing import Callable
 
 import numpy as np
 
-from solver.contact import ContactWeights, contact_residuals, heights, record_contacts, checked_pairs
+from solver.arap import arap_shape
+from solver.components import component_bridges
+from solver.contact import ContactWeights, checked_pairs, contact_residuals, heights, record_contacts
 from solver.errors import InputError
 from solver.inside import find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import PoseModel, apply_pose, pose_model, pose_step
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
-from solver.arap import arap_shape
-from solver.components import component_bridges
 from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
 from solver.volume import VolumeGap, part_areas, part_volume_gradients, part_volumes, volume_energy

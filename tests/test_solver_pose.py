@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from solver.contact import ContactWeights, contact_residuals, record_contacts, checked_pairs
+from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts
 from solver.inside import find_penetrations
 from solver.pose import apply_pose, pose_model, pose_step, residual_jacobian
 from solver.segmentation import joints, part_geometry
