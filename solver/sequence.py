@@ -20,9 +20,9 @@ Arrays in, arrays out; reading and writing files is solver.sequence_io.
 - After solving, a zero-phase Butterworth low-pass (scipy filtfilt) of every
   vertex trajectory removes the per-frame jitter. The filter would pull a
   planted foot towards its neighbours in time (it smears the moment it lands
-  and lifts off), so with ``lock_pins`` the pinned vertices are put back where
-  the solve held them, and the difference fades out smoothly around them
-  (see ``lock_pinned``).
+  and lifts off), so with ``lock_pins`` every ground contact is held at its
+  mean position over its contact run, the correction fading out smoothly
+  around it (see ``lock_pinned``).
 """
 import dataclasses
 import time
@@ -59,12 +59,15 @@ class SequenceOptions(BaseModel):
     pin_ground: bool = Field(True, description=(
         "Pin ground contacts present at frames k-1 and k to their frame k-1 result (paper section 6)."))
     filter: bool = Field(True, description="Low-pass filter the vertex trajectories after solving.")
-    cutoff_hz: float = Field(6.0, gt=0, description="Cut-off frequency of the Butterworth low-pass, Hz.")
+    cutoff_hz: float = Field(2.0, gt=0, description=(
+        "Cut-off frequency of the Butterworth low-pass, Hz (of the offsets by default: the source's own motion "
+        "is not filtered, so the cut-off can sit below it)."))
     filter_order: int = Field(2, ge=1, le=8, description=(
         "Butterworth order; filtfilt runs it forwards and backwards (zero phase, twice the order)."))
-    filter_signal: Literal["positions", "offsets"] = Field("positions", description=(
-        "'positions': filter the result trajectories (the paper). 'offsets': filter result - source and add "
-        "the source back, so the source's own motion passes unfiltered and only the solver's jitter is removed."))
+    filter_signal: Literal["positions", "offsets"] = Field("offsets", description=(
+        "'offsets': filter result - source and add the source back, so the source's own motion passes "
+        "unfiltered and only the solver's frame-to-frame jitter is removed. 'positions': filter the result "
+        "trajectories themselves (the paper; a cut-off low enough for the jitter also smooths the motion)."))
     lock_pins: bool = Field(True, description=(
         "After filtering, hold every pinned ground contact where it was in the previous frame, the correction "
         "fading out over the foot (feet do not slide)."))
@@ -72,10 +75,10 @@ class SequenceOptions(BaseModel):
         "Solve the sequence in chunks of this many frames, each starting cold (0: one warm-started chain). The "
         "service runs the chunks in parallel; the local run solves the same chunks one after the other, so both "
         "give the same result whatever the number of workers."))
-    chunk_overlap: int = Field(4, ge=0, description=(
+    chunk_overlap: int = Field(6, ge=0, description=(
         "Frames before its own that a chunk also solves, to warm up its chain; the last chunk_blend of them are "
         "cross-faded with the previous chunk's, the others discarded."))
-    chunk_blend: int = Field(2, ge=0, description="Overlap frames cross-faded between consecutive chunks.")
+    chunk_blend: int = Field(5, ge=0, description="Overlap frames cross-faded between consecutive chunks.")
     quality_every: int = Field(1, ge=0, description=(
         "The service measures every this-many-th result frame (penetrations, contacts, shape; about 1 s a frame "
         "on a 14k-vertex body); 0: none."))
@@ -327,28 +330,56 @@ def lowpass(X: np.ndarray, fps: float, cutoff_hz: float, order: int = 2) -> np.n
     return filtfilt(b, a, X, axis=0, padlen=padlen, padtype="odd")
 
 
+def contact_runs(pinned: np.ndarray) -> np.ndarray:
+    """(F, n) int: for each frame and vertex, the id (> 0) of the ground-contact run it is held in, or 0.
+
+    A run of vertex i is a maximal stretch of frames where it is pinned, plus
+    the frame before (where the contact began, the pin's position).
+    """
+    held = pinned.copy()
+    held[:-1] |= pinned[1:]
+    starts = held & ~np.vstack([np.zeros((1, held.shape[1]), bool), held[:-1]])
+    ids = np.cumsum(starts.ravel()).reshape(held.shape)  # increasing ids, row-major
+    # the id of a run is the id at its first frame: carry it down the frames of the run
+    run = np.where(starts, ids, 0)
+    for f in range(1, len(run)):
+        run[f] = np.where(held[f] & ~starts[f], run[f - 1], run[f])
+    return run
+
+
 def lock_pinned(filtered: np.ndarray, pinned: np.ndarray, radius: float) -> np.ndarray:
-    """Filtered frames with every vertex pinned in frame k held where it is in frame k-1 (after this lock).
+    """Filtered frames with every ground contact held still over each of its contact runs.
 
     The filter and the pin's slack (the pinned term is free within t) let a
-    planted vertex move by a small correction c from one frame to the next.
-    Moving the pinned vertices alone back would dent the surface at the border
-    of the pinned set, so each vertex within 3 radius of a pinned one moves by
-    c of its nearest pinned vertex times exp(-(d / radius)²), d the distance
-    to it: exactly c on the pins, fading smoothly to 0 across the foot.
+    planted vertex move a little from frame to frame. Over each run (see
+    contact_runs) the vertex is put at its mean position over the run, so it
+    does not move at all while planted and the corrections c are as small as
+    a still position allows. Moving the held vertices alone would dent the
+    surface at the border of the held set, so each vertex within 3 radius of a
+    held one moves by c of its nearest held vertex times exp(-(d / radius)²),
+    d the distance to it: exactly c on the held vertices, fading smoothly to 0
+    across the foot.
     """
     from scipy.spatial import cKDTree
     out = filtered.copy()
-    for f in range(1, len(out)):
-        idx = np.flatnonzero(pinned[f])
-        if len(idx) == 0:
-            continue
-        correction = out[f - 1, idx] - out[f, idx]
-        dist, nearest = cKDTree(out[f, idx]).query(out[f], distance_upper_bound=3 * radius)
+    runs = contact_runs(pinned)
+    if not runs.any():
+        return out
+    frame_idx, vertex_idx = np.nonzero(runs)
+    ids = runs[frame_idx, vertex_idx]
+    n_runs = int(ids.max()) + 1
+    sums = np.zeros((n_runs, 3))
+    np.add.at(sums, ids, filtered[frame_idx, vertex_idx])
+    counts = np.bincount(ids, minlength=n_runs)
+    target = sums / np.maximum(counts, 1)[:, None]
+    for f in np.unique(frame_idx):
+        idx = np.flatnonzero(runs[f])
+        correction = target[runs[f, idx]] - filtered[f, idx]
+        dist, nearest = cKDTree(filtered[f, idx]).query(filtered[f], distance_upper_bound=3 * radius)
         near = np.isfinite(dist)
         w = np.exp(-(dist[near] / radius) ** 2)
         out[f, near] += w[:, None] * correction[nearest[near]]
-        out[f, idx] = out[f - 1, idx]
+        out[f, idx] = target[runs[f, idx]]
     return out
 
 
