@@ -23,21 +23,18 @@ class ShapeOperator:
     neighbour: np.ndarray
 
 
-def shape_operator(F: np.ndarray, reference: np.ndarray, bridges: np.ndarray) -> ShapeOperator:
+def shape_operator(F: np.ndarray, reference: np.ndarray) -> ShapeOperator:
     """Uniform neighbour-mean operator of the template faces F (m, 3) and its fixed neighbours.
 
-    bridges (b, 2): extra neighbour pairs tying loose components to the body
-    (solver.components). The fixed neighbour of a vertex is the one whose edge
-    is most orthogonal to the normal on ``reference`` (n, 3), e.g. source_rest:
-    a neighbour nearly along the normal gives an f2 that swings with tiny
-    motions, and the explicit step then amplifies round-off (seen on the eyes).
+    The fixed neighbour of a vertex is the one whose edge is most orthogonal to
+    the normal on ``reference`` (n, 3), e.g. source_rest: a neighbour nearly along
+    the normal gives an f2 that swings with tiny motions, and the explicit step
+    then amplifies round-off (seen on the eyes).
     """
     n_vertices = len(reference)
     A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
     if A.shape[0] < n_vertices:  # unreferenced trailing vertices get no neighbours
         A.resize((n_vertices, n_vertices))
-    i, j = bridges.T
-    A = (A + sp.csr_matrix((np.ones(2 * len(i)), (np.r_[i, j], np.r_[j, i])), shape=A.shape)).tocsr()
     A.data[:] = 1.0
     A.sort_indices()
     deg = np.asarray(A.sum(1)).ravel()
@@ -129,10 +126,10 @@ class LaplacianShape:
         return V + epsilon * (self.weight * (desired - V) + volume.direction())
 
 
-def laplacian_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, bridges: np.ndarray,
-                    offsets: str, weight: float) -> LaplacianShape:
+def laplacian_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, offsets: str,
+                    weight: float) -> LaplacianShape:
     """Encode the target (offsets 'target') or the target's rest-shape difference (offsets 'delta')."""
-    op = shape_operator(F, source_rest, bridges)
+    op = shape_operator(F, source_rest)
     omega = encode_shape(target_rest, op)
     if offsets == "delta":
         omega = omega - encode_shape(source_rest, op)

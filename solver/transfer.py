@@ -166,12 +166,15 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
         raise InputError("source_rest", "has no extent along the up axis")
     rest, target = source_rest / scale, target_rest / scale
     geo = part_geometry(faces, seg, len(rest))
-    bridges = component_bridges(rest, faces)
     if o.shape_term == "arap":
-        shape = arap_shape(rest, target, faces, bridges, lambda V: part_volume_gradients(V, geo, seg.n_parts),
+        shape = arap_shape(rest, target, faces, component_bridges(rest, faces),
+                           lambda V: part_volume_gradients(V, geo, seg.n_parts),
                            o.arap_proximal, o.gamma_shape, o.shape_offsets)
     else:
-        shape = laplacian_shape(rest, target, faces, bridges, o.shape_offsets, o.gamma_shape)
+        # No bridges: in the Laplacian offsets they distort the body around the eyes (edge error after
+        # 300 steps on step_contact_free: 4.0 % without, 10.6 % two-way, 5.8 % one-way), and the
+        # explicit step changes the head so gradually that the eyes keep their place in it (2 mm).
+        shape = laplacian_shape(rest, target, faces, o.shape_offsets, o.gamma_shape)
     weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
                              o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
     return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
