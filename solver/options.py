@@ -85,6 +85,8 @@ class TransferOptions(BaseModel):
         0.05, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
     pose_max_shift: float = Field(
         0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
+    final_pose_steps: int = Field(
+        3, ge=0, le=50, description="Pose steps with the shape held after the last iteration (the paper: 0).")
     root_rotation: bool = Field(
         False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
     root_translation: bool = Field(
@@ -113,7 +115,8 @@ PRESETS: dict[str, dict] = {
     # the root rotating about its centroid and the paper's own shape offsets.
     "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, patience=5, shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
-                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1),
+                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1,
+                  final_pose_steps=0),
 }
 
 

@@ -300,6 +300,15 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             converged = True
             break
 
+    # A few pose steps with the shape held: the last vertex step's small penetrations are left to them
+    # rather than to a next iteration that would reshape again.
+    for _ in range(o.final_pose_steps):
+        pens = find_penetrations(V, geo, testable, o.inside_test)
+        res = contact_residuals(V, pens, contacts, t, up, ground, weights)
+        c = joints(V, seg, geo)
+        V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
+                                    o.pose_damping, o.pose_max_angle, o.pose_max_shift), c, model)
+    tic = clock.add("pose_step", tic)
     final_pens = find_penetrations(V, geo, testable, o.inside_test)
     final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
     kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))
