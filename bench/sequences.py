@@ -39,8 +39,7 @@ import numpy as np
 from solver.metrics import MM
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence import (SequenceOptions, retarget_sequence, second_difference, sequence_ground,
-                             sequence_template, smooth_frames, LOCK_RADIUS_RATIO)
+from solver.sequence import (SequenceOptions, retarget_sequence, second_difference, sequence_template, smooth_frames, LOCK_RADIUS_RATIO)
 from solver.sequence_io import list_sequence_cases, load_sequence_case, npz_bytes
 from solver.sequence_metrics import frame_quality, summarise, temporal_quality
 from solver.transfer import prepare_template, solve_pose
@@ -156,7 +155,7 @@ def run_service(n_frames: int, log_dir: Path) -> dict:
         procs.append(p)
         return p
 
-    api = start([sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--host", "127.0.0.1",
+    start([sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--host", "127.0.0.1",
                  "--port", str(port), "--log-level", "warning"], "api")
     out = {"frames": n_frames, "fps": fps, "runs": []}
     try:

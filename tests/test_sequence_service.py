@@ -1,12 +1,11 @@
 """A sequence job through the real service: chunks on two worker processes, one assembly, an animated GLB."""
-import io
 import json
 
 import numpy as np
 import pytest
 
 from sequence_helpers import FAST, walk
-from service_helpers import wait_for, wait_status
+from service_helpers import wait_for
 from solver.mesh_io import mesh_bytes, read_mesh
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
