@@ -30,14 +30,19 @@ from worker.progress import JobCancelled, ProgressReporter
 log = logging.getLogger(__name__)
 
 
-def run_transfer(job_id: str) -> dict:
-    """Run the transfer of stored job ``job_id``; returns a small summary (RQ keeps it as the job's result)."""
+def open_job(job_id: str):
+    """(settings, storage, current RQ job, job record) of stored job ``job_id``, for a job function."""
     settings = get_settings()
     storage = Storage(settings.storage_dir)
-    job = get_current_job()
     record = storage.read_record(job_id)
     if record is None:
         raise RuntimeError(f"job {job_id} has no job.json under {storage.root} (is storage_dir shared with the API?)")
+    return settings, storage, get_current_job(), record
+
+
+def run_transfer(job_id: str) -> dict:
+    """Run the transfer of stored job ``job_id``; returns a small summary (RQ keeps it as the job's result)."""
+    settings, storage, job, record = open_job(job_id)
     if record.status == "cancelled":
         return {"status": "cancelled"}
     record = storage.update_record(job_id, status="running", attempts=record.attempts + 1, started_at=utcnow(),

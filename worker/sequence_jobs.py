@@ -18,7 +18,6 @@ import logging
 import time
 
 import numpy as np
-from rq import get_current_job
 from rq.exceptions import AbandonedJobError, NoSuchJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
@@ -33,6 +32,7 @@ from solver.sequence import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptions, Se
 from solver.sequence_io import sequence_bytes
 from solver.sequence_metrics import frame_quality, summarise, temporal_quality
 from solver.transfer import prepare_template
+from worker.jobs import open_job
 from worker.progress import JobCancelled
 
 log = logging.getLogger(__name__)
@@ -71,12 +71,7 @@ def _fail(storage: Storage, job, job_id: str, reason: str) -> None:
 
 def run_chunk(job_id: str, index: int) -> dict:
     """Solve chunk ``index`` of sequence job ``job_id``."""
-    settings = get_settings()
-    storage = Storage(settings.storage_dir)
-    job = get_current_job()
-    record = storage.read_record(job_id)
-    if record is None:
-        raise RuntimeError(f"job {job_id} has no job.json under {storage.root}")
+    settings, storage, job, record = open_job(job_id)
     if record.status in ("cancelled", "failed"):
         return {"status": record.status}
     if record.status == "queued":
@@ -123,12 +118,7 @@ def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames
 
 def assemble(job_id: str) -> dict:
     """Blend, filter, lock and write the result of sequence job ``job_id`` (its chunks have all finished)."""
-    settings = get_settings()
-    storage = Storage(settings.storage_dir)
-    job = get_current_job()
-    record = storage.read_record(job_id)
-    if record is None:
-        raise RuntimeError(f"job {job_id} has no job.json under {storage.root}")
+    settings, storage, job, record = open_job(job_id)
     if record.status in ("cancelled", "failed"):
         return {"status": record.status}
 
