@@ -15,17 +15,12 @@ EXIT_INVALID = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cli import evaluate, local
+    from cli import evaluate, local, remote
     parser = argparse.ArgumentParser(prog="shape-transfer", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     local.register(sub)
     evaluate.register(sub)
-    try:
-        from cli import remote
-    except ImportError:  # the HTTP client is optional for local runs
-        remote = None
-    if remote is not None:
-        remote.register(sub)
+    remote.register(sub)
     return parser
 
 

@@ -60,11 +60,10 @@ def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints:
 
 
 def pose_gradient(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
-                  model: PoseModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Gradient of Σ w r² over the pose variables, with the Jacobian and residuals it used."""
-    r = res.values(V)
+                  model: PoseModel) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient of Σ w r² over the pose variables, with the Jacobian it used."""
     J = residual_jacobian(res, V, labels, joints, model)
-    return 2.0 * J.T @ (res.weight * r), J, r
+    return 2.0 * J.T @ (res.weight * res.values(V)), J
 
 
 def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel) -> np.ndarray:
@@ -101,7 +100,7 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
     """
     if len(res.a) == 0:
         return np.zeros(model.n_vars)
-    grad, J, r = pose_gradient(res, V, labels, joints, model)
+    grad, J = pose_gradient(res, V, labels, joints, model)
     if method == "gradient":
         delta = -learning_rate * grad
     else:

@@ -22,7 +22,7 @@ from solver.pose import PoseModel, apply_pose, pose_model, pose_step
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
-from solver.volume import VolumeGap, part_areas, part_volume_gradients, part_volumes, volume_energy
+from solver.volume import VolumeGap, part_volume_gradients, part_volumes, volume_energy
 
 TERMS = ("shape", "volume", "repulsion", "attraction", "total")
 # An energy this small (in character heights squared) counts as zero for the convergence test,
@@ -249,17 +249,19 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     history = {k: [] for k in TERMS}
     snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
 
-    def record(V, aux, res) -> dict[str, float]:
+    def record(V, aux, res) -> tuple[dict[str, float], np.ndarray]:
+        """Energies at V (appended to the history), and the part volumes the next step reuses."""
+        volumes = part_volumes(V, geo, seg.n_parts)
         e_shape = shape.energy(V, aux)
-        e_vol = o.gamma_volume * volume_energy(part_volumes(V, geo, seg.n_parts), target_volumes)
+        e_vol = o.gamma_volume * volume_energy(volumes, target_volumes)
         e_rep, e_att = res.energies(V)
         e = {"shape": e_shape, "volume": e_vol, "repulsion": e_rep, "attraction": e_att,
              "total": e_shape + e_vol + e_rep + e_att}
         for k, v in e.items():
             history[k].append(v)
-        return e
+        return e, volumes
 
-    record(V, aux, res)
+    _, volumes = record(V, aux, res)
     tic = clock.add("energy", tic)
     converged, calm, iteration = False, 0, 0
     for iteration in range(1, o.max_iterations + 1):
@@ -268,8 +270,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             if sub:
                 normals = vertex_normals(V, F)
                 aux = shape.prepare(V, normals)
-            gap = VolumeGap(part_volumes(V, geo, seg.n_parts), target_volumes, part_areas(V, geo, seg.n_parts),
-                            seg.labels, normals, o.gamma_volume)
+                volumes = part_volumes(V, geo, seg.n_parts)
+            gap = VolumeGap(volumes, target_volumes, V, geo, seg.labels, normals, o.gamma_volume)
             V = shape.step(V, aux, o.epsilon, gap)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
@@ -288,7 +290,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         # 3. frames of the new mesh, for the energy now and the next vertex step
         normals = vertex_normals(V, F)
         aux = shape.prepare(V, normals)
-        e = record(V, aux, res)
+        e, volumes = record(V, aux, res)
         tic = clock.add("energy", tic)
         if iteration in o.snapshot_iterations:
             snapshots[iteration] = V * scale

@@ -43,18 +43,20 @@ def volume_direction(normals: np.ndarray, labels: np.ndarray, volumes: np.ndarra
 
 @dataclass(frozen=True)
 class VolumeGap:
-    """What a shape step needs to close the volume gap: per-part volumes (k,) now and
-    of the target, part areas (k,), vertex labels (n,) and unit normals (n, 3), and γ_vol."""
+    """What a shape step needs to close the volume gap: per-part volumes (k,) now and of the
+    target, the mesh (vertices (n, 3) and its parts), vertex labels (n,), unit normals (n, 3), γ_vol."""
     current: np.ndarray
     target: np.ndarray
-    areas: np.ndarray
+    vertices: np.ndarray
+    geometry: PartGeometry
     labels: np.ndarray
     normals: np.ndarray
     weight: float
 
     def direction(self) -> np.ndarray:
-        """(n, 3) γ_vol · d_v."""
-        return self.weight * volume_direction(self.normals, self.labels, self.current, self.target, self.areas)
+        """(n, 3) γ_vol · d_v (the part areas only the explicit step needs are computed here)."""
+        areas = part_areas(self.vertices, self.geometry, len(self.current))
+        return self.weight * volume_direction(self.normals, self.labels, self.current, self.target, areas)
 
 
 def part_volume_gradients(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
