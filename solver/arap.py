@@ -19,7 +19,8 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.linalg import factorized
+
+from solver.sparse_solve import factor_spd
 
 VOLUME_REFRESH = 5  # steps between recomputations of Z = (L + αI)⁻¹ G
 
@@ -31,7 +32,7 @@ class ArapStep:
     edges (e, 2); weights (e,) clamped cotangent weights (mean 1); target (e, 3)
     edge vectors v_i − v_j of target_rest; first, second (n, e) sparse
     incidences of each edge's first and second vertex; signed = first − second;
-    solve: the factorised (L + αI).
+    solve: the factorised (L + αI), taking (n,) or (n, c) right-hand sides.
     """
     edges: np.ndarray
     weights: np.ndarray
@@ -66,7 +67,7 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray
     A = (L + alpha * sp.identity(n)).tocsc()
     return ArapStep(edges=np.column_stack([i, j]).astype(np.int64), weights=w,
                     target=reference_vertices[i] - reference_vertices[j],
-                    first=first, second=second, signed=signed, alpha=alpha, solve=factorized(A))
+                    first=first, second=second, signed=signed, alpha=alpha, solve=factor_spd(A))
 
 
 def _cofactors(X: np.ndarray) -> np.ndarray:
@@ -132,7 +133,7 @@ def apply_arap_step(step: ArapStep, R: np.ndarray, proximal: np.ndarray, ref_fir
     i, j = step.edges[:, 0], step.edges[:, 1]
     rotated = np.einsum("eab,eb->ea", R[i], ref_first) + np.einsum("eab,eb->ea", R[j], ref_second)
     b = step.signed @ ((0.5 * step.weights)[:, None] * rotated) + step.alpha * proximal
-    return np.column_stack([step.solve(b[:, k]) for k in range(3)])
+    return step.solve(b)
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,11 +147,6 @@ def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.n
     R = fit_rotations(step, pose, rest, rest)
     return (step.target + np.einsum("eba,eb->ea", R[i], posed) - rest,
             step.target + np.einsum("eba,eb->ea", R[j], posed) - rest)
-
-
-def solve_columns(step: ArapStep, B: np.ndarray) -> np.ndarray:
-    """(n, c) (L + αI)⁻¹ B for a dense (n, c) right-hand side."""
-    return np.column_stack([step.solve(B[:, k]) for k in range(B.shape[1])])
 
 
 @dataclass(frozen=True)
@@ -168,8 +164,9 @@ class VolumeConstraint:
 def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
     """Factor the constraint of the volume gradients G (n, 3, k): 3k back-solves."""
     n, _, k = G.shape
-    # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one solve.
-    Z = solve_columns(step, G.reshape(n, 3 * k)).reshape(3 * n, k)
+    # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one right-hand
+    # side; SuperLU solves them together (half the time of one call per column).
+    Z = step.solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
     Gf = G.reshape(3 * n, k)
     return VolumeConstraint(gradients=Gf, solved=Z, schur=np.linalg.inv(Gf.T @ Z + 1e-18 * np.eye(k)))
 

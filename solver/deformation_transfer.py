@@ -19,8 +19,8 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.sparse.linalg import factorized
 
+from solver.sparse_solve import factor_spd
 from solver.transfer import TransferInputs
 
 
@@ -33,10 +33,21 @@ def frame_matrices(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.stack([e1, e2, n], axis=2)
 
 
+def frame_inverses(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m, 3, 3) inverse of every face's frame on V (n, 3); the pseudo-inverse for degenerate faces,
+    which the input checks allow (a batched inverse is 4x faster than a batched pinv)."""
+    W = frame_matrices(V, F)
+    scale = np.einsum("mij,mij->m", W, W) ** 1.5
+    regular = np.abs(np.linalg.det(W)) > 1e-9 * scale
+    out = np.empty_like(W)
+    out[regular] = np.linalg.inv(W[regular])
+    out[~regular] = np.linalg.pinv(W[~regular])
+    return out
+
+
 def deformation_gradients(rest: np.ndarray, posed: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(m, 3, 3) Q_j mapping each face's frame on ``rest`` (n, 3) to its frame on ``posed`` (n, 3)."""
-    # pinv rather than inv: a few degenerate faces are allowed by the input checks.
-    return frame_matrices(posed, F) @ np.linalg.pinv(frame_matrices(rest, F))
+    return frame_matrices(posed, F) @ frame_inverses(rest, F)
 
 
 def gradient_operator(rest: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
@@ -46,7 +57,7 @@ def gradient_operator(rest: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     W_j is the frame of face j on ``rest`` (n, 3).
     """
     n, m = len(rest), len(F)
-    Winv = np.linalg.pinv(frame_matrices(rest, F))             # (m, 3, 3), rows k = edge, cols l
+    Winv = frame_inverses(rest, F)                             # (m, 3, 3), rows k = edge, cols l
     coef = np.concatenate([-Winv.sum(1, keepdims=True), Winv], axis=1)  # (m, 4, 3): x1, x2, x3, x4
     cols = np.column_stack([F, n + np.arange(m)])              # (m, 4)
     rows = 3 * np.arange(m)[:, None] + np.arange(3)[None, :]   # (m, 3)
@@ -73,10 +84,10 @@ def transfer_gradients(target_rest: np.ndarray, F: np.ndarray, Q: np.ndarray, co
     anchors = np.unique(component, return_index=True)[1]
     free = np.setdiff1d(np.arange(A.shape[1]), anchors)
     A_free = A[:, free].tocsc()
-    solve = factorized((A_free.T @ A_free).tocsc())
+    solve = factor_spd(A_free.T @ A_free)
     rhs = A_free.T @ Q.transpose(0, 2, 1).reshape(-1, 3)       # column c stacks rows c of every Q_j
     X = np.zeros((A.shape[1], 3))
-    X[free] = np.column_stack([solve(np.ascontiguousarray(rhs[:, c])) for c in range(3)])
+    X[free] = solve(np.asarray(rhs))
     return X[:n]
 
 

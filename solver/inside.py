@@ -94,11 +94,14 @@ def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -
     return ray_pyembree.RayMeshIntersector(mesh).contains_points(P)
 
 
-def part_bounds(X: np.ndarray, geo: PartGeometry, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """(k, 3) lower and upper corners of every closed part's axis-aligned box at extended positions X."""
-    lo = np.array([X[geo.points(q)].min(0) for q in range(n_parts)])
-    hi = np.array([X[geo.points(q)].max(0) for q in range(n_parts)])
-    return lo, hi
+def boxed_candidates(V: np.ndarray, X: np.ndarray, geo: PartGeometry, pairs: np.ndarray, pad: float):
+    """Yield (part q, vertex indices (c,)): the ``pairs`` (k, n) of q whose vertex lies in q's
+    axis-aligned box (at extended positions X) grown by ``pad``, for every q with any."""
+    for q in np.flatnonzero(pairs.any(axis=1)):
+        cand = np.flatnonzero(pairs[q])
+        cand = cand[candidates_in_bounds(V[cand], X[geo.points(q)], tight=False, pad=pad)]
+        if len(cand):
+            yield q, cand
 
 
 def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float) -> np.ndarray:
@@ -108,12 +111,10 @@ def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: floa
     long as nothing moves by more than the margin relative to a part.
     """
     X = geo.extended(V)
-    lo, hi = part_bounds(X, geo, pairs.shape[0])
-    near = pairs & np.all((V[None] >= lo[:, None] - margin) & (V[None] <= hi[:, None] + margin), axis=2)
-    for q in np.flatnonzero(near.any(axis=1)):
-        cand = np.flatnonzero(near[q])
+    near = np.zeros_like(pairs)
+    for q, cand in boxed_candidates(V, X, geo, pairs, margin):
         sq, _, _ = igl.point_mesh_squared_distance(V[cand], X[geo.points(q)], geo.local_closed(q))
-        near[q, cand[sq > margin * margin]] = False
+        near[q, cand[sq <= margin * margin]] = True
     return near
 
 
@@ -124,12 +125,8 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
     with the tighter of the axis-aligned and oriented boxes).
     """
     X = geo.extended(V)
-    n_parts = testable.shape[0]
-    lo, hi = part_bounds(X, geo, n_parts)
-    in_box = testable & np.all((V[None] >= lo[:, None]) & (V[None] <= hi[:, None]), axis=2)
     out = []
-    for q in np.flatnonzero(in_box.any(axis=1)):
-        cand = np.flatnonzero(in_box[q])
+    for q, cand in boxed_candidates(V, X, geo, testable, 0.0):
         # The part alone as a compact mesh: the winding-number tree is built over its points only.
         Xq = X[geo.points(q)]
         if method == "ray":

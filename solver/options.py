@@ -53,7 +53,12 @@ class TransferOptions(BaseModel):
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
     tolerance: float = Field(
         2e-3, gt=0, description="Stop when the total energy's relative change stays below this.")
-    patience: int = Field(3, ge=1, description="Consecutive iterations below the tolerance needed to stop.")
+    motion_tolerance_ratio: float = Field(
+        5e-4, ge=0,
+        description="Also stop when no vertex moved more than this fraction of the height in an iteration "
+                    "(5e-4 ≈ 0.9 mm at 1.75 m, a tenth of the contact threshold), `patience` times in a row; "
+                    "0: only the energy test.")
+    patience: int = Field(3, ge=1, description="Consecutive calm iterations (energy or motion) needed to stop.")
     shape_offsets: Literal["target", "delta"] = Field(
         "delta",
         description="'target': the target's own local shape and part volumes (the paper). 'delta': the "
@@ -113,7 +118,8 @@ PRESETS: dict[str, dict] = {
     # As close to the paper's text as it allows: explicit steps with ε = 0.3 and
     # unit weights, 500 iterations cap, ray parity, plain gradient on Θ,
     # the root rotating about its centroid and the paper's own shape offsets.
-    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, patience=5, shape_term="laplacian",
+    "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, motion_tolerance_ratio=0.0, patience=5,
+                  shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0),

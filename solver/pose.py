@@ -75,12 +75,10 @@ def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, m
     child counter-rotate to keep still whatever its parent moves.
     """
     n_parts = len(model.order)
-    count = np.zeros(n_parts)
-    first = np.zeros((n_parts, 3))
-    second = np.zeros((n_parts, 3, 3))
-    np.add.at(count, labels, 1.0)
-    np.add.at(first, labels, V)
-    np.add.at(second, labels, V[:, :, None] * V[:, None, :])
+    count = np.bincount(labels, minlength=n_parts).astype(float)
+    first = np.column_stack([np.bincount(labels, V[:, k], n_parts) for k in range(3)])
+    products = (V[:, :, None] * V[:, None, :]).reshape(-1, 9)
+    second = np.column_stack([np.bincount(labels, products[:, k], n_parts) for k in range(9)]).reshape(-1, 3, 3)
     anc = model.ancestors.astype(float)  # [a, p]: a is p or above it, so rows sum subtrees
     count, first, second = anc @ count, anc @ first, np.einsum("ap,pij->aij", anc, second)
     M = np.zeros((3 * len(model.rotating),) * 2)

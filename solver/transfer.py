@@ -265,6 +265,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     tic = clock.add("energy", tic)
     converged, calm, iteration = False, 0, 0
     for iteration in range(1, o.max_iterations + 1):
+        V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
         for sub in range(o.vertex_substeps):
             if sub:
@@ -297,7 +298,10 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         if progress is not None:
             progress(Progress(iteration, o.max_iterations, e, time.perf_counter() - t0))
         previous = history["total"][-2]
-        calm = calm + 1 if abs(previous - e["total"]) <= o.tolerance * max(previous, ENERGY_FLOOR) else 0
+        # Calm: the energy has stopped changing, or the mesh has stopped moving (ARAP keeps lowering its
+        # energy by ~1 %/iteration long after no vertex moves by a visible amount).
+        still = np.sqrt(np.max(np.sum((V - V_before) ** 2, axis=1))) <= o.motion_tolerance_ratio
+        calm = calm + 1 if still or abs(previous - e["total"]) <= o.tolerance * max(previous, ENERGY_FLOOR) else 0
         if iteration >= o.min_iterations and calm >= o.patience:
             converged = True
             break
