@@ -92,6 +92,9 @@ class TransferOptions(BaseModel):
         0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     final_pose_steps: int = Field(
         3, ge=0, le=50, description="Pose steps with the shape held after the last iteration (the paper: 0).")
+    resolve_penetrations: bool = Field(
+        True, description="After the iteration, move every vertex still inside another part or below the ground "
+                          "just outside it, its neighbourhood (2t) following smoothly (the paper: off).")
     root_rotation: bool = Field(
         False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
     root_translation: bool = Field(
@@ -122,7 +125,7 @@ PRESETS: dict[str, dict] = {
                   shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1,
-                  final_pose_steps=0),
+                  final_pose_steps=0, resolve_penetrations=False),
 }
 
 

@@ -19,6 +19,7 @@ from solver.inside import find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import PoseModel, apply_pose, pose_model, pose_step
+from solver.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
 from solver.validate import check_mesh, check_same_template
@@ -29,6 +30,9 @@ TERMS = ("shape", "volume", "repulsion", "attraction", "total")
 # so that a pose already at its optimum (the identity transfer) stops instead of chasing round-off.
 ENERGY_FLOOR = 1e-12
 INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
+# The last step's clearance beyond a surface a vertex was inside, and the radius of the dent around it,
+# in contact thresholds t: just outside (float32 result files keep it outside), a dent ~2 cm wide.
+RESOLVE_CLEARANCE, RESOLVE_RADIUS = 0.05, 2.0
 
 
 @dataclass
@@ -315,6 +319,10 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
                                     o.pose_damping, o.pose_max_angle, o.pose_max_shift), c, model)
     tic = clock.add("pose_step", tic)
+    if o.resolve_penetrations:
+        V = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t,
+                                 up, ground)
+        tic = clock.add("resolve", tic)
     final_pens = find_penetrations(V, geo, testable, o.inside_test)
     final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
     kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))

@@ -1,7 +1,7 @@
 """What a transfer must show on real bodies (default preset, the bundled anny cases).
 
 The thresholds are the project's acceptance figures: penetrations of the naive
-transfer mostly gone, contacts kept, feet on the ground, the target's shape and
+transfer gone, contacts kept, feet on the ground, the target's shape and
 volumes, and on the contact-free case the body model's own pose.
 """
 import numpy as np
@@ -36,15 +36,14 @@ def _inside(report):
 def test_naive_penetrations_vanish(thin_to_big):
     _, ours, naive, _ = thin_to_big
     assert _inside(naive) > 100
-    assert _inside(ours) <= 0.1 * _inside(naive)
-    assert ours["penetration"]["non_adjacent"]["max_depth_mm"] < 3.0
+    assert _inside(ours) == 0
 
 
 def test_contacts_and_feet_stay(thin_to_big):
     _, ours, _, _ = thin_to_big
     assert ours["contacts"]["pairs_kept_fraction"] >= 0.9
     assert ours["contacts"]["ground_kept_fraction"] >= 0.9
-    assert ours["penetration"]["below_ground"]["max_depth_mm"] < 3.0
+    assert ours["penetration"]["below_ground"]["vertices"] == 0
 
 
 def test_target_shape_and_volume(thin_to_big):

@@ -1,0 +1,96 @@
+"""The last step of a transfer: push the few vertices still inside another part (or below the
+ground) out to its surface, the surface around them following smoothly.
+
+The iteration leaves shallow penetrations where a contact is pressed (a hand on a belly, a foot
+against a shin): the pose step moves rigid parts, so a part's surface cannot conform to the one
+it touches. Here each penetrating vertex gets the displacement that takes it just outside, and
+the vertices of its neighbourhood (connected to it on the mesh, within a radius) take the
+harmonic interpolation of those displacements, zero on the neighbourhood's border: a local dent
+where the two surfaces meet, like soft tissue pressed together. The contact is kept (the vertex
+ends on the surface it touched) and nothing else moves.
+"""
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+from scipy.spatial import cKDTree
+
+from solver.contact import heights
+from solver.inside import find_penetrations
+from solver.segmentation import PartGeometry
+
+ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neighbour just inside
+
+
+def outward_displacements(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
+                          clearance: float, up: np.ndarray,
+                          ground: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices inside a testable part or below the ground (p,), and the displacement (p, 3) that
+    takes each ``clearance`` beyond the closest point of that surface (the deepest one, if several)."""
+    pens = find_penetrations(V, geo, testable, method)
+    q = np.einsum("mk,mkj->mj", pens.bary, V[pens.faces])
+    out = q - V[pens.vertex]
+    out += clearance * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
+    vertex, move = [pens.vertex], [out]
+    if ground is not None:
+        below = np.flatnonzero(heights(V, up) < ground)
+        vertex.append(below)
+        move.append((ground + clearance - heights(V[below], up))[:, None] * up)
+    vertex, move = np.concatenate(vertex), np.concatenate(move)
+    # A vertex inside two surfaces takes the longest of its displacements.
+    order = np.lexsort((-np.linalg.norm(move, axis=1), vertex))
+    first = order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
+    return vertex[first], move[first]
+
+
+def neighbourhood(adjacency: sp.csr_matrix, V: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) bool: the vertices connected to ``seeds`` through mesh edges without leaving ``radius``
+    of the nearest seed."""
+    dist, _ = cKDTree(V[seeds]).query(V, distance_upper_bound=radius)
+    allowed = np.isfinite(dist)
+    region = np.zeros(len(V), bool)
+    region[seeds] = True
+    while True:
+        grown = region | ((adjacency @ region.astype(float)) > 0) & allowed
+        if grown.sum() == region.sum():
+            return region
+        region = grown
+
+
+def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndarray,
+                    seed_moves: np.ndarray) -> np.ndarray:
+    """(n, 3) displacements: ``seed_moves`` (p, 3) at ``seeds``, harmonic (uniform weights) over the
+    rest of ``region`` (n,) bool, zero outside it."""
+    n = len(region)
+    D = np.zeros((n, 3))
+    D[seeds] = seed_moves
+    free = region.copy()
+    free[seeds] = False
+    free_idx = np.flatnonzero(free)
+    if len(free_idx):
+        degree = np.asarray(adjacency.sum(axis=1)).ravel()
+        L = sp.diags(degree) - adjacency
+        L_ff = L[free_idx][:, free_idx].tocsc()
+        rhs = -(L[free_idx] @ D)
+        D[free_idx] = spsolve(L_ff, rhs).reshape(len(free_idx), 3)
+    return D
+
+
+def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
+                         clearance: float, radius: float, up: np.ndarray, ground: float | None) -> np.ndarray:
+    """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
+    below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following.
+
+    Lengths in V's units; method: the inside test ('winding' or 'ray').
+    """
+    n = len(V)
+    adjacency = igl.adjacency_matrix(F).tocsr().astype(float)
+    adjacency.resize((n, n))
+    for _ in range(ROUNDS):
+        seeds, moves = outward_displacements(V, geo, testable, method, clearance, up, ground)
+        if len(seeds) == 0:
+            break
+        deepest = float(np.linalg.norm(moves, axis=1).max())
+        region = neighbourhood(adjacency, V, seeds, radius + 2 * deepest)
+        V = V + harmonic_spread(adjacency, region, seeds, moves)
+    return V
