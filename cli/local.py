@@ -3,6 +3,7 @@ import json
 import sys
 from pathlib import Path
 
+from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
 from solver.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.mesh_io import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
@@ -15,9 +16,6 @@ def register(sub) -> None:
     run.add_argument("--case", type=Path, help="a bundled example folder instead of the four inputs")
     run.add_argument("--source-rest", type=Path)
     run.add_argument("--source-pose", type=Path)
-    run.add_argument("--source-frames", type=Path,
-                     help="a pose sequence instead of --source-pose: .zip of per-frame meshes, .npz (frames), "
-                          ".glb/.gltf with morph targets; then --out is .glb (animated), .npz or .zip")
     run.add_argument("--target-rest", type=Path)
     run.add_argument("--segmentation", type=Path)
     run.add_argument("--out", type=Path, required=True,
@@ -29,13 +27,7 @@ def register(sub) -> None:
     run.add_argument("--max-iters", type=int)
     run.add_argument("--options", type=Path, help="JSON file of further solver options")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    seq = run.add_argument_group("sequences (with --source-frames)")
-    seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30)")
-    seq.add_argument("--cutoff", type=float, help="low-pass cut-off, Hz (default 6)")
-    seq.add_argument("--no-filter", action="store_true", help="no temporal filter")
-    seq.add_argument("--chunk-frames", type=int, help="frames per chunk, each started cold (default 16; 0: one chain)")
-    seq.add_argument("--warm-iters", type=int, help="iteration cap of a warm-started frame (default 25)")
-    seq.add_argument("--sequence-options", type=Path, help="JSON file of further sequence options")
+    add_sequence_arguments(run)
     run.set_defaults(func=cmd_run)
 
 
@@ -63,21 +55,11 @@ def _progress_bar(total: int, quiet: bool):
     return bar, update
 
 
-def _json_file(path: Path | None) -> dict:
-    if path is None:
-        return {}
-    try:
-        values = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(str(path), f"not a JSON object of options ({exc})") from None
-    if not isinstance(values, dict):
-        raise InputError(str(path), "must be a JSON object of options")
-    return values
-
-
 def cmd_run(args) -> int:
     if args.source_frames is not None:
         return cmd_run_sequence(args)
+    if sequence_flags_given(args):
+        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames")
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     extra = {}
@@ -107,7 +89,7 @@ def cmd_run(args) -> int:
 def cmd_run_sequence(args) -> int:
     """``run --source-frames``: retarget a pose sequence (solver.sequence) and write it animated."""
     from solver.segmentation import load_segmentation
-    from solver.sequence import SequenceOptions, retarget_sequence
+    from solver.sequence import retarget_sequence
     from solver.sequence_io import WRITE_SEQUENCE_FORMATS, check_sequence_template, read_sequence, write_sequence
     from solver.transfer import prepare_template
     from solver.validate import check_mesh, check_same_template
@@ -121,16 +103,9 @@ def cmd_run_sequence(args) -> int:
                if getattr(args, k) is None]
     if missing:
         raise InputError("command line", f"missing {', '.join(missing)}")
-    options = preset_options(args.preset, **{**_json_file(args.options), "up": args.up, "ground": args.ground,
+    options = preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
                                              "max_iterations": args.max_iters})
-    seq_values = _json_file(args.sequence_options)
-    for key, value in (("fps", args.fps), ("cutoff_hz", args.cutoff), ("chunk_frames", args.chunk_frames),
-                       ("warm_max_iterations", args.warm_iters)):
-        if value is not None:
-            seq_values[key] = value
-    if args.no_filter:
-        seq_values["filter"] = False
-    seq = SequenceOptions(**seq_values)
+    seq = sequence_options(args)
     meshes = {}
     for key in ("source_rest", "target_rest"):
         path = getattr(args, key)

@@ -11,22 +11,30 @@ from pathlib import Path
 
 import httpx
 
+from cli.sequences import add_sequence_arguments, sequence_flags_given, sequence_options
 from solver.errors import InputError
+from solver.sequence_io import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
+SEQUENCE_FIELDS = ("source_rest", "target_rest", "segmentation", "source_frames")  # --source-frames
 
 
 def register(sub) -> None:
     submit = sub.add_parser("submit", help="upload a transfer job to the service (optionally wait for its result)")
     for field in FIELDS:
         submit.add_argument(f"--{field.replace('_', '-')}", type=Path)
-    submit.add_argument("--example", help="a bundled example case on the server instead of the four files")
+    submit.add_argument("--example", help="a bundled example on the server instead of the files: a case, or a pose "
+                                          "sequence (a sequence job; the sequence flags apply)")
     submit.add_argument("--preset", help="solver preset (default, paper)")
     submit.add_argument("--max-iters", type=int, help="iteration cap")
     submit.add_argument("--options", help="JSON object of further solver options")
-    submit.add_argument("--wait", action="store_true", help="follow the job's progress, then download the GLB")
-    submit.add_argument("--out", type=Path, help="where --wait saves the result (default: <id>.glb)")
+    submit.add_argument("--wait", action="store_true", help="follow the job's progress (iterations; frames for a "
+                                                            "sequence), then download the result (see --out)")
+    submit.add_argument("--out", type=Path, help="where --wait saves the result, format from the extension: .glb, "
+                                                 ".obj, .ply (a sequence: .glb animated, .npz, .zip); "
+                                                 "default: <id>.glb")
     submit.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_sequence_arguments(submit)
     _common(submit)
     submit.set_defaults(func=cmd_submit)
 
@@ -37,7 +45,8 @@ def register(sub) -> None:
 
     download = sub.add_parser("download", help="download a finished job's result mesh")
     download.add_argument("id")
-    download.add_argument("--format", choices=["glb", "obj", "ply"], default="glb")
+    download.add_argument("--format", choices=["glb", "obj", "ply", "npz", "zip"], default="glb",
+                          help="obj, ply: one-pose jobs; npz, zip: sequence jobs")
     download.add_argument("--out", type=Path, help="output path (default: <id>.<format>)")
     _common(download)
     download.set_defaults(func=cmd_download)
@@ -59,21 +68,33 @@ def checked(response: httpx.Response) -> httpx.Response:
     """The response if it succeeded; InputError (exit 2) with the service's field and reason otherwise."""
     if response.is_success:
         return response
+    response.read()  # a streamed response (events, a result) has not read its body yet
     try:
         detail = response.json()["detail"]
         where = detail.get("field") or f"HTTP {response.status_code}"
-        raise InputError(where, detail["reason"])
-    except (ValueError, KeyError, TypeError):
+        reason, file = detail["reason"], detail.get("file")
+    except (ValueError, KeyError, TypeError, AttributeError):  # not the service's ErrorResponse
         raise InputError(f"HTTP {response.status_code}", response.text[:200]) from None
+    if file and file not in reason:
+        where = f"{where} ({file})"
+    raise InputError(where, reason)
 
 
 def _unreachable(args, exc: httpx.TransportError) -> SystemExit:
     return SystemExit(f"shape-transfer: error: cannot reach the service at {args.url} ({exc})")
 
 
+def _flag(field: str) -> str:
+    return f"--{field.replace('_', '-')}"
+
+
 def submission(args) -> tuple[dict, dict]:
-    """(data, files) of the POST /v1/jobs form from the arguments."""
-    options = json.loads(args.options) if args.options else {}
+    """(data, files) of the POST /v1/jobs form from the arguments: one pose (--source-pose), a pose sequence
+    (--source-frames and the sequence flags, sent as the ``sequence`` field) or a bundled --example."""
+    try:
+        options = json.loads(args.options) if args.options else {}
+    except json.JSONDecodeError as exc:
+        raise InputError("--options", f"not valid JSON ({exc})") from None
     if not isinstance(options, dict):
         raise InputError("--options", "must be a JSON object")
     if args.preset:
@@ -81,17 +102,30 @@ def submission(args) -> tuple[dict, dict]:
     if args.max_iters is not None:
         options["max_iterations"] = args.max_iters
     data = {"options": json.dumps(options)}
+    flags = sequence_flags_given(args)
+    if flags and args.source_frames is None and args.example is None:
+        raise InputError(", ".join(flags), "only with --source-frames (or a sequence --example)")
+    if flags:
+        data["sequence"] = json.dumps(sequence_options(args).model_dump(mode="json", exclude_unset=True))
+    given = [_flag(f) for f in (*FIELDS, "source_frames") if getattr(args, f) is not None]
     if args.example:
+        if given:
+            raise InputError("command line", f"give --example or the files ({', '.join(given)}), not both")
         return {**data, "example": args.example}, {}
-    missing = [f"--{f.replace('_', '-')}" for f in FIELDS if getattr(args, f) is None]
+    if args.source_frames is not None and args.source_pose is not None:
+        raise InputError("command line", "give --source-frames (a sequence) or --source-pose (one pose), not both")
+    fields = FIELDS if args.source_frames is None else SEQUENCE_FIELDS
+    missing = [_flag(f) for f in fields if getattr(args, f) is None]
     if missing:
         raise InputError("command line", f"missing {', '.join(missing)} (or give --example)")
     files = {}
-    for field in FIELDS:
+    for field in fields:
         path = getattr(args, field)
         if not path.exists():
             raise InputError(str(path), "no such file")
         files[field] = (path.name, path.read_bytes())
+    if args.source_frames is not None:
+        sequence_format(str(args.source_frames))  # refuse .txt before uploading
     return data, files
 
 
@@ -100,7 +134,11 @@ def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
     bar = None
     if not quiet and sys.stderr.isatty():
         from tqdm import tqdm
-        bar = tqdm(total=job["options"].get("max_iterations"), unit="it", file=sys.stderr, leave=False)
+        if job.get("kind") == "sequence":  # counts frames (those the chunks solve, overlaps included)
+            total, unit = (job.get("progress") or {}).get("frames"), "frame"
+        else:
+            total, unit = job["options"].get("max_iterations"), "it"
+        bar = tqdm(total=total, unit=unit, file=sys.stderr, leave=False)
     event, final = None, None
     try:
         with http.stream("GET", job["links"]["events"]) as r:
@@ -112,7 +150,7 @@ def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
                     data = json.loads(line[6:])
                     if event == "progress" and bar is not None:
                         bar.n = data["iteration"]
-                        if data.get("energies"):
+                        if (data.get("energies") or {}).get("total") is not None:
                             bar.set_postfix_str(f"E={data['energies']['total']:.3e}", refresh=False)
                         bar.refresh()
                     elif event == "done":
@@ -124,8 +162,12 @@ def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
 
 
 def save(http: httpx.Client, job: dict, fmt: str, out: Path | None) -> Path:
+    link = job["links"].get(f"result_{fmt}")
+    if link is None:
+        offered = [k.removeprefix("result_") for k, v in job["links"].items() if k.startswith("result_") and v]
+        raise InputError("--format", f"a {job.get('kind', 'pose')} job's results are {', '.join(offered)}")
     out = out or Path(f"{job['id']}.{fmt}")
-    with http.stream("GET", job["links"][f"result_{fmt}"]) as r:
+    with http.stream("GET", link) as r:
         checked(r)
         with open(out, "wb") as fh:
             for chunk in r.iter_bytes():
@@ -133,10 +175,11 @@ def save(http: httpx.Client, job: dict, fmt: str, out: Path | None) -> Path:
     return out
 
 
-def result_format(out: Path | None) -> str:
-    """The result format --out asks for by its extension (glb by default)."""
+def result_format(out: Path | None, links: dict) -> str:
+    """The result format --out asks for by its extension if the job has that result (its ``links``), else glb:
+    glb, obj, ply for one pose; glb (animated), npz, zip for a sequence."""
     ext = out.suffix.lower().lstrip(".") if out else ""
-    return ext if ext in ("glb", "obj", "ply") else "glb"
+    return ext if ext and links.get(f"result_{ext}") else "glb"
 
 
 def cmd_submit(args) -> int:
@@ -152,10 +195,11 @@ def cmd_submit(args) -> int:
                 print(f"shape-transfer: job {job['id']} {final['status']}: {final.get('error') or ''}".rstrip(": "),
                       file=sys.stderr)
                 return 1
-            out = save(http, final, result_format(args.out), args.out)
+            out = save(http, final, result_format(args.out, final["links"]), args.out)
     except httpx.TransportError as exc:
         raise _unreachable(args, exc) from None
-    print(f"{out}: job {job['id']} finished, {final['iterations']} iterations, converged={final['converged']}")
+    frames = f"{final['frames']} frames at {final['fps']:g} fps, " if final.get("kind") == "sequence" else ""
+    print(f"{out}: job {job['id']} finished, {frames}{final['iterations']} iterations, converged={final['converged']}")
     return 0
 
 

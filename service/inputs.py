@@ -11,22 +11,36 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from solver.cases import case_inputs, list_cases, load_case
+from solver.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.mesh_io import mesh_bytes, read_mesh
 from solver.options import TransferOptions, preset_options
+from solver.sequence_io import load_sequence_case
 from solver.transfer import TransferInputs, validate_inputs
 
 from service.schemas import MESH_FIELDS, ExampleCase, JobRecord
 
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+# where each kind of bundled example lives under examples_dir, and the file that makes a folder one
+EXAMPLE_KINDS = {"pose": ("", "case.npz"), "sequence": ("sequences", "sequence.npz")}
+
+
+def find_example(examples_dir: Path, name: str) -> tuple[str, Path]:
+    """(kind, folder) of the bundled example ``name``: a case ``examples/<name>/`` (kind ``pose``) or a pose
+    sequence ``examples/sequences/<name>/`` (kind ``sequence``; a case of the same name wins), or
+    InputError('example') if there is none."""
+    if _EXAMPLE_NAME.match(name) and not name.startswith("."):
+        for kind, (sub, marker) in EXAMPLE_KINDS.items():
+            folder = Path(examples_dir) / sub / name
+            if (folder / marker).exists():
+                return kind, folder
+    raise InputError("example", f"no bundled example named '{name}' (GET /v1/examples lists the cases, "
+                                f"GET /v1/examples?kind=sequence the sequences)")
 
 
 def example_dir(examples_dir: Path, name: str) -> Path:
-    """Folder of the bundled example ``name``, or InputError('example') if there is none."""
-    if not _EXAMPLE_NAME.match(name) or name.startswith(".") or not (Path(examples_dir) / name / "case.npz").exists():
-        raise InputError("example", f"no bundled example named '{name}' (GET /v1/examples lists them)")
-    return Path(examples_dir) / name
+    """Folder of the bundled example ``name`` (a case or a sequence), or InputError('example') if there is none."""
+    return find_example(examples_dir, name)[1]
 
 
 def example_info(examples_dir: Path, name: str) -> dict:
@@ -35,14 +49,19 @@ def example_info(examples_dir: Path, name: str) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
-def list_examples(examples_dir: Path) -> list[ExampleCase]:
-    """Every bundled example with its description, sorted by name."""
-    cases = []
-    for folder in list_cases(examples_dir):
+def list_examples(examples_dir: Path, kind: str = "pose") -> list[ExampleCase]:
+    """Every bundled example of ``kind`` (pose: the cases, sequence: the pose sequences) with its description,
+    sorted by name."""
+    sub, marker = EXAMPLE_KINDS[kind]
+    examples = []
+    for folder in sorted(p.parent for p in (Path(examples_dir) / sub).glob(f"*/{marker}")):
+        if find_example(examples_dir, folder.name)[0] != kind:
+            continue  # a sequence shadowed by a case of the same name cannot be submitted by name
         info = example_info(examples_dir, folder.name)
-        cases.append(ExampleCase(name=folder.name, description=info.get("description", ""),
-                                 up=info.get("up"), ground=info.get("ground")))
-    return cases
+        examples.append(ExampleCase(name=folder.name, kind=kind, description=info.get("description", ""),
+                                    up=info.get("up"), ground=info.get("ground"), frames=info.get("frames"),
+                                    fps=info.get("fps")))
+    return examples
 
 
 def resolve_options(options_json: str | None, defaults: dict | None = None) -> TransferOptions:
@@ -91,11 +110,24 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path) -> Tran
 def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str) -> bytes:
     """Input mesh ``field`` (source_rest, source_pose, target_rest) of a stored job, encoded as GLB for viewers."""
     if record.example is not None:
-        case = load_case(example_dir(examples_dir, record.example))
-        V, F = case.meshes[field], case.faces
+        V, F = _example_mesh(examples_dir, record, field)
     else:
         name = record.files.get(field)
         if name is None:  # e.g. a sequence job has source_frames instead of source_pose
             raise InputError(field, f"this job has no {field} input")
         V, F = read_mesh((folder / "inputs" / name).read_bytes(), name)
     return mesh_bytes(V, F, "glb")
+
+
+def _example_mesh(examples_dir: Path, record: JobRecord, field: str):
+    """(vertices, faces) of input ``field`` of the job's bundled example (a case or a sequence)."""
+    path = example_dir(examples_dir, record.example)
+    if record.kind == "sequence":
+        case = load_sequence_case(path)
+        meshes = {"source_rest": case.source_rest, "target_rest": case.target_rest}
+    else:
+        case = load_case(path)
+        meshes = case.meshes
+    if field not in meshes:
+        raise InputError(field, f"this job has no {field} input")
+    return meshes[field], case.faces

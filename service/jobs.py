@@ -15,7 +15,7 @@ from starlette.requests import Request
 from solver.errors import InputError
 
 from service.errors import ApiError
-from service.inputs import example_defaults, input_mesh_glb, load_job_inputs, resolve_options
+from service.inputs import example_defaults, find_example, input_mesh_glb, load_job_inputs, resolve_options
 from service.queue import JobQueue
 from service.schemas import (FILE_FIELDS, TERMINAL, EnergyCurves, Highlights, JobList, JobRecord, JobStatus,
                              SnapshotList)
@@ -58,30 +58,27 @@ class Jobs:
         return self._status(record)
 
     def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
-        if FRAMES_FIELD in form.files:
-            if form.text.get("example"):
-                raise ApiError(422, "give either the files or an example, not both", field="example")
-            try:
-                options = resolve_options(form.text.get("options"))
-                return sequence_record(job_id, staging, form, owner, options, utcnow())
-            except InputError as exc:
-                raise ApiError.from_input_error(exc, form.uploaded_names) from None
-        if form.text.get("sequence"):
-            raise ApiError(422, "sequence options need a source_frames file", field="sequence")
+        examples_dir = self.settings.examples_dir
         example = form.text.get("example") or None
         if example is not None and form.files:
-            raise ApiError(422, "give either the four files or an example, not both", field="example")
-        if example is None:
-            missing = [f for f in FILE_FIELDS if f not in form.files]
-            if missing:
-                raise ApiError(422, f"missing file field(s): {', '.join(missing)} (or give example=<name>)",
-                               field=missing[0])
+            raise ApiError(422, "give either the files or an example, not both", field="example")
         try:
-            defaults = example_defaults(self.settings.examples_dir, example) if example else {}
+            if example:
+                kind = find_example(examples_dir, example)[0]  # a bundled case or a bundled sequence
+            else:
+                kind = "sequence" if FRAMES_FIELD in form.files else "pose"
+            if kind == "pose" and form.text.get("sequence"):
+                raise InputError("sequence", "sequence options need a source_frames file or a sequence example")
+            missing = [f for f in FILE_FIELDS if f not in form.files] if kind == "pose" and not example else []
+            if missing:
+                raise InputError(missing[0], f"missing file field(s): {', '.join(missing)} (or give example=<name>)")
+            defaults = example_defaults(examples_dir, example) if example else {}
             options = resolve_options(form.text.get("options"), defaults)
+            if kind == "sequence":
+                return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example)
             record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=example, files=form.files,
                                uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"))
-            load_job_inputs(staging, record, self.settings.examples_dir)
+            load_job_inputs(staging, record, examples_dir)
         except InputError as exc:
             raise ApiError.from_input_error(exc, form.uploaded_names) from None
         return record

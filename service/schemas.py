@@ -8,6 +8,7 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 JobStatusName = Literal["queued", "running", "finished", "failed", "cancelled"]
+JobKind = Literal["pose", "sequence"]
 TERMINAL: frozenset[str] = frozenset({"finished", "failed", "cancelled"})
 MESH_FIELDS = ("source_rest", "source_pose", "target_rest")
 FILE_FIELDS = (*MESH_FIELDS, "segmentation")
@@ -38,14 +39,17 @@ class JobSubmitForm(BaseModel):
                                       description="Target character in its rest pose, same template.")
     segmentation: bytes | None = Field(None, json_schema_extra={"format": "binary"},
                                        description="Segmentation JSON: parts, labels (one per vertex), parents, root.")
-    example: str | None = Field(None, description="Name of a bundled example case (GET /v1/examples) instead of files.")
+    example: str | None = Field(None, description="Name of a bundled example instead of files (GET /v1/examples): "
+                                                  "a case, or a pose sequence (GET /v1/examples?kind=sequence; "
+                                                  "a sequence job, `sequence` options apply).")
     options: str | None = Field(None, description='JSON object of solver options, e.g. {"preset": "paper", '
                                                   '"max_iterations": 200, "up": "y", "ground": "auto"}.')
     source_frames: bytes | None = Field(None, json_schema_extra={"format": "binary"}, description=(
         "A pose sequence instead of source_pose (an animation job): .zip of per-frame meshes (natural name "
         "order), .npz with a `frames` array (frames, vertices, 3), or .glb/.gltf whose mesh animates morph "
         "targets. The result is an animated GLB (result.glb), result.npz and result.zip."))
-    sequence: str | None = Field(None, description='JSON object of sequence options (with source_frames), e.g. '
+    sequence: str | None = Field(None, description='JSON object of sequence options (with source_frames or a '
+                                                   'sequence example), e.g. '
                                                    '{"fps": 30, "cutoff_hz": 6, "filter": true, "chunk_frames": 16}.')
 
 
@@ -81,7 +85,7 @@ class JobRecord(BaseModel):
     iterations: int | None = None
     converged: bool | None = None
     error: str | None = None
-    kind: Literal["pose", "sequence"] = Field("pose", description="One pose, or a pose sequence (source_frames).")
+    kind: JobKind = Field("pose", description="One pose, or a pose sequence (source_frames).")
     sequence: dict | None = Field(None, description="Sequence jobs: frames, fps, ground, sequence options, chunks.")
 
 
@@ -132,7 +136,7 @@ class JobStatus(BaseModel):
     quality: dict | None = Field(None, description="Quality report of the result (finished jobs).")
     options: dict = Field(default_factory=dict)
     links: JobLinks
-    kind: Literal["pose", "sequence"] = "pose"
+    kind: JobKind = "pose"
     frames: int | None = Field(None, description="Sequence jobs: frames in the sequence.")
     fps: float | None = Field(None, description="Sequence jobs: frame rate of the result's animation.")
 
@@ -170,10 +174,15 @@ class SnapshotList(BaseModel):
 
 
 class ExampleCase(BaseModel):
+    """A bundled example: a case (kind pose, examples/<name>/) or a pose sequence (examples/sequences/<name>/).
+    Either is submitted by name, ``example=<name>``; a sequence example makes a sequence job."""
     name: str
+    kind: JobKind = Field("pose", description="pose: one transfer; sequence: a pose sequence (a sequence job).")
     description: str = ""
     up: str | None = None
     ground: str | float | None = None
+    frames: int | None = Field(None, description="Sequence examples: frames in the sequence.")
+    fps: float | None = Field(None, description="Sequence examples: its frame rate.")
 
 
 class ExampleList(BaseModel):

@@ -1,6 +1,7 @@
 """Sequence jobs: a pose sequence split into chunks that run as RQ jobs in parallel, then one assembly job.
 
-A submission with a ``source_frames`` file (instead of ``source_pose``) is a
+A submission with a ``source_frames`` file (instead of ``source_pose``), or
+``example=<name>`` of a bundled sequence (examples/sequences/<name>/), is a
 sequence job. It is validated whole before anything is queued (every frame's
 vertex count, the template, the options), then
 
@@ -28,9 +29,10 @@ from solver.errors import InputError
 from solver.mesh_io import read_mesh
 from solver.segmentation import load_segmentation
 from solver.sequence import Chunk, SequenceOptions, chunk_plan, sequence_ground
-from solver.sequence_io import check_sequence_template, read_sequence
+from solver.sequence_io import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
 from solver.validate import check_mesh, check_same_template
 
+from service.inputs import example_dir
 from service.schemas import TERMINAL, JobRecord, JobStatus, Progress
 from service.status import _RQ_TO_STATUS, job_links
 from service.storage import Storage
@@ -67,8 +69,14 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
         raise InputError(f"{SEQUENCE_TEXT}.{where}" if where else SEQUENCE_TEXT, err["msg"]) from None
 
 
-def load_sequence_inputs(folder: Path, record: JobRecord):
-    """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job, validated."""
+def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path):
+    """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job: its inputs/,
+    validated, or its bundled sequence example (examples/sequences/<name>/, made consistent by
+    tools/make_sequences.py)."""
+    if record.example is not None:
+        case = load_sequence_case(example_dir(examples_dir, record.example))
+        seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="example")
+        return case.source_rest, case.target_rest, case.faces, seg, FrameSequence(case.frames, case.fps, case.faces)
     meshes = {}
     for field in ("source_rest", "target_rest"):
         name = record.files[field]
@@ -91,18 +99,20 @@ def load_sequence_inputs(folder: Path, record: JobRecord):
     return V_sr, V_tr, F, seg, frames
 
 
-def sequence_record(job_id: str, staging: Path, form, owner, options, created_at) -> JobRecord:
-    """The validated JobRecord of a sequence submission (InputError naming the field otherwise)."""
+def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,
+                    example: str | None = None) -> JobRecord:
+    """The validated JobRecord of a sequence submission, uploaded or ``example`` (a bundled sequence's name);
+    InputError naming the field otherwise."""
     if "source_pose" in form.files:
         raise InputError("source_pose", "give source_frames (a sequence) or source_pose (one pose), not both")
-    missing = [f for f in SEQUENCE_FILE_FIELDS if f not in form.files]
+    missing = [f for f in SEQUENCE_FILE_FIELDS if f not in form.files] if example is None else []
     if missing:
         raise InputError(missing[0], f"missing file field(s): {', '.join(missing)}")
     seq = resolve_sequence_options(form.text.get(SEQUENCE_TEXT))
-    record = JobRecord(id=job_id, owner=owner, created_at=created_at, files=form.files,
+    record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence")
-    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record)
+    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
     plan = chunk_plan(len(frames.frames), seq)

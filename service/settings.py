@@ -25,7 +25,7 @@ class Settings(BaseSettings):
     storage_dir: Path = Field(Path("var/storage"), description=(
         "Folder of job inputs and results (a shared volume when API and workers run on different machines). "
         "Finished results live here, not only in Redis."))
-    examples_dir: Path = Field(Path("examples"), description="Folder of bundled example cases (`example=` submissions).")
+    examples_dir: Path = Field(Path("examples"), description="Folder of bundled examples (`example=` submissions): cases in <name>/, pose sequences in sequences/<name>/.")
     max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
     max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")
     max_form_field_bytes: int = Field(64 * 1024, gt=0, description="Largest accepted text form field (`options`, `example`).")

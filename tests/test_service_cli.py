@@ -29,6 +29,7 @@ def test_submit_wait_status_download(api_url, one_worker, service_env, case_file
     assert r.returncode == 0 and (tmp_path / f"{job_id}.ply").exists()
 
     r = cli(["submit", "--example", EXAMPLE, "--options", '{"max_iterations": 0}'], env, tmp_path)
-    assert r.returncode == 2 and "options.max_iterations" in r.stderr
+    assert r.returncode == 2 and r.stderr.startswith("shape-transfer: error: options.max_iterations: "), r.stderr
+    assert r.stderr.count("\n") == 1
     r = cli(["status", job_id, "--url", "http://127.0.0.1:9"], env, tmp_path)
     assert r.returncode == 1 and "cannot reach the service" in r.stderr

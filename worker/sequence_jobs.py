@@ -81,7 +81,7 @@ def run_chunk(job_id: str, index: int) -> dict:
     reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
     try:
         reporter.flush()
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record)
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
@@ -130,7 +130,7 @@ def assemble(job_id: str) -> dict:
     try:
         tic = time.perf_counter()
         phase("writing")
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record)
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         plan = record_chunks(record)

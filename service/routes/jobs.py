@@ -16,9 +16,11 @@ _FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {
 
 
 @router.post("", status_code=202, response_model=JobStatus, summary="Submit a transfer",
-             description="Multipart upload of `source_rest`, `source_pose`, `target_rest` and `segmentation` "
-                         "(or `example=<name>`), plus an optional `options` JSON object. Everything is validated "
-                         "before the job is queued; a refusal names the field and the reason.",
+             description="Multipart upload of `source_rest`, `source_pose` (or `source_frames`: a pose sequence), "
+                         "`target_rest` and `segmentation`, or `example=<name>` (a bundled case, or a bundled "
+                         "sequence), plus an optional `options` JSON object (and `sequence` for a sequence). "
+                         "Everything is validated before the job is queued; a refusal names the field and the "
+                         "reason.",
              openapi_extra=_FORM, responses=error_responses(400, 401, 413, 415, 422, 503))
 async def submit(request: Request, response: Response, owner: str | None = Depends(caller),
                  jobs: Jobs = Depends(deps.jobs)) -> JobStatus:

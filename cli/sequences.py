@@ -1,0 +1,86 @@
+"""The sequence flags ``run --source-frames`` (cli.local) and ``submit --source-frames`` (cli.remote) share.
+
+Both commands register them with ``add_sequence_arguments`` and turn them into
+SequenceOptions with ``sequence_options``: the --sequence-options JSON file
+first, then the flags over it. An invalid value is an InputError naming the
+flag (``--cutoff: Input should be greater than 0``) or, for a value from the
+file, the file and the option.
+"""
+import json
+from pathlib import Path
+
+from pydantic import ValidationError
+
+from solver.errors import InputError
+from solver.sequence import SequenceOptions
+
+# flag (its argparse dest) -> the SequenceOptions field it sets
+FLAG_FIELDS = {"fps": "fps", "cutoff": "cutoff_hz", "chunk_frames": "chunk_frames",
+               "warm_iters": "warm_max_iterations"}
+
+
+def _default(field: str):
+    return SequenceOptions.model_fields[field].default
+
+
+def add_sequence_arguments(parser) -> None:
+    """--source-frames and the sequence flags, as one argument group of ``parser``."""
+    seq = parser.add_argument_group("sequences (--source-frames instead of --source-pose)")
+    seq.add_argument("--source-frames", type=Path,
+                     help="a pose sequence instead of --source-pose: .zip of per-frame meshes, .npz (frames), "
+                          ".glb/.gltf with morph targets; the result is .glb (animated), .npz or .zip")
+    seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30)")
+    seq.add_argument("--cutoff", type=float, help=f"low-pass cut-off, Hz (default {_default('cutoff_hz'):g})")
+    seq.add_argument("--no-filter", action="store_true", help="no temporal filter")
+    seq.add_argument("--chunk-frames", type=int, help=f"frames per chunk, each started cold "
+                                                      f"(default {_default('chunk_frames')}; 0: one chain)")
+    seq.add_argument("--warm-iters", type=int, help=f"iteration cap of a warm-started frame "
+                                                    f"(default {_default('warm_max_iterations')})")
+    seq.add_argument("--sequence-options", type=Path,
+                     help="JSON file of further sequence options (solver/sequence.py SequenceOptions)")
+
+
+def json_file(path: Path | None) -> dict:
+    """The JSON object in ``path`` ({} for None); InputError naming the file otherwise."""
+    if path is None:
+        return {}
+    try:
+        values = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(str(path), f"not a JSON object of options ({exc})") from None
+    if not isinstance(values, dict):
+        raise InputError(str(path), "must be a JSON object of options")
+    return values
+
+
+def sequence_flags_given(args) -> list[str]:
+    """The sequence flags (not --source-frames) given on the command line."""
+    given = [f"--{dest.replace('_', '-')}" for dest in FLAG_FIELDS if getattr(args, dest) is not None]
+    if args.no_filter:
+        given.append("--no-filter")
+    if args.sequence_options is not None:
+        given.append("--sequence-options")
+    return given
+
+
+def sequence_options(args) -> SequenceOptions:
+    """Validated SequenceOptions from --sequence-options and the flags over it; only what they set is set
+    (``model_dump(exclude_unset=True)`` is what the user asked for)."""
+    values = json_file(args.sequence_options)
+    flags = {}
+    for dest, field in FLAG_FIELDS.items():
+        if getattr(args, dest) is not None:
+            values[field] = getattr(args, dest)
+            flags[field] = f"--{dest.replace('_', '-')}"
+    if args.no_filter:
+        values["filter"] = False
+        flags["filter"] = "--no-filter"
+    try:
+        return SequenceOptions(**values)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        field = ".".join(str(x) for x in err["loc"])
+        if field in flags:
+            raise InputError(flags[field], err["msg"]) from None
+        raise InputError(f"{args.sequence_options}: {field}" if field else str(args.sequence_options),
+                         err["msg"]) from None
