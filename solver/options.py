@@ -88,6 +88,9 @@ class TransferOptions(BaseModel):
                                 "body each rotation moves.")
     pose_max_angle: float = Field(
         0.05, gt=0, le=0.5, description="Largest rotation of a part in one pose step, radians.")
+    pose_adaptive_bounds: bool = Field(
+        True, description="Halve a part's rotation bound when its pose step reverses the previous one (chattering "
+                          "against a contact), doubling it back to pose_max_angle while it keeps its direction.")
     pose_max_shift: float = Field(
         0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     final_pose_steps: int = Field(
@@ -125,7 +128,8 @@ PRESETS: dict[str, dict] = {
                   shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1,
-                  final_pose_steps=0, resolve_penetrations=False),
+                  final_pose_steps=0, resolve_penetrations=False,
+                  pose_adaptive_bounds=False),
 }
 
 

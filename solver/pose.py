@@ -13,7 +13,6 @@ from solver.contact import Residuals
 from solver.segmentation import Segmentation
 
 
-
 @dataclass(frozen=True)
 class PoseModel:
     """Which parts rotate, the ancestor table and the subtree of every part.
@@ -89,12 +88,41 @@ def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, m
     return M
 
 
+class RotationBounds:
+    """Per-part bound on the rotation of one pose step, against chattering at a contact.
+
+    A part whose step turns against its previous one (its rotation vectors have a
+    negative dot product: it is bouncing between a penetration and a lost contact)
+    gets its bound halved at once; while it keeps its direction the bound doubles
+    back, up to ``cap`` radians. Without it a hand pressed on a hip rocked by the
+    full 0.05 rad cap every iteration and the solve never settled.
+    """
+
+    def __init__(self, n_rotating: int, cap: float, adaptive: bool):
+        self.cap, self.adaptive = cap, adaptive
+        self.bound = np.full(n_rotating, cap)
+        self.previous = np.zeros((n_rotating, 3))
+
+    def limits(self, rot: np.ndarray) -> np.ndarray:
+        """(r,) bounds for the proposed rotations ``rot`` (r, 3), updated by their agreement with the last step."""
+        if self.adaptive:
+            turned = np.einsum("rj,rj->r", rot, self.previous) < 0
+            self.bound = np.where(turned, 0.5 * self.bound, np.minimum(1.2 * self.bound, self.cap))
+        return self.bound
+
+    def taken(self, rot: np.ndarray) -> None:
+        """Remember the rotations (r, 3) actually taken (after the bounds)."""
+        moved = np.linalg.norm(rot, axis=1) > 0
+        self.previous[moved] = rot[moved]
+
+
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
-              method: str, learning_rate: float, damping: float, max_angle: float, max_shift: float) -> np.ndarray:
+              method: str, learning_rate: float, damping: float, bounds: RotationBounds,
+              max_shift: float) -> np.ndarray:
     """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
 
-    Each part's rotation is clamped to ``max_angle`` radians and the translation
-    to ``max_shift`` (solver units), so the linearisation holds.
+    Each part's rotation is clamped to its bound in ``bounds`` (radians) and the
+    translation to ``max_shift`` (solver units), so the linearisation holds.
     """
     if len(res.a) == 0:
         return np.zeros(model.n_vars)
@@ -117,7 +145,8 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         delta = -np.linalg.solve(H + damping * D + 1e-12 * np.eye(len(H)), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)
-    rot *= np.minimum(1.0, max_angle / np.maximum(angle, 1e-300))
+    rot *= np.minimum(1.0, bounds.limits(rot)[:, None] / np.maximum(angle, 1e-300))
+    bounds.taken(rot)
     if model.translate:
         shift = np.linalg.norm(delta[-3:])
         delta[-3:] *= min(1.0, max_shift / max(shift, 1e-300))

@@ -18,7 +18,7 @@ from solver.errors import InputError
 from solver.inside import find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
-from solver.pose import PoseModel, apply_pose, pose_model, pose_step
+from solver.pose import PoseModel, RotationBounds, apply_pose, pose_model, pose_step
 from solver.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
@@ -268,6 +268,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     _, volumes = record(V, aux, res)
     tic = clock.add("energy", tic)
     converged, calm, iteration = False, 0, 0
+    bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -289,7 +290,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          o.pose_max_angle, o.pose_max_shift)
+                          bounds, o.pose_max_shift)
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
@@ -317,7 +318,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
-                                    o.pose_damping, o.pose_max_angle, o.pose_max_shift), c, model)
+                                    o.pose_damping, bounds, o.pose_max_shift), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:
         V = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t,

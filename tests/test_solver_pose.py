@@ -4,7 +4,7 @@ import pytest
 
 from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts
 from solver.inside import find_penetrations
-from solver.pose import apply_pose, pose_model, pose_step, residual_jacobian
+from solver.pose import RotationBounds, apply_pose, pose_model, pose_step, residual_jacobian
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -51,6 +51,7 @@ def test_one_step_lowers_the_contact_energy(setup, method, rate):
     V, seg, geo, res, model = setup
     c = joints(V, seg, geo)
     before = sum(res.energies(V))
-    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3, 0.05, 0.005),
-                                        c, model)))
+    bounds = RotationBounds(len(model.rotating), 0.05, adaptive=True)
+    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3, bounds,
+                                                     0.005), c, model)))
     assert after < before
