@@ -94,18 +94,25 @@ def seam_neighbourhood(V: np.ndarray, F: np.ndarray, labels: np.ndarray, adjacen
     return near
 
 
-def checked_pairs(source_rest: np.ndarray, source_pose: np.ndarray, F: np.ndarray, seg: Segmentation,
-                   geo: PartGeometry, margin: float, method: str) -> np.ndarray:
-    """(k, n) bool: which (part, vertex) pairs count for penetrations and contacts.
+def seam_free_pairs(source_rest: np.ndarray, F: np.ndarray, seg: Segmentation, geo: PartGeometry,
+                    margin: float) -> np.ndarray:
+    """(k, n) bool: the (part, vertex) pairs that may count, whatever the pose: not a vertex against its
+    own part, nor against an adjacent part within ``margin`` of their shared seam (on source_rest)."""
+    pairs = np.ones((seg.n_parts, len(source_rest)), dtype=bool)
+    pairs[seg.labels, np.arange(len(source_rest))] = False
+    pairs &= ~seam_neighbourhood(source_rest, F, seg.labels, geo.adjacency, margin)
+    return pairs
 
-    Excluded: a vertex against its own part; against an adjacent part within
-    ``margin`` of their shared seam (measured on source_rest); and against an
-    adjacent part it is already inside in source_pose (the fold of a bent joint
+
+def checked_pairs(seam_free: np.ndarray, source_pose: np.ndarray, seg: Segmentation, geo: PartGeometry,
+                  method: str) -> np.ndarray:
+    """(k, n) bool: which (part, vertex) pairs count for penetrations and contacts in this pose.
+
+    The ``seam_free`` pairs (see seam_free_pairs), less those against an adjacent
+    part the vertex is already inside in source_pose (the fold of a bent joint
     belongs to the pose, so it is neither pushed out nor kept as a contact).
     """
-    testable = np.ones((seg.n_parts, len(source_rest)), dtype=bool)
-    testable[seg.labels, np.arange(len(source_rest))] = False
-    testable &= ~seam_neighbourhood(source_rest, F, seg.labels, geo.adjacency, margin)
+    testable = seam_free.copy()
     folds = find_penetrations(source_pose, geo, testable, method)
     adjacent = geo.adjacency[seg.labels[folds.vertex], folds.part]
     testable[folds.part[adjacent], folds.vertex[adjacent]] = False

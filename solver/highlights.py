@@ -8,7 +8,7 @@ with the numbers in the report.
 import numpy as np
 
 from solver.contact import heights
-from solver.metrics import GROUND_TOLERANCE, MetricSetup, counted_penetrations, kept_contacts
+from solver.metrics import DEPTH_TOLERANCE, MetricSetup, counted_penetrations, kept_contacts
 
 
 def _ids(*arrays: np.ndarray) -> list[int]:
@@ -30,7 +30,7 @@ def highlights(V: np.ndarray, setup: MetricSetup) -> dict:
     pens, _ = counted_penetrations(V, setup)
     below = np.zeros(0, np.int64)
     if setup.ground is not None:
-        below = np.flatnonzero(setup.ground - heights(V, setup.up) > GROUND_TOLERANCE * setup.height)
+        below = np.flatnonzero(setup.ground - heights(V, setup.up) > DEPTH_TOLERANCE * setup.height)
     pairs_kept, ground_kept = kept_contacts(V, setup)
     i = setup.contacts.pairs[:, 0] if len(setup.contacts.pairs) else np.zeros(0, np.int64)
     ground = setup.contacts.ground

@@ -9,7 +9,8 @@ the solver optimised (or failed to):
   point of source_pose).
 - inside test: always libigl's winding number, whatever options.inside_test
   says, so that the 'paper' preset (ray parity) and the 'default' preset are
-  measured the same way.
+  measured the same way; a vertex counts as inside (or below the ground)
+  when deeper than DEPTH_TOLERANCE of the height.
 - which (part, vertex) pairs count: solver.contact.checked_pairs. A vertex
   inside a NON-adjacent part always counts, even where the source pose
   already does it. A vertex inside an ADJACENT part counts only away from
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.cases import Case, case_inputs
-from solver.contact import SourceContacts, checked_pairs, heights, record_contacts
+from solver.contact import SourceContacts, checked_pairs, heights, record_contacts, seam_free_pairs
 from solver.inside import Penetrations, find_penetrations
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, part_geometry
@@ -43,8 +44,9 @@ from solver.volume import part_volumes
 INSIDE_TEST = "winding"
 KEPT_FACTOR = 2.0  # a contact is kept within KEPT_FACTOR × t
 MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
-# Below the ground by less than this fraction of the height is rounding (float32 files), not sinking.
-GROUND_TOLERANCE = 1e-6
+# Inside a part or below the ground by less than this fraction of the height (1.75 µm at 1.75 m) is
+# rounding (float32 files; a vertex left on a surface tests inside or out by its last bits), not penetration.
+DEPTH_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -81,7 +83,8 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     seg, F, n = inputs.segmentation, inputs.faces, len(inputs.source_rest)
     geo = part_geometry(F, seg, n)
     ground = ground_height(inputs.source_pose, up, options.ground)
-    testable = checked_pairs(inputs.source_rest, inputs.source_pose, F, seg, geo, margin, INSIDE_TEST)
+    testable = checked_pairs(seam_free_pairs(inputs.source_rest, F, seg, geo, margin), inputs.source_pose, seg,
+                             geo, INSIDE_TEST)
     contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,
                        contacts=contacts,
@@ -103,6 +106,8 @@ def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:
 def counted_penetrations(V: np.ndarray, setup: MetricSetup) -> tuple[Penetrations, np.ndarray]:
     """Penetrations of V among the counted pairs, and (m,) bool: whether each is into an adjacent part."""
     pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST)
+    deep = pens.depth > DEPTH_TOLERANCE * setup.height
+    pens = Penetrations(pens.vertex[deep], pens.part[deep], pens.faces[deep], pens.bary[deep], pens.depth[deep])
     return pens, setup.geo.adjacency[setup.labels[pens.vertex], pens.part]
 
 
@@ -114,7 +119,7 @@ def penetration_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
            "below_ground": None}
     if setup.ground is not None:
         below = setup.ground - heights(V, setup.up)
-        sunk = below > GROUND_TOLERANCE * setup.height
+        sunk = below > DEPTH_TOLERANCE * setup.height
         out["below_ground"] = {"vertices": int(sunk.sum()),
                                "max_depth_mm": float(below[sunk].max() * MM) if sunk.any() else 0.0}
     return out

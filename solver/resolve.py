@@ -16,18 +16,16 @@ from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
 from solver.contact import heights
-from solver.inside import find_penetrations
+from solver.inside import Penetrations, find_penetrations
 from solver.segmentation import PartGeometry
 
 ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neighbour just inside
 
 
-def outward_displacements(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
-                          clearance: float, up: np.ndarray,
+def outward_displacements(V: np.ndarray, pens: Penetrations, clearance: float, up: np.ndarray,
                           ground: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices inside a testable part or below the ground (p,), and the displacement (p, 3) that
-    takes each ``clearance`` beyond the closest point of that surface (the deepest one, if several)."""
-    pens = find_penetrations(V, geo, testable, method)
+    """Vertices of ``pens`` or below the ground (p,), and the displacement (p, 3) that takes each
+    ``clearance`` beyond the closest point of that surface (the longest one, if several)."""
     q = np.einsum("mk,mkj->mj", pens.bary, V[pens.faces])
     out = q - V[pens.vertex]
     out += clearance * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
@@ -77,20 +75,22 @@ def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndar
 
 
 def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
-                         clearance: float, radius: float, up: np.ndarray, ground: float | None) -> np.ndarray:
+                         clearance: float, radius: float, up: np.ndarray,
+                         ground: float | None) -> tuple[np.ndarray, Penetrations]:
     """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
-    below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following.
+    below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following; and the
+    penetrations left at it (none unless ROUNDS did not suffice).
 
     Lengths in V's units; method: the inside test ('winding' or 'ray').
     """
     n = len(V)
     adjacency = igl.adjacency_matrix(F).tocsr().astype(float)
     adjacency.resize((n, n))
-    for _ in range(ROUNDS):
-        seeds, moves = outward_displacements(V, geo, testable, method, clearance, up, ground)
-        if len(seeds) == 0:
-            break
+    for round_ in range(ROUNDS + 1):
+        pens = find_penetrations(V, geo, testable, method)
+        seeds, moves = outward_displacements(V, pens, clearance, up, ground)
+        if len(seeds) == 0 or round_ == ROUNDS:
+            return V, pens
         deepest = float(np.linalg.norm(moves, axis=1).max())
         region = neighbourhood(adjacency, V, seeds, radius + 2 * deepest)
         V = V + harmonic_spread(adjacency, region, seeds, moves)
-    return V

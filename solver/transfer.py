@@ -13,7 +13,8 @@ import numpy as np
 
 from solver.arap import arap_shape
 from solver.components import component_bridges
-from solver.contact import ContactWeights, checked_pairs, contact_residuals, heights, record_contacts
+from solver.contact import (ContactWeights, checked_pairs, contact_residuals, heights, record_contacts,
+                            seam_free_pairs)
 from solver.errors import InputError
 from solver.inside import find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
@@ -141,7 +142,8 @@ class Template:
 
     scale: the character's height (input units per solver unit); ground: the
     ground height in solver units or None; shape: the shape term (its
-    factorisation is the costly part of a setup).
+    factorisation is the costly part of a setup); seam_free: the (part, vertex)
+    pairs that may count in any pose (solver.contact.seam_free_pairs).
     """
     options: TransferOptions
     faces: np.ndarray
@@ -151,6 +153,7 @@ class Template:
     source_rest: np.ndarray
     target_rest: np.ndarray
     geometry: PartGeometry
+    seam_free: np.ndarray
     shape: object
     target_volumes: np.ndarray
     rest_volumes: np.ndarray
@@ -183,7 +186,8 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
                              o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
     return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
                     target_rest=target, geometry=geo,
-                    shape=shape, target_volumes=part_volumes(target, geo, seg.n_parts),
+                    seam_free=seam_free_pairs(rest, faces, seg, geo, o.seam_margin_ratio), shape=shape,
+                    target_volumes=part_volumes(target, geo, seg.n_parts),
                     rest_volumes=part_volumes(rest, geo, seg.n_parts),
                     model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
                     seconds=time.perf_counter() - tic)
@@ -231,7 +235,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
 
     tic = time.perf_counter()
     shape = tp.shape.for_pose(pose)
-    testable = checked_pairs(tp.source_rest, pose, F, seg, geo, o.seam_margin_ratio, o.inside_test)
+    testable = checked_pairs(tp.seam_free, pose, seg, geo, o.inside_test)
     contacts = record_contacts(pose, geo, testable, t, up, ground, seg.labels, o.adjacent_contacts)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
@@ -314,17 +318,18 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # A few pose steps with the shape held: the last vertex step's small penetrations are left to them
     # rather than to a next iteration that would reshape again.
     for _ in range(o.final_pose_steps):
-        pens = find_penetrations(V, geo, testable, o.inside_test)
+        pens = find_penetrations(V, geo, tested, o.inside_test)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
                                     o.pose_damping, bounds, o.pose_max_shift), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:
-        V = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t,
-                                 up, ground)
+        V, final_pens = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t,
+                                             RESOLVE_RADIUS * t, up, ground)
         tic = clock.add("resolve", tic)
-    final_pens = find_penetrations(V, geo, testable, o.inside_test)
+    else:
+        final_pens = find_penetrations(V, geo, testable, o.inside_test)
     final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
     kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))
     below = 0 if ground is None else int(np.count_nonzero(heights(V, up) < ground - 1e-9))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts
+from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts, seam_free_pairs
 from solver.inside import find_penetrations
 from solver.pose import RotationBounds, apply_pose, pose_model, pose_step, residual_jacobian
 from solver.segmentation import joints, part_geometry
@@ -20,7 +20,7 @@ def setup():
     rest, pose, V = inp.source_rest / h, inp.source_pose / h, case(CASE).meshes["target_pose_naive"] / h
     seg, F = inp.segmentation, inp.faces
     geo = part_geometry(F, seg, len(V))
-    testable = checked_pairs(rest, pose, F, seg, geo, 0.03, "winding")
+    testable = checked_pairs(seam_free_pairs(rest, F, seg, geo, 0.03), pose, seg, geo, "winding")
     ground = pose[:, 1].min() + 0.004  # a little above the feet, so ground repulsion is active too
     contacts = record_contacts(pose, geo, testable, 0.005, UP, ground, seg.labels)
     pens = find_penetrations(V, geo, testable, "winding")
