@@ -8,7 +8,8 @@ with the numbers in the report.
 import numpy as np
 
 from solver.contact import heights
-from solver.metrics import DEPTH_TOLERANCE, MetricSetup, counted_penetrations, kept_contacts
+from solver.inside import DEPTH_TOLERANCE
+from solver.metrics import MetricSetup, counted_penetrations, kept_contacts
 
 
 def _ids(*arrays: np.ndarray) -> list[int]:

@@ -14,6 +14,11 @@ from trimesh.ray import ray_pyembree
 from solver.segmentation import PartGeometry
 
 
+# Inside a part by less than this fraction of the height (1.75 µm at 1.75 m) is rounding, not penetration:
+# a vertex left on a surface (float32 files, a rotation by round-off) tests inside or out by its last bits.
+DEPTH_TOLERANCE = 1e-6
+
+
 @dataclass(frozen=True)
 class Penetrations:
     """Vertices inside a part they do not belong to.
@@ -30,6 +35,11 @@ class Penetrations:
 
     def __len__(self) -> int:
         return len(self.vertex)
+
+    def deeper_than(self, depth: float) -> "Penetrations":
+        """The penetrations deeper than ``depth``."""
+        keep = self.depth > depth
+        return Penetrations(self.vertex[keep], self.part[keep], self.faces[keep], self.bary[keep], self.depth[keep])
 
 
 def empty_penetrations() -> Penetrations:

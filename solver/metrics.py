@@ -34,7 +34,7 @@ import numpy as np
 
 from solver.cases import Case, case_inputs
 from solver.contact import SourceContacts, checked_pairs, heights, record_contacts, seam_free_pairs
-from solver.inside import Penetrations, find_penetrations
+from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, part_geometry
 from solver.shape import edge_lengths
@@ -44,9 +44,6 @@ from solver.volume import part_volumes
 INSIDE_TEST = "winding"
 KEPT_FACTOR = 2.0  # a contact is kept within KEPT_FACTOR × t
 MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
-# Inside a part or below the ground by less than this fraction of the height (1.75 µm at 1.75 m) is
-# rounding (float32 files; a vertex left on a surface tests inside or out by its last bits), not penetration.
-DEPTH_TOLERANCE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -105,9 +102,7 @@ def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:
 
 def counted_penetrations(V: np.ndarray, setup: MetricSetup) -> tuple[Penetrations, np.ndarray]:
     """Penetrations of V among the counted pairs, and (m,) bool: whether each is into an adjacent part."""
-    pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST)
-    deep = pens.depth > DEPTH_TOLERANCE * setup.height
-    pens = Penetrations(pens.vertex[deep], pens.part[deep], pens.faces[deep], pens.bary[deep], pens.depth[deep])
+    pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST).deeper_than(DEPTH_TOLERANCE * setup.height)
     return pens, setup.geo.adjacency[setup.labels[pens.vertex], pens.part]
 
 

@@ -91,6 +91,10 @@ class TransferOptions(BaseModel):
     pose_adaptive_bounds: bool = Field(
         True, description="Halve a part's rotation bound when its pose step reverses the previous one (chattering "
                           "against a contact), doubling it back to pose_max_angle while it keeps its direction.")
+    pose_prior: float = Field(
+        1.0, ge=0,
+        description="In a pose with contacts, weight of the pull of every joint back to its turn in source_pose "
+                    "(mean squared body displacement it causes, against the contact energy); 0: none (the paper).")
     pose_max_shift: float = Field(
         0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     final_pose_steps: int = Field(
@@ -99,7 +103,8 @@ class TransferOptions(BaseModel):
         True, description="After the iteration, move every vertex still inside another part or below the ground "
                           "just outside it, its neighbourhood (2t) following smoothly (the paper: off).")
     root_rotation: bool = Field(
-        False, description="Let the root part rotate about its centroid (the paper does; it can lean the body).")
+        True, description="Let the root part rotate about its centroid (the paper does); in a pose with contacts "
+                          "pose_prior holds it to the source's orientation, without which it can lean the body.")
     root_translation: bool = Field(
         True, description="Let the whole body translate so the feet can stay on the ground when heights differ.")
     up: UpAxis = Field("y", description="Up axis; the ground is orthogonal to it.")
@@ -127,9 +132,9 @@ PRESETS: dict[str, dict] = {
     "paper": dict(max_iterations=500, min_iterations=20, tolerance=1e-6, motion_tolerance_ratio=0.0, patience=5,
                   shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
-                  pose_max_angle=0.01, root_rotation=True, adjacent_contacts=True, inside_refresh=1,
+                  pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0, resolve_penetrations=False,
-                  pose_adaptive_bounds=False),
+                  pose_adaptive_bounds=False, pose_prior=0.0),
 }
 
 

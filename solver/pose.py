@@ -17,10 +17,12 @@ from solver.segmentation import Segmentation
 class PoseModel:
     """Which parts rotate, the ancestor table and the subtree of every part.
 
-    rotating (r,) part indices with a rotation variable; ancestors (k, k) bool;
-    subtree (k, n) bool vertex masks; translate: whether a translation follows.
+    rotating (r,) part indices with a rotation variable; parent (k,) each part's
+    parent (-1: the root); ancestors (k, k) bool; subtree (k, n) bool vertex
+    masks; translate: whether a translation follows.
     """
     rotating: np.ndarray
+    parent: np.ndarray
     ancestors: np.ndarray
     subtree: np.ndarray
     order: np.ndarray
@@ -34,8 +36,36 @@ class PoseModel:
 def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -> PoseModel:
     anc = seg.ancestors()
     rotating = np.array([p for p in seg.order() if p != seg.root or root_rotation], dtype=np.int64)
-    return PoseModel(rotating=rotating, ancestors=anc, subtree=anc[:, seg.labels], order=seg.order(),
-                     translate=root_translation)
+    return PoseModel(rotating=rotating, parent=np.asarray(seg.parent, np.int64), ancestors=anc,
+                     subtree=anc[:, seg.labels], order=seg.order(), translate=root_translation)
+
+
+def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t."""
+    R = np.tile(np.eye(3), (n_parts, 1, 1))
+    t = np.zeros((n_parts, 3))
+    for p in range(n_parts):
+        idx = np.flatnonzero(labels == p)
+        if len(idx) < 3:
+            if len(idx):
+                t[p] = (b[idx] - a[idx]).mean(0)
+            continue
+        ca, cb = a[idx].mean(0), b[idx].mean(0)
+        H = (a[idx] - ca).T @ (b[idx] - cb)
+        U, _, Vt = np.linalg.svd(H)
+        d = np.sign(np.linalg.det(Vt.T @ U.T))
+        Rp = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+        R[p], t[p] = Rp, cb - Rp @ ca
+    return R, t
+
+
+def pose_deviation(V: np.ndarray, reference: np.ndarray, labels: np.ndarray, model: PoseModel) -> np.ndarray:
+    """(r, 3) rotation vector, per rotating part, of its rotation relative to its parent from
+    ``reference`` (n, 3) to V (n, 3): how far the pose steps have turned each joint (world axes)."""
+    R, _ = part_motions(reference, V, labels, len(model.parent))
+    parent_R = np.where((model.parent[model.rotating] >= 0)[:, None, None],
+                        R[np.maximum(model.parent[model.rotating], 0)], np.eye(3))
+    return Rotation.from_matrix(R[model.rotating] @ parent_R.transpose(0, 2, 1)).as_rotvec()
 
 
 def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
@@ -116,15 +146,31 @@ class RotationBounds:
         self.previous[moved] = rot[moved]
 
 
+def unneeded_joints(model: PoseModel, contact_parts: np.ndarray) -> np.ndarray:
+    """(r,) bool: the root, and every rotating part with none of ``contact_parts`` (part indices) in its
+    subtree: the joints that a pose's contacts do not need to turn."""
+    touched = np.zeros(len(model.parent), bool)
+    touched[contact_parts] = True
+    needed = model.ancestors[:, touched].any(axis=1)[model.rotating]
+    return ~needed | (model.parent[model.rotating] < 0)
+
+
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
               method: str, learning_rate: float, damping: float, bounds: RotationBounds,
-              max_shift: float) -> np.ndarray:
+              max_shift: float, deviation: np.ndarray | None = None,
+              prior: np.ndarray | None = None) -> np.ndarray:
     """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
 
     Each part's rotation is clamped to its bound in ``bounds`` (radians) and the
     translation to ``max_shift`` (solver units), so the linearisation holds.
+    deviation (r, 3) (see pose_deviation) and prior (r,) weights: the Gauss-Newton
+    step also lowers Σ_a prior_a (d_a + δ_a)ᵀ (M_aa / n) (d_a + δ_a), the mean
+    squared displacement of the body that each joint's turn away from the
+    reference causes (M: displacement_metric), so that a joint nothing needs
+    turns back instead of drifting.
     """
-    if len(res.a) == 0:
+    pulled = deviation is not None and prior is not None and prior.any() and method == "gauss-newton"
+    if len(res.a) == 0 and not pulled:
         return np.zeros(model.n_vars)
     grad, J = pose_gradient(res, V, labels, joints, model)
     if method == "gradient":
@@ -137,6 +183,12 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         M = displacement_metric(V, labels, joints, model)
         D = np.zeros_like(H)
         k = 3 * len(model.rotating)
+        if pulled:
+            w = np.sqrt(np.repeat(prior, 3))
+            P = (M / len(V)) * np.outer(w, w)
+            H[:k, :k] += P
+            grad = grad.copy()
+            grad[:k] += 2.0 * P @ deviation.ravel()
         D[:k, :k] = M * (np.trace(H) / max(np.trace(M), 1e-300))
         if model.translate:
             # The translation is not damped: moving the whole body changes no joint angle, so when

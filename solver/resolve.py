@@ -23,15 +23,15 @@ ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neigh
 
 
 def outward_displacements(V: np.ndarray, pens: Penetrations, clearance: float, up: np.ndarray,
-                          ground: float | None) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices of ``pens`` or below the ground (p,), and the displacement (p, 3) that takes each
-    ``clearance`` beyond the closest point of that surface (the longest one, if several)."""
+                          ground: float | None, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices of ``pens`` or more than ``tolerance`` below the ground (p,), and the displacement (p, 3)
+    that takes each ``clearance`` beyond the closest point of that surface (the longest one, if several)."""
     q = np.einsum("mk,mkj->mj", pens.bary, V[pens.faces])
     out = q - V[pens.vertex]
     out += clearance * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-300)
     vertex, move = [pens.vertex], [out]
     if ground is not None:
-        below = np.flatnonzero(heights(V, up) < ground)
+        below = np.flatnonzero(heights(V, up) < ground - tolerance)
         vertex.append(below)
         move.append((ground + clearance - heights(V[below], up))[:, None] * up)
     vertex, move = np.concatenate(vertex), np.concatenate(move)
@@ -75,20 +75,21 @@ def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndar
 
 
 def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
-                         clearance: float, radius: float, up: np.ndarray,
-                         ground: float | None) -> tuple[np.ndarray, Penetrations]:
+                         clearance: float, radius: float, up: np.ndarray, ground: float | None,
+                         tolerance: float = 0.0) -> tuple[np.ndarray, Penetrations]:
     """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
     below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following; and the
     penetrations left at it (none unless ROUNDS did not suffice).
 
-    Lengths in V's units; method: the inside test ('winding' or 'ray').
+    Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
+    depth (inside a part or below the ground) that counts as touching, not inside.
     """
     n = len(V)
     adjacency = igl.adjacency_matrix(F).tocsr().astype(float)
     adjacency.resize((n, n))
     for round_ in range(ROUNDS + 1):
-        pens = find_penetrations(V, geo, testable, method)
-        seeds, moves = outward_displacements(V, pens, clearance, up, ground)
+        pens = find_penetrations(V, geo, testable, method).deeper_than(tolerance)
+        seeds, moves = outward_displacements(V, pens, clearance, up, ground, tolerance)
         if len(seeds) == 0 or round_ == ROUNDS:
             return V, pens
         deepest = float(np.linalg.norm(moves, axis=1).max())

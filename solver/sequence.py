@@ -35,6 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from solver.contact import heights
 from solver.errors import InputError
 from solver.options import TransferOptions
+from solver.pose import part_motions
 from solver.transfer import Progress, Template, solve_pose, up_vector
 
 DEFAULT_FPS = 30.0
@@ -55,7 +56,9 @@ class SequenceOptions(BaseModel):
         "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
         "(false: every frame starts cold from its source frame, with the full iteration budget)."))
     warm_min_iterations: int = Field(3, ge=1, description="Least iterations of a warm-started frame.")
-    warm_max_iterations: int = Field(25, ge=1, description="Iteration cap of a warm-started frame.")
+    warm_max_iterations: int = Field(6, ge=1, description=(
+        "Iteration cap of a warm-started frame (it starts near its result; more iterations let a chain drift "
+        "from what a cold solve of the frame gives, see docs/sequences.md)."))
     pin_ground: bool = Field(True, description=(
         "Pin ground contacts present at frames k-1 and k to their frame k-1 result (paper section 6)."))
     filter: bool = Field(True, description="Low-pass filter the vertex trajectories after solving.")
@@ -187,25 +190,6 @@ def with_sequence_ground(options: TransferOptions, ground: float | None) -> Tran
 
 
 # -- warm start: per-part rigid motion ----------------------------------------------------
-
-def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t."""
-    R = np.tile(np.eye(3), (n_parts, 1, 1))
-    t = np.zeros((n_parts, 3))
-    for p in range(n_parts):
-        idx = np.flatnonzero(labels == p)
-        if len(idx) < 3:
-            if len(idx):
-                t[p] = (b[idx] - a[idx]).mean(0)
-            continue
-        ca, cb = a[idx].mean(0), b[idx].mean(0)
-        H = (a[idx] - ca).T @ (b[idx] - cb)
-        U, _, Vt = np.linalg.svd(H)
-        d = np.sign(np.linalg.det(Vt.T @ U.T))
-        Rp = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-        R[p], t[p] = Rp, cb - Rp @ ca
-    return R, t
-
 
 def seam_weights(faces: np.ndarray, labels: np.ndarray, n_parts: int, rings: int = SEAM_RINGS) -> np.ndarray:
     """(n, k) per-vertex part weights: the one-hot labels averaged ``rings`` times over the mesh's edges.

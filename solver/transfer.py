@@ -16,10 +16,11 @@ from solver.components import component_bridges
 from solver.contact import (ContactWeights, checked_pairs, contact_residuals, heights, record_contacts,
                             seam_free_pairs)
 from solver.errors import InputError
-from solver.inside import find_penetrations, near_pairs
+from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
-from solver.pose import PoseModel, RotationBounds, apply_pose, pose_model, pose_step
+from solver.pose import (PoseModel, RotationBounds, apply_pose, pose_deviation, pose_model, pose_step,
+                         unneeded_joints)
 from solver.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
@@ -273,6 +274,16 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     tic = clock.add("energy", tic)
     converged, calm, iteration = False, 0, 0
     bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
+
+    # In a pose with contacts, the root and the joints no contact needs are pulled back to their turn in
+    # source_pose: without it a warm-started animation frame turns them further each frame.
+    contact_parts = np.unique(np.r_[seg.labels[contacts.pairs.ravel()], seg.labels[contacts.faces.ravel()]])
+    prior_weights = o.pose_prior * unneeded_joints(model, contact_parts) if len(contacts.pairs) else None
+
+    def prior(V) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if prior_weights is None or o.pose_prior == 0:
+            return None, None
+        return pose_deviation(V, pose, seg.labels, model), prior_weights
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -294,7 +305,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          bounds, o.pose_max_shift)
+                          bounds, o.pose_max_shift, *prior(V))
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
@@ -322,17 +333,17 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
-                                    o.pose_damping, bounds, o.pose_max_shift), c, model)
+                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V)), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:
         V, final_pens = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t,
-                                             RESOLVE_RADIUS * t, up, ground)
+                                             RESOLVE_RADIUS * t, up, ground, DEPTH_TOLERANCE)
         tic = clock.add("resolve", tic)
     else:
-        final_pens = find_penetrations(V, geo, testable, o.inside_test)
+        final_pens = find_penetrations(V, geo, testable, o.inside_test).deeper_than(DEPTH_TOLERANCE)
     final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
     kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))
-    below = 0 if ground is None else int(np.count_nonzero(heights(V, up) < ground - 1e-9))
+    below = 0 if ground is None else int(np.count_nonzero(heights(V, up) < ground - DEPTH_TOLERANCE))
     clock.add("energy", tic)
     return TransferResult(
         vertices=V * scale, faces=F, energy=history, iterations=iteration, converged=converged,

@@ -4,7 +4,7 @@ import pytest
 
 from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts, seam_free_pairs
 from solver.inside import find_penetrations
-from solver.pose import RotationBounds, apply_pose, pose_model, pose_step, residual_jacobian
+from solver.pose import RotationBounds, apply_pose, pose_deviation, pose_model, pose_step, residual_jacobian
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -55,3 +55,32 @@ def test_one_step_lowers_the_contact_energy(setup, method, rate):
     after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3, bounds,
                                                      0.005), c, model)))
     assert after < before
+
+
+def test_pose_deviation_measures_each_joint_turn(setup):
+    """Turning the left forearm's subtree by a known rotation shows on the forearm's joint only."""
+    V, seg, geo, _, model = setup
+    c = joints(V, seg, geo)
+    k = list(model.rotating).index(seg.parts.index("forearm_l"))
+    delta = np.zeros(model.n_vars)
+    delta[3 * k:3 * k + 3] = [0.1, -0.2, 0.05]
+    d = pose_deviation(apply_pose(V, delta, c, model), V, seg.labels, model)
+    assert np.abs(d[k] - delta[3 * k:3 * k + 3]).max() < 1e-6
+    assert np.abs(np.delete(d, k, axis=0)).max() < 1e-6
+
+
+def test_prior_turns_a_free_joint_back(setup):
+    """With no residual at all, the prior's step turns a turned joint back towards the reference."""
+    V, seg, geo, res, model = setup
+    c = joints(V, seg, geo)
+    k = list(model.rotating).index(seg.parts.index("head"))
+    delta = np.zeros(model.n_vars)
+    delta[3 * k:3 * k + 3] = [0.0, 0.3, 0.0]
+    turned = apply_pose(V, delta, c, model)
+    none = res.__class__(*(getattr(res, f)[:0] for f in res.__dataclass_fields__))
+    before = pose_deviation(turned, V, seg.labels, model)
+    step = pose_step(none, turned, seg.labels, joints(turned, seg, geo), model, "gauss-newton", 1.0, 0.1,
+                     RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.005, before,
+                     np.ones(len(model.rotating)))
+    after = pose_deviation(apply_pose(turned, step, joints(turned, seg, geo), model), V, seg.labels, model)
+    assert np.linalg.norm(after[k]) < np.linalg.norm(before[k]) - 0.04
