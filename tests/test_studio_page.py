@@ -103,6 +103,9 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     started = time.monotonic()
     page.wait_for_selector(f"#example option[value='{EXAMPLE}']", state="attached")
     page.select_option("#example", EXAMPLE)
+    # The paper preset: 30 of its iterations keep the contacts (green) and leave penetrations (red) for the
+    # highlights to show; the default preset resolves every penetration.
+    page.select_option("#preset", "paper")
     page.fill("#max_iterations", str(ITERATIONS))
     page.fill("#snapshot_every", "10")
     page.click("#submit-button")
