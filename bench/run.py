@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="*", help="case names under examples/ (default: all)")
     parser.add_argument("--presets", nargs="*", default=["default", "paper"], choices=sorted(PRESETS))
-    parser.add_argument("--repeats", type=int, default=1, help="solver runs per method; seconds is their median")
+    parser.add_argument("--repeats", type=int, default=3, help="solver runs per method; seconds is their median")
     parser.add_argument("--max-iters", type=int, help="override every preset's iteration cap")
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     args = parser.parse_args(argv)
