@@ -10,11 +10,17 @@ import os
 import secrets
 import socket
 
-from redis import Redis
+# One BLAS thread per worker, unless the environment says otherwise: numpy's OpenBLAS threads spin on
+# the solver's small dense products without shortening a transfer (4.0 s either way, 7.6 s of CPU
+# against 4.9 s), so two workers on two cores ran no faster than one. Scale with workers instead.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-import worker.jobs  # noqa: F401 -- imported once here so every forked horse starts with the solver loaded
-from service.settings import get_settings
-from worker.rq_worker import TransferWorker
+from redis import Redis  # noqa: E402 -- after the thread settings, which numpy reads when it loads
+
+import worker.jobs  # noqa: F401,E402 -- imported once here so every forked horse starts with the solver loaded
+from service.settings import get_settings  # noqa: E402
+from worker.rq_worker import TransferWorker  # noqa: E402
 
 
 def main(argv=None) -> None:
