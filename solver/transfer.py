@@ -278,10 +278,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # In a pose with contacts, the root and the joints no contact needs are pulled back to their turn in
     # source_pose: without it a warm-started animation frame turns them further each frame.
     contact_parts = np.unique(np.r_[seg.labels[contacts.pairs.ravel()], seg.labels[contacts.faces.ravel()]])
-    prior_weights = o.pose_prior * unneeded_joints(model, contact_parts) if len(contacts.pairs) else None
+    pulled = len(contacts.pairs) > 0 and o.pose_prior > 0
+    prior_weights = o.pose_prior * unneeded_joints(model, contact_parts) if pulled else None
 
     def prior(V) -> tuple[np.ndarray | None, np.ndarray | None]:
-        if prior_weights is None or o.pose_prior == 0:
+        if prior_weights is None:
             return None, None
         return pose_deviation(V, pose, seg.labels, model), prior_weights
     for iteration in range(1, o.max_iterations + 1):
