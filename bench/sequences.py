@@ -39,7 +39,8 @@ import numpy as np
 from solver.metrics import MM
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence import (SequenceOptions, retarget_sequence, second_difference, sequence_template, smooth_frames, LOCK_RADIUS_RATIO)
+from solver.sequence import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, retarget_sequence, second_difference,
+                             sequence_template, smooth_frames)
 from solver.sequence_io import list_sequence_cases, load_sequence_case, npz_bytes
 from solver.sequence_metrics import frame_quality, summarise, temporal_quality
 from solver.transfer import prepare_template, solve_pose
@@ -72,8 +73,8 @@ def run_sequence(path: Path, cold_every: int, chunked_vs_chain: bool) -> dict:
                      "warm_seconds": owned[k].seconds, "warm_iterations": owned[k].iterations,
                      "warm": owned[k].warm})
 
-    unlocked = smooth_frames(result.raw, case.frames, result.pinned, result.fps,
-                             seq.model_copy(update={"lock_pins": False}), LOCK_RADIUS_RATIO * template.scale)
+    unlocked = finish_frames(result.raw, case.frames, result.pinned, result.fps,
+                             seq.model_copy(update={"lock_pins": False}), sequence_template(template, result.ground))
     lock_moved = float(np.linalg.norm(result.frames - unlocked, axis=2).max() * MM)
     temporal = temporal_quality(case.frames, result.frames, result.pinned, options.up, result.raw)
     temporal["second_difference_filtered_unlocked_mm"] = second_difference(unlocked) * MM

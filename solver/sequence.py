@@ -32,11 +32,11 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from solver.contact import heights
+from solver.contact import checked_pairs, heights
 from solver.errors import InputError
 from solver.options import TransferOptions
 from solver.pose import part_motions
-from solver.transfer import Progress, Template, solve_pose, up_vector
+from solver.transfer import Progress, Template, resolve_pose, solve_pose, up_vector
 
 DEFAULT_FPS = 30.0
 # Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
@@ -384,6 +384,30 @@ def smooth_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: 
     return out
 
 
+def resolve_frames(template: Template, source: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Frames (F, n, 3) with whatever the filter moved inside another part or below the ground pushed
+    out again: the last step of a single transfer (solver.resolve) on every filtered frame, so that the
+    animation that is delivered, not only each raw frame, has nothing inside anything. Input units;
+    template with the sequence's numeric ground (see sequence_template)."""
+    o, s = template.options, template.scale
+    ground = None if o.ground == "none" else float(o.ground) / s
+    out = np.empty_like(frames)
+    for f, (pose, V) in enumerate(zip(source, frames)):
+        testable = checked_pairs(template.seam_free, pose / s, template.segmentation, template.geometry,
+                                 o.inside_test)
+        # the displacement only, so that what does not move keeps its exact coordinates
+        out[f] = V + (resolve_pose(template, V / s, testable, ground)[0] - V / s) * s
+    return out
+
+
+def finish_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: float, seq: SequenceOptions,
+                  template: Template) -> np.ndarray:
+    """The delivered frames: raw results (F, n, 3) filtered and their pins locked (smooth_frames), then
+    resolved (resolve_frames) if the template's options resolve penetrations."""
+    out = smooth_frames(raw, source, pinned, fps, seq, LOCK_RADIUS_RATIO * template.scale)
+    return resolve_frames(template, source, out) if template.options.resolve_penetrations else out
+
+
 # -- chunks ---------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -468,7 +492,7 @@ def retarget_sequence(template: Template, frames: np.ndarray, seq: SequenceOptio
     solved = [solve_chunk(tp, frames, chunk, seq, progress) for chunk in plan]
     raw, pinned = assemble_chunks(plan, solved, seq)
     t_solve = time.perf_counter() - tic
-    smoothed = smooth_frames(raw, frames, pinned, rate, seq, LOCK_RADIUS_RATIO * template.scale)
+    smoothed = finish_frames(raw, frames, pinned, rate, seq, tp)
     reports = [r for chunk, part in zip(plan, solved) for r in part.reports]
     return SequenceResult(frames=smoothed, raw=raw, faces=template.faces, fps=rate, ground=ground,
                           pinned=pinned, reports=reports, seconds=time.perf_counter() - tic,

@@ -214,6 +214,14 @@ def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarr
                                                template.target_rest * s, template.faces, template.segmentation))
 
 
+def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
+    """The last step of a transfer (solver.resolve) on V (n, 3) in height units, with the pose's testable
+    (part, vertex) pairs and ground height (height units or None): (V, the penetrations left)."""
+    t = template.options.contact_threshold_ratio
+    return resolve_penetrations(V, template.faces, template.geometry, testable, template.options.inside_test,
+                                RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t, template.up, ground, DEPTH_TOLERANCE)
+
+
 def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,
                start: np.ndarray | None = None, pins: tuple[np.ndarray, np.ndarray] | None = None,
                setup_seconds: float = 0.0) -> TransferResult:
@@ -337,8 +345,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                                     o.pose_damping, bounds, o.pose_max_shift, *prior(V)), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:
-        V, final_pens = resolve_penetrations(V, F, geo, testable, o.inside_test, RESOLVE_CLEARANCE * t,
-                                             RESOLVE_RADIUS * t, up, ground, DEPTH_TOLERANCE)
+        V, final_pens = resolve_pose(tp, V, testable, ground)
         tic = clock.add("resolve", tic)
     else:
         final_pens = find_penetrations(V, geo, testable, o.inside_test).deeper_than(DEPTH_TOLERANCE)

@@ -89,3 +89,24 @@ def test_filter_smooths_and_can_be_switched_off(short_walk):
 def test_solve_frames_needs_one_ground():
     with pytest.raises(ValueError, match="one ground"):
         solve_frames(walk_template(), walk().frames[:2])
+
+
+def test_delivered_frames_have_nothing_inside_anything(short_walk):
+    """The filter moves vertices after every frame was resolved; resolve_frames (the last step of the
+    delivered frames) pushes what it moved inside another part or below the ground out again."""
+    from solver.sequence import resolve_frames, sequence_template
+    from solver.sequence_metrics import frame_quality
+    frames, result = short_walk
+    c = walk()
+    # what a filter does to a planted foot, made certain: the whole body 3 mm lower, its soles in the ground
+    dragged = result.frames - np.array([0.0, 0.003, 0.0])
+    resolved = resolve_frames(sequence_template(walk_template(), result.ground), frames, dragged)
+    before = frame_quality(c.source_rest, c.target_rest, c.faces, c.segmentation, frames, dragged, result.options)
+    after = frame_quality(c.source_rest, c.target_rest, c.faces, c.segmentation, frames, resolved, result.options)
+    assert sum(f["below_ground_vertices"] + f["penetrating_vertices"] for f in before) > 0
+    for f in after:
+        assert f["penetrating_vertices"] == 0 and f["adjacent_off_seam_vertices"] == 0
+        assert f["below_ground_vertices"] == 0
+    moved = np.linalg.norm(resolved - dragged, axis=2)
+    assert moved.max() < 0.01  # the soles pushed back up, around them a fading dent, nothing else
+    assert np.all(moved[:, c.source_rest[:, 1] > 0.3] == 0)

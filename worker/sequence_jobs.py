@@ -27,8 +27,8 @@ from service.sequences import load_sequence_inputs, record_chunks
 from service.settings import get_settings
 from service.storage import Storage, utcnow
 from solver.options import TransferOptions
-from solver.sequence import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptions, SequenceProgress, SolvedFrames,
-                             assemble_chunks, sequence_template, smooth_frames, solve_chunk)
+from solver.sequence import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
+                             finish_frames, sequence_template, solve_chunk)
 from solver.sequence_io import sequence_bytes
 from solver.sequence_metrics import frame_quality, summarise, temporal_quality
 from solver.transfer import prepare_template
@@ -137,9 +137,9 @@ def assemble(job_id: str) -> dict:
         loaded = [_load_chunk(storage, job_id, c.index) for c in plan]
         solved = [s for s, _ in loaded]
         raw, pinned = assemble_chunks(plan, solved, seq)
-        template = prepare_template(V_sr, V_tr, F, seg, options)
+        template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
         fps = record.sequence["fps"]
-        result = smooth_frames(raw, frames.frames, pinned, fps, seq, LOCK_RADIUS_RATIO * template.scale)
+        result = finish_frames(raw, frames.frames, pinned, fps, seq, template)
         for fmt in ("glb", "npz", "zip"):
             storage.write_file(job_id, f"result.{fmt}", sequence_bytes(result, F, fps, fmt))
         phase("measuring")
