@@ -119,6 +119,12 @@ def checked_pairs(seam_free: np.ndarray, source_pose: np.ndarray, seg: Segmentat
     return testable
 
 
+def smallest_per_vertex(vertex: np.ndarray, cost: np.ndarray) -> np.ndarray:
+    """Indices of the entry of least ``cost`` (m,) for every distinct ``vertex`` (m,), sorted by vertex."""
+    order = np.lexsort((cost, vertex))
+    return order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
+
+
 def heights(V: np.ndarray, up: np.ndarray) -> np.ndarray:
     """(n,) coordinate of each vertex along the unit ``up`` vector."""
     return V @ up
@@ -146,8 +152,7 @@ def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: f
     vertex, faces, bary, dist = (np.concatenate(c) for c in zip(*found)) if found else (
         np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0))
     # A vertex near two parts keeps its closest contact only: one point to hold it to.
-    order = np.lexsort((dist, vertex))
-    first = order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
+    first = smallest_per_vertex(vertex, dist)
     vertex, faces, bary = vertex[first], faces[first], bary[first]
     j = faces[np.arange(len(faces)), np.argmax(bary, axis=1)] if len(faces) else np.zeros(0, np.int64)
     grounded = np.zeros(0, np.int64) if ground is None else np.flatnonzero(np.abs(heights(V, up) - ground) < t)

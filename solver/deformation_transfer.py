@@ -15,11 +15,11 @@ the offset the target has from the source at rest, measured on the root part
 source at rest stands there in the pose too, target_rest == source_rest
 reproduces source_pose exactly, and a rest source pose gives target_rest.
 """
-import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from solver.shape import vertex_adjacency
 from solver.sparse_solve import factor_spd
 from solver.transfer import TransferInputs
 
@@ -68,9 +68,7 @@ def gradient_operator(rest: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
 
 def vertex_components(F: np.ndarray, n: int) -> np.ndarray:
     """(n,) connected component of every vertex of faces F (an unreferenced vertex is its own)."""
-    A = igl.adjacency_matrix(F).tocsr()
-    A.resize((n, n))
-    return connected_components(A, directed=False)[1]
+    return connected_components(vertex_adjacency(F, n), directed=False)[1]
 
 
 def transfer_gradients(target_rest: np.ndarray, F: np.ndarray, Q: np.ndarray, component: np.ndarray) -> np.ndarray:

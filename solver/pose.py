@@ -123,8 +123,8 @@ class RotationBounds:
 
     A part whose step turns against its previous one (its rotation vectors have a
     negative dot product: it is bouncing between a penetration and a lost contact)
-    gets its bound halved at once; while it keeps its direction the bound doubles
-    back, up to ``cap`` radians. Without it a hand pressed on a hip rocked by the
+    gets its bound halved at once; while it keeps its direction the bound grows
+    back by 1.2× per step, up to ``cap`` radians. Without it a hand pressed on a hip rocked by the
     full 0.05 rad cap every iteration and the solve never settled.
     """
 

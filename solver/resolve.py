@@ -9,15 +9,15 @@ harmonic interpolation of those displacements, zero on the neighbourhood's borde
 where the two surfaces meet, like soft tissue pressed together. The contact is kept (the vertex
 ends on the surface it touched) and nothing else moves.
 """
-import igl
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from solver.contact import heights
+from solver.contact import heights, smallest_per_vertex
 from solver.inside import Penetrations, find_penetrations
 from solver.segmentation import PartGeometry
+from solver.shape import vertex_adjacency
 
 ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neighbour just inside
 
@@ -36,8 +36,7 @@ def outward_displacements(V: np.ndarray, pens: Penetrations, clearance: float, u
         move.append((ground + clearance - heights(V[below], up))[:, None] * up)
     vertex, move = np.concatenate(vertex), np.concatenate(move)
     # A vertex inside two surfaces takes the longest of its displacements.
-    order = np.lexsort((-np.linalg.norm(move, axis=1), vertex))
-    first = order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
+    first = smallest_per_vertex(vertex, -np.linalg.norm(move, axis=1))
     return vertex[first], move[first]
 
 
@@ -84,9 +83,7 @@ def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testab
     Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
     depth (inside a part or below the ground) that counts as touching, not inside.
     """
-    n = len(V)
-    adjacency = igl.adjacency_matrix(F).tocsr().astype(float)
-    adjacency.resize((n, n))
+    adjacency = vertex_adjacency(F, len(V))
     for round_ in range(ROUNDS + 1):
         pens = find_penetrations(V, geo, testable, method).deeper_than(tolerance)
         seeds, moves = outward_displacements(V, pens, clearance, up, ground, tolerance)

@@ -36,6 +36,7 @@ from solver.contact import checked_pairs, heights
 from solver.errors import InputError
 from solver.options import TransferOptions
 from solver.pose import part_motions
+from solver.shape import vertex_adjacency
 from solver.transfer import Progress, Template, resolve_pose, solve_pose, up_vector
 
 DEFAULT_FPS = 30.0
@@ -198,10 +199,7 @@ def seam_weights(faces: np.ndarray, labels: np.ndarray, n_parts: int, rings: int
     """
     import scipy.sparse as sp
     n = len(labels)
-    E = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])), shape=(n, n)).tocsr()
-    A.data[:] = 1.0
-    A = A + sp.identity(n, format="csr")
+    A = vertex_adjacency(faces, n) + sp.identity(n, format="csr")
     A = sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A
     W = np.zeros((n, n_parts))
     W[np.arange(n), labels] = 1.0

@@ -32,10 +32,7 @@ def shape_operator(F: np.ndarray, reference: np.ndarray) -> ShapeOperator:
     then amplifies round-off (seen on the eyes).
     """
     n_vertices = len(reference)
-    A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
-    if A.shape[0] < n_vertices:  # unreferenced trailing vertices get no neighbours
-        A.resize((n_vertices, n_vertices))
-    A.data[:] = 1.0
+    A = vertex_adjacency(F, n_vertices)
     A.sort_indices()
     deg = np.asarray(A.sum(1)).ravel()
     isolated = deg == 0
@@ -53,6 +50,15 @@ def shape_operator(F: np.ndarray, reference: np.ndarray) -> ShapeOperator:
     neighbour[rows[pick][::-1]] = A.indices[pick][::-1]
     mean = sp.diags(np.where(isolated, 0.0, 1.0 / np.maximum(deg, 1))) @ A
     return ShapeOperator(faces=F, mean=mean.tocsr(), neighbour=neighbour)
+
+
+def vertex_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
+    """(n, n) symmetric 0/1 matrix of the mesh edges of faces F (m, 3); unreferenced trailing vertices
+    get empty rows."""
+    A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
+    A.resize((n, n))
+    A.data[:] = 1.0
+    return A
 
 
 def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
