@@ -34,13 +34,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+from worker.blas_threads import use_one_blas_thread
+
+use_one_blas_thread()  # as the worker runs the frames; before numpy loads
+
+import numpy as np  # noqa: E402
 
 from solver.metrics import MM
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, retarget_sequence, second_difference,
-                             sequence_template, smooth_frames)
+from solver.sequence import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, frame_templates, retarget_sequence,
+                             second_difference, sequence_template, smooth_frames)
 from solver.sequence_io import list_sequence_cases, load_sequence_case, npz_bytes
 from solver.sequence_metrics import frame_quality, summarise, temporal_quality
 from solver.transfer import prepare_template, solve_pose
@@ -63,8 +67,8 @@ def run_sequence(path: Path, cold_every: int, chunked_vs_chain: bool) -> dict:
     warm = [r for r in result.reports if r.warm]
     cold_chunk_starts = [r for r in result.reports if not r.warm]
 
-    # cold starts of sampled frames, same options, same ground
-    tp = sequence_template(template, result.ground)
+    # cold starts of sampled frames: what a chunk's first frame gets (same options, same ground)
+    tp, _ = frame_templates(sequence_template(template, result.ground), seq)
     cold = []
     for k in range(cold_every // 2, len(case.frames), cold_every):
         res = solve_pose(tp, case.frames[k])
@@ -91,6 +95,7 @@ def run_sequence(path: Path, cold_every: int, chunked_vs_chain: bool) -> dict:
                                              case.frames, case.frames, q_options, list(range(0, len(case.frames), 6))))
     out = {"name": case.name, "frames": len(case.frames), "fps": case.fps, "vertices": len(case.source_rest),
            "seconds": result.seconds, "setup_seconds": template.seconds,
+           "finish_seconds_per_frame": result.timings["finish"] / len(case.frames),
            "warm": {"frames": len(warm), "seconds_mean": float(np.mean([r.seconds for r in warm])),
                     "iterations_mean": float(np.mean([r.iterations for r in warm]))},
            "chunk_cold_starts": {"frames": len(cold_chunk_starts),
@@ -236,8 +241,9 @@ def markdown(results: list[dict], service: dict | None, meta: dict) -> str:
              f"{meta['cutoff']} Hz filter of the {meta['signal']}, pinned feet locked). Times are wall seconds on this machine, "
              "one process, same run.", "",
              "## Time per frame: warm start against cold start", "",
-             "| sequence | frames | warm frame s (its) | cold re-solve s (its) | warm / cold time | energy warm / cold |",
-             "|---|---|---|---|---|---|"]
+             "| sequence | frames | warm frame s (its) | cold re-solve s (its) | warm / cold time | energy warm / cold "
+             "| finish s / frame |",
+             "|---|---|---|---|---|---|---|"]
     for r in results:
         cold = [c for c in r["cold_resolves"] if c["warm"]]
         cs = np.mean([c["seconds"] for c in cold]) if cold else None
@@ -245,9 +251,12 @@ def markdown(results: list[dict], service: dict | None, meta: dict) -> str:
         ratio = r["warm"]["seconds_mean"] / cs if cs else None
         e = np.mean([c["warm_energy"] / c["energy"] for c in cold]) if cold else None
         lines.append(f"| {r['name']} | {r['frames']} | {fmt(r['warm']['seconds_mean'])} "
-                     f"({fmt(r['warm']['iterations_mean'], 1)}) | {fmt(cs)} ({fmt(ci, 1)}) | {fmt(ratio)} | {fmt(e)} |")
+                     f"({fmt(r['warm']['iterations_mean'], 1)}) | {fmt(cs)} ({fmt(ci, 1)}) | {fmt(ratio)} | {fmt(e)} "
+                     f"| {fmt(r['finish_seconds_per_frame'])} |")
     lines += ["", "Cold: the same frames (every few) solved again from their source frame, with the same options "
-              "and ground; energy: the total energy a warm frame ended at over the cold solve's.", "",
+              "and ground (what a chunk's first frame gets); energy: the total energy a warm frame ended at over the "
+              "cold solve's; finish: the filter, the foot lock and the last step (penetrations out) on the delivered "
+              "frames, per frame, which every frame needs once, warm or cold.", "",
               "## Smoothness and foot sliding", "",
               "| sequence | 2nd diff source mm | raw | filtered | smoothness ratio | ratio, positions 6 / 2 Hz | foot sliding raw max mm | final max mm | lock moved ≤ mm |",
               "|---|---|---|---|---|---|---|---|---|"]

@@ -70,34 +70,36 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray
                     first=first, second=second, signed=signed, alpha=alpha, solve=factor_spd(A))
 
 
-def _cofactors(X: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) cofactor matrices: row r is the cross product of the other two rows (det·X^-T)."""
-    a, b, c = X[:, 0], X[:, 1], X[:, 2]
-    C = np.empty_like(X)
-    for out, (p, q) in zip(range(3), ((b, c), (c, a), (a, b))):
-        C[:, out, 0] = p[:, 1] * q[:, 2] - p[:, 2] * q[:, 1]
-        C[:, out, 1] = p[:, 2] * q[:, 0] - p[:, 0] * q[:, 2]
-        C[:, out, 2] = p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0]
-    return C
+def _cofactors(x: np.ndarray) -> np.ndarray:
+    """(9, n) cofactors of the n matrices x (9, n), row-major entries as rows: det·X^-T, each row of
+    the result the cross product of the other two rows of X."""
+    a0, a1, a2, b0, b1, b2, c0, c1, c2 = x
+    return np.stack([b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0,
+                     c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0,
+                     a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def polar_rotations(S: np.ndarray, iterations: int = 6) -> np.ndarray:
     """(n, 3, 3) rotation nearest to each S (n, 3, 3): the orthogonal polar factor.
 
     Scaled Newton iteration X ← (γX + (γX)^-T)/2 with closed-form 3×3 cofactors,
-    several times faster than a batched SVD; the few matrices whose polar factor
-    is a reflection (det S < 0) or that are singular fall back to the SVD with
-    the smallest singular direction flipped.
+    several times faster than a batched SVD (entries as nine contiguous rows: half
+    the time of strided (n, 3, 3) slices); the few matrices whose polar factor is a
+    reflection (det S < 0) or that are singular fall back to the SVD with the
+    smallest singular direction flipped.
     """
     X = S / np.maximum(np.linalg.norm(S, axis=(1, 2), keepdims=True), 1e-300)
+    x = np.ascontiguousarray(X.reshape(-1, 9).T)
     for _ in range(iterations):
-        C = _cofactors(X)
-        det = np.einsum("ij,ij->i", X[:, 0], C[:, 0])
+        C = _cofactors(x)
+        det = x[0] * C[0] + x[1] * C[1] + x[2] * C[2]
         bad = np.abs(det) < 1e-12
         det[bad] = 1.0
         gamma = np.abs(det) ** (-1.0 / 3.0)
-        X = 0.5 * (gamma[:, None, None] * X + C / (gamma * det)[:, None, None])
-    odd = (np.linalg.det(X) < 0.5) | ~np.isfinite(X).all(axis=(1, 2))
+        x = 0.5 * (gamma * x + C / (gamma * det))
+    det = x[0] * (x[4] * x[8] - x[5] * x[7]) - x[1] * (x[3] * x[8] - x[5] * x[6]) + x[2] * (x[3] * x[7] - x[4] * x[6])
+    X = x.T.reshape(-1, 3, 3)
+    odd = (det < 0.5) | ~np.isfinite(x).all(axis=0)
     if odd.any():
         U, _, Wt = np.linalg.svd(S[odd])
         flip = np.linalg.det(U @ Wt) < 0
@@ -118,21 +120,25 @@ def fit_rotations(step: ArapStep, V: np.ndarray, ref_first: np.ndarray, ref_seco
     return polar_rotations(S.reshape(-1, 3, 3))
 
 
-def arap_energy(step: ArapStep, V: np.ndarray, R: np.ndarray, ref_first: np.ndarray, ref_second: np.ndarray) -> float:
-    """E_arap at V with rotations R (n, 3, 3), both spokes of every edge."""
+def rotated_spokes(step: ArapStep, R: np.ndarray, ref_first: np.ndarray,
+                   ref_second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(e, 3) twice: every edge's reference turned by the rotation of its first and of its second vertex,
+    what both the energy and the global step compare the edge vectors with."""
+    i, j = step.edges[:, 0], step.edges[:, 1]
+    return np.einsum("eab,eb->ea", R[i], ref_first), np.einsum("eab,eb->ea", R[j], ref_second)
+
+
+def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray]) -> float:
+    """E_arap at V with the rotated spokes (see rotated_spokes), both spokes of every edge."""
     i, j = step.edges[:, 0], step.edges[:, 1]
     d = V[i] - V[j]
-    ri = np.einsum("eab,eb->ea", R[i], ref_first)
-    rj = np.einsum("eab,eb->ea", R[j], ref_second)
+    ri, rj = spokes
     return float(np.sum(step.weights * (np.sum((d - ri) ** 2, 1) + np.sum((d - rj) ** 2, 1))) / 2)
 
 
-def apply_arap_step(step: ArapStep, R: np.ndarray, proximal: np.ndarray, ref_first: np.ndarray,
-                    ref_second: np.ndarray) -> np.ndarray:
-    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step)."""
-    i, j = step.edges[:, 0], step.edges[:, 1]
-    rotated = np.einsum("eab,eb->ea", R[i], ref_first) + np.einsum("eab,eb->ea", R[j], ref_second)
-    b = step.signed @ ((0.5 * step.weights)[:, None] * rotated) + step.alpha * proximal
+def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray) -> np.ndarray:
+    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes."""
+    b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * proximal
     return step.solve(b)
 
 
@@ -199,33 +205,40 @@ class ArapShape:
     constraint: VolumeConstraint | None = None
     steps: int = 0
 
-    def for_pose(self, pose: np.ndarray) -> "ArapShape":
+    def for_pose(self, pose: np.ndarray, previous: "ArapShape | None" = None) -> "ArapShape":
         """A fresh term for solving ``pose`` (n, 3): the factorisation is shared, the rest is not.
 
         offsets 'target': every spoke's reference is the target's edge;
         'delta': the target's edge plus the pose's own deformation of the source.
+        previous: the term that solved the frame before (a warm start): its volume
+        constraint serves until its next refresh is due, as it would have in a
+        longer solve of that frame (a refresh is 3k back-solves, a tenth of a
+        warm animation frame).
         """
         if self.offsets == "delta":
             first, second = pose_residual_references(self.data, self.source_rest, pose)
         else:
             first = second = self.data.target
+        carried = {} if previous is None else {"constraint": previous.constraint, "steps": previous.steps}
         return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients,
-                         source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second)
+                         source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second,
+                         **carried)
 
-    def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        """The best local rotations at V."""
-        return fit_rotations(self.data, V, self.ref_first, self.ref_second)
+    def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The spokes turned by the best local rotations at V (what the energy and the next step need)."""
+        R = fit_rotations(self.data, V, self.ref_first, self.ref_second)
+        return rotated_spokes(self.data, R, self.ref_first, self.ref_second)
 
-    def energy(self, V: np.ndarray, rotations: np.ndarray) -> float:
+    def energy(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray]) -> float:
         """γ_shape · E_arap (the proximal α already carries 1/γ_shape in the solve)."""
-        return self.weight * arap_energy(self.data, V, rotations, self.ref_first, self.ref_second)
+        return self.weight * arap_energy(self.data, V, spokes)
 
-    def step(self, V: np.ndarray, rotations: np.ndarray, epsilon: float, volume) -> np.ndarray:
+    def step(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray], epsilon: float, volume) -> np.ndarray:
         """Global solve that also closes ε·γ_vol of every part's volume gap (γ_vol ≤ 1 per step)."""
         if self.steps % VOLUME_REFRESH == 0:
             self.constraint = volume_constraint(self.data, self.volume_gradients(V))
         self.steps += 1
-        y = apply_arap_step(self.data, rotations, V, self.ref_first, self.ref_second) - V
+        y = apply_arap_step(self.data, spokes, V) - V
         gap = min(epsilon * volume.weight, 1.0) * (volume.target - volume.current)
         return V + volume_constrained(y, self.constraint, gap)
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.inside import Penetrations, closest_points, candidates_in_bounds, find_penetrations
+from solver.inside import Penetrations, boxed_candidates, closest_points, find_penetrations
 from solver.segmentation import PartGeometry, Segmentation
 
 
@@ -25,7 +25,8 @@ class SourceContacts:
     ground (g,): vertices within t of the ground.
     pinned (p,), pinned_at (p, 3): ground contacts of an animation that were
     also ground contacts in the previous frame, held at that frame's result
-    positions (paper section 6) instead of only at the ground's height.
+    positions (paper section 6) instead of only at the ground's height, free
+    within pin_slack of them.
     """
     pairs: np.ndarray
     faces: np.ndarray
@@ -33,13 +34,15 @@ class SourceContacts:
     ground: np.ndarray
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     pinned_at: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    pin_slack: float = 0.0
 
-    def pin(self, vertices: np.ndarray, positions: np.ndarray) -> "SourceContacts":
-        """These contacts with the ground contacts among ``vertices`` pinned at ``positions`` (p, 3)."""
+    def pin(self, vertices: np.ndarray, positions: np.ndarray, slack: float) -> "SourceContacts":
+        """These contacts with the ground contacts among ``vertices`` pinned at ``positions`` (p, 3),
+        free within ``slack`` of them."""
         keep = np.isin(vertices, self.ground)
         return SourceContacts(pairs=self.pairs, faces=self.faces, bary=self.bary,
                               ground=self.ground[~np.isin(self.ground, vertices[keep])],
-                              pinned=vertices[keep], pinned_at=positions[keep])
+                              pinned=vertices[keep], pinned_at=positions[keep], pin_slack=slack)
 
 
 @dataclass(frozen=True)
@@ -140,13 +143,9 @@ def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: f
     body's shape rather than the pose.
     """
     found = []
-    for q in range(testable.shape[0]):
-        cand = np.flatnonzero(testable[q] & (adjacent | ~geo.adjacency[q, labels]))
-        surface = geo.surface(q)
-        cand = cand[candidates_in_bounds(V[cand], V[np.unique(surface)], tight=False, pad=t)]
-        if len(cand) == 0:
-            continue
-        dist, faces, bary = closest_points(V[cand], V, surface)
+    allowed = testable & (adjacent | ~geo.adjacency[:, labels])
+    for q, cand in boxed_candidates(V, geo.extended(V), geo, allowed, t):
+        dist, faces, bary = closest_points(V[cand], V, geo.surface(q))
         close = dist < t
         found.append((cand[close], faces[close], bary[close], dist[close]))
     vertex, faces, bary, dist = (np.concatenate(c) for c in zip(*found)) if found else (
@@ -176,7 +175,7 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
     closest point on P. Ground repulsion: a vertex below the ground. Attraction:
     a source contact further than t from the surface point it touched. Ground attraction: a source
     ground contact further than t from the ground. Pinned: a pinned ground
-    contact further than t from its pin.
+    contact further than its slack from its pin.
     """
     blocks = []
 
@@ -210,10 +209,10 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
     if len(contacts.pinned):
         diff = V[contacts.pinned] - contacts.pinned_at
         dist = np.linalg.norm(diff, axis=1)
-        far = dist > t
+        far = dist > max(contacts.pin_slack, 1e-300)
         u = diff[far] / dist[far, None]
         add(contacts.pinned[far], np.zeros((far.sum(), 3), np.int64), np.zeros((far.sum(), 3)), False,
-            u, np.einsum("mj,mj->m", u, contacts.pinned_at[far]) + t, w.ground_attraction, 4)
+            u, np.einsum("mj,mj->m", u, contacts.pinned_at[far]) + contacts.pin_slack, w.ground_attraction, 4)
     if not blocks:
         z = np.zeros(0)
         return Residuals(np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0, bool),

@@ -75,20 +75,15 @@ def _in_box(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.all((P >= lo) & (P <= hi), axis=1)
 
 
-def candidates_in_bounds(P: np.ndarray, box_points: np.ndarray, tight: bool, pad: float = 0.0) -> np.ndarray:
-    """(m,) bool: points of P inside the bounds of ``box_points`` grown by ``pad``.
-
-    tight: choose between the axis-aligned box and an oriented one (along the
-    principal axes of the points, an O(n) fit), whichever has less volume: the
-    paper's culling. Otherwise the axis-aligned box.
-    """
-    lo, hi = box_points.min(0) - pad, box_points.max(0) + pad
-    if not tight:
-        return _in_box(P, lo, hi)
+def in_tighter_box(P: np.ndarray, box_points: np.ndarray) -> np.ndarray:
+    """(m,) bool: points of P inside the tighter of two boxes of ``box_points``: the axis-aligned one and
+    an oriented one along their principal axes (an O(n) fit), whichever has less volume (the paper's
+    culling)."""
+    lo, hi = box_points.min(0), box_points.max(0)
     centre = box_points.mean(0)
     _, axes = np.linalg.eigh(np.cov((box_points - centre).T))
     local = (box_points - centre) @ axes
-    olo, ohi = local.min(0) - pad, local.max(0) + pad
+    olo, ohi = local.min(0), local.max(0)
     if np.prod(ohi - olo) >= np.prod(hi - lo):
         return _in_box(P, lo, hi)
     return _in_box((P - centre) @ axes, olo, ohi)
@@ -107,11 +102,15 @@ def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -
 def boxed_candidates(V: np.ndarray, X: np.ndarray, geo: PartGeometry, pairs: np.ndarray, pad: float):
     """Yield (part q, vertex indices (c,)): the ``pairs`` (k, n) of q whose vertex lies in q's
     axis-aligned box (at extended positions X) grown by ``pad``, for every q with any."""
-    for q in np.flatnonzero(pairs.any(axis=1)):
-        cand = np.flatnonzero(pairs[q])
-        cand = cand[candidates_in_bounds(V[cand], X[geo.points(q)], tight=False, pad=pad)]
-        if len(cand):
-            yield q, cand
+    rows = np.flatnonzero(pairs.any(axis=1))
+    cols = np.flatnonzero(pairs[rows].any(axis=0))
+    lo, hi = (corner[rows] for corner in geo.boxes(X))
+    boxed = pairs[np.ix_(rows, cols)]
+    for axis in range(3):  # every part at once, an axis at a time: (parts, vertices) masks
+        x = V[cols, axis]
+        boxed &= (x >= lo[:, axis, None] - pad) & (x <= hi[:, axis, None] + pad)
+    for r in np.flatnonzero(boxed.any(axis=1)):
+        yield rows[r], cols[np.flatnonzero(boxed[r])]
 
 
 def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float) -> np.ndarray:
@@ -140,7 +139,7 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
         # The part alone as a compact mesh: the winding-number tree is built over its points only.
         Xq = X[geo.points(q)]
         if method == "ray":
-            cand = cand[candidates_in_bounds(V[cand], Xq, tight=True)]
+            cand = cand[in_tighter_box(V[cand], Xq)]
         inside = cand[inside_part(V[cand], Xq, geo.local_closed(q), method)]
         if len(inside) == 0:
             continue

@@ -73,8 +73,9 @@ class TransferOptions(BaseModel):
         "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
     inside_refresh: int = Field(
         4, ge=1, le=50,
-        description="Iterations between full inside tests; in between only the pairs found within "
-                    "inside_margin_ratio of a part are tested (1: every pair every iteration, the paper).")
+        description="Most iterations between two searches of the pairs within inside_margin_ratio of a part, the "
+                    "only ones tested in between; a search is also due once a vertex has moved half the margin "
+                    "since the last (1: every pair every iteration, the paper).")
     inside_margin_ratio: float = Field(
         0.02, gt=0, le=0.5, description="Distance, as a fraction of the height, that makes a pair 'near'.")
     pose_step: Literal["gauss-newton", "gradient"] = Field(
@@ -95,6 +96,19 @@ class TransferOptions(BaseModel):
         1.0, ge=0,
         description="In a pose with contacts, weight of the pull of every joint back to its turn in source_pose "
                     "(mean squared body displacement it causes, against the contact energy); 0: none (the paper).")
+    pose_prior_contact_joints: float = Field(
+        0.0, ge=0, le=1,
+        description="Fraction of pose_prior that also pulls the joints a contact needs (the ancestors of a contact "
+                    "part); 0: they turn freely (a full pull cost a hand on the belly its contacts).")
+    pose_translation_damping: float = Field(
+        0.0, ge=0,
+        description="Levenberg damping of the root translation, relative to the rotations' (by the displacement "
+                    "it causes: every vertex by the shift); 0: undamped, so that a floating foot is brought down "
+                    "by moving the body rather than by bending a leg.")
+    pin_slack: float = Field(
+        0.2, ge=0, le=1,
+        description="Distance a pinned ground contact of an animation may move from its pin freely, as a fraction "
+                    "of the contact threshold t (the paper: 1, t itself, in which a planted foot slid by up to t).")
     pose_max_shift: float = Field(
         0.02, gt=0, le=0.1, description="Largest root translation in one pose step, in character heights.")
     final_pose_steps: int = Field(
@@ -134,7 +148,7 @@ PRESETS: dict[str, dict] = {
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0, resolve_penetrations=False,
-                  pose_adaptive_bounds=False, pose_prior=0.0),
+                  pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0),
 }
 
 

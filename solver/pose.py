@@ -146,19 +146,21 @@ class RotationBounds:
         self.previous[moved] = rot[moved]
 
 
-def unneeded_joints(model: PoseModel, contact_parts: np.ndarray) -> np.ndarray:
-    """(r,) bool: the root, and every rotating part with none of ``contact_parts`` (part indices) in its
-    subtree: the joints that a pose's contacts do not need to turn."""
+def prior_weights(model: PoseModel, contact_parts: np.ndarray, weight: float, needed_fraction: float) -> np.ndarray:
+    """(r,) weight of the pose prior on every rotating part: ``weight`` on the root and on every part with
+    none of ``contact_parts`` (part indices) in its subtree (the joints a pose's contacts do not need to
+    turn), ``needed_fraction`` of it on the others."""
     touched = np.zeros(len(model.parent), bool)
     touched[contact_parts] = True
     needed = model.ancestors[:, touched].any(axis=1)[model.rotating]
-    return ~needed | (model.parent[model.rotating] < 0)
+    unneeded = ~needed | (model.parent[model.rotating] < 0)
+    return weight * np.where(unneeded, 1.0, needed_fraction)
 
 
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
               method: str, learning_rate: float, damping: float, bounds: RotationBounds,
               max_shift: float, deviation: np.ndarray | None = None,
-              prior: np.ndarray | None = None) -> np.ndarray:
+              prior: np.ndarray | None = None, translation_damping: float = 0.0) -> np.ndarray:
     """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
 
     Each part's rotation is clamped to its bound in ``bounds`` (radians) and the
@@ -167,7 +169,8 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
     step also lowers Σ_a prior_a (d_a + δ_a)ᵀ (M_aa / n) (d_a + δ_a), the mean
     squared displacement of the body that each joint's turn away from the
     reference causes (M: displacement_metric), so that a joint nothing needs
-    turns back instead of drifting.
+    turns back instead of drifting. translation_damping: the translation's Levenberg damping
+    relative to the rotations' (0: undamped).
     """
     pulled = deviation is not None and prior is not None and prior.any() and method == "gauss-newton"
     if len(res.a) == 0 and not pulled:
@@ -191,9 +194,11 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
             grad[:k] += 2.0 * P @ deviation.ravel()
         D[:k, :k] = M * (np.trace(H) / max(np.trace(M), 1e-300))
         if model.translate:
-            # The translation is not damped: moving the whole body changes no joint angle, so when
-            # both could lower a floating foot the step prefers moving the body to bending a leg.
-            D[k:, k:] = 1e-12 * np.eye(3) * (np.trace(H) / len(H) + 1e-12)
+            # Undamped (translation_damping 0), moving the whole body changes no joint angle, so when both
+            # could lower a floating foot the step prefers it to bending a leg. Damped, a shift costs what a
+            # rotation moving every vertex by as much does.
+            scale = translation_damping * len(V) * np.trace(H) / max(np.trace(M), 1e-300)
+            D[k:, k:] = np.eye(3) * max(scale, 1e-12 * (np.trace(H) / len(H) + 1e-12))
         delta = -np.linalg.solve(H + damping * D + 1e-12 * np.eye(len(H)), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)

@@ -216,6 +216,12 @@ class PartGeometry:
         """Part p's closed faces indexing ``extended(V)[points(p)]``: a compact mesh of the part alone."""
         return self.part_local_closed[p]
 
+    def boxes(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(k, 3) lower and (k, 3) upper corners of every part's axis-aligned box at extended positions X."""
+        points = X[np.concatenate(self.part_points)]
+        starts = np.cumsum([0] + [len(p) for p in self.part_points[:-1]])
+        return np.minimum.reduceat(points, starts), np.maximum.reduceat(points, starts)
+
 
 def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Boundary of a face set, grouped into loops (connected components of boundary edges).

@@ -16,7 +16,8 @@ Arrays in, arrays out; reading and writing files is solver.sequence_io.
   ``warm_max_iterations`` iterations.
 - Ground contacts present at frames k-1 and k (|height - ground| < t on the
   source, t the contact threshold) are pinned at their frame k-1 result
-  positions: solve_pose's ``pins``, the term max(|v_k - v_{k-1}| - t, 0)².
+  positions: solve_pose's ``pins``, the term max(|v_k - v_{k-1}| - s, 0)² with
+  the slack s = pin_slack·t (the paper: s = t).
 - After solving, a zero-phase Butterworth low-pass (scipy filtfilt) of every
   vertex trajectory removes the per-frame jitter. The filter would pull a
   planted foot towards its neighbours in time (it smears the moment it lands
@@ -56,10 +57,23 @@ class SequenceOptions(BaseModel):
     warm_start: bool = Field(True, description=(
         "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
         "(false: every frame starts cold from its source frame, with the full iteration budget)."))
-    warm_min_iterations: int = Field(3, ge=1, description="Least iterations of a warm-started frame.")
-    warm_max_iterations: int = Field(6, ge=1, description=(
+    warm_min_iterations: int = Field(2, ge=1, description=(
+        "Least iterations of a warm-started frame; after them it stops at its first calm iteration (see "
+        "TransferOptions.patience): it started near its result, one iteration that moves no vertex by more "
+        "than motion_tolerance_ratio shows it is there."))
+    warm_max_iterations: int = Field(3, ge=1, description=(
         "Iteration cap of a warm-started frame (it starts near its result; more iterations let a chain drift "
         "from what a cold solve of the frame gives, see docs/sequences.md)."))
+    warm_final_pose_steps: int = Field(1, ge=0, le=50, description=(
+        "final_pose_steps of a warm-started frame (what they leave inside a part, the last step moves out on "
+        "the delivered frames)."))
+    translation_damping: float = Field(1.0, ge=0, description=(
+        "pose_translation_damping of every frame: a frame's pose step follows the source's motion, and an "
+        "undamped root translation overshot by millimetres from one iteration to the next, each frame stopping "
+        "at another phase of it (docs/sequences.md)."))
+    contact_joint_prior: float = Field(0.3, ge=0, le=1, description=(
+        "pose_prior_contact_joints of every frame: the joints a contact needs are held to the source's turn "
+        "too, by this fraction of the prior (free, the spine of a warm chain leaned further frame by frame)."))
     pin_ground: bool = Field(True, description=(
         "Pin ground contacts present at frames k-1 and k to their frame k-1 result (paper section 6)."))
     filter: bool = Field(True, description="Low-pass filter the vertex trajectories after solving.")
@@ -238,6 +252,26 @@ def sequence_template(template: Template, ground: float | None) -> Template:
     return dataclasses.replace(template, options=with_sequence_ground(template.options, ground))
 
 
+def frame_templates(template: Template, seq: SequenceOptions) -> tuple[Template, Template]:
+    """The templates of a sequence's cold frames and of its warm-started frames.
+
+    Neither resolves penetrations: the delivered (filtered) frames are resolved
+    once, in finish_frames, and resolving the raw frames too cost as much again.
+    Both damp the translation and hold the contact joints (seq.translation_damping,
+    seq.contact_joint_prior). A warm frame starts near its result: it gets the
+    seq.warm_* budget, and no search of near pairs on a count of iterations
+    (only once a vertex has moved half the margin).
+    """
+    o = template.options.model_copy(update={"resolve_penetrations": False,
+                                            "pose_translation_damping": seq.translation_damping,
+                                            "pose_prior_contact_joints": seq.contact_joint_prior})
+    least = min(seq.warm_min_iterations, seq.warm_max_iterations)
+    warm = o.model_copy(update={
+        "min_iterations": least, "patience": 1, "max_iterations": seq.warm_max_iterations,
+        "inside_refresh": 50, "final_pose_steps": seq.warm_final_pose_steps})
+    return dataclasses.replace(template, options=o), dataclasses.replace(template, options=warm)
+
+
 def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | None = None,
                  progress: Callable[[SequenceProgress], None] | None = None, frame_offset: int = 0,
                  total_frames: int | None = None) -> SolvedFrames:
@@ -256,16 +290,14 @@ def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | 
     up = template.up
     ground = None if o.ground == "none" else float(o.ground)
     t_abs = o.contact_threshold_ratio * template.scale
-    warm_tp = dataclasses.replace(template, options=o.model_copy(update={
-        "min_iterations": min(seq.warm_min_iterations, seq.warm_max_iterations),
-        "max_iterations": seq.warm_max_iterations}))
+    cold_tp, warm_tp = frame_templates(template, seq)
     total = total_frames or (frame_offset + len(frames))
     blend = seam_weights(template.faces, labels, k) if seq.warm_start and len(frames) > 1 else None
     tic = time.perf_counter()
     out = np.empty_like(frames)
     pinned = np.zeros(frames.shape[:2], bool)
     reports: list[FrameReport] = []
-    previous_contacts = None
+    previous_contacts, previous = None, None
     anchor = np.zeros(frames.shape[1:])
     for f, source in enumerate(frames):
         warm = f > 0 and seq.warm_start
@@ -288,7 +320,9 @@ def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | 
                                           iteration=p.iteration, max_iterations=p.max_iterations,
                                           energies=p.energies, elapsed=time.perf_counter() - tic))
 
-        result = solve_pose(warm_tp if warm else template, source, progress=step, start=start, pins=pins)
+        result = solve_pose(warm_tp if warm else cold_tp, source, progress=step, start=start, pins=pins,
+                            previous=previous if warm else None)
+        previous = result
         out[f] = result.vertices
         previous_contacts = contacts_now
         reports.append(FrameReport(frame=frame_offset + f, warm=warm, iterations=result.iterations,
@@ -496,7 +530,7 @@ def retarget_sequence(template: Template, frames: np.ndarray, seq: SequenceOptio
                           pinned=pinned, reports=reports, seconds=time.perf_counter() - tic,
                           options=tp.options, sequence_options=seq,
                           timings={"setup": template.seconds, "solve": t_solve,
-                                   "filter": time.perf_counter() - tic - t_solve})
+                                   "finish": time.perf_counter() - tic - t_solve})
 
 
 # -- measures -------------------------------------------------------------------------------

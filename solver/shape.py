@@ -113,8 +113,9 @@ class LaplacianShape:
     weight: float
     add_pose_offsets: bool
 
-    def for_pose(self, pose: np.ndarray) -> "LaplacianShape":
-        """The term for solving ``pose`` (n, 3)."""
+    def for_pose(self, pose: np.ndarray, previous: "LaplacianShape | None" = None) -> "LaplacianShape":
+        """The term for solving ``pose`` (n, 3); nothing carries over from ``previous`` (the explicit step
+        has no state)."""
         if not self.add_pose_offsets:
             return self
         return LaplacianShape(self.op, self.omega + encode_shape(pose, self.op), self.weight, False)

@@ -20,7 +20,7 @@ from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import (PoseModel, RotationBounds, apply_pose, pose_deviation, pose_model, pose_step,
-                         unneeded_joints)
+                         prior_weights)
 from solver.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
@@ -70,6 +70,7 @@ class TransferResult:
     penetrations: dict[str, int]
     options: TransferOptions
     snapshots: dict[int, np.ndarray] = field(default_factory=dict)
+    shape_term: object = None  # the shape term at the end, for the next frame of a sequence (solve_pose's previous)
 
     def report(self) -> dict:
         """JSON-ready summary: everything but the vertex arrays."""
@@ -214,6 +215,11 @@ def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarr
                                                template.target_rest * s, template.faces, template.segmentation))
 
 
+def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
+    """The largest distance a vertex moved from ``before`` to V (both (n, 3))."""
+    return float(np.sqrt(np.max(np.sum((V - before) ** 2, axis=1))))
+
+
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
     """The last step of a transfer (solver.resolve) on V (n, 3) in height units, with the pose's testable
     (part, vertex) pairs and ground height (height units or None): (V, the penetrations left)."""
@@ -224,13 +230,15 @@ def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground
 
 def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,
                start: np.ndarray | None = None, pins: tuple[np.ndarray, np.ndarray] | None = None,
-               setup_seconds: float = 0.0) -> TransferResult:
+               previous: TransferResult | None = None, setup_seconds: float = 0.0) -> TransferResult:
     """The iteration of paper section 5 for one pose (n, 3) of the template's source.
 
     start: (n, 3) vertices to start from instead of source_pose (a warm start,
     e.g. the previous frame's result carried by the source's motion).
     pins: (vertex indices (p,), positions (p, 3)): ground contacts held where
     the previous frame put them (paper section 6). All in input units.
+    previous: the result of the frame before a warm start, whose shape term
+    lends this one its state (see the shape term's ``for_pose``).
     """
     o, tp = template.options, template
     t0 = time.perf_counter() - setup_seconds
@@ -243,11 +251,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     t = o.contact_threshold_ratio
 
     tic = time.perf_counter()
-    shape = tp.shape.for_pose(pose)
+    shape = tp.shape.for_pose(pose, None if previous is None else previous.shape_term)
     testable = checked_pairs(tp.seam_free, pose, seg, geo, o.inside_test)
     contacts = record_contacts(pose, geo, testable, t, up, ground, seg.labels, o.adjacent_contacts)
     if pins is not None:
-        contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale)
+        contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale, o.pin_slack * t)
     model, weights = tp.model, tp.weights
     target_volumes = tp.target_volumes
     if o.volume_targets == "delta":
@@ -261,7 +269,13 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     V = pose.copy() if start is None else np.asarray(start, float) / scale
     normals = vertex_normals(V, F)
     aux = shape.prepare(V, normals)
-    pens = find_penetrations(V, geo, testable, o.inside_test)
+    # Between two refreshes only the pairs near a part are tested (solver.inside.near_pairs); a refresh is due
+    # after inside_refresh iterations, or once a vertex has moved half the margin: two parts then came at
+    # most a margin closer. A cold start's first step moves that far; a warm start's frame often never does.
+    margin = o.inside_margin_ratio
+    tested = testable if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin)
+    tested_at, since = V, 0
+    pens = find_penetrations(V, geo, tested, o.inside_test)
     res = contact_residuals(V, pens, contacts, t, up, ground, weights)
     history = {k: [] for k in TERMS}
     snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
@@ -287,12 +301,12 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # source_pose: without it a warm-started animation frame turns them further each frame.
     contact_parts = np.unique(np.r_[seg.labels[contacts.pairs.ravel()], seg.labels[contacts.faces.ravel()]])
     pulled = len(contacts.pairs) > 0 and o.pose_prior > 0
-    prior_weights = o.pose_prior * unneeded_joints(model, contact_parts) if pulled else None
+    weights_prior = prior_weights(model, contact_parts, o.pose_prior, o.pose_prior_contact_joints) if pulled else None
 
     def prior(V) -> tuple[np.ndarray | None, np.ndarray | None]:
-        if prior_weights is None:
+        if weights_prior is None:
             return None, None
-        return pose_deviation(V, pose, seg.labels, model), prior_weights
+        return pose_deviation(V, pose, seg.labels, model), weights_prior
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -305,16 +319,15 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             V = shape.step(V, aux, o.epsilon, gap)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
-        if o.inside_refresh == 1:
-            tested = testable
-        elif (iteration - 1) % o.inside_refresh == 0:
-            tested = near_pairs(V, geo, testable, o.inside_margin_ratio)
+        since += 1
+        if o.inside_refresh > 1 and (since >= o.inside_refresh or largest_motion(V, tested_at) > margin / 2):
+            tested, tested_at, since = near_pairs(V, geo, testable, margin), V, 0
         pens = find_penetrations(V, geo, tested, o.inside_test)
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          bounds, o.pose_max_shift, *prior(V))
+                          bounds, o.pose_max_shift, *prior(V), o.pose_translation_damping)
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
@@ -329,7 +342,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         previous = history["total"][-2]
         # Calm: the energy has stopped changing, or the mesh has stopped moving (ARAP keeps lowering its
         # energy by ~1 %/iteration long after no vertex moves by a visible amount).
-        still = np.sqrt(np.max(np.sum((V - V_before) ** 2, axis=1))) <= o.motion_tolerance_ratio
+        still = largest_motion(V, V_before) <= o.motion_tolerance_ratio
         calm = calm + 1 if still or abs(previous - e["total"]) <= o.tolerance * max(previous, ENERGY_FLOOR) else 0
         if iteration >= o.min_iterations and calm >= o.patience:
             converged = True
@@ -342,7 +355,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
-                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V)), c, model)
+                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V),
+                                    o.pose_translation_damping), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:
         V, final_pens = resolve_pose(tp, V, testable, ground)
@@ -360,7 +374,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                   "ground": int(len(contacts.ground)),
                   "ground_within_t": int(len(contacts.ground) - np.count_nonzero(final_res.kind == 3)),
                   "pinned": int(len(contacts.pinned)),
-                  "pinned_within_t": int(len(contacts.pinned) - np.count_nonzero(final_res.kind == 4))},
+                  "pinned_held": int(len(contacts.pinned) - np.count_nonzero(final_res.kind == 4))},
         penetrations={"vertices_inside_other_parts": int(len(np.unique(final_pens.vertex))),
                       "below_ground": below},
-        options=o, snapshots=snapshots)
+        options=o, snapshots=snapshots, shape_term=shape)

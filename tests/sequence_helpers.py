@@ -1,4 +1,4 @@
-"""What the sequence tests share: a short walk from the bundled sequences, with fast solver settings."""
+"""What the sequence tests share: bundled sequences (a walk, a hands-on-hips sway), with fast solver settings."""
 from functools import lru_cache
 
 from solver.options import preset_options
@@ -8,18 +8,28 @@ from solver.transfer import prepare_template
 
 from service_helpers import REPO
 
-WALK = REPO / "examples" / "sequences" / "walk_thin_to_big"
+SEQUENCES = REPO / "examples" / "sequences"
+WALK = SEQUENCES / "walk_thin_to_big"
+SWAY = "hands_on_hips_sway_big_to_thin"
 # few iterations: these tests check the mechanics (warm starts, pins, filter, chunks), not the solver's quality
 FAST = dict(max_iterations=6, min_iterations=6)
 
 
 @lru_cache
-def walk():
-    return load_sequence_case(WALK)
+def bundled(name: str):
+    return load_sequence_case(SEQUENCES / name)
 
 
 @lru_cache
-def walk_template(**overrides):
-    c = walk()
+def bundled_template(name: str, **overrides):
+    c = bundled(name)
     seg = load_segmentation(c.segmentation, len(c.source_rest), c.faces)
     return prepare_template(c.source_rest, c.target_rest, c.faces, seg, preset_options("default", **{**FAST, **overrides}))
+
+
+def walk():
+    return bundled(WALK.name)
+
+
+def walk_template(**overrides):
+    return bundled_template(WALK.name, **overrides)

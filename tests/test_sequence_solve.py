@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from sequence_helpers import walk, walk_template
+from sequence_helpers import SWAY, bundled, bundled_template, walk, walk_template
 from solver.sequence import (SequenceOptions, carry_forward, chunk_plan, lowpass, pin_drift, retarget_sequence,
                              seam_weights, second_difference, sequence_ground, sequence_template, solve_frames)
 from solver.transfer import solve_pose
@@ -110,3 +110,16 @@ def test_delivered_frames_have_nothing_inside_anything(short_walk):
     moved = np.linalg.norm(resolved - dragged, axis=2)
     assert moved.max() < 0.01  # the soles pushed back up, around them a fading dent, nothing else
     assert np.all(moved[:, c.source_rest[:, 1] > 0.3] == 0)
+
+
+def test_damped_translation_keeps_the_raw_frames_smooth():
+    """Hands on hips, feet planted: undamped, the root translation of every frame overshot from one iteration
+    to the next and each frame stopped at another phase of it, the whole body jumping by millimetres."""
+    c = bundled(SWAY)
+    template = bundled_template(SWAY, max_iterations=30, min_iterations=10)  # the preset's: a converged first frame
+    tp = sequence_template(template, sequence_ground(c.frames, template.options))
+    frames = c.frames[:8]
+    raw = {d: solve_frames(tp, frames, SequenceOptions(translation_damping=d)).vertices for d in (0.0, 1.0)}
+    source = second_difference(frames)
+    print({d: second_difference(v) / source for d, v in raw.items()})
+    assert second_difference(raw[1.0]) < 0.5 * second_difference(raw[0.0])

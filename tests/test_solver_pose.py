@@ -2,9 +2,11 @@
 import numpy as np
 import pytest
 
-from solver.contact import ContactWeights, checked_pairs, contact_residuals, record_contacts, seam_free_pairs
-from solver.inside import find_penetrations
-from solver.pose import RotationBounds, apply_pose, pose_deviation, pose_model, pose_step, residual_jacobian
+from solver.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
+                            seam_free_pairs)
+from solver.inside import empty_penetrations, find_penetrations
+from solver.pose import (RotationBounds, apply_pose, pose_deviation, pose_model, pose_step, prior_weights,
+                         residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -84,3 +86,37 @@ def test_prior_turns_a_free_joint_back(setup):
                      np.ones(len(model.rotating)))
     after = pose_deviation(apply_pose(turned, step, joints(turned, seg, geo), model), V, seg.labels, model)
     assert np.linalg.norm(after[k]) < np.linalg.norm(before[k]) - 0.04
+
+
+def test_prior_holds_contact_joints_by_its_fraction(setup):
+    """The root and the joints no contact needs get the whole prior, the joints above a contact part the fraction."""
+    _, seg, _, _, model = setup
+    w = prior_weights(model, np.array([seg.parts.index("hand_l")]), 2.0, 0.25)
+    needed = {"belly", "chest", "upper_arm_l", "forearm_l", "hand_l"}  # hips is the root
+    assert {seg.parts[p]: x for p, x in zip(model.rotating, w)} == {
+        seg.parts[p]: 0.5 if seg.parts[p] in needed else 2.0 for p in model.rotating}
+
+
+def test_damped_translation_shifts_the_body_less(setup):
+    """Undamped, the translation takes the ground residuals' whole step (in a sequence it overshot from one
+    iteration to the next); damped like a rotation it takes a part of it, and the contact energy still falls."""
+    V, seg, geo, res, model = setup
+    c = joints(V, seg, geo)
+
+    def step(damping):
+        return pose_step(res, V, seg.labels, c, model, "gauss-newton", 1.0, 0.1,
+                         RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.02, translation_damping=damping)
+    free, damped = step(0.0), step(1.0)
+    assert np.linalg.norm(free[-3:]) > 1e-4
+    assert np.linalg.norm(damped[-3:]) < 0.5 * np.linalg.norm(free[-3:])
+    assert sum(res.energies(apply_pose(V, damped, c, model))) < sum(res.energies(V))
+
+
+def test_pinned_contact_is_free_within_its_slack():
+    V = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    contacts = SourceContacts(pairs=np.zeros((0, 2), np.int64), faces=np.zeros((0, 3), np.int64),
+                              bary=np.zeros((0, 3)), ground=np.array([0, 1]))
+    pinned = contacts.pin(np.array([0, 1]), V + [[0.001, 0.0, 0.0], [0.004, 0.0, 0.0]], slack=0.002)
+    res = contact_residuals(V, empty_penetrations(), pinned, 0.005, UP, None, ContactWeights(1.0, 1.0, 1.0, 1.0))
+    assert list(res.a) == [1] and list(res.kind) == [4]
+    assert np.allclose(res.values(V), [0.002])  # 4 mm from its pin, 2 mm beyond the slack

@@ -10,11 +10,9 @@ import os
 import secrets
 import socket
 
-# One BLAS thread per worker, unless the environment says otherwise: numpy's OpenBLAS threads spin on
-# the solver's small dense products without shortening a transfer (4.0 s either way, 7.6 s of CPU
-# against 4.9 s), so two workers on two cores ran no faster than one. Scale with workers instead.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+from worker.blas_threads import use_one_blas_thread
+
+use_one_blas_thread()  # before numpy loads: scale with worker processes, not BLAS threads
 
 from redis import Redis  # noqa: E402 -- after the thread settings, which numpy reads when it loads
 
