@@ -270,7 +270,7 @@ def markdown(results: list[dict], service: dict | None, meta: dict) -> str:
     lines += ["", "Smoothness ratio: mean second difference of the result's vertex trajectories over the source's "
               "(target ≤ 1.2); the paper's filter of the positions at 6 and 2 Hz for comparison. Foot sliding: largest horizontal motion between consecutive frames of a pinned "
               "ground contact whose source vertex is planted (< 1 mm); raw = the solver's pins alone (free within "
-              "t), final = after the filter and the lock (target < 5 mm).", "",
+              "pin_slack·t), final = after the filter and the lock (target < 5 mm).", "",
               "## Quality over the sequence (every frame)", "",
               "| sequence | penetrating vertices mean / worst (frame) | max depth mm worst | below ground worst "
               "| contacts kept mean / worst | edge error % mean | source: penetrating mean |",
