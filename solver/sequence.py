@@ -268,7 +268,7 @@ def frame_templates(template: Template, seq: SequenceOptions) -> tuple[Template,
     least = min(seq.warm_min_iterations, seq.warm_max_iterations)
     warm = o.model_copy(update={
         "min_iterations": least, "patience": 1, "max_iterations": seq.warm_max_iterations,
-        "inside_refresh": 50,  # the option's cap: longer than any warm frame, so only motion triggers a search
+        "inside_refresh": 50,  # the option's cap: in a warm frame (a few iterations) only motion triggers a search
         "final_pose_steps": seq.warm_final_pose_steps})
     return dataclasses.replace(template, options=o), dataclasses.replace(template, options=warm)
 

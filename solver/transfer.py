@@ -271,7 +271,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     aux = shape.prepare(V, normals)
     # Between two refreshes only the pairs near a part are tested (solver.inside.near_pairs); a refresh is due
     # after inside_refresh iterations, or once a vertex has moved half the margin: two parts then came at
-    # most a margin closer. A cold start's first step moves that far; a warm start's frame often never does.
+    # most a margin closer. A cold start's first step moves that far; a warm-started frame's rarely do.
     margin = o.inside_margin_ratio
     tested = testable if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin)
     tested_at, since = V, 0
@@ -339,11 +339,12 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             snapshots[iteration] = V * scale
         if progress is not None:
             progress(Progress(iteration, o.max_iterations, e, time.perf_counter() - t0))
-        previous = history["total"][-2]
         # Calm: the energy has stopped changing, or the mesh has stopped moving (ARAP keeps lowering its
         # energy by ~1 %/iteration long after no vertex moves by a visible amount).
         still = largest_motion(V, V_before) <= o.motion_tolerance_ratio
-        calm = calm + 1 if still or abs(previous - e["total"]) <= o.tolerance * max(previous, ENERGY_FLOOR) else 0
+        before = history["total"][-2]
+        steady = abs(before - e["total"]) <= o.tolerance * max(before, ENERGY_FLOOR)
+        calm = calm + 1 if still or steady else 0
         if iteration >= o.min_iterations and calm >= o.patience:
             converged = True
             break
