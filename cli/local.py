@@ -13,7 +13,8 @@ from solver.transfer import load_inputs, transfer
 
 def register(sub) -> None:
     run = sub.add_parser("run", help="transfer the target's shape onto the source pose")
-    run.add_argument("--case", type=Path, help="a bundled example folder instead of the four inputs")
+    run.add_argument("--case", type=Path, help="a bundled example folder instead of the four inputs (a sequence "
+                                                "folder, examples/sequences/<name>, runs the whole sequence)")
     run.add_argument("--source-rest", type=Path)
     run.add_argument("--source-pose", type=Path)
     run.add_argument("--target-rest", type=Path)
@@ -55,11 +56,15 @@ def _progress_bar(total: int, quiet: bool):
     return bar, update
 
 
+def is_sequence_case(path: Path | None) -> bool:
+    return path is not None and (path / "sequence.npz").exists()
+
+
 def cmd_run(args) -> int:
-    if args.source_frames is not None:
+    if args.source_frames is not None or is_sequence_case(args.case):
         return cmd_run_sequence(args)
     if sequence_flags_given(args):
-        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames")
+        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames (or a sequence --case)")
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     extra = {}
@@ -87,25 +92,46 @@ def cmd_run(args) -> int:
 
 
 def cmd_run_sequence(args) -> int:
-    """``run --source-frames``: retarget a pose sequence (solver.sequence) and write it animated."""
+    """``run --source-frames`` (or ``--case`` of a bundled sequence): retarget a pose sequence
+    (solver.sequence) and write it animated."""
     from solver.segmentation import load_segmentation
-    from solver.sequence import retarget_sequence
-    from solver.sequence_io import WRITE_SEQUENCE_FORMATS, check_sequence_template, read_sequence, write_sequence
+    from solver.sequence_io import WRITE_SEQUENCE_FORMATS, FrameSequence, load_sequence_case
     from solver.transfer import prepare_template
-    from solver.validate import check_mesh, check_same_template
 
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
                                         + ", ".join("." + f for f in WRITE_SEQUENCE_FORMATS))
-    if args.source_pose is not None or args.case is not None:
-        raise InputError("command line", "give --source-frames or --source-pose/--case, not both")
+    given = [flag for flag, value in (("--source-frames", args.source_frames), ("--case", args.case),
+                                      ("--source-pose", args.source_pose)) if value is not None]
+    if len(given) > 1:
+        raise InputError("command line", f"give one of --source-frames, --case, --source-pose, not {' and '.join(given)}")
+    seq = sequence_options(args)
+    if args.case is not None:
+        case = load_sequence_case(args.case)
+        options = preset_options(args.preset, **{**json_file(args.options), "up": args.up or case.info.get("up"),
+                                                 "ground": args.ground, "max_iterations": args.max_iters})
+        seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="segmentation.json")
+        template = prepare_template(case.source_rest, case.target_rest, case.faces, seg, options)
+        frames = FrameSequence(case.frames, case.fps, case.faces)
+    else:
+        options = preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
+                                                 "max_iterations": args.max_iters})
+        template, frames = sequence_files(args, options)
+    run_sequence(args, template, frames, options, seq)
+    return 0
+
+
+def sequence_files(args, options):
+    """The template and the frames of ``run --source-frames`` from the input files."""
+    from solver.segmentation import load_segmentation
+    from solver.sequence_io import check_sequence_template, read_sequence
+    from solver.transfer import prepare_template
+    from solver.validate import check_mesh, check_same_template
+
     missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "target_rest", "segmentation")
                if getattr(args, k) is None]
     if missing:
-        raise InputError("command line", f"missing {', '.join(missing)}")
-    options = preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
-                                             "max_iterations": args.max_iters})
-    seq = sequence_options(args)
+        raise InputError("command line", f"missing {', '.join(missing)} (or give --case)")
     meshes = {}
     for key in ("source_rest", "target_rest"):
         path = getattr(args, key)
@@ -121,7 +147,13 @@ def cmd_run_sequence(args) -> int:
     seg = load_segmentation(args.segmentation.read_bytes(), len(V_sr), F, source=args.segmentation.name)
     frames = read_sequence(args.source_frames)
     check_sequence_template(frames, len(V_sr), F, args.source_frames.name)
-    template = prepare_template(V_sr, V_tr, F, seg, options)
+    return prepare_template(V_sr, V_tr, F, seg, options), frames
+
+
+def run_sequence(args, template, frames, options, seq) -> None:
+    """Retarget ``frames`` (solver.sequence_io's frames, fps) on ``template``; write --out and --report."""
+    from solver.sequence import retarget_sequence
+    from solver.sequence_io import write_sequence
 
     bar = None
     if not args.quiet and sys.stderr.isatty():
@@ -148,4 +180,3 @@ def cmd_run_sequence(args) -> int:
     print(f"{args.out}: {len(result.frames)} frames at {result.fps:g} fps, {result.seconds:.1f} s "
           f"(cold frame {per['cold_mean'] or 0:.1f} s, warm frame {per['warm_mean'] or 0:.1f} s), "
           f"filter {'off' if not seq.filter else f'{seq.cutoff_hz:g} Hz'}")
-    return 0

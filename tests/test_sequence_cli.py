@@ -17,7 +17,7 @@ import pytest
 
 import cli
 from cli.sequences import sequence_options
-from sequence_helpers import FAST, walk
+from sequence_helpers import FAST, WALK, walk
 from service_helpers import EXAMPLE, REPO, wait_for, wait_status
 from solver.mesh_io import mesh_bytes
 from solver.sequence_io import npz_bytes, read_sequence
@@ -183,3 +183,21 @@ def test_submit_sequence_example_resolves_it_on_the_server(api_url, client, one_
     assert r.returncode == 2 and r.stderr.startswith("shape-transfer: error: sequence: "), r.stderr
     r = run_cli(["submit", "--example", "no_such_example"], env, tmp_path)
     assert r.returncode == 2 and "example: no bundled example named 'no_such_example'" in r.stderr, r.stderr
+
+
+def test_run_case_of_a_bundled_sequence_solves_the_whole_sequence(tmp_path, capsys):
+    """``run --case examples/sequences/<name>`` takes the sequence's frames, bodies, segmentation and up axis."""
+    out, report, options = tmp_path / "walk.npz", tmp_path / "report.json", tmp_path / "options.json"
+    options.write_text(json.dumps({"min_iterations": 2}))
+    rc = cli.main(["run", "--case", str(WALK), "--out", str(out), "--report", str(report), "--quiet",
+                   "--chunk-frames", "0", "--warm-iters", "1", "--max-iters", "2", "--options", str(options)])
+    assert rc == 0, capsys.readouterr().err
+    result, source = read_sequence(out), walk().frames
+    assert result.frames.shape == source.shape and result.fps == pytest.approx(walk().fps)
+    assert np.abs(result.frames - source).max() > 0.01  # the target's shape, not the source's frames
+    rep = json.loads(report.read_text())
+    assert rep["frames"] == len(source) and rep["options"]["up"] == walk().info.get("up", "y")
+    assert rep["iterations_per_frame"]["warm_mean"] == 1 and rep["temporal"]["foot_sliding_mm"]["max"] < 5
+    assert cli.main(["run", "--case", str(WALK), "--source-frames", str(out), "--out", str(out)]) == 2
+    assert "give one of --source-frames, --case, --source-pose, not --source-frames and --case" \
+        in capsys.readouterr().err
