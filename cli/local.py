@@ -106,16 +106,15 @@ def cmd_run_sequence(args) -> int:
     if len(given) > 1:
         raise InputError("command line", f"give one of --source-frames, --case, --source-pose, not {' and '.join(given)}")
     seq = sequence_options(args)
-    if args.case is not None:
-        case = load_sequence_case(args.case)
-        options = preset_options(args.preset, **{**json_file(args.options), "up": args.up or case.info.get("up"),
-                                                 "ground": args.ground, "max_iterations": args.max_iters})
+    case = None if args.case is None else load_sequence_case(args.case)
+    up = args.up or (None if case is None else case.info.get("up"))
+    options = preset_options(args.preset, **{**json_file(args.options), "up": up, "ground": args.ground,
+                                             "max_iterations": args.max_iters})
+    if case is not None:
         seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="segmentation.json")
         template = prepare_template(case.source_rest, case.target_rest, case.faces, seg, options)
         frames = FrameSequence(case.frames, case.fps, case.faces)
     else:
-        options = preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
-                                                 "max_iterations": args.max_iters})
         template, frames = sequence_files(args, options)
     run_sequence(args, template, frames, options, seq)
     return 0
