@@ -14,6 +14,8 @@ from scipy.spatial import cKDTree
 from solver.inside import Penetrations, boxed_candidates, closest_points, find_penetrations
 from solver.segmentation import PartGeometry, Segmentation
 
+KEPT_FACTOR = 2.0  # a contact counts as kept while within KEPT_FACTOR × t of what it touched
+
 
 @dataclass(frozen=True)
 class SourceContacts:
@@ -157,6 +159,17 @@ def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: f
     grounded = np.zeros(0, np.int64) if ground is None else np.flatnonzero(np.abs(heights(V, up) - ground) < t)
     return SourceContacts(pairs=np.column_stack([vertex, j]).astype(np.int64), faces=faces, bary=bary,
                           ground=grounded)
+
+
+def kept_flags(V: np.ndarray, contacts: SourceContacts, within: float, up: np.ndarray,
+               ground: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(c,) bool per contact pair: its vertex within ``within`` of the surface point it touched (followed
+    into V), and (g,) per ground contact: within ``within`` of the ground (all False with no ground)."""
+    touched = np.einsum("ck,ckj->cj", contacts.bary, V[contacts.faces])
+    pairs = np.linalg.norm(V[contacts.pairs[:, 0]] - touched, axis=1) <= within
+    near_ground = np.zeros(len(contacts.ground), bool) if ground is None else \
+        np.abs(heights(V[contacts.ground], up) - ground) <= within
+    return pairs, near_ground
 
 
 @dataclass(frozen=True)

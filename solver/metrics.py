@@ -31,19 +31,23 @@ for meshes in metres, the project's convention); ratios in percent.
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from solver.cases import Case, case_inputs
-from solver.contact import SourceContacts, checked_pairs, heights, record_contacts, seam_free_pairs
+from solver.contact import (KEPT_FACTOR, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
+                            seam_free_pairs)
+from solver.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations
 from solver.options import TransferOptions
-from solver.segmentation import PartGeometry, part_geometry
+from solver.pose import part_motions
+from solver.segmentation import PartGeometry, Segmentation, part_geometry
 from solver.shape import edge_lengths
 from solver.transfer import TransferInputs, character_height, ground_height, up_vector
 from solver.volume import part_volumes
 
 INSIDE_TEST = "winding"
-KEPT_FACTOR = 2.0  # a contact is kept within KEPT_FACTOR × t
 MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
+SUNK_VERTICES = 5  # parts the naive transfer sinks into each other by this many vertices are on a chain
 
 
 @dataclass(frozen=True)
@@ -51,8 +55,9 @@ class MetricSetup:
     """What the measures need from the case alone, computed once and shared by every method.
 
     faces (m, 3); labels (n,); geo: the closed parts; testable (k, n): counted
-    (part, vertex) pairs; contacts: source_pose's contacts (with the surface
-    point each pair touched); up (3,);
+    (part, vertex) pairs; recorded: every contact of source_pose (with the
+    surface point each pair touched); groups: their groups, with what the
+    options hold; contacts: the held ones; up (3,);
     ground height or None, the character's height, contact threshold t and
     seam margin, in input units; target_edges (e,) and target_volumes (k,) of
     target_rest.
@@ -60,8 +65,12 @@ class MetricSetup:
     faces: np.ndarray
     labels: np.ndarray
     parts: tuple[str, ...]
+    segmentation: Segmentation
     geo: PartGeometry
     testable: np.ndarray
+    source_pose: np.ndarray
+    recorded: SourceContacts
+    groups: list[ContactGroup]
     contacts: SourceContacts
     up: np.ndarray
     ground: float | None
@@ -82,9 +91,10 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     ground = ground_height(inputs.source_pose, up, options.ground)
     testable = checked_pairs(seam_free_pairs(inputs.source_rest, F, seg, geo, margin), inputs.source_pose, seg,
                              geo, INSIDE_TEST)
-    contacts = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
-    return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, geo=geo, testable=testable,
-                       contacts=contacts,
+    recorded = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
+    groups = chosen_groups(recorded, inputs.source_rest, geo, seg, F, t, options)
+    return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, segmentation=seg, geo=geo, testable=testable,
+                       source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=held_contacts(recorded, groups),
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
                        target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts))
@@ -120,22 +130,24 @@ def penetration_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
     return out
 
 
-def kept_contacts(V: np.ndarray, setup: MetricSetup) -> tuple[np.ndarray, np.ndarray]:
-    """(c,) bool per source contact pair and (g,) per ground contact: still within 2t in V."""
-    touched = np.einsum("ck,ckj->cj", setup.contacts.bary, V[setup.contacts.faces])
-    pairs = np.linalg.norm(V[setup.contacts.pairs[:, 0]] - touched, axis=1) <= KEPT_FACTOR * setup.t
-    ground = np.zeros(0, bool) if setup.ground is None else \
-        np.abs(heights(V[setup.contacts.ground], setup.up) - setup.ground) <= KEPT_FACTOR * setup.t
-    return pairs, ground
+def kept_contacts(V: np.ndarray, setup: MetricSetup,
+                  contacts: SourceContacts | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(c,) bool per contact pair and (g,) per ground contact of ``contacts`` (default: the held ones):
+    still within 2t in V."""
+    return kept_flags(V, setup.contacts if contacts is None else contacts, KEPT_FACTOR * setup.t, setup.up,
+                      setup.ground)
 
 
 def contact_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
-    """How many of source_pose's contact pairs and ground contacts are kept (fraction None when there are none)."""
+    """How many of the held contact pairs and ground contacts of source_pose are kept (fraction None when
+    there are none), and every contact group with the fraction of it kept."""
     pairs, ground = kept_contacts(V, setup)
     return {"pairs": int(len(pairs)), "pairs_kept": int(pairs.sum()),
             "pairs_kept_fraction": float(pairs.mean()) if len(pairs) else None,
             "ground": int(len(ground)), "ground_kept": int(ground.sum()),
-            "ground_kept_fraction": float(ground.mean()) if len(ground) else None}
+            "ground_kept_fraction": float(ground.mean()) if len(ground) else None,
+            "groups": group_summaries(setup.groups, setup.recorded, setup.source_pose,
+                                      *kept_contacts(V, setup, setup.recorded))}
 
 
 def shape_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
@@ -151,6 +163,49 @@ def pose_error(V: np.ndarray, reference: np.ndarray) -> dict:
     """Mean and max distance (mm) between corresponding vertices of V and ``reference``, both (n, 3)."""
     d = np.linalg.norm(V - reference, axis=1) * MM
     return {"error_mean_mm": float(d.mean()), "error_max_mm": float(d.max())}
+
+
+def chain_parts(reference: np.ndarray, setup: MetricSetup) -> np.ndarray:
+    """(k,) bool: the parts on a contact chain, the tree path between the two parts of a held contact or of
+    two parts that ``reference`` (n, 3; the naive transfer) sinks into each other by SUNK_VERTICES or more."""
+    pens, _ = counted_penetrations(reference, setup)
+    sunk, count = np.unique(np.column_stack([setup.labels[pens.vertex], pens.part]), axis=0, return_counts=True)
+    pairs = np.vstack([held_part_pairs(setup.groups, setup.recorded, setup.labels),
+                       sunk[count >= SUNK_VERTICES]])
+    return setup.segmentation.chains(pairs)
+
+
+def naturalness(V: np.ndarray, reference: np.ndarray, setup: MetricSetup, every_part: bool = False) -> dict:
+    """How far the pose of V (n, 3) drifted from ``reference`` (n, 3; the naive transfer) where nothing asked.
+
+    Each part's angle is that of the best-fit rotation (Kabsch) of the part from the reference onto V. The
+    off-chain parts are those on no contact chain (chain_parts), or every part with ``every_part`` (where the
+    reference is the ground truth). Head and feet shifts: distance of those parts' centroids (parts named
+    ``head`` and ``foot*``) from the reference's once the root parts' centroids are aligned, in mm; stance:
+    the distance between the two feet's centroids over the reference's.
+    """
+    names, labels = setup.parts, setup.labels
+    R, _ = part_motions(reference, V, labels, len(names))
+    angle = np.degrees(Rotation.from_matrix(R).magnitude())
+    chain = np.zeros(len(names), bool) if every_part else chain_parts(reference, setup)
+    off = np.flatnonzero(~chain & (np.bincount(labels, minlength=len(names)) > 0))
+    centre = np.array([[X[labels == p].mean(axis=0) for p in range(len(names))] for X in (V, reference)])
+    centre[0] += centre[1, setup.segmentation.root] - centre[0, setup.segmentation.root]
+    shift = np.linalg.norm(centre[0] - centre[1], axis=1) * MM
+    head = [p for p, name in enumerate(names) if name == "head"]
+    feet = [p for p, name in enumerate(names) if name.startswith("foot")]
+    stance = None
+    if len(feet) == 2:
+        stance = float(np.linalg.norm(centre[0, feet[0]] - centre[0, feet[1]])
+                       / max(np.linalg.norm(centre[1, feet[0]] - centre[1, feet[1]]), 1e-300))
+    return {"off_chain_max_deg": float(angle[off].max()) if len(off) else 0.0,
+            "off_chain_mean_deg": float(angle[off].mean()) if len(off) else 0.0,
+            "off_chain_worst_part": names[off[np.argmax(angle[off])]] if len(off) else None,
+            "chain": [names[p] for p in np.flatnonzero(chain)],
+            "part_angles_deg": {names[p]: float(angle[p]) for p in range(len(names))},
+            "head_shift_mm": float(shift[head].max()) if head else None,
+            "feet_shift_mm": float(shift[feet].mean()) if feet else None,
+            "stance_ratio": stance}
 
 
 def measure(V: np.ndarray, setup: MetricSetup) -> dict:
@@ -175,6 +230,9 @@ def evaluate_case(case: Case, vertices: np.ndarray, options: TransferOptions,
     setup: a metric_setup of this case and options, to share it between several results.
     """
     V = np.asarray(vertices, dtype=np.float64)
-    report = measure(V, setup or metric_setup(case_inputs(case), options))
-    report["pose"] = pose_error(V, case.meshes["target_pose_naive"]) if case.naive_is_ground_truth else None
+    setup = setup or metric_setup(case_inputs(case), options)
+    report = measure(V, setup)
+    naive = case.meshes.get("target_pose_naive")
+    report["pose"] = pose_error(V, naive) if case.naive_is_ground_truth else None
+    report["naturalness"] = None if naive is None else naturalness(V, naive, setup, case.naive_is_ground_truth)
     return report

@@ -11,6 +11,17 @@ UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
 PresetName = Literal["default", "paper"]
 
 
+class ContactChoice(BaseModel):
+    """Contact groups (solver.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair
+    ("belly~hand_l", "foot_l~ground")."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    drop: list[str] = Field(default_factory=list, max_length=1000, description="Groups not held.")
+    keep: list[str] = Field(default_factory=list, max_length=1000,
+                            description="Groups held, morphology ones included.")
+
+
 class TransferOptions(BaseModel):
     """Every knob of the solver, with the ``default`` preset's values."""
 
@@ -42,6 +53,13 @@ class TransferOptions(BaseModel):
     contact_threshold_ratio: float = Field(
         0.005, gt=0, le=0.1,
         description="Contact threshold t as a fraction of the character's height (0.005 ≈ 9 mm at 1.75 m).")
+    morphology_contacts: Literal["drop", "keep"] = Field(
+        "drop",
+        description="'drop': a source contact whose vertex is already within t of the same part in source_rest "
+                    "(a heavy body's inner thighs) comes from the body's shape, not the pose, and is not held; "
+                    "'keep': held like the others (the paper).")
+    contacts: ContactChoice = Field(
+        default_factory=ContactChoice, description="Contact groups to drop or keep beyond the defaults.")
     adjacent_contacts: bool = Field(
         False, description="Also hold contacts between adjacent parts beyond the seam margin (the paper does); "
                            "by default they count as folds of the joint, whose extent follows the body's shape.")
@@ -147,7 +165,7 @@ PRESETS: dict[str, dict] = {
                   shape_term="laplacian",
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
-                  final_pose_steps=0, resolve_penetrations=False,
+                  final_pose_steps=0, resolve_penetrations=False, morphology_contacts="keep",
                   pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0),
 }
 

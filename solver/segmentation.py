@@ -53,6 +53,18 @@ class Segmentation:
                 q = self.parent[q]
         return anc
 
+    def chains(self, pairs) -> np.ndarray:
+        """(k,) bool: the parts on the tree path between the two parts of any of ``pairs`` (p, 2) part
+        indices, both ends and their deepest common ancestor included."""
+        anc = self.ancestors()
+        depth = anc.sum(axis=0)
+        on = np.zeros(self.n_parts, dtype=bool)
+        for a, b in np.asarray(pairs, dtype=np.int64).reshape(-1, 2):
+            common = np.flatnonzero(anc[:, a] & anc[:, b])
+            on |= anc[:, a] ^ anc[:, b]
+            on[common[np.argmax(depth[common])]] = True
+        return on
+
     def to_json(self) -> dict:
         return {"parts": list(self.parts), "labels": self.labels.tolist(),
                 "parents": {self.parts[p]: self.parts[q] for p, q in enumerate(self.parent) if q >= 0},

@@ -13,8 +13,9 @@ import numpy as np
 
 from solver.arap import arap_shape
 from solver.components import component_bridges
-from solver.contact import (ContactWeights, checked_pairs, contact_residuals, heights, record_contacts,
-                            seam_free_pairs)
+from solver.contact import (KEPT_FACTOR, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
+                            record_contacts, seam_free_pairs)
+from solver.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
 from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
@@ -67,6 +68,7 @@ class TransferResult:
     seconds: float
     timings: dict[str, float]
     contacts: dict[str, int]
+    contact_groups: list[dict]
     penetrations: dict[str, int]
     options: TransferOptions
     snapshots: dict[int, np.ndarray] = field(default_factory=dict)
@@ -76,6 +78,7 @@ class TransferResult:
         """JSON-ready summary: everything but the vertex arrays."""
         return {"iterations": self.iterations, "converged": self.converged, "seconds": self.seconds,
                 "timings": self.timings, "energy": self.energy, "contacts": self.contacts,
+                "contact_groups": self.contact_groups,
                 "penetrations": self.penetrations, "options": self.options.model_dump(),
                 "snapshot_iterations": sorted(self.snapshots)}
 
@@ -196,14 +199,16 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
 
 
 def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
-             progress: Callable[[Progress], None] | None = None) -> TransferResult:
+             progress: Callable[[Progress], None] | None = None, start: np.ndarray | None = None) -> TransferResult:
     """Morph ``source_pose`` into the shape of ``target_rest``, keeping contacts, removing penetrations.
 
     progress is called after every iteration; an exception it raises stops the
-    solve and propagates (that is how callers cancel).
+    solve and propagates (that is how callers cancel). start: (n, 3) an earlier
+    result of the same inputs (input units) to re-solve from after an edit of
+    the options (the contacts held), warm.
     """
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
-    return solve_pose(template, inputs.source_pose, progress=progress, setup_seconds=template.seconds)
+    return solve_pose(template, inputs.source_pose, progress=progress, start=start, setup_seconds=template.seconds)
 
 
 def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarray:
@@ -226,6 +231,34 @@ def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground
     t = template.options.contact_threshold_ratio
     return resolve_penetrations(V, template.faces, template.geometry, testable, template.options.inside_test,
                                 RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t, template.up, ground, DEPTH_TOLERANCE)
+
+
+def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Segmentation, geo: PartGeometry,
+                  seam_free: np.ndarray, options: TransferOptions, ground: float | None):
+    """(testable (k, n) pairs, every contact recorded on ``pose``, their groups with what ``options`` hold) of
+    one pose (n, 3) of the source whose rest shape is ``rest`` (n, 3), both in height units."""
+    o = options
+    testable = checked_pairs(seam_free, pose, seg, geo, o.inside_test)
+    recorded = record_contacts(pose, geo, testable, o.contact_threshold_ratio, up_vector(o.up), ground, seg.labels,
+                               o.adjacent_contacts)
+    return testable, recorded, chosen_groups(recorded, rest, geo, seg, faces, o.contact_threshold_ratio, o)
+
+
+def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None = None) -> list[dict]:
+    """The contact groups of ``inputs``' source pose (solver.contact_groups) as a solve records and holds
+    them with ``options``, before any solve: JSON-ready, centroids in input units."""
+    o = options or TransferOptions()
+    up = up_vector(o.up)
+    scale = character_height(inputs.source_rest, up)
+    if scale <= 0:
+        raise InputError("source_rest", "has no extent along the up axis")
+    rest, pose = inputs.source_rest / scale, inputs.source_pose / scale
+    ground = ground_height(inputs.source_pose, up, o.ground)
+    geo = part_geometry(inputs.faces, inputs.segmentation, len(rest))
+    seam_free = seam_free_pairs(rest, inputs.faces, inputs.segmentation, geo, o.seam_margin_ratio)
+    _, recorded, groups = pose_contacts(rest, pose, inputs.faces, inputs.segmentation, geo, seam_free, o,
+                                        None if ground is None else ground / scale)
+    return group_summaries(groups, recorded, inputs.source_pose)
 
 
 def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,
@@ -252,8 +285,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
 
     tic = time.perf_counter()
     shape = tp.shape.for_pose(pose, None if previous is None else previous.shape_term)
-    testable = checked_pairs(tp.seam_free, pose, seg, geo, o.inside_test)
-    contacts = record_contacts(pose, geo, testable, t, up, ground, seg.labels, o.adjacent_contacts)
+    testable, recorded, groups = pose_contacts(tp.source_rest, pose, F, seg, geo, tp.seam_free, o, ground)
+    contacts = held_contacts(recorded, groups)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale, o.pin_slack * t)
     model, weights = tp.model, tp.weights
@@ -376,6 +409,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                   "ground_within_t": int(len(contacts.ground) - np.count_nonzero(final_res.kind == 3)),
                   "pinned": int(len(contacts.pinned)),
                   "pinned_held": int(len(contacts.pinned) - np.count_nonzero(final_res.kind == 4))},
+        contact_groups=group_summaries(groups, recorded, source_pose,
+                                       *kept_flags(V, recorded, KEPT_FACTOR * t, up, ground)),
         penetrations={"vertices_inside_other_parts": int(len(np.unique(final_pens.vertex))),
                       "below_ground": below},
         options=o, snapshots=snapshots, shape_term=shape)

@@ -1,0 +1,187 @@
+"""Contact groups: the source pose's contacts by part pair, kind and connected patch, and which are held.
+
+A contact of source_pose is one of three kinds:
+
+- ``morphology``: its vertex is already within t of (or inside) the same part
+  in source_rest. The body's own shape makes it (a heavy body's inner thighs),
+  not the pose, so by default it is not held: a thin target would otherwise
+  have its legs pulled together until they cross (paper section 7).
+- ``pose``: every other contact between two parts (a hand on a hip).
+- ``ground``: a vertex within t of the ground.
+
+Contacts are grouped by part pair (or part and ground), kind and connected
+patch: the contact vertices of a pair joined by mesh edges, and each vertex to
+the vertex it touches. A group's id is ``"<part>~<part>:<k>"`` (part names
+sorted, ``ground`` last for a ground group; k counts that pair's groups, the
+largest first), so an animator can drop or keep one group by id, or every
+group of a pair by ``"<part>~<part>"``.
+"""
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from solver.contact import SourceContacts
+from solver.errors import InputError
+from solver.inside import closest_points, inside_part
+from solver.options import TransferOptions
+from solver.segmentation import PartGeometry, Segmentation
+from solver.shape import vertex_adjacency
+
+KINDS = ("pose", "morphology", "ground")
+GROUND = "ground"
+
+
+@dataclass(frozen=True)
+class ContactGroup:
+    """One connected patch of one kind of contact between two parts (or a part and the ground).
+
+    id: ``"<part>~<part>:<k>"``; parts: the two part names (the second is
+    ``ground`` for a ground group); kind: one of KINDS; pairs: indices into the
+    SourceContacts' pairs; ground: indices into its ground contacts; held:
+    whether the solver holds them.
+    """
+    id: str
+    parts: tuple[str, str]
+    kind: str
+    pairs: np.ndarray
+    ground: np.ndarray
+    held: bool
+
+    @property
+    def pair_name(self) -> str:
+        return "~".join(self.parts)
+
+
+def morphology_pairs(contacts: SourceContacts, source_rest: np.ndarray, geo: PartGeometry, labels: np.ndarray,
+                     t: float) -> np.ndarray:
+    """(c,) bool: the contact pairs whose vertex is within ``t`` of, or inside, the part it touches
+    (the part of its touched face) already in source_rest (n, 3)."""
+    vertex = contacts.pairs[:, 0]
+    touched = labels[contacts.faces[:, 0]] if len(vertex) else np.zeros(0, np.int64)
+    morph = np.zeros(len(vertex), bool)
+    X = geo.extended(source_rest)
+    for q in np.unique(touched):
+        rows = np.flatnonzero(touched == q)
+        P = source_rest[vertex[rows]]
+        dist, _, _ = closest_points(P, source_rest, geo.surface(q))
+        morph[rows] = (dist < t) | inside_part(P, X[geo.points(q)], geo.local_closed(q), "winding")
+    return morph
+
+
+def _patches(vertices: np.ndarray, links: np.ndarray, adjacency: sp.csr_matrix) -> tuple[np.ndarray, int]:
+    """(len(vertices),) component of each vertex over the mesh edges among ``vertices`` and the (l, 2) vertex
+    ``links`` among them; and the number of components."""
+    local = adjacency[vertices][:, vertices].tocoo()
+    index = {v: k for k, v in enumerate(vertices.tolist())}
+    extra = [(index[a], index[b]) for a, b in links.tolist() if a in index and b in index]
+    rows = np.r_[local.row, [a for a, _ in extra]].astype(np.int64)
+    cols = np.r_[local.col, [b for _, b in extra]].astype(np.int64)
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(vertices),) * 2)
+    count, component = connected_components(graph, directed=False)
+    return component, count
+
+
+def group_contacts(contacts: SourceContacts, morphology: np.ndarray, faces: np.ndarray, seg: Segmentation,
+                   keep_morphology: bool = False) -> list[ContactGroup]:
+    """The contact groups of ``contacts`` (with its (c,) ``morphology`` flags, see morphology_pairs) on a
+    mesh of ``faces``; pose and ground groups are held, morphology groups only with ``keep_morphology``.
+    Sorted by id."""
+    adjacency = vertex_adjacency(faces, len(seg.labels))
+    names = seg.parts
+    vertex = contacts.pairs[:, 0]
+    own = seg.labels[vertex]
+    other = seg.labels[contacts.faces[:, 0]] if len(vertex) else np.zeros(0, np.int64)
+    keys = {}  # (part name, part name, kind) -> ([pair rows], [ground rows])
+    for row, (a, b, m) in enumerate(zip(own.tolist(), other.tolist(), morphology.tolist())):
+        pair = tuple(sorted((names[a], names[b])))
+        keys.setdefault((*pair, "morphology" if m else "pose"), ([], []))[0].append(row)
+    for row, a in enumerate(seg.labels[contacts.ground].tolist()):
+        keys.setdefault((names[a], GROUND, "ground"), ([], []))[1].append(row)
+    groups = []
+    for (a, b, kind), (pair_rows, ground_rows) in sorted(keys.items()):
+        pair_rows, ground_rows = np.array(pair_rows, np.int64), np.array(ground_rows, np.int64)
+        if kind == "ground":
+            members = contacts.ground[ground_rows]
+            links = np.zeros((0, 2), np.int64)
+        else:
+            members = vertex[pair_rows]
+            links = contacts.pairs[pair_rows]
+        component, count = _patches(members, links, adjacency)
+        sizes = np.bincount(component, minlength=count)
+        # largest patch first, ties by the smallest vertex index: the ids do not depend on the component labels
+        first = np.array([members[component == c].min() for c in range(count)])
+        for k, c in enumerate(np.lexsort((first, -sizes))):
+            mine = component == c
+            groups.append(ContactGroup(
+                id=f"{a}~{b}:{k}", parts=(a, b), kind=kind,
+                pairs=pair_rows[mine] if kind != "ground" else np.zeros(0, np.int64),
+                ground=ground_rows[mine] if kind == "ground" else np.zeros(0, np.int64),
+                held=kind != "morphology" or keep_morphology))
+    return sorted(groups, key=lambda g: g.id)
+
+
+def choose_groups(groups: list[ContactGroup], drop: list[str], keep: list[str],
+                  field: str = "options.contacts") -> list[ContactGroup]:
+    """``groups`` with the ones named in ``drop`` not held and those in ``keep`` held; a name is a group id
+    or a ``"<part>~<part>"`` pair (either order) meaning all its groups. InputError(field + '.drop' or
+    '.keep') names an unknown one, or one in both lists."""
+    def selected(names: list[str], which: str) -> set[str]:
+        ids = set()
+        for name in names:
+            a, _, b = name.partition(":")[0].partition("~")
+            pair = "~".join(sorted((a, b))) if GROUND not in (a, b) else f"{b if a == GROUND else a}~{GROUND}"
+            hits = [g.id for g in groups if g.id == name or (":" not in name and g.pair_name == pair)]
+            if not hits:
+                known = ", ".join(g.id for g in groups) or "none: this pose has no contacts"
+                raise InputError(f"{field}.{which}", f"no contact group or part pair '{name}' (groups: {known})")
+            ids.update(hits)
+        return ids
+    dropped, kept = selected(drop, "drop"), selected(keep, "keep")
+    both = sorted(dropped & kept)
+    if both:
+        raise InputError(f"{field}.keep", f"contact group '{both[0]}' is both dropped and kept")
+    return [ContactGroup(g.id, g.parts, g.kind, g.pairs, g.ground,
+                         g.id in kept or (g.held and g.id not in dropped)) for g in groups]
+
+
+def held_contacts(contacts: SourceContacts, groups: list[ContactGroup]) -> SourceContacts:
+    """The part of ``contacts`` that the held ``groups`` cover (pairs and ground contacts, order kept)."""
+    held = [g for g in groups if g.held]
+    pairs = np.sort(np.concatenate([g.pairs for g in held] + [np.zeros(0, np.int64)]))
+    ground = np.sort(np.concatenate([g.ground for g in held] + [np.zeros(0, np.int64)]))
+    return SourceContacts(pairs=contacts.pairs[pairs], faces=contacts.faces[pairs], bary=contacts.bary[pairs],
+                          ground=contacts.ground[ground])
+
+
+def group_summaries(groups: list[ContactGroup], contacts: SourceContacts, pose: np.ndarray,
+                    kept_pairs: np.ndarray | None = None, kept_ground: np.ndarray | None = None) -> list[dict]:
+    """JSON-ready groups: id, parts, kind, held, vertex count, centroid on ``pose`` (n, 3; its units) and,
+    given the (c,) and (g,) kept flags of every contact, the fraction of the group kept."""
+    out = []
+    for g in groups:
+        vertices = np.r_[contacts.pairs[g.pairs, 0], contacts.ground[g.ground]]
+        item = {"id": g.id, "parts": list(g.parts), "kind": g.kind, "held": g.held, "vertices": int(len(vertices)),
+                "centroid": [float(x) for x in pose[vertices].mean(axis=0)]}
+        if kept_pairs is not None and kept_ground is not None:
+            kept = np.r_[kept_pairs[g.pairs], kept_ground[g.ground]]
+            item["kept_fraction"] = float(kept.mean())
+        out.append(item)
+    return out
+
+
+def chosen_groups(contacts: SourceContacts, source_rest: np.ndarray, geo: PartGeometry, seg: Segmentation,
+                  faces: np.ndarray, t: float, options: TransferOptions) -> list[ContactGroup]:
+    """The groups of ``contacts`` (recorded on the pose) with what ``options`` hold: morphology_contacts
+    and contacts' drop and keep lists; ``source_rest`` (n, 3) and ``t`` in the contacts' units."""
+    morphology = morphology_pairs(contacts, source_rest, geo, seg.labels, t)
+    groups = group_contacts(contacts, morphology, faces, seg, options.morphology_contacts == "keep")
+    return choose_groups(groups, options.contacts.drop, options.contacts.keep)
+
+
+def held_part_pairs(groups: list[ContactGroup], contacts: SourceContacts, labels: np.ndarray) -> np.ndarray:
+    """(p, 2) part indices of the held part-to-part contacts (the ground ones left out): what the
+    contact chains join."""
+    rows = np.concatenate([g.pairs for g in groups if g.held] + [np.zeros(0, np.int64)])
+    return np.unique(np.column_stack([labels[contacts.pairs[rows, 0]], labels[contacts.faces[rows, 0]]]), axis=0)
