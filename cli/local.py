@@ -1,14 +1,18 @@
-"""Local commands: ``run`` solves one transfer (or a pose sequence, --source-frames) on this machine."""
+"""Local commands: ``run`` solves one transfer (or a pose sequence, --source-frames) on this machine, cold or
+warm from an earlier result (--from-result)."""
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
 from solver.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.mesh_io import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
-from solver.options import PRESETS, preset_options
-from solver.transfer import load_inputs, transfer
+from solver.options import PRESETS, TransferOptions, preset_options
+from solver.transfer import TransferInputs, load_inputs, transfer
+from solver.validate import check_mesh, check_same_template
 
 
 def register(sub) -> None:
@@ -27,20 +31,43 @@ def register(sub) -> None:
     run.add_argument("--ground", help="auto, none or a height in the meshes' units")
     run.add_argument("--max-iters", type=int)
     run.add_argument("--options", type=Path, help="JSON file of further solver options")
+    run.add_argument("--from-result", type=Path,
+                     help="an earlier result of the same inputs (.glb, .ply, .obj) to re-solve from, warm (e.g. with "
+                          "--options dropping a contact group); one pose only")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     add_sequence_arguments(run)
     run.set_defaults(func=cmd_run)
 
 
-def inputs_from_args(args):
-    """TransferInputs from --case or the four input files."""
+def inputs_from_args(args, target: bool = True) -> TransferInputs:
+    """TransferInputs from --case or the input files. Without ``target`` (listing the source pose's contacts
+    needs no target) there is no --target-rest: source_rest stands in for it."""
     if args.case is not None:
         return case_inputs(load_case(args.case))
-    missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "source_pose", "target_rest", "segmentation")
-               if getattr(args, k) is None]
+    needed = ("source_rest", "source_pose", "target_rest", "segmentation") if target else \
+        ("source_rest", "source_pose", "segmentation")
+    missing = [f"--{k.replace('_', '-')}" for k in needed if getattr(args, k) is None]
     if missing:
         raise InputError("command line", f"missing {', '.join(missing)} (or give --case)")
-    return load_inputs(args.source_rest, args.source_pose, args.target_rest, args.segmentation)
+    return load_inputs(args.source_rest, args.source_pose, args.target_rest if target else args.source_rest,
+                       args.segmentation)
+
+
+def options_from_args(args) -> TransferOptions:
+    """Options of --preset, then the --options JSON file, then the flags over it (--up, --ground, --max-iters)."""
+    return preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
+                                          "max_iterations": getattr(args, "max_iters", None)})
+
+
+def earlier_result(path: Path, inputs: TransferInputs) -> np.ndarray:
+    """(n, 3) vertices of --from-result, an earlier result of ``inputs`` (input units), checked to be one: a
+    readable mesh with source_pose's vertex count and faces."""
+    if not path.exists():
+        raise InputError(str(path), "no such file")
+    V, F = read_mesh(path)
+    check_mesh(str(path), V, F)
+    check_same_template({"source_pose": (inputs.source_pose, inputs.faces), str(path): (V, F)})
+    return V
 
 
 def _progress_bar(total: int, quiet: bool):
@@ -62,29 +89,27 @@ def is_sequence_case(path: Path | None) -> bool:
 
 def cmd_run(args) -> int:
     if args.source_frames is not None or is_sequence_case(args.case):
+        if args.from_result is not None:
+            raise InputError("--from-result", "re-solves one pose, not a sequence (--source-frames or a sequence "
+                                              "--case): give --source-pose or a case folder")
         return cmd_run_sequence(args)
     if sequence_flags_given(args):
         raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames (or a sequence --case)")
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
-    extra = {}
-    if args.options is not None:
-        try:
-            extra = json.loads(args.options.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise InputError(str(args.options), f"not a JSON object of options ({exc})") from None
-    options = preset_options(args.preset, **{**extra, "up": args.up, "ground": args.ground,
-                                             "max_iterations": args.max_iters})
+    options = options_from_args(args)
     inputs = inputs_from_args(args)
+    start = None if args.from_result is None else earlier_result(args.from_result, inputs)
     bar, update = _progress_bar(options.max_iterations, args.quiet)
     try:
-        result = transfer(inputs, options, progress=update)
+        result = transfer(inputs, options, progress=update, start=start)
     finally:
         if bar is not None:
             bar.close()
     write_mesh(args.out, result.vertices, result.faces)
     if args.report is not None:
-        write_bytes_atomic(args.report, json.dumps(result.report(), indent=1).encode())
+        report = {**result.report(), "from_result": None if args.from_result is None else str(args.from_result)}
+        write_bytes_atomic(args.report, json.dumps(report, indent=1).encode())
     print(f"{args.out}: {result.iterations} iterations, converged={result.converged}, "
           f"{result.seconds:.1f} s, contacts within t {result.contacts['pairs_within_t']}/{result.contacts['pairs']}, "
           f"vertices inside other parts {result.penetrations['vertices_inside_other_parts']}")

@@ -25,6 +25,8 @@ def register(sub) -> None:
         submit.add_argument(f"--{field.replace('_', '-')}", type=Path)
     submit.add_argument("--example", help="a bundled example on the server instead of the files: a case, or a pose "
                                           "sequence (a sequence job; the sequence flags apply)")
+    submit.add_argument("--from-job", help="a finished one-pose job's id instead of files or an example: re-solve its "
+                                           "inputs warm from its result, --options over its options")
     submit.add_argument("--preset", help="solver preset (default, paper)")
     submit.add_argument("--max-iters", type=int, help="iteration cap")
     submit.add_argument("--options", help="JSON object of further solver options")
@@ -90,7 +92,8 @@ def _flag(field: str) -> str:
 
 def submission(args) -> tuple[dict, dict]:
     """(data, files) of the POST /v1/jobs form from the arguments: one pose (--source-pose), a pose sequence
-    (--source-frames and the sequence flags, sent as the ``sequence`` field) or a bundled --example."""
+    (--source-frames and the sequence flags, sent as the ``sequence`` field), a bundled --example, or a re-solve
+    of an earlier job (--from-job)."""
     try:
         options = json.loads(args.options) if args.options else {}
     except json.JSONDecodeError as exc:
@@ -103,11 +106,16 @@ def submission(args) -> tuple[dict, dict]:
         options["max_iterations"] = args.max_iters
     data = {"options": json.dumps(options)}
     flags = sequence_flags_given(args)
+    given = [_flag(f) for f in (*FIELDS, "source_frames") if getattr(args, f) is not None]
+    if args.from_job:
+        others = given + flags + (["--example"] if args.example else [])
+        if others:
+            raise InputError("--from-job", f"reuses that job's inputs: give no {', '.join(others)} with it")
+        return {**data, "from_job": args.from_job}, {}
     if flags and args.source_frames is None and args.example is None:
         raise InputError(", ".join(flags), "only with --source-frames (or a sequence --example)")
     if flags:
         data["sequence"] = json.dumps(sequence_options(args).model_dump(mode="json", exclude_unset=True))
-    given = [_flag(f) for f in (*FIELDS, "source_frames") if getattr(args, f) is not None]
     if args.example:
         if given:
             raise InputError("command line", f"give --example or the files ({', '.join(given)}), not both")

@@ -9,6 +9,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 from pydantic import ValidationError
 
 from solver.cases import case_inputs, load_case
@@ -21,6 +22,8 @@ from solver.transfer import TransferInputs, validate_inputs
 from service.schemas import MESH_FIELDS, ExampleCase, JobRecord
 
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+# a from_job job's copy of the earlier job's result, in its inputs/: the vertices it starts from
+START_FILE = "start.ply"
 # where each kind of bundled example lives under examples_dir, and the file that makes a folder one
 EXAMPLE_KINDS = {"pose": ("", "case.npz"), "sequence": ("sequences", "sequence.npz")}
 
@@ -90,6 +93,27 @@ def example_defaults(examples_dir: Path, name: str) -> dict:
     """Options an example case fixes unless the request overrides them (up axis, ground)."""
     info = example_info(examples_dir, name)
     return {k: info[k] for k in ("up", "ground") if info.get(k) is not None}
+
+
+def rerun_defaults(earlier: dict, options_json: str | None) -> dict:
+    """The options a from_job submission's ``options`` (JSON text) apply over: the earlier job's (a full
+    TransferOptions dump), or only its up axis and ground when the new options name a preset (the earlier
+    values would otherwise override every value of that preset)."""
+    try:
+        values = json.loads(options_json) if options_json else {}
+    except json.JSONDecodeError:
+        values = {}  # resolve_options reports it
+    if isinstance(values, dict) and "preset" in values:
+        return {k: earlier[k] for k in ("up", "ground") if k in earlier}
+    return earlier
+
+
+def load_job_start(folder: Path, record: JobRecord) -> np.ndarray | None:
+    """(n, 3) vertices, input units, that the job stored in ``folder`` starts from: the earlier job's result for
+    a from_job job (inputs/START_FILE), None for a cold start."""
+    if record.from_job is None:
+        return None
+    return read_mesh(folder / "inputs" / START_FILE)[0]
 
 
 def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path) -> TransferInputs:

@@ -13,12 +13,15 @@ from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
 
 from solver.errors import InputError
+from solver.options import TransferOptions
+from solver.transfer import TransferInputs, list_contact_groups
 
 from service.errors import ApiError
-from service.inputs import example_defaults, find_example, input_mesh_glb, load_job_inputs, resolve_options
+from service.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,
+                            rerun_defaults, resolve_options)
 from service.queue import JobQueue
-from service.schemas import (FILE_FIELDS, TERMINAL, EnergyCurves, Highlights, JobList, JobRecord, JobStatus,
-                             SnapshotList)
+from service.schemas import (FILE_FIELDS, TERMINAL, ContactGroups, EnergyCurves, Highlights, JobList, JobRecord,
+                             JobStatus, SnapshotList)
 from service.sequences import (FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
                                sequence_record, sequence_status)
 from service.schemas import RESULT_FORMATS
@@ -59,6 +62,8 @@ class Jobs:
 
     def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
         examples_dir = self.settings.examples_dir
+        if form.text.get("from_job"):
+            return self._rerun_record(job_id, staging, form, owner)
         example = form.text.get("example") or None
         if example is not None and form.files:
             raise ApiError(422, "give either the files or an example, not both", field="example")
@@ -78,17 +83,59 @@ class Jobs:
                 return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example)
             record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=example, files=form.files,
                                uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"))
-            load_job_inputs(staging, record, examples_dir)
+            self._store_contact_groups(staging, record, load_job_inputs(staging, record, examples_dir), options)
         except InputError as exc:
             raise ApiError.from_input_error(exc, form.uploaded_names) from None
         return record
 
+    def _rerun_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
+        """The record of a from_job submission: finished one-pose job ``from_job``'s inputs (shared into
+        ``staging``, so either job's folder can go without breaking the other), its options with the form's
+        over them, and its result as the start (inputs/START_FILE)."""
+        from_job = form.text["from_job"]
+        if form.files or form.text.get("example") or form.text.get("sequence"):
+            given = [*form.files, *(f for f in ("example", "sequence") if form.text.get(f))]
+            raise ApiError(422, f"from_job reuses that job's inputs: give no {', '.join(given)} with it",
+                           field="from_job")
+        earlier = self.record(from_job, owner, field="from_job")
+        if earlier.kind == "sequence":
+            raise ApiError(422, f"job '{from_job}' is a sequence job: only one-pose jobs are re-solved from a result",
+                           field="from_job")
+        result = self.storage.file(from_job, "result.ply") if earlier.status == "finished" else None
+        if result is None:
+            raise ApiError(409, f"job '{from_job}' is {self._status(earlier).status}: it can be re-solved from once "
+                                "it has finished", field="from_job")
+        earlier_dir = self.storage.job_dir(from_job)
+        for name in earlier.files.values():
+            self.storage.share_file(earlier_dir / "inputs" / name, staging / "inputs" / name)
+        self.storage.share_file(result, staging / "inputs" / START_FILE)
+        try:
+            text = form.text.get("options")
+            options = resolve_options(text, rerun_defaults(earlier.options, text))
+            record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=earlier.example,
+                               files=earlier.files, uploaded_names=earlier.uploaded_names,
+                               options=options.model_dump(mode="json"), from_job=from_job)
+            # the inputs again: the example may have been removed since, and the groups follow the new options
+            self._store_contact_groups(staging, record, load_job_inputs(staging, record, self.settings.examples_dir),
+                                       options)
+        except InputError as exc:
+            raise ApiError.from_input_error(exc, earlier.uploaded_names) from None
+        return record
+
+    def _store_contact_groups(self, staging: Path, record: JobRecord, inputs: TransferInputs,
+                              options: TransferOptions) -> None:
+        """List the source pose's contact groups with the job's options (what GET .../contacts answers until
+        the result has its own) into the staging folder; InputError('options.contacts.drop'/'.keep') for a
+        group or part pair the pose does not have, so that nothing is queued."""
+        self.storage.write_json(record.id, "contacts.json", list_contact_groups(inputs, options), folder=staging)
+
     # -- read -----------------------------------------------------------------
-    def record(self, job_id: str, owner: str | None) -> JobRecord:
-        """The job's record, or 404 if there is none or it belongs to another key."""
+    def record(self, job_id: str, owner: str | None, field: str | None = None) -> JobRecord:
+        """The job's record, or 404 if there is none or it belongs to another key (naming ``field``, the form
+        field that gave the id, if any)."""
         record = self.storage.read_record(job_id) if is_job_id(job_id) else None
         if record is None or record.owner != owner:
-            raise ApiError(404, f"no job '{job_id}'")
+            raise ApiError(404, f"no job '{job_id}'", field=field)
         return record
 
     def status(self, job_id: str, owner: str | None) -> JobStatus:
@@ -183,6 +230,21 @@ class Jobs:
         if data is None:
             raise ApiError(404, "this job has no highlights (it ran before the worker wrote them)")
         return Highlights.model_validate(data)
+
+    def contact_groups(self, job_id: str, owner: str | None) -> ContactGroups:
+        """The source pose's contact groups of a one-pose job: measured on the result once it has finished
+        (report.json), else as listed at submit (contacts.json); 409 for a sequence job."""
+        record = self.record(job_id, owner)
+        if record.kind == "sequence":
+            raise ApiError(409, "a sequence job has no contact groups listing: contact groups are listed for "
+                                "one-pose jobs")
+        report = self.storage.read_json(job_id, "report.json") if record.status == "finished" else None
+        if report and "contact_groups" in report:
+            return ContactGroups(id=job_id, measured=True, groups=report["contact_groups"])
+        groups = self.storage.read_json(job_id, "contacts.json")
+        if groups is None:
+            raise ApiError(404, "this job has no contact groups (it was submitted before they were listed)")
+        return ContactGroups(id=job_id, measured=False, groups=groups)
 
     def snapshots(self, job_id: str, owner: str | None) -> SnapshotList:
         """Iterations a finished job kept (empty unless options.snapshot_iterations asked for some)."""

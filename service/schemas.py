@@ -15,6 +15,9 @@ FILE_FIELDS = (*MESH_FIELDS, "segmentation")
 RESULT_FORMATS = ("glb", "obj", "ply")
 
 
+ContactKind = Literal["pose", "morphology", "ground"]
+
+
 class ErrorDetail(BaseModel):
     """What went wrong with a request; the same shape for every 4xx answer."""
     code: str = Field(description="Machine-readable kind: invalid_input, invalid_options, too_large, "
@@ -51,6 +54,11 @@ class JobSubmitForm(BaseModel):
     sequence: str | None = Field(None, description='JSON object of sequence options (with source_frames or a '
                                                    'sequence example), e.g. '
                                                    '{"fps": 30, "cutoff_hz": 6, "filter": true, "chunk_frames": 16}.')
+    from_job: str | None = Field(None, description=(
+        "Id of a finished one-pose job to re-solve instead of files or an example: the new job reuses its inputs "
+        "and starts warm from its result; `options` apply over that job's options (a `preset` among them starts "
+        "from that preset, keeping the earlier up and ground), e.g. "
+        '{"contacts": {"drop": ["belly~forearm_l"]}}.'))
 
 
 class ProgressMeta(BaseModel):
@@ -87,6 +95,8 @@ class JobRecord(BaseModel):
     error: str | None = None
     kind: JobKind = Field("pose", description="One pose, or a pose sequence (source_frames).")
     sequence: dict | None = Field(None, description="Sequence jobs: frames, fps, ground, sequence options, chunks.")
+    from_job: str | None = Field(None, description="The finished job whose inputs this one reuses (copied into its "
+                                                   "inputs/) and whose result it starts from (POST from_job).")
 
 
 class Progress(BaseModel):
@@ -112,7 +122,33 @@ class JobLinks(BaseModel):
     result_zip: str | None = Field(None, description="Sequence jobs: one PLY per frame.")
     highlights: str
     snapshots: str
+    contacts: str | None = Field(None, description="One-pose jobs: the source pose's contact groups.")
     inputs: dict[str, str] = Field(description="Input meshes as GLB, by field (source_rest, source_pose, target_rest).")
+
+
+class ContactGroupSummary(BaseModel):
+    """One contact group of the source pose (solver.contact_groups): a connected patch of one kind of contact
+    between two parts, or a part and the ground."""
+    id: str = Field(description='"<part>~<part>:<k>" (part names sorted, ground last; k: that pair\'s groups, the '
+                                'largest first): what options.contacts.drop and .keep name, as does "<part>~<part>" '
+                                'for all the groups of a pair.')
+    parts: list[str] = Field(description="The two part names; the second is `ground` for a ground group.")
+    kind: ContactKind = Field(description="pose: made by the pose; morphology: already within t in source_rest "
+                                          "(the body's own shape; not held unless options.morphology_contacts is "
+                                          "keep); ground: a part on the ground.")
+    held: bool = Field(description="Whether the solve holds it (with the job's options).")
+    vertices: int = Field(description="Contact vertices in the group.")
+    centroid: list[float] = Field(description="Mean position of those vertices on source_pose, input units.")
+    kept_fraction: float | None = Field(None, description="Finished jobs: share of the group's contacts within 2t "
+                                                          "in the result.")
+
+
+class ContactGroups(BaseModel):
+    """GET /v1/jobs/{id}/contacts: the source pose's contact groups with what the job's options hold."""
+    id: str = Field(description="The job.")
+    measured: bool = Field(description="true: from the finished result (kept_fraction set); false: as listed when "
+                                       "the job was submitted, before any solve.")
+    groups: list[ContactGroupSummary]
 
 
 class JobStatus(BaseModel):
@@ -139,6 +175,10 @@ class JobStatus(BaseModel):
     kind: JobKind = "pose"
     frames: int | None = Field(None, description="Sequence jobs: frames in the sequence.")
     fps: float | None = Field(None, description="Sequence jobs: frame rate of the result's animation.")
+    from_job: str | None = Field(None, description="The job this one re-solves from (POST from_job).")
+    contact_groups: list[ContactGroupSummary] | None = Field(
+        None, description="Finished one-pose jobs: the source pose's contact groups, whether each was held and "
+                          "the fraction kept in the result (also GET /v1/jobs/{id}/contacts).")
 
 
 class JobList(BaseModel):

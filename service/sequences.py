@@ -219,4 +219,4 @@ def sequence_links(job_id: str):
     links = job_links(job_id)
     base = f"/v1/jobs/{job_id}"
     return links.model_copy(update={"result_obj": None, "result_ply": None, "result_npz": f"{base}/result.npz",
-                                    "result_zip": f"{base}/result.zip"})
+                                    "result_zip": f"{base}/result.zip", "contacts": None})

@@ -19,7 +19,7 @@ def job_links(job_id: str) -> JobLinks:
     base = f"/v1/jobs/{job_id}"
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
                     result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply",
-                    highlights=f"{base}/highlights", snapshots=f"{base}/snapshots",
+                    highlights=f"{base}/highlights", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
                     inputs={name: f"{base}/inputs/{name}.glb" for name in MESH_FIELDS})
 
 
@@ -54,10 +54,10 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
             if raw and status == "running":
                 meta = ProgressMeta.model_validate(raw)
                 progress, energies = _progress(meta), meta.energies or None
-    quality = None
+    quality, groups = None, None
     if status == "finished":
         report = storage.read_json(record.id, "report.json") or {}
-        quality = report.get("quality")
+        quality, groups = report.get("quality"), report.get("contact_groups")
         energies = report.get("final_energies")
         n = record.iterations or 0
         seconds = report.get("seconds", 0.0)
@@ -68,4 +68,5 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
                      worker=record.worker, queue_position=position, progress=progress, energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL,
                      iterations=record.iterations, converged=record.converged, quality=quality,
-                     options=record.options, links=job_links(record.id))
+                     options=record.options, links=job_links(record.id), from_job=record.from_job,
+                     contact_groups=groups)

@@ -5,6 +5,7 @@ Layout (``storage_dir``)::
     incoming/<id>/         uploads being streamed in; renamed to jobs/<id> once valid
     jobs/<id>/job.json     the durable JobRecord
     jobs/<id>/inputs/      the uploaded files (source_rest.obj, ..., segmentation.json)
+    jobs/<id>/contacts.json  the source pose's contact groups, listed at submit (one-pose jobs)
     jobs/<id>/result.glb|.obj|.ply, energy.json, report.json   written by the worker
 
 Every file is written by temporary file + rename, so a reader sees either the
@@ -12,6 +13,7 @@ old or the new content, never half a file; job.json is written last, so once
 it says ``finished`` every result file is complete.
 """
 import json
+import os
 import re
 import secrets
 import shutil
@@ -85,8 +87,9 @@ class Storage:
         self.write_record(record)
         return record
 
-    def write_json(self, job_id: str, name: str, data) -> None:
-        write_bytes_atomic(self.job_dir(job_id) / name, json.dumps(data, indent=1).encode())
+    def write_json(self, job_id: str, name: str, data, folder: Path | None = None) -> None:
+        """Write ``data`` as JSON file ``name`` of the job (into ``folder`` while it is still being staged)."""
+        write_bytes_atomic((folder or self.job_dir(job_id)) / name, json.dumps(data, indent=1).encode())
 
     def read_json(self, job_id: str, name: str):
         path = self.job_dir(job_id) / name
@@ -98,6 +101,17 @@ class Storage:
     def file(self, job_id: str, name: str) -> Path | None:
         path = self.job_dir(job_id) / name
         return path if path.is_file() else None
+
+    @staticmethod
+    def share_file(source: Path, target: Path) -> None:
+        """Give ``target`` the content of ``source`` (another job's input): a hard link where the file system
+        allows (no second copy; every file here is replaced by rename, never rewritten in place, and removing
+        one job's folder leaves the other's link), else a copy."""
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            os.link(source, target)
+        except OSError:  # another file system, or one without hard links
+            shutil.copyfile(source, target)
 
     def job_ids(self) -> list[str]:
         """Every committed job id, newest first."""

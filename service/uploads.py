@@ -19,7 +19,7 @@ from service.errors import ApiError
 from service.schemas import FILE_FIELDS
 from service.settings import Settings
 
-TEXT_FIELDS = ("options", "example", "sequence")
+TEXT_FIELDS = ("options", "example", "sequence", "from_job")
 # a pose sequence instead of source_pose (service.sequences)
 UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames")
 

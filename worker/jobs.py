@@ -1,6 +1,7 @@
 """The transfer job: a plain importable function RQ runs as ``worker.jobs.run_transfer(job_id)``.
 
-It reads the job's inputs from the storage folder, runs the solver with a
+It reads the job's inputs from the storage folder (and, for a from_job job,
+the earlier job's result to start from), runs the solver with a
 bounded-rate progress callback, and writes result.glb/.obj/.ply, energy.json,
 report.json, highlights.json (per-vertex flags for the studio's viewer) and
 snapshots/<iteration>.glb (when options.snapshot_iterations asked for them)
@@ -16,7 +17,7 @@ from rq.exceptions import AbandonedJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
-from service.inputs import load_job_inputs
+from service.inputs import load_job_inputs, load_job_start
 from service.schemas import RESULT_FORMATS
 from service.settings import get_settings
 from service.storage import Storage, utcnow
@@ -51,10 +52,11 @@ def run_transfer(job_id: str) -> dict:
     try:
         reporter.phase("loading", record.options.get("max_iterations"))
         inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir)
+        start = load_job_start(storage.job_dir(job_id), record)
         options = TransferOptions(**record.options)
-        result = transfer(inputs, options, progress=reporter)
+        result = transfer(inputs, options, progress=reporter, start=start)
         reporter.phase("writing")
-        write_results(storage, job_id, inputs, result, options)
+        write_results(storage, job_id, inputs, result, options, record.from_job)
     except JobCancelled:
         storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         log.info("job %s cancelled", job_id)
@@ -71,8 +73,9 @@ def run_transfer(job_id: str) -> dict:
 
 
 def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,
-                  options: TransferOptions) -> None:
-    """The result meshes, snapshots, the complete energy curves, the report and the highlights, each atomic."""
+                  options: TransferOptions, from_job: str | None = None) -> None:
+    """The result meshes, snapshots, the complete energy curves, the report (its contact groups included, and
+    ``from_job``: the job whose result it started from) and the highlights, each atomic."""
     for fmt in RESULT_FORMATS:
         storage.write_file(job_id, f"result.{fmt}", mesh_bytes(result.vertices, result.faces, fmt))
     # GLB only: the studio page scrubs through them in its viewer (paper Fig. 5d)
@@ -83,6 +86,7 @@ def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result:
                                                "complete": True})
     report = result.report()
     report.pop("energy")  # energy.json has it
+    report["from_job"] = from_job
     report["final_energies"] = {term: values[-1] for term, values in result.energy.items()}
     # penetrations, contacts kept, shape and volume error against the target; one setup for both files
     setup = metric_setup(inputs, options)

@@ -1,4 +1,5 @@
-"""What the studio page's viewer needs of a job: its inputs as GLB, result highlights, iteration snapshots."""
+"""What the studio page's viewer needs of a job: its inputs as GLB, result highlights, iteration snapshots,
+contact groups."""
 from typing import Literal
 
 from fastapi import APIRouter, Depends
@@ -9,7 +10,7 @@ from service import deps
 from service.auth import caller
 from service.errors import error_responses
 from service.jobs import Jobs
-from service.schemas import Highlights, SnapshotList
+from service.schemas import ContactGroups, Highlights, SnapshotList
 
 router = APIRouter(prefix="/v1/jobs", tags=["views"])
 
@@ -32,6 +33,16 @@ async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "t
             responses=error_responses(401, 404, 409))
 def highlights(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Highlights:
     return jobs.highlights(job_id, owner)
+
+
+@router.get("/{job_id}/contacts", response_model=ContactGroups, summary="The source pose's contact groups",
+            description="One-pose jobs: each contact group of source_pose (id, parts, kind, held with the job's "
+                        "options, vertices, centroid), as listed at submit, or measured on the result once the job "
+                        "has finished (`measured`, with each group's `kept_fraction`). A group id or part pair is "
+                        "what `options.contacts.drop` and `.keep` name. `409` for a sequence job.",
+            responses=error_responses(401, 404, 409))
+def contacts(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> ContactGroups:
+    return jobs.contact_groups(job_id, owner)
 
 
 @router.get("/{job_id}/snapshots", response_model=SnapshotList, summary="Iterations kept as snapshots",
