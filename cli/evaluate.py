@@ -22,6 +22,9 @@ COLUMNS = (
     ("edge % mean/p95", "relative edge-length error against target_rest"),
     ("vol % mean/max", "per-part volume error against target_rest"),
     ("pose mm mean/max", "vertex error against the ground truth"),
+    ("off-chain ° max/mean", "turn of the parts on no contact chain against the naive transfer"),
+    ("head/feet mm", "head and feet shift against the naive transfer, root parts aligned"),
+    ("stance", "distance between the feet over the naive transfer's"),
 )
 
 
@@ -38,7 +41,16 @@ def summary_row(report: dict) -> list[str]:
             _fraction(con["pairs_kept"], con["pairs"]), _fraction(con["ground_kept"], con["ground"]),
             f"{shape['edge_error_mean_pct']:.2f}/{shape['edge_error_p95_pct']:.1f}",
             f"{shape['volume_error_mean_pct']:.2f}/{shape['volume_error_max_pct']:.1f}",
-            "-" if pose is None else f"{pose['error_mean_mm']:.1f}/{pose['error_max_mm']:.1f}"]
+            "-" if pose is None else f"{pose['error_mean_mm']:.1f}/{pose['error_max_mm']:.1f}",
+            *_naturalness_cells(report.get("naturalness"))]
+
+
+def _naturalness_cells(nat: dict | None) -> list[str]:
+    if nat is None:
+        return ["-", "-", "-"]
+    shifts = "/".join("-" if nat[k] is None else f"{nat[k]:.0f}" for k in ("head_shift_mm", "feet_shift_mm"))
+    return [f"{nat['off_chain_max_deg']:.1f}/{nat['off_chain_mean_deg']:.1f}", shifts,
+            "-" if nat["stance_ratio"] is None else f"{nat['stance_ratio']:.2f}"]
 
 
 def format_table(header: list[str], rows: list[list[str]], markdown: bool = False) -> str:

@@ -15,6 +15,7 @@ from solver.inside import Penetrations, boxed_candidates, closest_points, find_p
 from solver.segmentation import PartGeometry, Segmentation
 
 KEPT_FACTOR = 2.0  # a contact counts as kept while within KEPT_FACTOR × t of what it touched
+SUNK_VERTICES = 5  # two parts with this many vertices of one inside the other are on a contact chain
 
 
 @dataclass(frozen=True)

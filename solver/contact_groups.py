@@ -84,10 +84,11 @@ def _patches(vertices: np.ndarray, links: np.ndarray, adjacency: sp.csr_matrix) 
 
 
 def group_contacts(contacts: SourceContacts, morphology: np.ndarray, faces: np.ndarray, seg: Segmentation,
-                   keep_morphology: bool = False) -> list[ContactGroup]:
+                   keep_morphology: bool = False, min_vertices: int = 1) -> list[ContactGroup]:
     """The contact groups of ``contacts`` (with its (c,) ``morphology`` flags, see morphology_pairs) on a
-    mesh of ``faces``; pose and ground groups are held, morphology groups only with ``keep_morphology``.
-    Sorted by id."""
+    mesh of ``faces``. Held: ground groups; pose groups of a part pair with ``min_vertices`` or more pose
+    contact vertices in all (fewer are a graze: an arm hanging 1 cm from a belly comes within t by a vertex
+    or two); morphology groups only with ``keep_morphology``. Sorted by id."""
     adjacency = vertex_adjacency(faces, len(seg.labels))
     names = seg.parts
     vertex = contacts.pairs[:, 0]
@@ -118,7 +119,7 @@ def group_contacts(contacts: SourceContacts, morphology: np.ndarray, faces: np.n
                 id=f"{a}~{b}:{k}", parts=(a, b), kind=kind,
                 pairs=pair_rows[mine] if kind != "ground" else np.zeros(0, np.int64),
                 ground=ground_rows[mine] if kind == "ground" else np.zeros(0, np.int64),
-                held=kind != "morphology" or keep_morphology))
+                held=keep_morphology if kind == "morphology" else len(members) >= min_vertices or kind == GROUND))
     return sorted(groups, key=lambda g: g.id)
 
 
@@ -176,7 +177,8 @@ def chosen_groups(contacts: SourceContacts, source_rest: np.ndarray, geo: PartGe
     """The groups of ``contacts`` (recorded on the pose) with what ``options`` hold: morphology_contacts
     and contacts' drop and keep lists; ``source_rest`` (n, 3) and ``t`` in the contacts' units."""
     morphology = morphology_pairs(contacts, source_rest, geo, seg.labels, t)
-    groups = group_contacts(contacts, morphology, faces, seg, options.morphology_contacts == "keep")
+    groups = group_contacts(contacts, morphology, faces, seg, options.morphology_contacts == "keep",
+                            options.min_contact_vertices)
     return choose_groups(groups, options.contacts.drop, options.contacts.keep)
 
 

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from solver.cases import Case, case_inputs
-from solver.contact import (KEPT_FACTOR, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
+from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
                             seam_free_pairs)
 from solver.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations
@@ -47,7 +47,6 @@ from solver.volume import part_volumes
 
 INSIDE_TEST = "winding"
 MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
-SUNK_VERTICES = 5  # parts the naive transfer sinks into each other by this many vertices are on a chain
 
 
 @dataclass(frozen=True)

@@ -58,6 +58,11 @@ class TransferOptions(BaseModel):
         description="'drop': a source contact whose vertex is already within t of the same part in source_rest "
                     "(a heavy body's inner thighs) comes from the body's shape, not the pose, and is not held; "
                     "'keep': held like the others (the paper).")
+    min_contact_vertices: int = Field(
+        5, ge=1, le=1000,
+        description="A part pair's pose contacts with fewer vertices than this in all are a graze (an arm hanging "
+                    "1 cm from the belly comes within t by a vertex or two) and are not held unless kept by name "
+                    "(the paper: 1, every contact held).")
     contacts: ContactChoice = Field(
         default_factory=ContactChoice, description="Contact groups to drop or keep beyond the defaults.")
     adjacent_contacts: bool = Field(
@@ -69,6 +74,11 @@ class TransferOptions(BaseModel):
                     "part are neither penetrations of nor contacts with that part (bent knees, elbows).")
     max_iterations: int = Field(30, ge=1, le=5000, description="Iteration cap.")
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
+    restart_max_iterations: int = Field(
+        8, ge=1, le=5000,
+        description="Iteration cap of a re-solve started from an earlier result of the same inputs (after an edit "
+                    "of the contacts held): it starts near its answer.")
+    restart_min_iterations: int = Field(3, ge=1, description="min_iterations of such a re-solve.")
     tolerance: float = Field(
         2e-3, gt=0, description="Stop when the total energy's relative change stays below this.")
     motion_tolerance_ratio: float = Field(
@@ -111,13 +121,16 @@ class TransferOptions(BaseModel):
         True, description="Halve a part's rotation bound when its pose step reverses the previous one (chattering "
                           "against a contact), doubling it back to pose_max_angle while it keeps its direction.")
     pose_prior: float = Field(
-        1.0, ge=0,
-        description="In a pose with contacts, weight of the pull of every joint back to its turn in source_pose "
-                    "(mean squared body displacement it causes, against the contact energy); 0: none (the paper).")
+        3.0, ge=0,
+        description="Weight of the pull of every joint back to its turn in source_pose (relative to its parent; "
+                    "in the world for a part a contact chain carries but does not need), as dear as the mean "
+                    "squared displacement the turn causes to the parts on no contact chain (solver.pose."
+                    "prior_metric), against the contact energy; 0: none (the paper).")
     pose_prior_contact_joints: float = Field(
         0.0, ge=0, le=1,
-        description="Fraction of pose_prior that also pulls the joints a contact needs (the ancestors of a contact "
-                    "part); 0: they turn freely (a full pull cost a hand on the belly its contacts).")
+        description="Fraction of pose_prior that the displacement of the contact chains' own parts costs too; 0: a "
+                    "chain turns freely to meet its contacts, and only what it carries along (the head on a "
+                    "turning chest) holds it back.")
     pose_translation_damping: float = Field(
         0.0, ge=0,
         description="Levenberg damping of the root translation, relative to the rotations' (by the displacement "
@@ -166,6 +179,7 @@ PRESETS: dict[str, dict] = {
                   start="source_pose", shape_offsets="target", inside_test="ray", pose_step="gradient",
                   pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0, resolve_penetrations=False, morphology_contacts="keep",
+                  min_contact_vertices=1,
                   pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0),
 }
 

@@ -59,13 +59,19 @@ def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int)
     return R, t
 
 
-def pose_deviation(V: np.ndarray, reference: np.ndarray, labels: np.ndarray, model: PoseModel) -> np.ndarray:
-    """(r, 3) rotation vector, per rotating part, of its rotation relative to its parent from
-    ``reference`` (n, 3) to V (n, 3): how far the pose steps have turned each joint (world axes)."""
-    R, _ = part_motions(reference, V, labels, len(model.parent))
-    parent_R = np.where((model.parent[model.rotating] >= 0)[:, None, None],
-                        R[np.maximum(model.parent[model.rotating], 0)], np.eye(3))
-    return Rotation.from_matrix(R[model.rotating] @ parent_R.transpose(0, 2, 1)).as_rotvec()
+def pose_deviation(V: np.ndarray, rest: np.ndarray, turns: np.ndarray, labels: np.ndarray, model: PoseModel,
+                   held_in_world: np.ndarray) -> np.ndarray:
+    """(r, 3) rotation vector, per rotating part, in world axes, that takes each part of V (n, 3), turned from
+    ``rest`` (n, 3), back to the source's turn: ``turns`` (k, 3, 3) are the source's best-fit part rotations
+    from its rest shape (part_motions), and a part turns like its source part relative to its parent as V
+    has it, or in the world where ``held_in_world`` (k,) bool (a part the contacts carry along but do not
+    need keeps its own orientation; the root always does)."""
+    R, _ = part_motions(rest, V, labels, len(model.parent))
+    parent = np.maximum(model.parent, 0)
+    relative = R[parent] @ turns[parent].transpose(0, 2, 1) @ turns
+    wanted = np.where((held_in_world | (model.parent < 0))[:, None, None], turns, relative)
+    p = model.rotating
+    return Rotation.from_matrix(R[p] @ wanted[p].transpose(0, 2, 1)).as_rotvec()
 
 
 def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
@@ -95,18 +101,21 @@ def pose_gradient(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.
     return 2.0 * J.T @ (res.weight * res.values(V)), J
 
 
-def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel) -> np.ndarray:
+def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
+                        counted: np.ndarray | None = None) -> np.ndarray:
     """(3r, 3r) block-diagonal M: δ_aᵀ M_aa δ_a = Σ over part a's subtree of |displacement|² that
-    rotating part a alone by δ_a causes (r rotating parts).
+    rotating part a alone by δ_a causes (r rotating parts), counting only the vertices of the parts
+    ``counted`` (k,) bool (default: all).
 
     M_aa = Σ_v [|r|² I − r rᵀ], r = v − c_a over the subtree, from per-subtree sums
     (count, Σv, Σvvᵀ). Only the diagonal blocks: the coupled metric would make a
     child counter-rotate to keep still whatever its parent moves.
     """
     n_parts = len(model.order)
-    count = np.bincount(labels, minlength=n_parts).astype(float)
-    first = np.column_stack([np.bincount(labels, V[:, k], n_parts) for k in range(3)])
-    products = (V[:, :, None] * V[:, None, :]).reshape(-1, 9)
+    w = np.ones(len(V)) if counted is None else counted[labels].astype(float)
+    count = np.bincount(labels, w, minlength=n_parts)
+    first = np.column_stack([np.bincount(labels, w * V[:, k], n_parts) for k in range(3)])
+    products = (w[:, None, None] * V[:, :, None] * V[:, None, :]).reshape(-1, 9)
     second = np.column_stack([np.bincount(labels, products[:, k], n_parts) for k in range(9)]).reshape(-1, 3, 3)
     anc = model.ancestors.astype(float)  # [a, p]: a is p or above it, so rows sum subtrees
     count, first, second = anc @ count, anc @ first, np.einsum("ap,pij->aij", anc, second)
@@ -116,6 +125,21 @@ def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, m
         outer = S2 - np.outer(S1, c) - np.outer(c, S1) + N * np.outer(c, c)
         M[3 * x:3 * x + 3, 3 * x:3 * x + 3] = np.trace(outer) * np.eye(3) - outer
     return M
+
+
+def prior_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel, chain: np.ndarray,
+                 weight: float, chain_fraction: float) -> np.ndarray:
+    """(3r, 3r) weights of the pose prior: ``weight`` × the mean squared displacement that each joint's turn
+    causes to the parts on no contact chain (``chain`` (k,) bool), plus ``chain_fraction`` of what it causes
+    to the chain's own parts.
+
+    A turn is thus as dear as the body it moves that no contact asked to move: the upper arm of a hand on a
+    hip moves only its chain and turns freely, the chest carries the head and the other arm along, so the
+    contact is met by the limb unless the limb cannot meet it.
+    """
+    off = displacement_metric(V, labels, joints, model, ~chain)
+    on = displacement_metric(V, labels, joints, model, chain)
+    return weight * (off + chain_fraction * on) / len(V)
 
 
 class RotationBounds:
@@ -146,17 +170,6 @@ class RotationBounds:
         self.previous[moved] = rot[moved]
 
 
-def prior_weights(model: PoseModel, contact_parts: np.ndarray, weight: float, needed_fraction: float) -> np.ndarray:
-    """(r,) weight of the pose prior on every rotating part: ``weight`` on the root and on every part with
-    none of ``contact_parts`` (part indices) in its subtree (the joints a pose's contacts do not need to
-    turn), ``needed_fraction`` of it on the others."""
-    touched = np.zeros(len(model.parent), bool)
-    touched[contact_parts] = True
-    needed = model.ancestors[:, touched].any(axis=1)[model.rotating]
-    unneeded = ~needed | (model.parent[model.rotating] < 0)
-    return weight * np.where(unneeded, 1.0, needed_fraction)
-
-
 def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
               method: str, learning_rate: float, damping: float, bounds: RotationBounds,
               max_shift: float, deviation: np.ndarray | None = None,
@@ -165,14 +178,12 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
 
     Each part's rotation is clamped to its bound in ``bounds`` (radians) and the
     translation to ``max_shift`` (solver units), so the linearisation holds.
-    deviation (r, 3) (see pose_deviation) and prior (r,) weights: the Gauss-Newton
-    step also lowers Σ_a prior_a (d_a + δ_a)ᵀ (M_aa / n) (d_a + δ_a), the mean
-    squared displacement of the body that each joint's turn away from the
-    reference causes (M: displacement_metric), so that a joint nothing needs
-    turns back instead of drifting. translation_damping: the translation's Levenberg damping
+    deviation (r, 3) (see pose_deviation) and prior (3r, 3r) (see prior_metric):
+    the Gauss-Newton step also lowers (d + δ)ᵀ prior (d + δ), so that a joint
+    turns away from the source's turn only as far as a contact needs it to. translation_damping: the translation's Levenberg damping
     relative to the rotations' (0: undamped).
     """
-    pulled = deviation is not None and prior is not None and prior.any() and method == "gauss-newton"
+    pulled = deviation is not None and prior is not None and method == "gauss-newton"
     if len(res.a) == 0 and not pulled:
         return np.zeros(model.n_vars)
     grad, J = pose_gradient(res, V, labels, joints, model)
@@ -187,11 +198,9 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         D = np.zeros_like(H)
         k = 3 * len(model.rotating)
         if pulled:
-            w = np.sqrt(np.repeat(prior, 3))
-            P = (M / len(V)) * np.outer(w, w)
-            H[:k, :k] += P
+            H[:k, :k] += prior
             grad = grad.copy()
-            grad[:k] += 2.0 * P @ deviation.ravel()
+            grad[:k] += 2.0 * prior @ deviation.ravel()
         D[:k, :k] = M * (np.trace(H) / max(np.trace(M), 1e-300))
         if model.translate:
             # Undamped (translation_damping 0), moving the whole body changes no joint angle, so when both

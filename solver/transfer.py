@@ -13,15 +13,15 @@ import numpy as np
 
 from solver.arap import arap_shape
 from solver.components import component_bridges
-from solver.contact import (KEPT_FACTOR, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
+from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
                             record_contacts, seam_free_pairs)
 from solver.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
 from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
-from solver.pose import (PoseModel, RotationBounds, apply_pose, pose_deviation, pose_model, pose_step,
-                         prior_weights)
+from solver.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
+                         pose_step, prior_metric)
 from solver.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.shape import laplacian_shape, vertex_normals
@@ -207,7 +207,13 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     result of the same inputs (input units) to re-solve from after an edit of
     the options (the contacts held), warm.
     """
-    template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
+    o = options or TransferOptions()
+    if start is not None:
+        check_same_template({"source_pose": (inputs.source_pose, inputs.faces),
+                             "start": (np.asarray(start, float), inputs.faces)})
+        o = o.model_copy(update={"max_iterations": o.restart_max_iterations,
+                                 "min_iterations": min(o.restart_min_iterations, o.restart_max_iterations)})
+    template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, o)
     return solve_pose(template, inputs.source_pose, progress=progress, start=start, setup_seconds=template.seconds)
 
 
@@ -330,16 +336,21 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     converged, calm, iteration = False, 0, 0
     bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
 
-    # In a pose with contacts, the root and the joints no contact needs are pulled back to their turn in
-    # source_pose: without it a warm-started animation frame turns them further each frame.
-    contact_parts = np.unique(np.r_[seg.labels[contacts.pairs.ravel()], seg.labels[contacts.faces.ravel()]])
-    pulled = len(contacts.pairs) > 0 and o.pose_prior > 0
-    weights_prior = prior_weights(model, contact_parts, o.pose_prior, o.pose_prior_contact_joints) if pulled else None
+    # Least change: every joint is pulled back to its turn in source_pose, as dear as the body it moves that
+    # no contact asked to move (solver.pose.prior_metric). The chains join the parts of the held contacts
+    # and, from the iteration they first do, any two parts that sink into each other.
+    turns, _ = part_motions(tp.source_rest, pose, seg.labels, seg.n_parts)
+    chain_pairs = {tuple(p) for p in held_part_pairs(groups, recorded, seg.labels).tolist()}
 
-    def prior(V) -> tuple[np.ndarray | None, np.ndarray | None]:
-        if weights_prior is None:
+    def prior(V, c, pens) -> tuple[np.ndarray | None, np.ndarray | None]:
+        if o.pose_prior == 0 or o.pose_step != "gauss-newton":
             return None, None
-        return pose_deviation(V, pose, seg.labels, model), weights_prior
+        sunk, count = np.unique(np.column_stack([seg.labels[pens.vertex], pens.part]), axis=0, return_counts=True)
+        chain_pairs.update(tuple(p) for p in sunk[count >= SUNK_VERTICES].tolist())
+        chain = seg.chains(np.array(sorted(chain_pairs), np.int64).reshape(-1, 2))
+        carried = ~chain & (seg.parent >= 0) & chain[np.maximum(seg.parent, 0)]
+        return (pose_deviation(V, tp.target_rest, turns, seg.labels, model, carried),
+                prior_metric(V, seg.labels, c, model, chain, o.pose_prior, o.pose_prior_contact_joints))
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -360,7 +371,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          bounds, o.pose_max_shift, *prior(V), o.pose_translation_damping)
+                          bounds, o.pose_max_shift, *prior(V, c, pens), o.pose_translation_damping)
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
@@ -389,7 +400,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
-                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V),
+                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V, c, pens),
                                     o.pose_translation_damping), c, model)
     tic = clock.add("pose_step", tic)
     if o.resolve_penetrations:

@@ -94,6 +94,11 @@ def test_quality_report_does_not_depend_on_units(thin_to_big):
         assert centimetres["penetration"][kind]["vertices"] == metres["penetration"][kind]["vertices"]
         assert np.isclose(centimetres["penetration"][kind]["max_depth_mm"],
                           100 * metres["penetration"][kind]["max_depth_mm"])
+    # The same groups; a vertex as close to two parts (hand_r at the belly-hips seam) may join either.
+    cm_groups, m_groups = centimetres["contacts"].pop("groups"), metres["contacts"].pop("groups")
+    assert [(g["id"], g["kind"], g["held"]) for g in cm_groups] == [(g["id"], g["kind"], g["held"]) for g in m_groups]
+    assert all(abs(a["vertices"] - b["vertices"]) <= 1 for a, b in zip(cm_groups, m_groups))
+    assert sum(g["vertices"] for g in cm_groups) == sum(g["vertices"] for g in m_groups)
     assert centimetres["contacts"] == metres["contacts"]
     assert np.isclose(centimetres["shape"]["edge_error_mean_pct"], metres["shape"]["edge_error_mean_pct"])
 

@@ -5,8 +5,8 @@ import pytest
 from solver.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
                             seam_free_pairs)
 from solver.inside import empty_penetrations, find_penetrations
-from solver.pose import (RotationBounds, apply_pose, pose_deviation, pose_model, pose_step, prior_weights,
-                         residual_jacobian)
+from solver.pose import (RotationBounds, apply_pose, displacement_metric, pose_deviation, pose_model, pose_step,
+                         prior_metric, residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -59,16 +59,26 @@ def test_one_step_lowers_the_contact_energy(setup, method, rate):
     assert after < before
 
 
+def _no_turns(seg):
+    return np.tile(np.eye(3), (seg.n_parts, 1, 1))
+
+
 def test_pose_deviation_measures_each_joint_turn(setup):
-    """Turning the left forearm's subtree by a known rotation shows on the forearm's joint only."""
+    """Turning the left forearm's subtree by a known rotation shows on the forearm's joint only, unless the
+    hand is held in the world: then the hand shows it too."""
     V, seg, geo, _, model = setup
     c = joints(V, seg, geo)
     k = list(model.rotating).index(seg.parts.index("forearm_l"))
+    hand = list(model.rotating).index(seg.parts.index("hand_l"))
     delta = np.zeros(model.n_vars)
     delta[3 * k:3 * k + 3] = [0.1, -0.2, 0.05]
-    d = pose_deviation(apply_pose(V, delta, c, model), V, seg.labels, model)
+    turned = apply_pose(V, delta, c, model)
+    d = pose_deviation(turned, V, _no_turns(seg), seg.labels, model, np.zeros(seg.n_parts, bool))
     assert np.abs(d[k] - delta[3 * k:3 * k + 3]).max() < 1e-6
     assert np.abs(np.delete(d, k, axis=0)).max() < 1e-6
+    in_world = np.array([p == "hand_l" for p in seg.parts])
+    d = pose_deviation(turned, V, _no_turns(seg), seg.labels, model, in_world)
+    assert np.abs(d[hand] - delta[3 * k:3 * k + 3]).max() < 1e-6
 
 
 def test_prior_turns_a_free_joint_back(setup):
@@ -80,21 +90,32 @@ def test_prior_turns_a_free_joint_back(setup):
     delta[3 * k:3 * k + 3] = [0.0, 0.3, 0.0]
     turned = apply_pose(V, delta, c, model)
     none = res.__class__(*(getattr(res, f)[:0] for f in res.__dataclass_fields__))
-    before = pose_deviation(turned, V, seg.labels, model)
-    step = pose_step(none, turned, seg.labels, joints(turned, seg, geo), model, "gauss-newton", 1.0, 0.1,
-                     RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.005, before,
-                     np.ones(len(model.rotating)))
-    after = pose_deviation(apply_pose(turned, step, joints(turned, seg, geo), model), V, seg.labels, model)
+    held = np.zeros(seg.n_parts, bool)
+    before = pose_deviation(turned, V, _no_turns(seg), seg.labels, model, held)
+    c = joints(turned, seg, geo)
+    prior = prior_metric(turned, seg.labels, c, model, np.zeros(seg.n_parts, bool), 1.0, 0.0)
+    step = pose_step(none, turned, seg.labels, c, model, "gauss-newton", 1.0, 0.1,
+                     RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.005, before, prior)
+    after = pose_deviation(apply_pose(turned, step, c, model), V, _no_turns(seg), seg.labels, model, held)
     assert np.linalg.norm(after[k]) < np.linalg.norm(before[k]) - 0.04
 
 
-def test_prior_holds_contact_joints_by_its_fraction(setup):
-    """The root and the joints no contact needs get the whole prior, the joints above a contact part the fraction."""
-    _, seg, _, _, model = setup
-    w = prior_weights(model, np.array([seg.parts.index("hand_l")]), 2.0, 0.25)
-    needed = {"belly", "chest", "upper_arm_l", "forearm_l", "hand_l"}  # hips is the root
-    assert {seg.parts[p]: x for p, x in zip(model.rotating, w)} == {
-        seg.parts[p]: 0.5 if seg.parts[p] in needed else 2.0 for p in model.rotating}
+def test_prior_costs_what_a_turn_moves_off_the_chains(setup):
+    """On a hand-to-hips chain the left arm's joints move only the chain (free with no chain fraction), the
+    chest carries the head and the other arm (dear); the chain fraction adds that share of the chain's own
+    motion, and the two parts sum to the whole displacement metric."""
+    V, seg, geo, _, model = setup
+    c = joints(V, seg, geo)
+    chain = seg.chains([[seg.parts.index("hand_l"), seg.parts.index("hips")]])
+    assert {seg.parts[p] for p in np.flatnonzero(chain)} == {"hand_l", "forearm_l", "upper_arm_l", "chest", "belly",
+                                                             "hips"}
+    block = {seg.parts[p]: 3 * x for x, p in enumerate(model.rotating)}
+    free = prior_metric(V, seg.labels, c, model, chain, 2.0, 0.0)
+    for part in ("upper_arm_l", "forearm_l", "hand_l"):
+        assert np.abs(free[block[part]:block[part] + 3, block[part]:block[part] + 3]).max() == 0
+    assert np.trace(free[block["chest"]:block["chest"] + 3, block["chest"]:block["chest"] + 3]) > 0
+    whole = prior_metric(V, seg.labels, c, model, chain, 2.0, 1.0)
+    assert np.allclose(whole, 2.0 * displacement_metric(V, seg.labels, c, model) / len(V))
 
 
 def test_damped_translation_shifts_the_body_less(setup):
