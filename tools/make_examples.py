@@ -795,27 +795,66 @@ def hinge_axis(ctx: Context, body: Body, bone: str, child: str, towards) -> list
     return (a / np.linalg.norm(a)).tolist()
 
 
-def tune_hands_on_hips(ctx: Context, body: Body, pose: dict) -> dict:
+def tune_hands_on_hips(ctx: Context, body: Body, pose: dict, mirror: bool = True,
+                       band: tuple[float, float] = (0.0, 0.12)) -> dict:
     """Both palms on the sides of the hips (iliac crest), elbows out, symmetric.
 
     Start: the upper arm rotated 60 deg about its own axis (internal rotation), so that
     the elbow's flexion swings the forearm down and in (towards the hip) instead of
-    forward; elbow flexed 80 deg. Tuned: shoulder (3 dof), elbow (hinge), wrist (3 dof)."""
+    forward; elbow flexed 80 deg. Tuned: shoulder (3 dof), elbow (hinge), wrist (3 dof).
+    The palm's target is the side of the hips and belly between ``band`` (metres) above
+    the hip joints. ``mirror`` False: the left arm only; the right arm keeps its
+    rotations in ``pose``."""
     u = rest_direction(ctx, body, "upperarm01.L", "lowerarm01.L")
     elbow = hinge_axis(ctx, body, "lowerarm01.L", "wrist.L", [0.0, 0.0, 1.0])
     # Twisted 60 deg (so the forearm swings down-in and a bit forward) and lowered
     # 15 deg from the A-pose: elbows at waist height.
-    joints = [Joint("upperarm01.L", (60.0 * u + [0.0, 0.0, -15.0]).tolist(), mirror=True),
-              Joint("lowerarm01.L", 80.0, axis=elbow, mirror=True),
-              Joint("wrist.L", [0.0, 0.0, 0.0], mirror=True)]
+    joints = [Joint("upperarm01.L", (60.0 * u + [0.0, 0.0, -15.0]).tolist(), mirror=mirror),
+              Joint("lowerarm01.L", 80.0, axis=elbow, mirror=mirror),
+              Joint("wrist.L", [0.0, 0.0, 0.0], mirror=mirror)]
     hip_y = ctx.head(body, "upperleg01.L")[1]
     side = ctx.facing(body, ("hips", "belly"), [1.0, 0.0, 0.0], 0.5,
-                      where=lambda v: (v[:, 1] > hip_y) & (v[:, 1] < hip_y + 0.12))
+                      where=lambda v: (v[:, 1] > hip_y + band[0]) & (v[:, 1] < hip_y + band[1]))
     arm = ctx.part("forearm_l", "hand_l")
     torso = ctx.part("hips", "belly", "chest", "thigh_l")
     goals = [Goal(ctx.palm(body, "L"), side, gap=0.002, k=60)]
     return tune_pose(ctx.model, body, ctx.faces, pose, joints, goals, movers=arm,
                      obstacles=torso, steps=300, lr=1.0)
+
+
+def free_arm_pose(ctx: Context, body: Body, elevation: float = 60.0, azimuth: float = 45.0,
+                  elbow: float = 10.0) -> dict:
+    """The right arm raised forward and outward, clear of the body (not tuned).
+
+    The upper arm is swung (shortest rotation, see ``swing``) from its A-pose direction
+    to ``elevation`` deg up from hanging straight down, ``azimuth`` deg out from straight
+    forward; the elbow is flexed ``elbow`` deg more than its rest bend (anny's rest
+    forearm is already bent ~44 deg forward), so the forearm points forward, about
+    horizontal. Returns {bone: rotation vector} in degrees, rounded to 0.01."""
+    e, a = np.radians(elevation), np.radians(azimuth)
+    direction = [-np.sin(e) * np.sin(a), -np.cos(e), np.sin(e) * np.cos(a)]
+    shoulder = swing(ctx, body, "upperarm01.R", "lowerarm01.R", direction)
+    hinge = elbow * np.asarray(hinge_axis(ctx, body, "lowerarm01.R", "wrist.R", [0.0, 0.0, 1.0]))
+    return {"upperarm01.R": [round(float(x), 2) for x in shoulder],
+            "lowerarm01.R": [round(float(x), 2) for x in hinge]}
+
+
+# The palms' target band for the newer hands-on-hips cases, metres above the hip joints:
+# 2 cm lower than tune_hands_on_hips' default, which on a heavy body puts the palm on
+# the belly, 2 cm above the hips.
+LOW_HIP_BAND = (-0.02, 0.10)
+
+
+def tune_hands_on_hips_low(ctx: Context, body: Body, pose: dict) -> dict:
+    """``tune_hands_on_hips`` with the palms aimed at ``LOW_HIP_BAND``."""
+    return tune_hands_on_hips(ctx, body, pose, band=LOW_HIP_BAND)
+
+
+def tune_hand_on_hip_free_arm(ctx: Context, body: Body, pose: dict) -> dict:
+    """Left palm on the left hip (``tune_hands_on_hips``, left arm only, ``LOW_HIP_BAND``);
+    the right arm raised forward and outward (``free_arm_pose``), kept as it is."""
+    return tune_hands_on_hips(ctx, body, {**pose, **free_arm_pose(ctx, body)}, mirror=False,
+                              band=LOW_HIP_BAND)
 
 
 def swing(ctx: Context, body: Body, bone: str, child: str, target) -> np.ndarray:
@@ -947,6 +986,36 @@ def case_specs() -> list[CaseSpec]:
                              "palms tuned onto the sides of the hips; symmetric",
             intended_contacts=[["hand_l", "hips"], ["hand_r", "hips"]],
             tune=tune_hands_on_hips),
+        CaseSpec(
+            name="hands_on_hips_big_to_thin",
+            description="Both hands on the hips, heavy muscular man whose inner thighs touch "
+                        "already in his rest pose, to a thin woman: the naive target's hands "
+                        "float off her narrow hips, and the thigh-thigh contact comes from "
+                        "the source's morphology, not the pose (the legs are not posed).",
+            source={"gender": 0.0, "age": 0.75, "muscle": 1.0, "weight": 1.0, "height": 0.2,
+                    "proportions": 0.5},
+            target={"gender": 0.8, "age": 0.6, "muscle": 0.5, "weight": 0.1, "height": 0.5,
+                    "proportions": 0.5},
+            pose={},
+            pose_description="as hands_on_hips_thin_to_big (palms aimed 2 cm lower), tuned "
+                             "on the heavy source; legs in the rest pose",
+            # The heavy source's inner thighs touch (a few mm) already at rest.
+            intended_contacts=[["hand_l", "hips"], ["hand_r", "hips"], ["thigh_l", "thigh_r"]],
+            tune=tune_hands_on_hips_low),
+        CaseSpec(
+            name="hand_on_hip_free_arm",
+            description="Left hand on the left hip, the right arm raised forward and outward, "
+                        "elbow bent, touching nothing; thin source to a big heavy target: the "
+                        "naive target's left hand sinks into its hip, and the free arm must "
+                        "keep its pose while the left arm moves.",
+            source=THIN_M, target=BIG_F,
+            pose=mirrored({"upperleg01.L": [0.0, 0.0, 1.0]}),
+            pose_description="left arm as in hands_on_hips_thin_to_big (palm aimed 2 cm "
+                             "lower, tuned onto the side of the left hip); right upper arm "
+                             "raised 60 deg from hanging, 45 deg out from straight forward, "
+                             "elbow bent ~54 deg, forearm pointing forward (not tuned)",
+            intended_contacts=[["hand_l", "hips"]],
+            tune=tune_hand_on_hip_free_arm),
         CaseSpec(
             name="hand_on_belly",
             description="Left palm on the belly, big round-bellied source to a thin target: "
