@@ -185,8 +185,8 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
                       up: np.ndarray, ground: float | None, w: ContactWeights) -> Residuals:
     """All active contact residuals at positions V.
 
-    Repulsion: a vertex inside part P, pulled along the frozen direction to its
-    closest point on P. Ground repulsion: a vertex below the ground. Attraction:
+    Repulsion: a vertex inside part P deeper than its allowance, pulled along
+    the frozen direction to its closest point on P, up to that allowance. Ground repulsion: a vertex below the ground. Attraction:
     a source contact further than t from the surface point it touched. Ground attraction: a source
     ground contact further than t from the ground. Pinned: a pinned ground
     contact further than its slack from its pin.
@@ -201,7 +201,7 @@ def contact_residuals(V: np.ndarray, pens: Penetrations, contacts: SourceContact
         q = np.einsum("mk,mkj->mj", pens.bary, V[pens.faces])
         to_surface = q - V[pens.vertex]
         u = -to_surface / np.maximum(np.linalg.norm(to_surface, axis=1, keepdims=True), 1e-300)
-        add(pens.vertex, pens.faces, pens.bary, True, u, np.zeros(len(pens)), w.repulsion, 0)
+        add(pens.vertex, pens.faces, pens.bary, True, u, pens.allowance, w.repulsion, 0)
     if ground is not None:
         below = np.flatnonzero(heights(V, up) < ground)
         add(below, np.zeros((len(below), 3), np.int64), np.zeros((len(below), 3)), False,

@@ -25,26 +25,33 @@ class Penetrations:
 
     vertex (m,) vertex index; part (m,) the part it is inside; faces (m, 3)
     vertex indices of the closest face of that part; bary (m, 3) barycentric
-    coordinates of the closest point on it; depth (m,) distance to that point.
+    coordinates of the closest point on it; depth (m,) distance to that point;
+    allowance (m,) the depth it may have (the target's own rest shape has it
+    that deep inside: a heavy target's thighs), 0 for most.
     """
     vertex: np.ndarray
     part: np.ndarray
     faces: np.ndarray
     bary: np.ndarray
     depth: np.ndarray
+    allowance: np.ndarray
 
     def __len__(self) -> int:
         return len(self.vertex)
 
     def deeper_than(self, depth: float) -> "Penetrations":
-        """The penetrations deeper than ``depth``."""
-        keep = self.depth > depth
-        return Penetrations(self.vertex[keep], self.part[keep], self.faces[keep], self.bary[keep], self.depth[keep])
+        """The penetrations deeper than ``depth`` beyond their allowance."""
+        return self.subset(self.depth > self.allowance + depth)
+
+    def subset(self, keep: np.ndarray) -> "Penetrations":
+        """The penetrations where ``keep`` (m,) bool."""
+        return Penetrations(self.vertex[keep], self.part[keep], self.faces[keep], self.bary[keep], self.depth[keep],
+                            self.allowance[keep])
 
 
 def empty_penetrations() -> Penetrations:
     return Penetrations(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64),
-                        np.zeros((0, 3)), np.zeros(0))
+                        np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 
 def barycentric(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -127,8 +134,10 @@ def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: floa
     return near
 
 
-def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> Penetrations:
-    """Every (vertex, part) with the vertex inside the part, among ``testable`` (k, n) pairs.
+def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
+                      allowed: np.ndarray | None = None) -> Penetrations:
+    """Every (vertex, part) with the vertex inside the part, among ``testable`` (k, n) pairs, deeper than
+    its ``allowed`` (k, n) depth (default: none allowed; see rest_overlaps).
 
     method: 'winding' (axis-aligned culling) or 'ray' (the paper's ray parity
     with the tighter of the axis-aligned and oriented boxes).
@@ -144,8 +153,19 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
         if len(inside) == 0:
             continue
         depth, faces, bary = closest_points(V[inside], V, geo.surface(q))
-        out.append((inside, np.full(len(inside), q), faces, bary, depth))
+        allowance = np.zeros(len(inside)) if allowed is None else allowed[q, inside]
+        out.append((inside, np.full(len(inside), q), faces, bary, depth, allowance))
     if not out:
         return empty_penetrations()
     cols = list(zip(*out))
-    return Penetrations(*(np.concatenate(c) for c in cols))
+    pens = Penetrations(*(np.concatenate(c) for c in cols))
+    return pens if allowed is None else pens.subset(pens.depth > pens.allowance)
+
+
+def rest_overlaps(rest: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> np.ndarray:
+    """(k, n) depth of every testable (part, vertex) pair inside that part in ``rest`` (n, 3), 0 elsewhere:
+    what a target's own shape overlaps at rest (a heavy body's thighs), which no pose has to undo."""
+    pens = find_penetrations(rest, geo, testable, method)
+    allowed = np.zeros(testable.shape)
+    allowed[pens.part, pens.vertex] = pens.depth
+    return allowed

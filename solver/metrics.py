@@ -37,7 +37,7 @@ from solver.cases import Case, case_inputs
 from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
                             seam_free_pairs)
 from solver.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
-from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations
+from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
 from solver.pose import part_motions
 from solver.segmentation import PartGeometry, Segmentation, part_geometry
@@ -54,7 +54,8 @@ class MetricSetup:
     """What the measures need from the case alone, computed once and shared by every method.
 
     faces (m, 3); labels (n,); geo: the closed parts; testable (k, n): counted
-    (part, vertex) pairs; recorded: every contact of source_pose (with the
+    (part, vertex) pairs; target_overlap (k, n): their depth inside their part
+    in target_rest, which does not count (solver.inside.rest_overlaps); recorded: every contact of source_pose (with the
     surface point each pair touched); groups: their groups, with what the
     options hold; contacts: the held ones; up (3,);
     ground height or None, the character's height, contact threshold t and
@@ -67,6 +68,7 @@ class MetricSetup:
     segmentation: Segmentation
     geo: PartGeometry
     testable: np.ndarray
+    target_overlap: np.ndarray
     source_pose: np.ndarray
     recorded: SourceContacts
     groups: list[ContactGroup]
@@ -93,6 +95,7 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     recorded = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
     groups = chosen_groups(recorded, inputs.source_rest, geo, seg, F, t, options)
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, segmentation=seg, geo=geo, testable=testable,
+                       target_overlap=rest_overlaps(inputs.target_rest, geo, testable, INSIDE_TEST),
                        source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=held_contacts(recorded, groups),
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
@@ -111,7 +114,8 @@ def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:
 
 def counted_penetrations(V: np.ndarray, setup: MetricSetup) -> tuple[Penetrations, np.ndarray]:
     """Penetrations of V among the counted pairs, and (m,) bool: whether each is into an adjacent part."""
-    pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST).deeper_than(DEPTH_TOLERANCE * setup.height)
+    pens = find_penetrations(V, setup.geo, setup.testable, INSIDE_TEST, setup.target_overlap).deeper_than(
+        DEPTH_TOLERANCE * setup.height)
     return pens, setup.geo.adjacency[setup.labels[pens.vertex], pens.part]
 
 

@@ -75,17 +75,18 @@ def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndar
 
 def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
                          clearance: float, radius: float, up: np.ndarray, ground: float | None,
-                         tolerance: float = 0.0) -> tuple[np.ndarray, Penetrations]:
+                         tolerance: float = 0.0, allowed: np.ndarray | None = None) -> tuple[np.ndarray, Penetrations]:
     """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
     below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following; and the
     penetrations left at it (none unless ROUNDS did not suffice).
 
     Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
-    depth (inside a part or below the ground) that counts as touching, not inside.
+    depth (inside a part or below the ground) that counts as touching, not inside;
+    allowed (k, n): depths the pairs may have (solver.inside.rest_overlaps).
     """
     adjacency = vertex_adjacency(F, len(V))
     for round_ in range(ROUNDS + 1):
-        pens = find_penetrations(V, geo, testable, method).deeper_than(tolerance)
+        pens = find_penetrations(V, geo, testable, method, allowed).deeper_than(tolerance)
         seeds, moves = outward_displacements(V, pens, clearance, up, ground, tolerance)
         if len(seeds) == 0 or round_ == ROUNDS:
             return V, pens

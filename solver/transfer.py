@@ -17,7 +17,7 @@ from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_
                             record_contacts, seam_free_pairs)
 from solver.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
-from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs
+from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
 from solver.mesh_io import read_mesh
 from solver.options import TransferOptions
 from solver.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
@@ -148,7 +148,9 @@ class Template:
     scale: the character's height (input units per solver unit); ground: the
     ground height in solver units or None; shape: the shape term (its
     factorisation is the costly part of a setup); seam_free: the (part, vertex)
-    pairs that may count in any pose (solver.contact.seam_free_pairs).
+    pairs that may count in any pose (solver.contact.seam_free_pairs);
+    target_overlap (k, n): how deep each of them is inside its part in
+    target_rest (solver.inside.rest_overlaps), the depth no pose has to undo.
     """
     options: TransferOptions
     faces: np.ndarray
@@ -159,6 +161,7 @@ class Template:
     target_rest: np.ndarray
     geometry: PartGeometry
     seam_free: np.ndarray
+    target_overlap: np.ndarray
     shape: object
     target_volumes: np.ndarray
     rest_volumes: np.ndarray
@@ -189,9 +192,10 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
         shape = laplacian_shape(rest, target, faces, o.shape_offsets, o.gamma_shape)
     weights = ContactWeights(o.gamma_contact * o.gamma_repulsion, o.gamma_contact * o.gamma_ground_repulsion,
                              o.gamma_contact * o.gamma_attraction, o.gamma_contact * o.gamma_ground_attraction)
+    seam_free = seam_free_pairs(rest, faces, seg, geo, o.seam_margin_ratio)
     return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
-                    target_rest=target, geometry=geo,
-                    seam_free=seam_free_pairs(rest, faces, seg, geo, o.seam_margin_ratio), shape=shape,
+                    target_rest=target, geometry=geo, seam_free=seam_free,
+                    target_overlap=rest_overlaps(target, geo, seam_free, o.inside_test), shape=shape,
                     target_volumes=part_volumes(target, geo, seg.n_parts),
                     rest_volumes=part_volumes(rest, geo, seg.n_parts),
                     model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
@@ -236,7 +240,8 @@ def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground
     (part, vertex) pairs and ground height (height units or None): (V, the penetrations left)."""
     t = template.options.contact_threshold_ratio
     return resolve_penetrations(V, template.faces, template.geometry, testable, template.options.inside_test,
-                                RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t, template.up, ground, DEPTH_TOLERANCE)
+                                RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t, template.up, ground, DEPTH_TOLERANCE,
+                                template.target_overlap)
 
 
 def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Segmentation, geo: PartGeometry,
@@ -314,7 +319,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     margin = o.inside_margin_ratio
     tested = testable if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin)
     tested_at, since = V, 0
-    pens = find_penetrations(V, geo, tested, o.inside_test)
+    pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
     res = contact_residuals(V, pens, contacts, t, up, ground, weights)
     history = {k: [] for k in TERMS}
     snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
@@ -366,7 +371,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         since += 1
         if o.inside_refresh > 1 and (since >= o.inside_refresh or largest_motion(V, tested_at) > margin / 2):
             tested, tested_at, since = near_pairs(V, geo, testable, margin), V, 0
-        pens = find_penetrations(V, geo, tested, o.inside_test)
+        pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
@@ -396,7 +401,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # A few pose steps with the shape held: the last vertex step's small penetrations are left to them
     # rather than to a next iteration that would reshape again.
     for _ in range(o.final_pose_steps):
-        pens = find_penetrations(V, geo, tested, o.inside_test)
+        pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
@@ -407,7 +412,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         V, final_pens = resolve_pose(tp, V, testable, ground)
         tic = clock.add("resolve", tic)
     else:
-        final_pens = find_penetrations(V, geo, testable, o.inside_test).deeper_than(DEPTH_TOLERANCE)
+        final_pens = find_penetrations(V, geo, testable, o.inside_test, tp.target_overlap).deeper_than(DEPTH_TOLERANCE)
     final_res = contact_residuals(V, final_pens, contacts, t, up, ground, weights)
     kept_pairs = int(len(contacts.pairs) - np.count_nonzero(final_res.kind == 2))
     below = 0 if ground is None else int(np.count_nonzero(heights(V, up) < ground - DEPTH_TOLERANCE))
