@@ -1,4 +1,5 @@
-"""A job's inputs as the solver sees them: stored uploads or a bundled example, and its options.
+"""A job's inputs as the solver sees them: stored uploads or a bundled example, its options, and the start
+of a re-solve (from_job: the earlier job's result).
 
 The API calls these before queueing (so a bad upload is refused with the
 solver's own reason) and the worker calls them again to run the job; every
