@@ -100,7 +100,9 @@ def cmd_run(args) -> int:
     options = options_from_args(args)
     inputs = inputs_from_args(args)
     start = None if args.from_result is None else earlier_result(args.from_result, inputs)
-    bar, update = _progress_bar(options.max_iterations, args.quiet)
+    # a warm start runs under the solver's re-solve cap (solver.transfer.transfer)
+    bar, update = _progress_bar(options.max_iterations if start is None else options.restart_max_iterations,
+                                args.quiet)
     try:
         result = transfer(inputs, options, progress=update, start=start)
     finally:

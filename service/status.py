@@ -23,6 +23,12 @@ def job_links(job_id: str) -> JobLinks:
                     inputs={name: f"{base}/inputs/{name}.glb" for name in MESH_FIELDS})
 
 
+def iteration_cap(record: JobRecord) -> int | None:
+    """The iteration cap the solver runs the job under: options.restart_max_iterations for a re-solve from an
+    earlier job's result (solver.transfer caps a warm start so), options.max_iterations otherwise."""
+    return record.options.get("restart_max_iterations" if record.from_job else "max_iterations")
+
+
 def _rq_error(job: Job) -> str:
     result = job.latest_result()
     text = (result.exc_string if result is not None else None) or "failed"
@@ -61,7 +67,7 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
         energies = report.get("final_energies")
         n = record.iterations or 0
         seconds = report.get("seconds", 0.0)
-        progress = Progress(phase="done", iteration=n, max_iterations=record.options.get("max_iterations", n),
+        progress = Progress(phase="done", iteration=n, max_iterations=iteration_cap(record) or n,
                             fraction=1.0, elapsed_s=round(seconds, 3), eta_s=0.0)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
                      finished_at=record.finished_at, example=record.example, attempts=record.attempts,

@@ -44,9 +44,11 @@ def test_run_from_result_re_solves_with_a_group_dropped(tmp_path):
     c = case(CASE)
     earlier = tmp_path / "earlier.glb"  # any mesh of the template stands for an earlier result here
     write_mesh(earlier, c.meshes["target_pose_naive"], c.faces)
-    (tmp_path / "drop.json").write_text(json.dumps({"contacts": {"drop": ["belly~forearm_l"]}}))
+    # a warm start runs under the re-solve cap
+    (tmp_path / "drop.json").write_text(json.dumps({"contacts": {"drop": ["belly~forearm_l"]},
+                                                    "restart_max_iterations": 1, "restart_min_iterations": 1}))
     done = run("run", "--case", EXAMPLES / CASE, "--from-result", earlier, "--options", tmp_path / "drop.json",
-               "--max-iters", 1, "--out", tmp_path / "r.ply", "--report", tmp_path / "report.json")
+               "--out", tmp_path / "r.ply", "--report", tmp_path / "report.json")
     assert done.returncode == 0, done.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert report["from_result"] == str(earlier) and report["iterations"] == 1

@@ -35,13 +35,15 @@ def test_contacts_listed_measured_and_a_group_dropped_in_a_warm_re_solve(client,
 
     # the same pose again, the forearm's contact dropped, warm from the cold result, by the command line
     env = {**service_env, "PYTHONPATH": str(REPO), "SHAPE_TRANSFER_URL": api_url}
-    options = {"contacts": {"drop": ["belly~forearm_l"]}, "snapshot_iterations": [0]}
-    run = cli(["submit", "--from-job", cold["id"], "--options", json.dumps(options), "--max-iters", "3",
+    options = {"contacts": {"drop": ["belly~forearm_l"]}, "snapshot_iterations": [0], "restart_max_iterations": 3}
+    run = cli(["submit", "--from-job", cold["id"], "--options", json.dumps(options), "--max-iters", "20",
                "--wait", "--out", str(tmp_path / "warm.glb")], env, tmp_path)
     assert run.returncode == 0, run.stderr
     warm = client.get(f"/v1/jobs/{run.stdout.split('job ')[1].split()[0]}").json()
     assert warm["status"] == "finished" and warm["from_job"] == cold["id"] and warm["example"] == CASE
-    assert warm["options"]["max_iterations"] == 3 and warm["options"]["up"] == cold["options"]["up"]
+    assert warm["options"]["max_iterations"] == 20 and warm["options"]["up"] == cold["options"]["up"]
+    assert warm["iterations"] <= 3 == warm["progress"]["max_iterations"]  # a re-solve's own cap
+    assert warm["options"]["min_iterations"] == cold["options"]["min_iterations"]  # the rest carried over
     held = {g["id"]: g["held"] for g in warm["contact_groups"]}
     assert held == {**dict.fromkeys(GROUPS, True), "belly~forearm_l:0": False}
     # its iteration 0 is the cold job's result: it started there, not from source_pose
@@ -55,7 +57,8 @@ def test_from_job_of_uploads_outlives_the_earlier_job(client, one_worker, case_f
     from service.storage import Storage
     cold = submit(client, case_files, max_iterations=2)
     wait_status(client, cold["id"], {"finished"})
-    r = client.post("/v1/jobs", data={"from_job": cold["id"], "options": json.dumps({"max_iterations": 1})})
+    r = client.post("/v1/jobs", data={"from_job": cold["id"],
+                                      "options": json.dumps({"restart_max_iterations": 1, "restart_min_iterations": 1})})
     assert r.status_code == 202, r.text
     # its inputs are its own (shared files, not references): the earlier job's folder can go
     shutil.rmtree(Storage(settings.storage_dir).job_dir(cold["id"]))

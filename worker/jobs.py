@@ -20,6 +20,7 @@ from rq.timeouts import JobTimeoutException
 from service.inputs import load_job_inputs, load_job_start
 from service.schemas import RESULT_FORMATS
 from service.settings import get_settings
+from service.status import iteration_cap
 from service.storage import Storage, utcnow
 from solver.mesh_io import mesh_bytes
 from solver.highlights import highlights
@@ -50,7 +51,7 @@ def run_transfer(job_id: str) -> dict:
                                    worker=job.worker_name, error=None)
     reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
     try:
-        reporter.phase("loading", record.options.get("max_iterations"))
+        reporter.phase("loading", iteration_cap(record))
         inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir)
         start = load_job_start(storage.job_dir(job_id), record)
         options = TransferOptions(**record.options)
