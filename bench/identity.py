@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.cases import case_inputs, case_options, load_case
-from solver.transfer import TransferInputs, transfer
+from solver.io.cases import case_inputs, case_options, load_case
+from solver.fit.transfer import TransferInputs, transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 VARIANTS = {

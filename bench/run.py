@@ -3,7 +3,7 @@
     python -m bench.run [--cases NAME ...] [--presets default paper] [--repeats N]
                         [--max-iters N] [--out bench/out]
 
-Every method is measured with solver.metrics on the same case setup, so the
+Every method is measured with solver.evaluation.metrics on the same case setup, so the
 numbers compare. Writes <out>/results.md (the table), <out>/results.json
 (every measure) and <out>/<case>.png (source pose, naive, deformation
 transfer and the solver's result per preset; penetrating vertices red, kept
@@ -31,11 +31,11 @@ import numpy as np
 
 from bench.render import BASE_COLOR, render_views
 from cli.evaluate import COLUMNS, format_table, summary_row
-from solver.cases import Case, case_inputs, case_options, list_cases, load_case
-from solver.deformation_transfer import deformation_transfer
-from solver.metrics import counted_penetrations, evaluate_case, kept_contacts, metric_setup
+from solver.io.cases import Case, case_inputs, case_options, list_cases, load_case
+from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.evaluation.metrics import counted_penetrations, evaluate_case, kept_contacts, metric_setup
 from solver.options import PRESETS
-from solver.transfer import transfer
+from solver.fit.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 RED, GREEN, ORANGE = np.array([0.85, 0.1, 0.1]), np.array([0.1, 0.7, 0.2]), np.array([0.95, 0.55, 0.1])

@@ -14,9 +14,9 @@ from pathlib import Path
 import igl
 import numpy as np
 
-from solver.cases import case_inputs, case_options, load_case
+from solver.io.cases import case_inputs, case_options, load_case
 from solver.segmentation import Segmentation
-from solver.transfer import TransferInputs, transfer
+from solver.fit.transfer import TransferInputs, transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

@@ -1,4 +1,4 @@
-"""The sequence benchmark: the bundled pose sequences through solver.sequence, and one through the service.
+"""The sequence benchmark: the bundled pose sequences through solver.sequence.solve, and one through the service.
 
     python -m bench.sequences [--names walk_thin_to_big ...] [--cold-every 6] [--no-service]
                               [--service-frames 60] [--out bench/out]
@@ -14,7 +14,7 @@ Per sequence (examples/sequences/*), in one process, one run:
   pinned ground contacts where the source's own are planted (target < 5 mm),
   raw (the pins alone) and final (filter + lock), and how far the lock moved
   any vertex;
-- per-frame penetrations, contacts kept and shape error (solver.metrics on
+- per-frame penetrations, contacts kept and shape error (solver.evaluation.metrics on
   every frame), mean and worst frame;
 - seams: the chunked solve (the default, what the service does) against one
   warm chain (chunk_frames=0) of the same sequence.
@@ -40,14 +40,14 @@ use_one_blas_thread()  # as the worker runs the frames; before numpy loads
 
 import numpy as np  # noqa: E402
 
-from solver.metrics import MM
+from solver.evaluation.metrics import MM
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, frame_templates, retarget_sequence,
+from solver.sequence.solve import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, frame_templates, retarget_sequence,
                              second_difference, sequence_template, smooth_frames)
-from solver.sequence_io import list_sequence_cases, load_sequence_case, npz_bytes
-from solver.sequence_metrics import frame_quality, summarise, temporal_quality
-from solver.transfer import prepare_template, solve_pose
+from solver.io.sequences import list_sequence_cases, load_sequence_case, npz_bytes
+from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+from solver.fit.transfer import prepare_template, solve_pose
 
 ROOT = Path(__file__).resolve().parents[1]
 SEQUENCES = ROOT / "examples" / "sequences"
@@ -140,7 +140,7 @@ def run_service(n_frames: int, log_dir: Path) -> dict:
 
     case = load_sequence_case(SEQUENCES / "walk_thin_to_big")
     frames, fps = resampled(case.frames, case.fps, n_frames)
-    from solver.mesh_io import mesh_bytes
+    from solver.io.meshes import mesh_bytes
     files = {"source_rest": ("rest.ply", mesh_bytes(case.source_rest, case.faces, "ply")),
              "target_rest": ("target.ply", mesh_bytes(case.target_rest, case.faces, "ply")),
              "segmentation": ("seg.json", json.dumps(case.segmentation).encode()),

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from cli.local import inputs_from_args, is_sequence_case, options_from_args
 from solver.errors import InputError
-from solver.mesh_io import write_bytes_atomic
+from solver.io.meshes import write_bytes_atomic
 from solver.options import PRESETS
-from solver.transfer import list_contact_groups
+from solver.fit.transfer import list_contact_groups
 
 
 def register(sub) -> None:

@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.cases import case_inputs, case_options, load_case
-from solver.deformation_transfer import deformation_transfer
-from solver.mesh_io import read_mesh, write_bytes_atomic
-from solver.metrics import evaluate_case, metric_setup
-from solver.validate import check_same_template
+from solver.io.cases import case_inputs, case_options, load_case
+from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.io.meshes import read_mesh, write_bytes_atomic
+from solver.evaluation.metrics import evaluate_case, metric_setup
+from solver.io.validate import check_same_template
 
 # (column title, how to read it from an evaluate_case report)
 COLUMNS = (

@@ -7,12 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
-from solver.cases import case_inputs, load_case
+from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.mesh_io import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
+from solver.io.meshes import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, TransferOptions, preset_options
-from solver.transfer import TransferInputs, load_inputs, transfer
-from solver.validate import check_mesh, check_same_template
+from solver.fit.transfer import TransferInputs, load_inputs, transfer
+from solver.io.validate import check_mesh, check_same_template
 
 
 def register(sub) -> None:
@@ -100,7 +100,7 @@ def cmd_run(args) -> int:
     options = options_from_args(args)
     inputs = inputs_from_args(args)
     start = None if args.from_result is None else earlier_result(args.from_result, inputs)
-    # a warm start runs under the solver's re-solve cap (solver.transfer.transfer)
+    # a warm start runs under the solver's re-solve cap (solver.fit.transfer.transfer)
     bar, update = _progress_bar(options.max_iterations if start is None else options.restart_max_iterations,
                                 args.quiet)
     try:
@@ -120,10 +120,10 @@ def cmd_run(args) -> int:
 
 def cmd_run_sequence(args) -> int:
     """``run --source-frames`` (or ``--case`` of a bundled sequence): retarget a pose sequence
-    (solver.sequence) and write it animated."""
+    (solver.sequence.solve) and write it animated."""
     from solver.segmentation import load_segmentation
-    from solver.sequence_io import WRITE_SEQUENCE_FORMATS, FrameSequence, load_sequence_case
-    from solver.transfer import prepare_template
+    from solver.io.sequences import WRITE_SEQUENCE_FORMATS, FrameSequence, load_sequence_case
+    from solver.fit.transfer import prepare_template
 
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
@@ -150,9 +150,9 @@ def cmd_run_sequence(args) -> int:
 def sequence_files(args, options):
     """The template and the frames of ``run --source-frames`` from the input files."""
     from solver.segmentation import load_segmentation
-    from solver.sequence_io import check_sequence_template, read_sequence
-    from solver.transfer import prepare_template
-    from solver.validate import check_mesh, check_same_template
+    from solver.io.sequences import check_sequence_template, read_sequence
+    from solver.fit.transfer import prepare_template
+    from solver.io.validate import check_mesh, check_same_template
 
     missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "target_rest", "segmentation")
                if getattr(args, k) is None]
@@ -177,9 +177,9 @@ def sequence_files(args, options):
 
 
 def run_sequence(args, template, frames, options, seq) -> None:
-    """Retarget ``frames`` (solver.sequence_io's frames, fps) on ``template``; write --out and --report."""
-    from solver.sequence import retarget_sequence
-    from solver.sequence_io import write_sequence
+    """Retarget ``frames`` (solver.io.sequences's frames, fps) on ``template``; write --out and --report."""
+    from solver.sequence.solve import retarget_sequence
+    from solver.io.sequences import write_sequence
 
     bar = None
     if not args.quiet and sys.stderr.isatty():
@@ -199,7 +199,7 @@ def run_sequence(args, template, frames, options, seq) -> None:
     write_sequence(args.out, result.frames, result.faces, result.fps)
     report = result.report()
     if args.report is not None:
-        from solver.sequence_metrics import temporal_quality
+        from solver.sequence.metrics import temporal_quality
         report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)
         write_bytes_atomic(args.report, json.dumps(report, indent=1, default=float).encode())
     per = report["seconds_per_frame"]

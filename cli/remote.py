@@ -13,7 +13,7 @@ import httpx
 
 from cli.sequences import add_sequence_arguments, sequence_flags_given, sequence_options
 from solver.errors import InputError
-from solver.sequence_io import sequence_format
+from solver.io.sequences import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
 SEQUENCE_FIELDS = ("source_rest", "target_rest", "segmentation", "source_frames")  # --source-frames

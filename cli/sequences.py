@@ -12,7 +12,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from solver.errors import InputError
-from solver.sequence import SequenceOptions
+from solver.sequence.solve import SequenceOptions
 
 # flag (its argparse dest) -> the SequenceOptions field it sets
 FLAG_FIELDS = {"fps": "fps", "cutoff": "cutoff_hz", "chunk_frames": "chunk_frames",
@@ -37,7 +37,7 @@ def add_sequence_arguments(parser) -> None:
     seq.add_argument("--warm-iters", type=int, help=f"iteration cap of a warm-started frame "
                                                     f"(default {_default('warm_max_iterations')})")
     seq.add_argument("--sequence-options", type=Path,
-                     help="JSON file of further sequence options (solver/sequence.py SequenceOptions)")
+                     help="JSON file of further sequence options (solver/sequence/solve.py SequenceOptions)")
 
 
 def json_file(path: Path | None) -> dict:

@@ -13,12 +13,12 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from solver.cases import case_inputs, load_case
+from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.mesh_io import mesh_bytes, read_mesh
+from solver.io.meshes import mesh_bytes, read_mesh
 from solver.options import TransferOptions, preset_options
-from solver.sequence_io import load_sequence_case
-from solver.transfer import TransferInputs, validate_inputs
+from solver.io.sequences import load_sequence_case
+from solver.fit.transfer import TransferInputs, validate_inputs
 
 from service.schemas import MESH_FIELDS, ExampleCase, JobRecord
 

@@ -14,7 +14,7 @@ from starlette.requests import Request
 
 from solver.errors import InputError
 from solver.options import TransferOptions
-from solver.transfer import TransferInputs, list_contact_groups
+from solver.fit.transfer import TransferInputs, list_contact_groups
 
 from service.errors import ApiError
 from service.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,

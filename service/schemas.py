@@ -127,7 +127,7 @@ class JobLinks(BaseModel):
 
 
 class ContactGroupSummary(BaseModel):
-    """One contact group of the source pose (solver.contact_groups): a connected patch of one kind of contact
+    """One contact group of the source pose (solver.terms.contact_groups): a connected patch of one kind of contact
     between two parts, or a part and the ground."""
     id: str = Field(description='"<part>~<part>:<k>" (part names sorted, ground last; k: that pair\'s groups, the '
                                 'largest first): what options.contacts.drop and .keep name, as does "<part>~<part>" '

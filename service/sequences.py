@@ -5,7 +5,7 @@ A submission with a ``source_frames`` file (instead of ``source_pose``), or
 sequence job. It is validated whole before anything is queued (every frame's
 vertex count, the template, the options), then
 
-- the chunks of solver.sequence.chunk_plan (a function of the frame count and
+- the chunks of solver.sequence.solve.chunk_plan (a function of the frame count and
   the sequence options only, so the result never depends on how many workers
   happen to run) are enqueued as RQ jobs ``<id>_chunk<k>``
   (worker.sequence_jobs.run_chunk); any idle worker takes one;
@@ -26,11 +26,11 @@ from rq.job import Dependency, Job
 from rq.exceptions import NoSuchJobError
 
 from solver.errors import InputError
-from solver.mesh_io import read_mesh
+from solver.io.meshes import read_mesh
 from solver.segmentation import load_segmentation
-from solver.sequence import Chunk, SequenceOptions, chunk_plan, sequence_ground
-from solver.sequence_io import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
-from solver.validate import check_mesh, check_same_template
+from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
+from solver.io.sequences import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
+from solver.io.validate import check_mesh, check_same_template
 
 from service.inputs import example_dir
 from service.schemas import TERMINAL, JobRecord, JobStatus, Progress

@@ -25,7 +25,7 @@ def job_links(job_id: str) -> JobLinks:
 
 def iteration_cap(record: JobRecord) -> int | None:
     """The iteration cap the solver runs the job under: options.restart_max_iterations for a re-solve from an
-    earlier job's result (solver.transfer caps a warm start so), options.max_iterations otherwise."""
+    earlier job's result (solver.fit.transfer caps a warm start so), options.max_iterations otherwise."""
     return record.options.get("restart_max_iterations" if record.from_job else "max_iterations")
 
 

@@ -20,7 +20,7 @@ import shutil
 from datetime import datetime, timezone
 from pathlib import Path
 
-from solver.mesh_io import write_bytes_atomic
+from solver.io.meshes import write_bytes_atomic
 
 from service.schemas import JobRecord
 

@@ -12,7 +12,7 @@ PresetName = Literal["default", "paper"]
 
 
 class ContactChoice(BaseModel):
-    """Contact groups (solver.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair
+    """Contact groups (solver.terms.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair
     ("belly~hand_l", "foot_l~ground")."""
 
     model_config = ConfigDict(extra="forbid")
@@ -124,7 +124,7 @@ class TransferOptions(BaseModel):
         3.0, ge=0,
         description="Weight of the pull of every joint back to its turn in source_pose (relative to its parent; "
                     "in the world for a part a contact chain carries but does not need), as dear as the mean "
-                    "squared displacement the turn causes to the parts on no contact chain (solver.pose."
+                    "squared displacement the turn causes to the parts on no contact chain (solver.fit.pose."
                     "prior_metric), against the contact energy; 0: none (the paper).")
     pose_prior_contact_joints: float = Field(
         0.0, ge=0, le=1,

@@ -143,8 +143,8 @@ def case_files(tmp_path_factory) -> dict[str, Path]:
     """A bundled example written as upload files: PLY source_rest, OBJ source_pose, GLB target_rest, JSON seg."""
     import json
 
-    from solver.cases import load_case
-    from solver.mesh_io import mesh_bytes
+    from solver.io.cases import load_case
+    from solver.io.meshes import mesh_bytes
     case = load_case(REPO / "examples" / EXAMPLE)
     out = tmp_path_factory.mktemp("case")
     files = {"source_rest": out / "rest.ply", "source_pose": out / "pose.obj", "target_rest": out / "target.glb",

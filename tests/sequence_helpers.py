@@ -3,8 +3,8 @@ from functools import lru_cache
 
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence_io import load_sequence_case
-from solver.transfer import prepare_template
+from solver.io.sequences import load_sequence_case
+from solver.fit.transfer import prepare_template
 
 from service_helpers import REPO
 

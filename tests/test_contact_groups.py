@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from solver.cases import case_options
+from solver.io.cases import case_options
 from solver.errors import InputError
-from solver.metrics import metric_setup
-from solver.transfer import list_contact_groups, transfer
+from solver.evaluation.metrics import metric_setup
+from solver.fit.transfer import list_contact_groups, transfer
 from solver_cases import case, inputs, solved
 
 HEAVY = "hands_on_hips_big_to_thin"  # a heavy source whose inner thighs touch in its own rest pose

@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 
-from solver.mesh_io import write_mesh
+from solver.io.meshes import write_mesh
 from solver_cases import EXAMPLES, case
 from test_solver_cli import run
 

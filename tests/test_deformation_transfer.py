@@ -4,10 +4,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.cases import case_inputs, case_options, load_case
-from solver.deformation_transfer import deformation_transfer
-from solver.metrics import evaluate_case
-from solver.transfer import TransferInputs
+from solver.io.cases import case_inputs, case_options, load_case
+from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.evaluation.metrics import evaluate_case
+from solver.fit.transfer import TransferInputs
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

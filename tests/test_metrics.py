@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.cases import case_inputs, case_options, load_case
-from solver.metrics import evaluate_case, measure, metric_setup, quality_report
-from solver.transfer import TransferInputs
+from solver.io.cases import case_inputs, case_options, load_case
+from solver.evaluation.metrics import evaluate_case, measure, metric_setup, quality_report
+from solver.fit.transfer import TransferInputs
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

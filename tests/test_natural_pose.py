@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from solver.cases import case_options
-from solver.inside import find_penetrations, rest_overlaps
-from solver.metrics import evaluate_case, metric_setup, naturalness
+from solver.io.cases import case_options
+from solver.terms.inside import find_penetrations, rest_overlaps
+from solver.evaluation.metrics import evaluate_case, metric_setup, naturalness
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs, solved
 

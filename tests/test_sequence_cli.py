@@ -19,8 +19,8 @@ import cli
 from cli.sequences import sequence_options
 from sequence_helpers import FAST, WALK, walk
 from service_helpers import EXAMPLE, REPO, wait_for, wait_status
-from solver.mesh_io import mesh_bytes
-from solver.sequence_io import npz_bytes, read_sequence
+from solver.io.meshes import mesh_bytes
+from solver.io.sequences import npz_bytes, read_sequence
 from test_service_cli import cli as run_cli
 
 SEQUENCE_EXAMPLE = "walk_thin_to_big"

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from solver.errors import InputError
-from solver.mesh_io import mesh_bytes
-from solver.sequence_io import (animated_glb, check_sequence_template, encode_frame_deltas, npz_bytes,
+from solver.io.meshes import mesh_bytes
+from solver.io.sequences import (animated_glb, check_sequence_template, encode_frame_deltas, npz_bytes,
                                 read_sequence, write_sequence, zip_bytes)
 from test_service_jobs import gltf_report
 

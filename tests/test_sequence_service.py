@@ -6,12 +6,12 @@ import pytest
 
 from sequence_helpers import FAST, walk
 from service_helpers import wait_for
-from solver.mesh_io import mesh_bytes, read_mesh
+from solver.io.meshes import mesh_bytes, read_mesh
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
-from solver.sequence import SequenceOptions, retarget_sequence
-from solver.sequence_io import npz_bytes, read_sequence
-from solver.transfer import prepare_template
+from solver.sequence.solve import SequenceOptions, retarget_sequence
+from solver.io.sequences import npz_bytes, read_sequence
+from solver.fit.transfer import prepare_template
 from test_service_jobs import gltf_report
 
 SEQ = dict(chunk_frames=3, chunk_overlap=1, chunk_blend=1, warm_max_iterations=2, warm_min_iterations=1)

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 
 from sequence_helpers import SWAY, bundled, bundled_template, walk, walk_template
-from solver.sequence import (SequenceOptions, carry_forward, chunk_plan, lowpass, pin_drift, retarget_sequence,
+from solver.sequence.solve import (SequenceOptions, carry_forward, chunk_plan, lowpass, pin_drift, retarget_sequence,
                              seam_weights, second_difference, sequence_ground, sequence_template, solve_frames)
-from solver.transfer import solve_pose
+from solver.fit.transfer import solve_pose
 
 UP = np.array([0.0, 1.0, 0.0])
 
@@ -82,7 +82,7 @@ def test_filter_smooths_and_can_be_switched_off(short_walk):
     assert second_difference(result.frames) <= 1.2 * second_difference(frames)
     assert second_difference(result.frames) < second_difference(result.raw)
     seq = SequenceOptions(filter=False, lock_pins=False)
-    from solver.sequence import smooth_frames
+    from solver.sequence.solve import smooth_frames
     assert np.array_equal(smooth_frames(result.raw, frames, result.pinned, 30.0, seq, 0.05), result.raw)
 
 
@@ -94,8 +94,8 @@ def test_solve_frames_needs_one_ground():
 def test_delivered_frames_have_nothing_inside_anything(short_walk):
     """The filter moves vertices after every frame was resolved; resolve_frames (the last step of the
     delivered frames) pushes what it moved inside another part or below the ground out again."""
-    from solver.sequence import resolve_frames, sequence_template
-    from solver.sequence_metrics import frame_quality
+    from solver.sequence.solve import resolve_frames, sequence_template
+    from solver.sequence.metrics import frame_quality
     frames, result = short_walk
     c = walk()
     # what a filter does to a planted foot, made certain: the whole body 3 mm lower, its soles in the ground

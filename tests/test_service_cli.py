@@ -4,7 +4,7 @@ import subprocess
 import sys
 
 from service_helpers import EXAMPLE, REPO
-from solver.mesh_io import read_mesh
+from solver.io.meshes import read_mesh
 
 
 def cli(args, env, cwd):

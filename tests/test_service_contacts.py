@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 
 from service_helpers import REPO, submit, wait_status
-from solver.mesh_io import read_mesh
+from solver.io.meshes import read_mesh
 from test_service_cli import cli
 
 CASE = "hand_on_belly"

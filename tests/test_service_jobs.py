@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from service_helpers import EXAMPLE, REPO, submit, wait_status
-from solver.mesh_io import read_mesh
+from solver.io.meshes import read_mesh
 
 
 def sse_events(client: httpx.Client, path: str) -> list[tuple[str, dict]]:

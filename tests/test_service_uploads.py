@@ -120,7 +120,7 @@ def test_missing_and_unknown_fields(client, case_files, nothing_queued):
 
 
 def test_faces_of_another_template(client, case_files, nothing_queued):
-    from solver.mesh_io import mesh_bytes, read_mesh
+    from solver.io.meshes import mesh_bytes, read_mesh
     V, F = read_mesh(case_files["target_rest"])
     F = np.roll(F, 1, axis=0)
     d = refused(client, case_files, {"target_rest": ("target.glb", mesh_bytes(V, F, "glb"))})

@@ -16,7 +16,7 @@ def glb_vertices(data: bytes) -> np.ndarray:
 
 
 def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
-    from solver.cases import load_case
+    from solver.io.cases import load_case
     case = load_case(REPO / "examples" / EXAMPLE)
     options = {"max_iterations": 4, "min_iterations": 4, "snapshot_iterations": [0, 2, 4, 99]}
     r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": json.dumps(options)})
@@ -53,9 +53,9 @@ def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
 
 
 def test_highlights_list_what_the_quality_report_counts():
-    from solver.cases import case_inputs, load_case
-    from solver.highlights import highlights
-    from solver.metrics import measure, metric_setup
+    from solver.io.cases import case_inputs, load_case
+    from solver.evaluation.highlights import highlights
+    from solver.evaluation.metrics import measure, metric_setup
     from solver.options import preset_options
     case = load_case(REPO / "examples" / EXAMPLE)
     setup = metric_setup(case_inputs(case), preset_options("default"))

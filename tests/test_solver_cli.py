@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.mesh_io import read_mesh, write_mesh
+from solver.io.meshes import read_mesh, write_mesh
 from solver_cases import EXAMPLES, case
 
 CASE = "hands_on_hips_thin_to_big"

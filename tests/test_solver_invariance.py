@@ -4,7 +4,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from solver.options import preset_options
-from solver.transfer import TransferInputs, transfer
+from solver.fit.transfer import TransferInputs, transfer
 from solver_cases import inputs
 
 CASE = "hands_on_hips_thin_to_big"

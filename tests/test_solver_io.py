@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from solver.errors import InputError
-from solver.mesh_io import read_mesh, write_mesh
-from solver.transfer import load_inputs, validate_inputs
+from solver.io.meshes import read_mesh, write_mesh
+from solver.fit.transfer import load_inputs, validate_inputs
 from solver_cases import case
 
 

@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from solver.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
+from solver.terms.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
                             seam_free_pairs)
-from solver.inside import empty_penetrations, find_penetrations
-from solver.pose import (RotationBounds, apply_pose, displacement_metric, pose_deviation, pose_model, pose_step,
+from solver.terms.inside import empty_penetrations, find_penetrations
+from solver.fit.pose import (RotationBounds, apply_pose, displacement_metric, pose_deviation, pose_model, pose_step,
                          prior_metric, residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs

@@ -9,8 +9,8 @@ closes 38 % of the source's edge-length gap in 500 iterations, the default 88 %.
 """
 import pytest
 
-from solver.cases import case_options
-from solver.metrics import evaluate_case, metric_setup
+from solver.io.cases import case_options
+from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver_cases import case, inputs, solved
 
 NAME = "shoulder_rub_medium"  # a hand on the opposite shoulder; the paper preset's 500 iterations take ~30 s

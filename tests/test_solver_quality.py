@@ -7,10 +7,10 @@ volumes, and on the contact-free case the body model's own pose.
 import numpy as np
 import pytest
 
-from solver.cases import case_options
-from solver.metrics import evaluate_case, metric_setup
+from solver.io.cases import case_options
+from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.segmentation import joints, part_geometry
-from solver.transfer import TransferInputs, transfer
+from solver.fit.transfer import TransferInputs, transfer
 from solver.options import preset_options
 from solver_cases import case, inputs, solved
 

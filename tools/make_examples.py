@@ -7,7 +7,7 @@ Usage (needs the optional ``fixtures`` dependencies: ``pip install -e .[fixtures
 
 Each case is a source body in a pose, and a target body given the same joint rotations
 (the naive skeletal transfer the solver has to improve on). See ``examples/README.md``
-for the cases and the file format, and ``solver/cases.py`` for the loader.
+for the cases and the file format, and ``solver/io/cases.py`` for the loader.
 
 How the meshes are made (all in metres, converted from anny's Z-up frame to Y up with
 ``(x, y, z) -> (x, z, -y)``; in the output frame +X is the character's left, +Y up and
@@ -1085,7 +1085,7 @@ python tools/make_examples.py NAME ...   # some cases; this README is rewritten 
 ```
 
 The generator is deterministic (fixed starting angles and step counts, float64, tuned
-angles rounded to 0.01 degree). Load a case with `solver.cases.load_case(path)`.
+angles rounded to 0.01 degree). Load a case with `solver.io.cases.load_case(path)`.
 
 ## Files of a case folder
 

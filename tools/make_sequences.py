@@ -33,7 +33,7 @@ A sequence folder holds
                      frame k = frame k-1 + delta k, each delta taken against the
                      decoded previous frame (error ≤ 0.02 mm); faces int32 (m, 3),
                      source_rest, target_rest float32 (n, 3), fps; metres, Y up.
-                     solver.sequence_io.read_sequence / load_sequence_case read it.
+                     solver.io.sequences.read_sequence / load_sequence_case read it.
   segmentation.json  the 17-part segmentation (as examples/*/);
   case.json          name, description, fps, frames, up, ground, bodies, motion.
 float32 frames would take 5.3 MB for 36 frames (compressed); the float16
@@ -56,7 +56,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tools"))
 
 import make_examples as mx  # noqa: E402  (owned by the examples generator: imported, not edited)
-from solver.sequence_io import encode_frame_deltas  # noqa: E402
+from solver.io.sequences import encode_frame_deltas  # noqa: E402
 
 OUT_DIR = ROOT / "examples" / "sequences"
 FPS = 30.0
@@ -194,7 +194,7 @@ def build(ctx: mx.Context, spec: SequenceSpec, seg: dict, out_root: Path) -> dic
             "pose": {"base_rotations": base, "first_frame_rotations": poses[0],
                      "convention": "see tools/make_sequences.py and tools/make_examples.py"},
             "file": {"sequence.npz": "first_frame + cumulative float16 frame_deltas; faces, source_rest, "
-                                     "target_rest, fps (solver.sequence_io.load_sequence_case)"}}
+                                     "target_rest, fps (solver.io.sequences.load_sequence_case)"}}
     (folder / "segmentation.json").write_text(json.dumps(seg))
     (folder / "case.json").write_text(json.dumps(info, indent=1) + "\n")
     size = (folder / "sequence.npz").stat().st_size

@@ -22,11 +22,11 @@ from service.schemas import RESULT_FORMATS
 from service.settings import get_settings
 from service.status import iteration_cap
 from service.storage import Storage, utcnow
-from solver.mesh_io import mesh_bytes
-from solver.highlights import highlights
-from solver.metrics import measure, metric_setup
+from solver.io.meshes import mesh_bytes
+from solver.evaluation.highlights import highlights
+from solver.evaluation.metrics import measure, metric_setup
 from solver.options import TransferOptions
-from solver.transfer import TransferInputs, TransferResult, transfer
+from solver.fit.transfer import TransferInputs, TransferResult, transfer
 from worker.progress import JobCancelled, ProgressReporter
 
 log = logging.getLogger(__name__)

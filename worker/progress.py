@@ -11,7 +11,7 @@ from rq.job import Job
 from service.queue import cancel_key
 from service.schemas import ProgressMeta
 from service.storage import Storage
-from solver.transfer import Progress
+from solver.fit.transfer import Progress
 
 
 class JobCancelled(Exception):

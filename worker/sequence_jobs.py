@@ -4,7 +4,7 @@
 included) and writes chunks/<index>.npz: the raw result vertices (float64),
 the pinned flags and the per-frame reports. ``assemble(job_id)`` runs once
 every chunk has finished (RQ depends_on): it blends the overlaps, filters,
-locks the pinned feet exactly as solver.sequence.retarget_sequence does, so a
+locks the pinned feet exactly as solver.sequence.solve.retarget_sequence does, so a
 sequence job gives what ``shape-transfer run --source-frames`` gives, then
 measures every frame and writes result.glb (animated), result.npz,
 result.zip, report.json and energy.json, and job.json last.
@@ -27,11 +27,11 @@ from service.sequences import load_sequence_inputs, record_chunks
 from service.settings import get_settings
 from service.storage import Storage, utcnow
 from solver.options import TransferOptions
-from solver.sequence import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
+from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
                              finish_frames, sequence_template, solve_chunk)
-from solver.sequence_io import sequence_bytes
-from solver.sequence_metrics import frame_quality, summarise, temporal_quality
-from solver.transfer import prepare_template
+from solver.io.sequences import sequence_bytes
+from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+from solver.fit.transfer import prepare_template
 from worker.jobs import open_job
 from worker.progress import JobCancelled
 

@@ -1,15 +1,15 @@
 """Per-vertex flags of a result for display: which vertices penetrate, which contacts are kept or lost.
 
-The quality report (solver.metrics) says how many; a viewer needs which. Each
-list is computed with the very measures of solver.metrics (same counted
+The quality report (solver.evaluation.metrics) says how many; a viewer needs which. Each
+list is computed with the very measures of solver.evaluation.metrics (same counted
 pairs, same inside test, same 2t kept rule), so the colours on screen agree
 with the numbers in the report.
 """
 import numpy as np
 
-from solver.contact import heights
-from solver.inside import DEPTH_TOLERANCE
-from solver.metrics import MetricSetup, counted_penetrations, kept_contacts
+from solver.terms.contact import heights
+from solver.terms.inside import DEPTH_TOLERANCE
+from solver.evaluation.metrics import MetricSetup, counted_penetrations, kept_contacts
 
 
 def _ids(*arrays: np.ndarray) -> list[int]:
@@ -21,7 +21,7 @@ def _ids(*arrays: np.ndarray) -> list[int]:
 def highlights(V: np.ndarray, setup: MetricSetup) -> dict:
     """Vertex index lists of result ``V`` (n, 3), JSON-ready.
 
-    penetrating: inside a part they must not enter (solver.metrics' counted pairs);
+    penetrating: inside a part they must not enter (solver.evaluation.metrics' counted pairs);
     below_ground: under the ground by more than rounding;
     contacts_kept: vertices of source_pose's contacts (pairs and ground) still
     within 2t in V; contacts_lost: the other contact vertices (a vertex in a

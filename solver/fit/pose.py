@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from solver.contact import Residuals
+from solver.terms.contact import Residuals
 from solver.segmentation import Segmentation
 
 

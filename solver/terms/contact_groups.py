@@ -22,12 +22,12 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from solver.contact import SourceContacts
+from solver.terms.contact import SourceContacts
 from solver.errors import InputError
-from solver.inside import closest_points, inside_part
+from solver.terms.inside import closest_points, inside_part
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, Segmentation
-from solver.shape import vertex_adjacency
+from solver.terms.shape import vertex_adjacency
 
 KINDS = ("pose", "morphology", "ground")
 GROUND = "ground"

@@ -15,7 +15,7 @@ frames do not all have the same vertex count, naming the file and the frame.
   ``weights`` animation of that mesh's node, one frame per keyframe:
   base + Σ w_j target_j, and the frame rate from the keyframe times; without
   one, one frame per morph target (base + target_j). Node transforms are not
-  applied (as solver.mesh_io).
+  applied (as solver.io.meshes).
 
 The animated GLB written here is the converse: the first frame is the base
 mesh, every later frame k a morph target (frame_k - frame_0, POSITION and
@@ -33,7 +33,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from solver.errors import InputError
-from solver.mesh_io import READ_FORMATS, read_mesh, write_bytes_atomic
+from solver.io.meshes import READ_FORMATS, read_mesh, write_bytes_atomic
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
 WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip")
@@ -359,7 +359,7 @@ def npz_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, **extra) -> byt
 
 def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: str = "frame") -> bytes:
     """A zip of one mesh per frame, frame_0000.<fmt> ..., in frame order."""
-    from solver.mesh_io import mesh_bytes
+    from solver.io.meshes import mesh_bytes
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         width = max(4, len(str(len(frames) - 1)))

@@ -11,22 +11,22 @@ from typing import Callable
 
 import numpy as np
 
-from solver.arap import arap_shape
-from solver.components import component_bridges
-from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
+from solver.terms.arap import arap_shape
+from solver.terms.components import component_bridges
+from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
                             record_contacts, seam_free_pairs)
-from solver.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
+from solver.terms.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
-from solver.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
-from solver.mesh_io import read_mesh
+from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
+from solver.io.meshes import read_mesh
 from solver.options import TransferOptions
-from solver.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
+from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
                          pose_step, prior_metric)
-from solver.resolve import resolve_penetrations
+from solver.fit.resolve import resolve_penetrations
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
-from solver.shape import laplacian_shape, vertex_normals
-from solver.validate import check_mesh, check_same_template
-from solver.volume import VolumeGap, part_volume_gradients, part_volumes, volume_energy
+from solver.terms.shape import laplacian_shape, vertex_normals
+from solver.io.validate import check_mesh, check_same_template
+from solver.terms.volume import VolumeGap, part_volume_gradients, part_volumes, volume_energy
 
 TERMS = ("shape", "volume", "repulsion", "attraction", "total")
 # An energy this small (in character heights squared) counts as zero for the convergence test,
@@ -148,9 +148,9 @@ class Template:
     scale: the character's height (input units per solver unit); ground: the
     ground height in solver units or None; shape: the shape term (its
     factorisation is the costly part of a setup); seam_free: the (part, vertex)
-    pairs that may count in any pose (solver.contact.seam_free_pairs);
+    pairs that may count in any pose (solver.terms.contact.seam_free_pairs);
     target_overlap (k, n): how deep each of them is inside its part in
-    target_rest (solver.inside.rest_overlaps), the depth no pose has to undo.
+    target_rest (solver.terms.inside.rest_overlaps), the depth no pose has to undo.
     """
     options: TransferOptions
     faces: np.ndarray
@@ -224,7 +224,7 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
 def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarray:
     """(n, 3) deformation transfer of source_pose onto the target (input units): the start of a pose
     with no contact, where it carries the target's own rest-pose convention (limb directions)."""
-    from solver.deformation_transfer import deformation_transfer  # it builds on this module's inputs
+    from solver.evaluation.deformation_transfer import deformation_transfer  # it builds on this module's inputs
     s = template.scale
     return deformation_transfer(TransferInputs(template.source_rest * s, source_pose,
                                                template.target_rest * s, template.faces, template.segmentation))
@@ -236,7 +236,7 @@ def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
 
 
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
-    """The last step of a transfer (solver.resolve) on V (n, 3) in height units, with the pose's testable
+    """The last step of a transfer (solver.fit.resolve) on V (n, 3) in height units, with the pose's testable
     (part, vertex) pairs and ground height (height units or None): (V, the penetrations left)."""
     t = template.options.contact_threshold_ratio
     return resolve_penetrations(V, template.faces, template.geometry, testable, template.options.inside_test,
@@ -256,7 +256,7 @@ def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Se
 
 
 def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None = None) -> list[dict]:
-    """The contact groups of ``inputs``' source pose (solver.contact_groups) as a solve records and holds
+    """The contact groups of ``inputs``' source pose (solver.terms.contact_groups) as a solve records and holds
     them with ``options``, before any solve: JSON-ready, centroids in input units."""
     o = options or TransferOptions()
     up = up_vector(o.up)
@@ -313,7 +313,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     V = pose.copy() if start is None else np.asarray(start, float) / scale
     normals = vertex_normals(V, F)
     aux = shape.prepare(V, normals)
-    # Between two refreshes only the pairs near a part are tested (solver.inside.near_pairs); a refresh is due
+    # Between two refreshes only the pairs near a part are tested (solver.terms.inside.near_pairs); a refresh is due
     # after inside_refresh iterations, or once a vertex has moved half the margin: two parts then came at
     # most a margin closer. A cold start's first step moves that far; a warm-started frame's rarely do.
     margin = o.inside_margin_ratio
@@ -342,7 +342,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
 
     # Least change: every joint is pulled back to its turn in source_pose, as dear as the body it moves that
-    # no contact asked to move (solver.pose.prior_metric). The chains join the parts of the held contacts
+    # no contact asked to move (solver.fit.pose.prior_metric). The chains join the parts of the held contacts
     # and, from the iteration they first do, any two parts that sink into each other.
     turns, _ = part_motions(tp.source_rest, pose, seg.labels, seg.n_parts)
     chain_pairs = {tuple(p) for p in held_part_pairs(groups, recorded, seg.labels).tolist()}

@@ -1,6 +1,6 @@
 """Pose sequences (paper section 6): per-frame transfer, warm starts, pinned feet, temporal filter.
 
-Arrays in, arrays out; reading and writing files is solver.sequence_io.
+Arrays in, arrays out; reading and writing files is solver.io.sequences.
 
 - One ground for the whole sequence: with ``ground='auto'`` the lowest point
   over *all* source frames (a per-frame ground would move under a jump).
@@ -33,12 +33,12 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from solver.contact import checked_pairs, heights
+from solver.terms.contact import checked_pairs, heights
 from solver.errors import InputError
 from solver.options import TransferOptions
-from solver.pose import part_motions
-from solver.shape import vertex_adjacency
-from solver.transfer import Progress, Template, resolve_pose, solve_pose, up_vector
+from solver.fit.pose import part_motions
+from solver.terms.shape import vertex_adjacency
+from solver.fit.transfer import Progress, Template, resolve_pose, solve_pose, up_vector
 
 DEFAULT_FPS = 30.0
 # Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
@@ -239,7 +239,7 @@ def carry_forward(previous_result: np.ndarray, previous_source: np.ndarray, sour
 
 
 def ground_contacts(V: np.ndarray, up: np.ndarray, ground: float | None, t: float) -> np.ndarray:
-    """(n,) bool: vertices within t of the ground (solver.contact.record_contacts's definition)."""
+    """(n,) bool: vertices within t of the ground (solver.terms.contact.record_contacts's definition)."""
     if ground is None:
         return np.zeros(len(V), bool)
     return np.abs(heights(V, up) - ground) < t
@@ -419,7 +419,7 @@ def smooth_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: 
 
 def resolve_frames(template: Template, source: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """Frames (F, n, 3) with whatever the filter moved inside another part or below the ground pushed
-    out again: the last step of a single transfer (solver.resolve) on every filtered frame, so that the
+    out again: the last step of a single transfer (solver.fit.resolve) on every filtered frame, so that the
     animation that is delivered, not only each raw frame, has nothing inside anything. Input units;
     template with the sequence's numeric ground (see sequence_template)."""
     o, s = template.options, template.scale

@@ -1,6 +1,6 @@
 """Quality of a retargeted sequence: the single-pose measures per frame, summarised, plus the temporal ones.
 
-Per frame: solver.metrics.measure against that frame's own source pose
+Per frame: solver.evaluation.metrics.measure against that frame's own source pose
 (penetrations, contacts kept, shape), with the sequence's one ground.
 Summary: mean over frames and the worst frame of each headline figure.
 Temporal: smoothness (mean second difference of the vertex trajectories,
@@ -9,10 +9,10 @@ contacts from one frame to the next).
 """
 import numpy as np
 
-from solver.metrics import MM, measure, metric_setup
+from solver.evaluation.metrics import MM, measure, metric_setup
 from solver.options import TransferOptions
-from solver.sequence import pin_drift, second_difference
-from solver.transfer import up_vector, validate_inputs
+from solver.sequence.solve import pin_drift, second_difference
+from solver.fit.transfer import up_vector, validate_inputs
 
 # (name, path in the measure() dict, worst = max or min)
 HEADLINES = (

@@ -49,7 +49,7 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray
 
     Cotangent weights are clamped at a small positive value so obtuse triangles
     cannot make the system indefinite, and normalised to mean 1; the bridges
-    (b, 2) tying loose components to the body (solver.components) are edges of
+    (b, 2) tying loose components to the body (solver.terms.components) are edges of
     weight 1.
     """
     n = len(reference_vertices)
@@ -189,7 +189,7 @@ def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray) -> n
 
 @dataclass
 class ArapShape:
-    """The ARAP shape term with the interface of solver.shape.LaplacianShape.
+    """The ARAP shape term with the interface of solver.terms.shape.LaplacianShape.
 
     ref_first, ref_second (e, 3): the spoke references of the pose being solved
     (see ``for_pose``); constraint: the volume constraint's state, refreshed

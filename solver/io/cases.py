@@ -16,7 +16,7 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.options import TransferOptions, preset_options
-from solver.transfer import TransferInputs, validate_inputs
+from solver.fit.transfer import TransferInputs, validate_inputs
 
 MESH_KEYS = ("source_rest", "source_pose", "target_rest", "target_pose_naive")
 

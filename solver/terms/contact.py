@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.inside import Penetrations, boxed_candidates, closest_points, find_penetrations
+from solver.terms.inside import Penetrations, boxed_candidates, closest_points, find_penetrations
 from solver.segmentation import PartGeometry, Segmentation
 
 KEPT_FACTOR = 2.0  # a contact counts as kept while within KEPT_FACTOR × t of what it touched

@@ -11,12 +11,12 @@ the solver optimised (or failed to):
   says, so that the 'paper' preset (ray parity) and the 'default' preset are
   measured the same way; a vertex counts as inside (or below the ground)
   when deeper than DEPTH_TOLERANCE of the height.
-- which (part, vertex) pairs count: solver.contact.checked_pairs. A vertex
+- which (part, vertex) pairs count: solver.terms.contact.checked_pairs. A vertex
   inside a NON-adjacent part always counts, even where the source pose
   already does it. A vertex inside an ADJACENT part counts only away from
   their shared seam (beyond the margin, on source_rest) and where source_pose
   is not already inside it: such folds (a bent knee) are part of the pose.
-- contacts: solver.contact.record_contacts on source_pose with t, between
+- contacts: solver.terms.contact.record_contacts on source_pose with t, between
   non-adjacent parts (adjacent parts touch at their joint's fold). A pair
   (vertex i, closest vertex j) is kept when i is within 2t of the surface
   point it touched in source_pose (the same barycentric point of the same
@@ -33,17 +33,17 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from solver.cases import Case, case_inputs
-from solver.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
+from solver.io.cases import Case, case_inputs
+from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
                             seam_free_pairs)
-from solver.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
-from solver.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
+from solver.terms.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
+from solver.terms.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
-from solver.pose import part_motions
+from solver.fit.pose import part_motions
 from solver.segmentation import PartGeometry, Segmentation, part_geometry
-from solver.shape import edge_lengths
-from solver.transfer import TransferInputs, character_height, ground_height, up_vector
-from solver.volume import part_volumes
+from solver.terms.shape import edge_lengths
+from solver.fit.transfer import TransferInputs, character_height, ground_height, up_vector
+from solver.terms.volume import part_volumes
 
 INSIDE_TEST = "winding"
 MM = 1000.0        # input units (metres) to the reported thousandths (millimetres)
@@ -55,7 +55,7 @@ class MetricSetup:
 
     faces (m, 3); labels (n,); geo: the closed parts; testable (k, n): counted
     (part, vertex) pairs; target_overlap (k, n): their depth inside their part
-    in target_rest, which does not count (solver.inside.rest_overlaps); recorded: every contact of source_pose (with the
+    in target_rest, which does not count (solver.terms.inside.rest_overlaps); recorded: every contact of source_pose (with the
     surface point each pair touched); groups: their groups, with what the
     options hold; contacts: the held ones; up (3,);
     ground height or None, the character's height, contact threshold t and

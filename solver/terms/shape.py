@@ -128,7 +128,7 @@ class LaplacianShape:
         return self.weight * shape_energy(V, desired_positions(V, self.op, self.omega, frames))
 
     def step(self, V: np.ndarray, frames: np.ndarray, epsilon: float, volume) -> np.ndarray:
-        """One explicit step; ``volume`` is a solver.volume.VolumeGap."""
+        """One explicit step; ``volume`` is a solver.terms.volume.VolumeGap."""
         desired = desired_positions(V, self.op, self.omega, frames)
         return V + epsilon * (self.weight * (desired - V) + volume.direction())
 

@@ -19,9 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from solver.shape import vertex_adjacency
+from solver.terms.shape import vertex_adjacency
 from solver.sparse_solve import factor_spd
-from solver.transfer import TransferInputs
+from solver.fit.transfer import TransferInputs
 
 
 def frame_matrices(V: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -14,10 +14,10 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from solver.contact import heights, smallest_per_vertex
-from solver.inside import Penetrations, find_penetrations
+from solver.terms.contact import heights, smallest_per_vertex
+from solver.terms.inside import Penetrations, find_penetrations
 from solver.segmentation import PartGeometry
-from solver.shape import vertex_adjacency
+from solver.terms.shape import vertex_adjacency
 
 ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neighbour just inside
 
@@ -82,7 +82,7 @@ def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testab
 
     Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
     depth (inside a part or below the ground) that counts as touching, not inside;
-    allowed (k, n): depths the pairs may have (solver.inside.rest_overlaps).
+    allowed (k, n): depths the pairs may have (solver.terms.inside.rest_overlaps).
     """
     adjacency = vertex_adjacency(F, len(V))
     for round_ in range(ROUNDS + 1):
