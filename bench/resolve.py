@@ -1,6 +1,6 @@
 """Re-solve after an edit of the contacts: warm from the earlier result against a cold solve, same run.
 
-    python -m bench.resolve [--cases NAME ...] [--repeats N] [--out bench/out]
+    python -m bench.resolve [--cases NAME ...] [--root examples] [--repeats N] [--out bench/out]
 
 For every bundled case with a held part-to-part contact: a cold solve (default
 options), then re-solves started from its result (``transfer(start=...)``, what
@@ -72,11 +72,12 @@ def bench_case(path: Path, repeats: int) -> list[str] | None:
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.resolve", description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", nargs="*", help="case names under examples/ (default: all)")
+    parser.add_argument("--cases", nargs="*", help="case names under the root (default: all)")
+    parser.add_argument("--root", type=Path, default=EXAMPLES, help="folder of case folders (default: examples/)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     args = parser.parse_args(argv)
-    paths = list_cases(EXAMPLES) if not args.cases else [EXAMPLES / name for name in args.cases]
+    paths = list_cases(args.root) if not args.cases else [args.root / name for name in args.cases]
     rows = [row for row in (bench_case(p, args.repeats) for p in paths) if row is not None]
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
     lines += ["| " + " | ".join(r) + " |" for r in rows]

@@ -1,7 +1,10 @@
 """The benchmark: every example case through the solver's presets and every baseline.
 
-    python -m bench.run [--cases NAME ...] [--presets default paper] [--repeats N]
+    python -m bench.run [--cases NAME ...] [--root examples] [--presets default paper] [--repeats N]
                         [--max-iters N] [--out bench/out]
+
+--root bench/heldout runs the held-out cases (bodies and poses the solver was
+not tuned on; bench/heldout/README.md) instead of the bundled examples.
 
 Every method is measured with solver.evaluation.metrics on the same case setup, so the
 numbers compare. Writes <out>/results.md (the table), <out>/results.json
@@ -161,6 +164,7 @@ def markdown(results: dict, args, info: dict) -> str:
     parts = [
         "# Benchmark results", "",
         f"`python -m bench.run --presets {' '.join(args.presets)} --repeats {args.repeats}"
+        + ("" if args.root == EXAMPLES else f" --root {args.root}")
         + (f" --max-iters {args.max_iters}" if args.max_iters else "") + "`, "
         + f"{time.strftime('%Y-%m-%d %H:%M')}, {info['cpus']} CPUs, {info['platform']}, Python {info['python']}.", "",
         "Lengths in mm (thousandths of the input units, metres). Contacts kept within 2t. "
@@ -181,13 +185,14 @@ def markdown(results: dict, args, info: dict) -> str:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", nargs="*", help="case names under examples/ (default: all)")
+    parser.add_argument("--cases", nargs="*", help="case names under the root (default: all)")
+    parser.add_argument("--root", type=Path, default=EXAMPLES, help="folder of case folders (default: examples/)")
     parser.add_argument("--presets", nargs="*", default=["default", "paper"], choices=sorted(PRESETS))
     parser.add_argument("--repeats", type=int, default=3, help="solver runs per method; seconds is their median")
     parser.add_argument("--max-iters", type=int, help="override every preset's iteration cap")
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     args = parser.parse_args(argv)
-    paths = list_cases(EXAMPLES) if not args.cases else [EXAMPLES / name for name in args.cases]
+    paths = list_cases(args.root) if not args.cases else [args.root / name for name in args.cases]
     args.out.mkdir(parents=True, exist_ok=True)
     results = {}
     for path in paths:
