@@ -4,6 +4,9 @@ Usage (needs the optional ``fixtures`` dependencies: ``pip install -e .[fixtures
 
     python tools/make_examples.py                # every case
     python tools/make_examples.py hand_on_belly  # only the named cases
+    python tools/make_examples.py --out DIR      # somewhere else than examples/
+
+``tools/make_heldout.py`` reuses this module with its own case table (bench/heldout/).
 
 Each case is a source body in a pose, and a target body given the same joint rotations
 (the naive skeletal transfer the solver has to improve on). See ``examples/README.md``
@@ -1149,9 +1152,10 @@ def cm(x: float) -> str:
     return f"{100 * x:.1f} cm"
 
 
-def write_readme(out_root: Path) -> None:
-    """examples/README.md: the format, the method and a table of every case present."""
-    lines = [README_HEAD]
+def write_readme(out_root: Path, head: str = README_HEAD) -> None:
+    """``out_root``/README.md: ``head`` (the format and the method), then a table of
+    every case present."""
+    lines = [head]
     for folder in sorted(p.parent for p in out_root.glob("*/case.json")):
         info = json.loads((folder / "case.json").read_text())
         src, tgt = info["source"], info["target"]
@@ -1182,11 +1186,19 @@ def write_readme(out_root: Path) -> None:
     (out_root / "README.md").write_text("\n".join(lines))
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def main(argv=None, specs=case_specs, out: Path = OUT_DIR, readme_head: str = README_HEAD,
+         description: str = __doc__) -> None:
+    """Build the cases named in ``argv`` (all by default) of the table ``specs()`` into
+    ``--out`` (default ``out``), then rewrite its README.md from ``readme_head`` and
+    every case.json there. tools/make_heldout.py calls this with its own table."""
+    parser = argparse.ArgumentParser(description=description.split("\n")[0])
     parser.add_argument("cases", nargs="*", help="case names (default: all)")
-    parser.add_argument("--out", type=Path, default=OUT_DIR)
+    parser.add_argument("--out", type=Path, default=out)
     args = parser.parse_args(argv)
+    table = specs()
+    unknown = set(args.cases) - {s.name for s in table}
+    if unknown:
+        parser.error(f"unknown cases: {', '.join(sorted(unknown))}")
     torch.manual_seed(0)
     model = load_model()
     faces = model.faces.numpy().astype(np.int64)
@@ -1195,10 +1207,9 @@ def main(argv=None) -> None:
     ctx = Context(model, faces, np.asarray(seg["labels"]))
     err = check_against_anny(model, template, STEP_POSE)
     assert err < 1e-6, f"our skinning differs from anny's by {err} m"
-    specs = [s for s in case_specs() if not args.cases or s.name in args.cases]
-    for spec in specs:
+    for spec in [s for s in table if not args.cases or s.name in args.cases]:
         build_case(ctx, spec, seg, args.out)
-    write_readme(args.out)
+    write_readme(args.out, readme_head)
 
 
 if __name__ == "__main__":
