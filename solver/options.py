@@ -75,10 +75,11 @@ class TransferOptions(BaseModel):
     max_iterations: int = Field(30, ge=1, le=5000, description="Iteration cap.")
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
     restart_max_iterations: int = Field(
-        8, ge=1, le=5000,
+        6, ge=1, le=5000,
         description="Iteration cap of a re-solve started from an earlier result of the same inputs (after an edit "
                     "of the contacts held): it starts near its answer.")
     restart_min_iterations: int = Field(3, ge=1, description="min_iterations of such a re-solve.")
+    restart_final_pose_steps: int = Field(1, ge=0, le=50, description="final_pose_steps of such a re-solve.")
     tolerance: float = Field(
         2e-3, gt=0, description="Stop when the total energy's relative change stays below this.")
     motion_tolerance_ratio: float = Field(

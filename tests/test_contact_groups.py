@@ -78,8 +78,13 @@ def test_dropping_a_group_releases_it_in_a_warm_re_solve():
     assert warm.iterations <= options.restart_max_iterations < cold.iterations
     setup = metric_setup(inputs(name), options)
     palm = next(g for g in setup.groups if g.id == "belly~hand_l:0")
-    moved = np.linalg.norm(warm.vertices - cold.vertices, axis=1)
+    # relative to the hips: the shape step keeps the mesh's centroid, so a hand swinging out shifts the rest
+    shift = warm.vertices - cold.vertices
+    hips = setup.labels == setup.parts.index("hips")
+    moved = np.linalg.norm(shift - np.median(shift[hips], axis=0), axis=1)
     palm_vertices = setup.recorded.pairs[palm.pairs, 0]
-    assert np.median(moved[palm_vertices]) > 10 * np.median(moved)
+    legs = np.isin(setup.labels, [setup.parts.index(p) for p in ("thigh_l", "shin_l", "foot_l", "thigh_r", "shin_r",
+                                                                  "foot_r")])
+    assert np.median(moved[palm_vertices]) > 2 * setup.t and np.median(moved[legs]) < setup.t / 2
     assert report["belly~hand_l:0"]["kept_fraction"] < 0.5
     assert warm.penetrations["vertices_inside_other_parts"] == 0

@@ -216,7 +216,8 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
         check_same_template({"source_pose": (inputs.source_pose, inputs.faces),
                              "start": (np.asarray(start, float), inputs.faces)})
         o = o.model_copy(update={"max_iterations": o.restart_max_iterations,
-                                 "min_iterations": min(o.restart_min_iterations, o.restart_max_iterations)})
+                                 "min_iterations": min(o.restart_min_iterations, o.restart_max_iterations),
+                                 "final_pose_steps": o.restart_final_pose_steps})
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, o)
     return solve_pose(template, inputs.source_pose, progress=progress, start=start, setup_seconds=template.seconds)
 
