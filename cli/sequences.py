@@ -12,6 +12,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from solver.errors import InputError
+from solver.limits import loads_json
 from solver.sequence.solve import SequenceOptions
 
 # flag (its argparse dest) -> the SequenceOptions field it sets
@@ -45,9 +46,10 @@ def json_file(path: Path | None) -> dict:
     if path is None:
         return {}
     try:
-        values = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        text = path.read_bytes()
+    except OSError as exc:
         raise InputError(str(path), f"not a JSON object of options ({exc})") from None
+    values = loads_json(text, str(path), "JSON object of options")
     if not isinstance(values, dict):
         raise InputError(str(path), "must be a JSON object of options")
     return values

@@ -15,7 +15,7 @@ class ContactChoice(BaseModel):
     """Contact groups (solver.terms.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair
     ("belly~hand_l", "foot_l~ground")."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     drop: list[str] = Field(default_factory=list, max_length=1000, description="Groups not held.")
     keep: list[str] = Field(default_factory=list, max_length=1000,
@@ -25,7 +25,7 @@ class ContactChoice(BaseModel):
 class TransferOptions(BaseModel):
     """Every knob of the solver, with the ``default`` preset's values."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     preset: PresetName = Field("default", description="Preset these values started from.")
     epsilon: float = Field(0.3, gt=0, le=1, description="Vertex step size ε of the shape+volume step.")

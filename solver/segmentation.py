@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from solver.errors import InputError
+from solver.limits import loads_json
 
 
 @dataclass(frozen=True)
@@ -98,20 +99,21 @@ def _parse_labels(raw, parts: list[str], n_vertices: int, source: str) -> np.nda
     if len(raw) != n_vertices:
         raise InputError(source, f"'labels' has {len(raw)} entries but the meshes have {n_vertices} vertices")
     index = {name: i for i, name in enumerate(parts)}
-    try:
-        if all(isinstance(x, str) for x in raw):
-            labels = np.array([index[x] for x in raw], dtype=np.int64)
-        else:
-            labels = np.asarray(raw, dtype=np.int64)
-    except KeyError as exc:
-        raise InputError(source, f"'labels' names an unknown part {exc}") from None
-    except (TypeError, ValueError):
-        raise InputError(source, "'labels' must hold part indices or part names") from None
-    bad = (labels < 0) | (labels >= len(parts))
-    if bad.any():
-        raise InputError(source, f"'labels' entry {int(np.argmax(bad))} is {int(labels[bad][0])}, "
-                                 f"not a part index in 0..{len(parts) - 1}")
-    return labels
+    if all(isinstance(x, str) for x in raw):
+        try:
+            return np.array([index[x] for x in raw], dtype=np.int64)
+        except KeyError as exc:
+            raise InputError(source, f"'labels' names an unknown part {str(exc)[:100]}") from None
+    # part indices: Python integers (not bools, floats or anything else), checked in range before numpy
+    # sees them (10**30 would overflow int64, 1e400 is infinite)
+    for i, x in enumerate(raw):
+        if type(x) is not int:
+            raise InputError(source, f"'labels' entry {i} is {str(x)[:40]!s}: labels must all be part indices "
+                                     "(integers) or all part names")
+        if not 0 <= x < len(parts):
+            shown = str(x) if abs(x) < 10 ** 30 else f"{str(x)[:12]}... ({len(str(abs(x)))} digits)"
+            raise InputError(source, f"'labels' entry {i} is {shown}, not a part index in 0..{len(parts) - 1}")
+    return np.array(raw, dtype=np.int64)
 
 
 def _infer_parents(adj: np.ndarray, root: int) -> np.ndarray:
@@ -131,10 +133,7 @@ def load_segmentation(data, n_vertices: int, F: np.ndarray, source: str = "segme
         source = Path(str(data)).name
         data = Path(str(data)).read_text()
     if isinstance(data, (bytes, str)):
-        try:
-            data = json.loads(data)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise InputError(source, f"not valid JSON ({exc})") from None
+        data = loads_json(data, source)
     if not isinstance(data, dict):
         raise InputError(source, "must be a JSON object with 'parts' and 'labels'")
     parts = data.get("parts")
@@ -149,6 +148,8 @@ def load_segmentation(data, n_vertices: int, F: np.ndarray, source: str = "segme
     index = {name: i for i, name in enumerate(parts)}
     adj = part_adjacency(F, labels, len(parts))
     root_name = data.get("root")
+    if root_name is not None and not isinstance(root_name, str):
+        raise InputError(source, "'root' must be a part name")
     if root_name is not None and root_name not in index:
         raise InputError(source, f"'root' names an unknown part '{root_name}'")
     parents = data.get("parents")
@@ -160,8 +161,8 @@ def load_segmentation(data, n_vertices: int, F: np.ndarray, source: str = "segme
             raise InputError(source, "'parents' must map part names to parent part names")
         parent = np.full(len(parts), -1, dtype=np.int64)
         for child, par in parents.items():
-            if child not in index or par not in index:
-                raise InputError(source, f"'parents' names an unknown part ('{child}': '{par}')")
+            if not isinstance(par, str) or child not in index or par not in index:
+                raise InputError(source, f"'parents' names an unknown part ('{child[:80]}': '{str(par)[:80]}')")
             parent[index[child]] = index[par]
         roots = [p for p in range(len(parts)) if parent[p] < 0]
         if root_name is not None and index[root_name] not in roots:

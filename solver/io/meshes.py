@@ -6,6 +6,8 @@ refused instead.
 """
 import io
 import os
+import re
+import struct
 import tempfile
 from pathlib import Path
 
@@ -13,6 +15,7 @@ import numpy as np
 import trimesh
 
 from solver.errors import InputError
+from solver.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit, loads_json
 
 READ_FORMATS = ("obj", "ply", "off", "glb", "gltf")
 WRITE_FORMATS = ("obj", "ply", "glb")
@@ -27,14 +30,190 @@ def file_format(name: str) -> str:
 
 
 def _obj_vertex_count(data: bytes) -> int:
-    return sum(1 for line in data.splitlines() if line.startswith(b"v "))
+    return _obj_count(data, b"v", (b" ",))
 
 
-def read_mesh(path, name: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+def _obj_count(data: bytes, keyword: bytes, seps=(b" ", b"\t")) -> int:
+    """Lines of ``data`` that start with ``keyword`` and a separator, counted without splitting the file."""
+    return sum(data.count(b"\n" + keyword + sep) + data.count(b"\r" + keyword + sep) + data.startswith(keyword + sep)
+               for sep in seps)
+
+
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def _check_counts(name: str, n_vertices: int, n_faces: int, limits: InputLimits) -> None:
+    check_limit(name, "declares vertices:", n_vertices, limits, "max_vertices")
+    check_limit(name, "declares faces:", n_faces, limits, "max_faces")
+
+
+def _ply_header(data: bytes, name: str, limits: InputLimits) -> None:
+    end = data.find(b"end_header", 0, 1 << 16)
+    if not data.startswith(b"ply") or end < 0:
+        raise InputError(name, "not a readable PLY mesh (no 'ply ... end_header' header in its first 64 KiB)")
+    lines = data[:end].decode("ascii", "replace").splitlines()
+    fmt, elements, current = "ascii", [], None
+    try:
+        for line in lines:
+            words = line.split()
+            if not words:
+                continue
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                current = [words[1], int(words[2]), 0, 0]  # name, count, fixed bytes, scalar properties
+                if current[1] < 0:
+                    raise ValueError("negative count")
+                elements.append(current)
+            elif words[0] == "property" and current is not None:
+                if words[1] == "list":  # at least a triangle: the count and three items
+                    current[2] += _PLY_SIZES.get(words[2], 1) + 3 * _PLY_SIZES.get(words[3], 1)
+                    current[3] += 4
+                else:
+                    current[2] += _PLY_SIZES.get(words[1], 1)
+                    current[3] += 1
+    except (IndexError, ValueError):
+        raise InputError(name, f"not a readable PLY mesh (malformed header line '{line[:80]}')") from None
+    counts = {e[0]: e[1] for e in elements}
+    _check_counts(name, counts.get("vertex", 0), counts.get("face", 0), limits)
+    # the least each element takes: its fixed-size record (binary) or two characters per value (ascii)
+    least = sum(e[1] * (e[2] if fmt.startswith("binary") else 2 * e[3]) for e in elements)
+    if least > len(data) - end:
+        raise InputError(name, f"declares {counts.get('vertex', 0)} vertices and {counts.get('face', 0)} faces, "
+                               f"more than its {len(data)} bytes can hold")
+
+
+def _off_header(data: bytes, name: str, limits: InputLimits) -> None:
+    words = []
+    for line in data[:1 << 16].splitlines():
+        words += line.split(b"#", 1)[0].split()
+        if len(words) >= 3:
+            break
+    if not words or not words[0].upper().endswith(b"OFF"):
+        return  # trimesh says what is wrong
+    try:
+        n_vertices, n_faces = int(words[1]), int(words[2])
+    except (IndexError, ValueError):
+        raise InputError(name, "not a readable OFF mesh (no vertex and face counts after 'OFF')") from None
+    if n_vertices < 0 or n_faces < 0:
+        raise InputError(name, "not a readable OFF mesh (negative counts)")
+    _check_counts(name, n_vertices, n_faces, limits)
+    if 6 * n_vertices + 8 * n_faces > len(data):
+        raise InputError(name, f"declares {n_vertices} vertices and {n_faces} faces, more than its {len(data)} "
+                               "bytes can hold")
+
+
+_GLTF_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_GLTF_SIZE = {5120: 1, 5121: 1, 5122: 2, 5123: 2, 5125: 4, 5126: 4}
+
+
+def gltf_json(data: bytes, name: str) -> tuple[dict, int | None]:
+    """(the glTF JSON, the length of the GLB binary chunk or None) of a .glb or .gltf file, parsed without
+    building anything else; InputError if it is not one."""
+    if data[:4] == b"glTF":
+        if len(data) < 20:
+            raise InputError(name, "not a readable GLB file (truncated header)")
+        length, kind = struct.unpack_from("<I4s", data, 12)
+        if kind != b"JSON" or 20 + length > len(data):
+            raise InputError(name, "not a readable GLB file (its first chunk is not a complete JSON chunk)")
+        doc = loads_json(data[20:20 + length], name, "glTF JSON")
+        bin_length, rest = None, 20 + length
+        while rest % 4:
+            rest += 1
+        if rest + 8 <= len(data):
+            chunk_length, chunk_kind = struct.unpack_from("<I4s", data, rest)
+            if chunk_kind == b"BIN\0":
+                bin_length = min(chunk_length, len(data) - rest - 8)
+    else:
+        doc, bin_length = loads_json(data, name, "glTF JSON"), None
+    if not isinstance(doc, dict):
+        raise InputError(name, "not a readable glTF file (its JSON is not an object)")
+    return doc, bin_length
+
+
+def check_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> dict:
+    """Check every accessor of a glTF/GLB file against the buffers that hold it, before any is read: its count
+    (at most 3 * max(max_vertices, max_faces) values), its bufferView's length (offset + stride * count), the
+    view against its buffer and the buffer against the file; accessors with no data (zeros) count against
+    max_decompressed_bytes. Returns the JSON."""
+    doc, bin_length = gltf_json(data, name)
+    try:
+        buffers = doc.get("buffers") or []
+        sizes = []
+        for b, buf in enumerate(buffers):
+            declared = int(buf.get("byteLength", 0))
+            uri = buf.get("uri")
+            if uri is None:
+                available = bin_length if b == 0 and bin_length is not None else 0
+            elif isinstance(uri, str) and uri.startswith("data:"):
+                available = len(uri) * 3 // 4
+            else:
+                available = declared  # external: refused when read
+            if declared < 0 or declared > available:
+                raise InputError(name, f"buffer {b} declares {declared} bytes but the file holds {available}")
+            sizes.append(declared)
+        views = doc.get("bufferViews") or []
+        for v, view in enumerate(views):
+            offset, length = int(view.get("byteOffset", 0)), int(view.get("byteLength", 0))
+            buffer = int(view.get("buffer", 0))
+            if not 0 <= buffer < len(sizes) or offset < 0 or length < 0 or offset + length > sizes[buffer]:
+                raise InputError(name, f"bufferView {v} (bytes {offset}..{offset + length}) lies outside its buffer")
+        cap = 3 * max(limits.max_vertices, limits.max_faces)
+        zeros = 0
+        for a, acc in enumerate(doc.get("accessors") or []):
+            count = int(acc.get("count", 0))
+            width = _GLTF_WIDTH.get(acc.get("type"), 16)
+            size = _GLTF_SIZE.get(acc.get("componentType"), 4)
+            if count < 0:
+                raise InputError(name, f"accessor {a} has a negative count")
+            if count * width > cap:
+                limit = "max_faces" if limits.max_faces >= limits.max_vertices else "max_vertices"
+                raise LimitError(name, f"accessor {a} declares {count} {acc.get('type')} elements, over the limit "
+                                       f"of {cap // width} (3 x max(max_vertices, max_faces))", limit)
+            view = acc.get("bufferView")
+            if view is None:
+                zeros += count * width * 8
+                continue
+            view = int(view)
+            if not 0 <= view < len(views):
+                raise InputError(name, f"accessor {a} names bufferView {view}, which does not exist")
+            stride = int(views[view].get("byteStride") or size * width)
+            need = int(acc.get("byteOffset", 0)) + (stride * (count - 1) + size * width if count else 0)
+            if need > int(views[view].get("byteLength", 0)):
+                raise InputError(name, f"accessor {a} declares {count} elements ({need} bytes), more than its "
+                                       f"bufferView {view} holds ({views[view].get('byteLength', 0)} bytes)")
+        if zeros > limits.max_decompressed_bytes:
+            raise LimitError(name, f"accessors with no buffer data expand to {zeros} bytes, over the limit of "
+                                   f"{limits.max_decompressed_bytes} (max_decompressed_bytes)", "max_decompressed_bytes")
+    except InputError:
+        raise
+    except (AttributeError, TypeError, ValueError, OverflowError) as exc:
+        raise InputError(name, f"not a readable glTF file (malformed JSON: {type(exc).__name__}: {exc})") from None
+    return doc
+
+
+def check_mesh_header(data: bytes, ext: str, name: str, limits: InputLimits = DEFAULT_LIMITS) -> None:
+    """The counts a mesh file declares (OBJ lines, PLY/OFF headers, glTF accessors) against ``limits`` and
+    against the file's size, before it is parsed (LimitError / InputError)."""
+    check_limit(name, "file of bytes:", len(data), limits, "max_member_bytes")
+    if ext == "obj":
+        _check_counts(name, _obj_count(data, b"v"), _obj_count(data, b"f"), limits)
+    elif ext == "ply":
+        _ply_header(data, name, limits)
+    elif ext == "off":
+        _off_header(data, name, limits)
+    else:
+        check_gltf(data, name, limits)
+
+
+def read_mesh(path, name: str | None = None,
+              limits: InputLimits = DEFAULT_LIMITS) -> tuple[np.ndarray, np.ndarray]:
     """Read the first triangle mesh of an OBJ/PLY/OFF/glTF/GLB file.
 
     path: a filesystem path or raw bytes; name: the file name used in messages
-    and to pick the format (defaults to the path's name).
+    and to pick the format (defaults to the path's name); limits: the most
+    vertices, faces and bytes it may declare (checked before it is parsed).
     Returns V (n, 3) float64 and F (m, 3) int64, in file order.
     """
     if isinstance(path, (bytes, bytearray)):
@@ -42,14 +221,19 @@ def read_mesh(path, name: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         name = name or "mesh"
     else:
         name = name or Path(path).name
+        ext = file_format(name)
+        size = Path(path).stat().st_size if Path(path).exists() else 0
+        check_limit(name, "file of bytes:", size, limits, "max_member_bytes")
         data = Path(path).read_bytes()
     ext = file_format(name)
     if not data:
         raise InputError(name, "file is empty")
+    check_mesh_header(data, ext, name, limits)
+    kwargs = {"skip_materials": True} if ext in ("glb", "gltf") else {}
     try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=True)
+        loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=True, **kwargs)
     except Exception as exc:  # trimesh raises many types on corrupt files
-        raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: {exc})") from None
+        raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: {str(exc)[:300]})") from None
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
         if not meshes:
@@ -58,6 +242,8 @@ def read_mesh(path, name: str | None = None) -> tuple[np.ndarray, np.ndarray]:
         loaded = meshes[0]
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(name, "contains no triangle faces")
+    check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")
+    check_limit(name, "has faces:", len(loaded.faces), limits, "max_faces")
     V = np.asarray(loaded.vertices, dtype=np.float64)
     F = np.asarray(loaded.faces, dtype=np.int64)
     if ext == "obj":

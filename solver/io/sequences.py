@@ -27,13 +27,15 @@ import base64
 import io
 import re
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 import numpy as np
 
 from solver.errors import InputError
-from solver.io.meshes import READ_FORMATS, read_mesh, write_bytes_atomic
+from solver.io.meshes import READ_FORMATS, check_gltf, read_mesh, write_bytes_atomic
+from solver.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
 WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip")
@@ -54,8 +56,11 @@ def sequence_format(name: str) -> str:
     return ext
 
 
-def read_sequence(path, name: str | None = None) -> FrameSequence:
-    """Read a pose sequence from a path or raw bytes (``name`` picks the format and names the file in errors)."""
+def read_sequence(path, name: str | None = None, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
+    """Read a pose sequence from a path or raw bytes (``name`` picks the format and names the file in errors).
+
+    ``limits``: the most frames, vertices per frame and decompressed bytes the file may declare, checked
+    before anything is decoded (zip member sizes, .npy headers, glTF accessor counts): LimitError."""
     if isinstance(path, (bytes, bytearray)):
         data, name = bytes(path), name or "frames"
     else:
@@ -67,17 +72,30 @@ def read_sequence(path, name: str | None = None) -> FrameSequence:
     if not data:
         raise InputError(name, "file is empty")
     reader = {"zip": _read_zip, "npz": _read_npz, "glb": _read_gltf, "gltf": _read_gltf}[ext]
-    seq = reader(data, name)
-    seq.frames = _checked(seq.frames, name)
+    seq = reader(data, name, limits)
+    seq.frames = _checked(seq.frames, name, limits)
     return seq
 
 
-def _checked(frames, name: str) -> np.ndarray:
+def check_frame_count(name: str, n_frames: int, n_vertices: int, limits: InputLimits) -> None:
+    """LimitError if n_frames frames of n_vertices vertices are over max_frames, max_vertices, or decode
+    (float64) to more than max_decompressed_bytes."""
+    check_limit(name, "has frames:", n_frames, limits, "max_frames")
+    check_limit(name, "has vertices per frame:", n_vertices, limits, "max_vertices")
+    decoded = n_frames * n_vertices * 3 * 8
+    if decoded > limits.max_decompressed_bytes:
+        raise LimitError(name, f"{n_frames} frames of {n_vertices} vertices decode to {decoded} bytes, over the "
+                               f"limit of {limits.max_decompressed_bytes} (max_decompressed_bytes)",
+                         "max_decompressed_bytes")
+
+
+def _checked(frames, name: str, limits: InputLimits = DEFAULT_LIMITS) -> np.ndarray:
     frames = np.asarray(frames)
     if frames.ndim != 3 or frames.shape[2] != 3:
         raise InputError(name, f"frames must be (frames, vertices, 3), got shape {frames.shape}")
     if len(frames) == 0:
         raise InputError(name, "has no frames")
+    check_frame_count(name, frames.shape[0], frames.shape[1], limits)
     bad = ~np.isfinite(frames).all(axis=(1, 2))
     if bad.any():
         raise InputError(name, f"frame {int(np.argmax(bad))} has non-finite coordinates")
@@ -98,59 +116,142 @@ def _natural_key(name: str):
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
-def _read_zip(data: bytes, name: str) -> FrameSequence:
+def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, where: str) -> bytes:
+    """The member's bytes, reading no more than it declares (ZipInfo.file_size, checked against the limits
+    before): a member whose data is longer than its header says is refused, never read whole."""
+    try:
+        with archive.open(info) as fh:
+            data = fh.read(info.file_size + 1)
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, NotImplementedError, RuntimeError, ValueError) as exc:
+        raise InputError(where, f"unreadable zip member ({type(exc).__name__}: {exc})") from None
+    if len(data) != info.file_size:
+        raise InputError(where, f"zip member holds more or less than the {info.file_size} bytes its header declares")
+    return data
+
+
+def _read_zip(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
     try:
         archive = zipfile.ZipFile(io.BytesIO(data))
-    except zipfile.BadZipFile as exc:
+        infos = archive.infolist()
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
         raise InputError(name, f"not a readable zip archive ({exc})") from None
     members = []
-    for info in archive.infolist():
+    for info in infos:
         path = PurePosixPath(info.filename)
         if info.is_dir() or "__MACOSX" in path.parts or any(p.startswith(".") for p in path.parts):
             continue
         if path.suffix.lower().lstrip(".") in READ_FORMATS:
-            members.append(info.filename)
+            members.append(info)
     if not members:
         raise InputError(name, f"contains no mesh files ({', '.join('.' + f for f in READ_FORMATS)})")
-    members.sort(key=_natural_key)
+    check_limit(name, "has frames (mesh files):", len(members), limits, "max_frames")
+    for info in members:
+        check_limit(f"{name}: {info.filename}", "declares decompressed bytes:", info.file_size, limits,
+                    "max_member_bytes")
+    check_limit(name, "declares decompressed bytes in all:", sum(i.file_size for i in members), limits,
+                "max_decompressed_bytes")
+    members.sort(key=lambda i: _natural_key(i.filename))
     frames, faces = [], None
-    for k, member in enumerate(members):
+    for k, info in enumerate(members):
+        member = info.filename
         where = f"{name}: frame {k} ({member})"
         try:
-            V, F = read_mesh(archive.read(member), PurePosixPath(member).name)
+            V, F = read_mesh(_read_member(archive, info, where), PurePosixPath(member).name, limits)
         except InputError as exc:
-            raise InputError(where, exc.reason) from None
+            if isinstance(exc, LimitError):
+                raise LimitError(where, exc.reason, exc.limit) from None
+            raise InputError(where if not exc.source.startswith(where) else exc.source, exc.reason) from None
+        if k == 0:
+            check_frame_count(name, len(members), len(V), limits)
         if faces is None:
             faces = F
         elif len(V) != len(frames[0]):
-            raise InputError(where, f"{len(V)} vertices, frame 0 ({members[0]}) has {len(frames[0])}")
+            raise InputError(where, f"{len(V)} vertices, frame 0 ({members[0].filename}) has {len(frames[0])}")
         elif not np.array_equal(F, faces):
-            raise InputError(where, f"its faces differ from frame 0's ({members[0]})")
+            raise InputError(where, f"its faces differ from frame 0's ({members[0].filename})")
         frames.append(V)
     return FrameSequence(np.stack(frames), None, faces)
 
 
 # -- npz ------------------------------------------------------------------------------------
 
-def _read_npz(data: bytes, name: str) -> FrameSequence:
+def _npz_headers(data: bytes, name: str, limits: InputLimits) -> dict[str, tuple[tuple, np.dtype]]:
+    """{array name: (shape, dtype)} from the .npy headers of an .npz, read before any array is: member sizes
+    (ZipInfo.file_size) and the declared array bytes are held to max_decompressed_bytes in all."""
+    try:
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        infos = archive.infolist()
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotImplementedError) as exc:
+        raise InputError(name, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
+    check_limit(name, "declares decompressed bytes in all:", sum(i.file_size for i in infos), limits,
+                "max_decompressed_bytes")
+    headers, declared = {}, 0
+    for info in infos:
+        if not info.filename.endswith(".npy"):
+            continue
+        key = info.filename[:-4]
+        try:
+            with archive.open(info) as fh:
+                version = np.lib.format.read_magic(fh)
+                if version == (1, 0):
+                    shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh, max_header_size=10000)
+                else:
+                    shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh, max_header_size=10000)
+        except Exception as exc:  # numpy raises ValueError, SyntaxError, ... on a bad header
+            raise InputError(name, f"not a readable .npz: array '{key}' ({type(exc).__name__}: {exc})") from None
+        if dtype.hasobject:
+            raise InputError(name, f"array '{key}' holds Python objects (refused)")
+        size = int(np.prod(shape, dtype=object)) * dtype.itemsize
+        declared += size
+        if size > info.file_size:
+            raise InputError(name, f"array '{key}' declares shape {tuple(shape)} ({size} bytes) but its member "
+                                   f"holds {info.file_size} bytes")
+        headers[key] = (tuple(shape), dtype)
+    check_limit(name, "arrays declare bytes in all:", declared, limits, "max_decompressed_bytes")
+    return headers
+
+
+def _read_npz(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
+    headers = _npz_headers(data, name, limits)
+    if "frames" in headers:
+        shape = headers["frames"][0]
+        if len(shape) != 3 or shape[2] != 3:
+            raise InputError(name, f"frames must be (frames, vertices, 3), got shape {shape}")
+        check_frame_count(name, shape[0], shape[1], limits)
+    elif {"first_frame", "frame_deltas"} <= set(headers):
+        first, deltas = headers["first_frame"][0], headers["frame_deltas"][0]
+        if len(first) != 2 or len(deltas) != 3 or deltas[1:] != first:
+            raise InputError(name, f"frame_deltas {deltas} do not match first_frame {first}")
+        check_frame_count(name, deltas[0] + 1, first[0], limits)
+    if "faces" in headers and len(headers["faces"][0]) >= 1:
+        check_limit(name, "has faces:", headers["faces"][0][0], limits, "max_faces")
+    if "fps" in headers and int(np.prod(headers["fps"][0], dtype=object)) != 1:
+        raise InputError(name, f"'fps' must be one number, got shape {headers['fps'][0]}")
     try:
         npz = np.load(io.BytesIO(data), allow_pickle=False)
     except Exception as exc:
         raise InputError(name, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
-    with npz:
-        keys = set(npz.files)
-        if "frames" in keys:
-            frames = np.asarray(npz["frames"], dtype=np.float64)
-        elif {"first_frame", "frame_deltas"} <= keys:
-            first = np.asarray(npz["first_frame"], dtype=np.float64)
-            deltas = np.asarray(npz["frame_deltas"], dtype=np.float64)
-            if first.ndim != 2 or deltas.ndim != 3 or deltas.shape[1:] != first.shape:
-                raise InputError(name, f"frame_deltas {deltas.shape} do not match first_frame {first.shape}")
-            frames = np.concatenate([first[None], first[None] + np.cumsum(deltas, axis=0)])
-        else:
-            raise InputError(name, f"no 'frames' array (found: {', '.join(sorted(keys)) or 'nothing'})")
-        fps = float(npz["fps"]) if "fps" in keys else None
-        faces = np.asarray(npz["faces"], dtype=np.int64) if "faces" in keys else None
+    try:
+        with npz:
+            keys = set(npz.files)
+            if "frames" in keys:
+                frames = np.asarray(npz["frames"], dtype=np.float64)
+            elif {"first_frame", "frame_deltas"} <= keys:
+                first = np.asarray(npz["first_frame"], dtype=np.float64)
+                deltas = np.asarray(npz["frame_deltas"], dtype=np.float64)
+                if first.ndim != 2 or deltas.ndim != 3 or deltas.shape[1:] != first.shape:
+                    raise InputError(name, f"frame_deltas {deltas.shape} do not match first_frame {first.shape}")
+                frames = np.concatenate([first[None], first[None] + np.cumsum(deltas, axis=0)])
+            else:
+                raise InputError(name, f"no 'frames' array (found: {', '.join(sorted(keys)) or 'nothing'})")
+            fps = float(np.asarray(npz["fps"]).reshape(-1)[0]) if "fps" in keys else None
+            faces = np.asarray(npz["faces"], dtype=np.int64) if "faces" in keys else None
+    except InputError:
+        raise
+    except Exception as exc:  # truncated or corrupt member data, a dtype that does not convert
+        raise InputError(name, f"not a readable .npz ({type(exc).__name__}: {str(exc)[:300]})") from None
+    if fps is not None and not (np.isfinite(fps) and fps >= 0):
+        raise InputError(name, f"'fps' is {fps}, not a frame rate")
     return FrameSequence(frames, fps, faces)
 
 
@@ -189,7 +290,6 @@ def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
     acc = gltf.accessors[index]
     dtype = np.dtype(_COMPONENTS[acc.componentType])
     width = _WIDTH[acc.type]
-    out = np.zeros((acc.count, width))
 
     def view_array(view_index, offset, count, dt, w):
         view = gltf.bufferViews[view_index]
@@ -205,6 +305,8 @@ def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
 
     if acc.bufferView is not None:
         out = view_array(acc.bufferView, acc.byteOffset, acc.count, dtype, width)
+    else:  # no data: zeros (check_gltf held the count to the limits)
+        out = np.zeros((acc.count, width))
     if acc.sparse is not None and acc.sparse.count:
         s = acc.sparse
         idx = view_array(s.indices.bufferView, s.indices.byteOffset, s.count,
@@ -217,8 +319,9 @@ def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
     return out
 
 
-def _read_gltf(data: bytes, name: str) -> FrameSequence:
+def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
     from pygltflib import GLTF2
+    check_gltf(data, name, limits)  # every accessor against its buffer and the limits, before any is read
     try:
         gltf = GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
             GLTF2.gltf_from_json(data.decode("utf-8"))
@@ -233,7 +336,9 @@ def _read_gltf(data: bytes, name: str) -> FrameSequence:
     if prim.mode not in (None, 4):
         raise InputError(name, f"mesh {mesh_index}: primitive mode {prim.mode} is not triangles")
     try:
+        check_limit(name, "has morph targets:", len(prim.targets), limits, "max_frames")
         base = _accessor(gltf, prim.attributes.POSITION, name, buffers)
+        check_frame_count(name, len(prim.targets), len(base), limits)
         targets = []
         for j, target in enumerate(prim.targets):
             position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
@@ -246,7 +351,9 @@ def _read_gltf(data: bytes, name: str) -> FrameSequence:
         faces = None
         if prim.indices is not None:
             faces = _accessor(gltf, prim.indices, name, buffers)[:, 0].astype(np.int64).reshape(-1, 3)
-    except (IndexError, KeyError, TypeError, ValueError) as exc:
+    except InputError:
+        raise
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
         raise InputError(name, f"malformed glTF accessors ({type(exc).__name__}: {exc})") from None
     targets = np.stack(targets)  # (T, n, 3)
 
@@ -261,14 +368,21 @@ def _read_gltf(data: bytes, name: str) -> FrameSequence:
             break
     if sampler is None:  # no animation: one frame per morph target
         return FrameSequence(base[None] + targets, None, faces)
-    times = _accessor(gltf, sampler.input, name, buffers)[:, 0]
-    weights = _accessor(gltf, sampler.output, name, buffers).reshape(-1)
+    try:
+        times = _accessor(gltf, sampler.input, name, buffers)[:, 0]
+        check_frame_count(name, len(times), len(base), limits)
+        weights = _accessor(gltf, sampler.output, name, buffers).reshape(-1)
+    except InputError:
+        raise
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+        raise InputError(name, f"malformed glTF animation ({type(exc).__name__}: {exc})") from None
     T = len(targets)
-    if sampler.interpolation == "CUBICSPLINE":
-        weights = weights.reshape(len(times), 3, T)[:, 1]  # (in-tangent, value, out-tangent)
-    elif len(weights) != len(times) * T:
+    expected = len(times) * T * (3 if sampler.interpolation == "CUBICSPLINE" else 1)
+    if len(weights) != expected:
         raise InputError(name, f"the weights animation has {len(weights)} values for {len(times)} keyframes "
                                f"of {T} morph targets")
+    if sampler.interpolation == "CUBICSPLINE":
+        weights = weights.reshape(len(times), 3, T)[:, 1]  # (in-tangent, value, out-tangent)
     weights = weights.reshape(len(times), T)
     frames = base[None] + np.einsum("kt,tnj->knj", weights, targets)
     fps = None

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from solver.terms.contact import checked_pairs, heights
 from solver.errors import InputError
@@ -47,21 +47,30 @@ LOCK_RADIUS_RATIO = 0.03
 SEAM_RINGS = 16
 
 
+# caps of the iteration budget of a warm frame (a single pose caps max_iterations at 5000; a warm frame
+# starts near its result, so a tighter cap) and of the chunk layout
+WARM_ITERATIONS_MAX = 100
+CHUNK_FRAMES_MAX = 10_000
+CHUNK_OVERLAP_MAX = 100
+# a chunked sequence may cost at most this many frame solves per frame (overlaps included)
+FRAME_SOLVES_PER_FRAME_MAX = 2
+
+
 class SequenceOptions(BaseModel):
     """How a pose sequence is solved and smoothed (the per-frame solve takes TransferOptions)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     fps: float | None = Field(None, gt=0, le=1000, description=(
         "Frame rate of the sequence; unset: the file's own (glTF animation), else 30."))
     warm_start: bool = Field(True, description=(
         "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
         "(false: every frame starts cold from its source frame, with the full iteration budget)."))
-    warm_min_iterations: int = Field(2, ge=1, description=(
+    warm_min_iterations: int = Field(2, ge=1, le=WARM_ITERATIONS_MAX, description=(
         "Least iterations of a warm-started frame; after them it stops at its first calm iteration (see "
         "TransferOptions.patience): it started near its result, one iteration that moves no vertex by more "
         "than motion_tolerance_ratio shows it is there."))
-    warm_max_iterations: int = Field(3, ge=1, description=(
+    warm_max_iterations: int = Field(3, ge=1, le=WARM_ITERATIONS_MAX, description=(
         "Iteration cap of a warm-started frame (it starts near its result; more iterations let a chain drift "
         "from what a cold solve of the frame gives, see docs/sequences.md)."))
     warm_final_pose_steps: int = Field(1, ge=0, le=50, description=(
@@ -89,17 +98,25 @@ class SequenceOptions(BaseModel):
     lock_pins: bool = Field(True, description=(
         "After filtering, hold every pinned ground contact where it was in the previous frame, the correction "
         "fading out over the foot (feet do not slide)."))
-    chunk_frames: int = Field(16, ge=0, description=(
+    chunk_frames: int = Field(16, ge=0, le=CHUNK_FRAMES_MAX, description=(
         "Solve the sequence in chunks of this many frames, each starting cold (0: one warm-started chain). The "
         "service runs the chunks in parallel; the local run solves the same chunks one after the other, so both "
         "give the same result whatever the number of workers."))
-    chunk_overlap: int = Field(6, ge=0, description=(
+    chunk_overlap: int = Field(6, ge=0, le=CHUNK_OVERLAP_MAX, description=(
         "Frames before its own that a chunk also solves, to warm up its chain; the last chunk_blend of them are "
-        "cross-faded with the previous chunk's, the others discarded."))
-    chunk_blend: int = Field(5, ge=0, description="Overlap frames cross-faded between consecutive chunks.")
-    quality_every: int = Field(1, ge=0, description=(
+        "cross-faded with the previous chunk's, the others discarded. Less than chunk_frames."))
+    chunk_blend: int = Field(5, ge=0, le=CHUNK_OVERLAP_MAX,
+                             description="Overlap frames cross-faded between consecutive chunks.")
+    quality_every: int = Field(1, ge=0, le=CHUNK_FRAMES_MAX, description=(
         "The service measures every this-many-th result frame (penetrations, contacts, shape; about 1 s a frame "
         "on a 14k-vertex body); 0: none."))
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        if self.chunk_frames > 0 and self.chunk_overlap >= self.chunk_frames:
+            raise ValueError(f"chunk_overlap ({self.chunk_overlap}) must be less than chunk_frames "
+                             f"({self.chunk_frames})")
+        return self
 
 
 @dataclass
@@ -457,11 +474,20 @@ class Chunk:
 
 
 def chunk_plan(n_frames: int, seq: SequenceOptions) -> list[Chunk]:
-    """The chunks of a sequence of n_frames: a function of the frame count and seq only, never of the workers."""
-    size = seq.chunk_frames if seq.chunk_frames > 0 else n_frames
+    """The chunks of a sequence of n_frames: a function of the frame count and seq only, never of the workers.
+
+    InputError('sequence.chunk_overlap') if they would cost more than FRAME_SOLVES_PER_FRAME_MAX frame solves
+    per frame (overlaps included)."""
+    size = seq.chunk_frames if seq.chunk_frames > 0 else max(n_frames, 1)
     chunks = []
     for c, start in enumerate(range(0, n_frames, size)):
         chunks.append(Chunk(c, max(0, start - seq.chunk_overlap), start, min(n_frames, start + size)))
+    solves = sum(c.frames for c in chunks)
+    if solves > FRAME_SOLVES_PER_FRAME_MAX * max(n_frames, 1):
+        raise InputError("sequence.chunk_overlap", f"{len(chunks)} chunks of {seq.chunk_frames} frames overlapping "
+                                                   f"by {seq.chunk_overlap} make {solves} frame solves for "
+                                                   f"{n_frames} frames, more than {FRAME_SOLVES_PER_FRAME_MAX} per "
+                                                   "frame")
     return chunks
 
 
