@@ -15,6 +15,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends libgomp1 \
 WORKDIR /app
 COPY pyproject.toml ./
 COPY solver ./solver
+COPY jobstore ./jobstore
 COPY service ./service
 COPY worker ./worker
 COPY cli ./cli

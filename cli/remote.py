@@ -145,7 +145,7 @@ def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
         if job.get("kind") == "sequence":  # counts frames (those the chunks solve, overlaps included)
             total, unit = (job.get("progress") or {}).get("frames"), "frame"
         else:
-            cap = "restart_max_iterations" if job.get("from_job") else "max_iterations"  # see service.status
+            cap = "restart_max_iterations" if job.get("from_job") else "max_iterations"  # jobstore.inputs.iteration_cap
             total, unit = job["options"].get(cap), "it"
         bar = tqdm(total=total, unit=unit, file=sys.stderr, leave=False)
     event, final = None, None

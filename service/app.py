@@ -7,12 +7,12 @@ from pathlib import Path
 from fastapi import FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from jobstore.queue import JobQueue
+from jobstore.settings import Settings, get_settings
+from jobstore.storage import Storage
 from service.errors import install_error_handlers
 from service.jobs import Jobs
-from service.queue import JobQueue
 from service.routes import events, examples, health, jobs, results, views
-from service.settings import Settings, get_settings
-from service.storage import Storage
 
 DEFAULT_STATIC = Path(__file__).parent / "static"
 # `npm ci` installs three.js here (package.json); the Dockerfile copies it to the same place in the image

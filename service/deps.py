@@ -1,8 +1,8 @@
 """FastAPI dependencies: the deployment's objects, kept on app.state by create_app."""
 from fastapi import Request
 
+from jobstore.settings import Settings
 from service.jobs import Jobs
-from service.settings import Settings
 
 
 def jobs(request: Request) -> Jobs:

@@ -1,7 +1,7 @@
 """What the routes do with jobs: submit, read, list, cancel, and find their results.
 
 Routes stay thin: each one calls one method here. Nothing here touches
-geometry; inputs are validated by the solver's own functions (service.inputs).
+geometry; inputs are validated by the solver's own functions (jobstore.inputs).
 """
 import csv
 import io
@@ -16,18 +16,16 @@ from solver.errors import InputError
 from solver.options import TransferOptions
 from solver.fit.transfer import TransferInputs, list_contact_groups
 
+from jobstore.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,
+                             rerun_defaults, resolve_options)
+from jobstore.queue import JobQueue
+from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
+from jobstore.sequences import FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence, sequence_record
+from jobstore.settings import Settings
+from jobstore.storage import Storage, is_job_id, new_job_id, utcnow
 from service.errors import ApiError
-from service.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,
-                            rerun_defaults, resolve_options)
-from service.queue import JobQueue
-from service.schemas import (FILE_FIELDS, TERMINAL, ContactGroups, EnergyCurves, Highlights, JobList, JobRecord,
-                             JobStatus, SnapshotList)
-from service.sequences import (FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
-                               sequence_record, sequence_status)
-from service.schemas import RESULT_FORMATS
-from service.settings import Settings
-from service.status import job_status
-from service.storage import Storage, is_job_id, new_job_id, utcnow
+from service.schemas import ContactGroups, EnergyCurves, Highlights, JobList, JobStatus, SnapshotList
+from service.status import job_status, sequence_status
 from service.uploads import ReceivedForm, receive_form
 
 

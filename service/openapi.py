@@ -7,8 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from jobstore.settings import Settings
 from service.app import create_app
-from service.settings import Settings
 
 PATH = Path(__file__).resolve().parents[1] / "openapi" / "openapi.json"
 

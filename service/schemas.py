@@ -1,19 +1,14 @@
-"""Every pydantic model of the service: request forms, responses, and the durable job record.
+"""The API's pydantic models: request forms and responses.
 
-The API, the worker and the OpenAPI document all take their shapes from here.
+The routes and the OpenAPI document take their shapes from here; the durable
+records the job store writes (JobRecord, ProgressMeta) are jobstore.records.
 """
 from datetime import datetime
 from typing import Literal
 
 from pydantic import BaseModel, Field
 
-JobStatusName = Literal["queued", "running", "finished", "failed", "cancelled"]
-JobKind = Literal["pose", "sequence"]
-TERMINAL: frozenset[str] = frozenset({"finished", "failed", "cancelled"})
-MESH_FIELDS = ("source_rest", "source_pose", "target_rest")
-FILE_FIELDS = (*MESH_FIELDS, "segmentation")
-RESULT_FORMATS = ("glb", "obj", "ply")
-
+from jobstore.records import JobKind, JobStatusName
 
 ContactKind = Literal["pose", "morphology", "ground"]
 
@@ -59,44 +54,6 @@ class JobSubmitForm(BaseModel):
         "and starts warm from its result; `options` apply over that job's options (a `preset` among them starts "
         "from that preset, keeping the earlier up and ground), e.g. "
         '{"contacts": {"drop": ["belly~forearm_l"]}}.'))
-
-
-class ProgressMeta(BaseModel):
-    """What a running job writes to its RQ job.meta, at most every progress_interval_s."""
-    attempt: int = 1
-    phase: Literal["loading", "solving", "writing", "measuring"] = "loading"
-    iteration: int = 0
-    max_iterations: int = 0
-    elapsed_s: float = 0.0
-    energies: dict[str, float] = Field(default_factory=dict)
-
-
-class JobRecord(BaseModel):
-    """The durable record of one job: ``job.json`` in its storage folder.
-
-    Written atomically by the API (queued, cancelled), the worker (running,
-    finished, failed) and the failure callback (abandoned). It is what
-    answers once Redis has forgotten the job.
-    """
-    id: str
-    owner: str | None = Field(None, description="Hash of the API key that submitted the job, None without auth.")
-    created_at: datetime
-    status: JobStatusName = "queued"
-    example: str | None = None
-    files: dict[str, str] = Field(default_factory=dict, description="Form field -> file name in inputs/.")
-    uploaded_names: dict[str, str] = Field(default_factory=dict, description="Form field -> client's file name.")
-    options: dict = Field(default_factory=dict, description="Validated solver options (full TransferOptions dump).")
-    attempts: int = 0
-    worker: str | None = Field(None, description="Name of the RQ worker of the latest attempt.")
-    started_at: datetime | None = None
-    finished_at: datetime | None = None
-    iterations: int | None = None
-    converged: bool | None = None
-    error: str | None = None
-    kind: JobKind = Field("pose", description="One pose, or a pose sequence (source_frames).")
-    sequence: dict | None = Field(None, description="Sequence jobs: frames, fps, ground, sequence options, chunks.")
-    from_job: str | None = Field(None, description="The finished job whose inputs this one reuses (copied into its "
-                                                   "inputs/) and whose result it starts from (POST from_job).")
 
 
 class Progress(BaseModel):

@@ -15,12 +15,12 @@ from urllib.parse import parse_qsl
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
+from jobstore.records import FILE_FIELDS
+from jobstore.settings import Settings
 from service.errors import ApiError
-from service.schemas import FILE_FIELDS
-from service.settings import Settings
 
 TEXT_FIELDS = ("options", "example", "sequence", "from_job")
-# a pose sequence instead of source_pose (service.sequences)
+# a pose sequence instead of source_pose (jobstore.sequences)
 UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames")
 
 

@@ -49,7 +49,7 @@ def service_env(service_values) -> dict:
 def settings(service_values, service_env):
     """The test deployment's settings, also put in this process's environment: RQ callbacks that the
     API runs (abandoned-job cleanup) read get_settings(), as they do in a real deployment."""
-    from service.settings import Settings, get_settings
+    from jobstore.settings import Settings, get_settings
     saved = dict(os.environ)
     os.environ.update(service_env)
     get_settings.cache_clear()
@@ -113,7 +113,7 @@ def one_worker(workers, settings):
     """Exactly one live, registered worker (``workers.main``) when the test starts."""
     from rq import Worker
 
-    from service.queue import JobQueue
+    from jobstore.queue import JobQueue
     for name in [n for n in workers.alive() if n != workers.main]:
         workers.kill(name)
     if workers.main not in workers.alive():

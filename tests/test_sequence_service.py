@@ -21,7 +21,7 @@ SEQ = dict(chunk_frames=3, chunk_overlap=1, chunk_blend=1, warm_max_iterations=2
 def two_workers(one_worker, settings):
     from rq import Worker
 
-    from service.queue import JobQueue
+    from jobstore.queue import JobQueue
     name = one_worker.start("w-extra")
     queue = JobQueue(settings)
     wait_for(lambda: Worker.find_by_key(Worker.redis_worker_namespace_prefix + name, connection=queue.redis), 30,

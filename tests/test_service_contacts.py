@@ -54,7 +54,7 @@ def test_contacts_listed_measured_and_a_group_dropped_in_a_warm_re_solve(client,
 
 
 def test_from_job_of_uploads_outlives_the_earlier_job(client, one_worker, case_files, settings):
-    from service.storage import Storage
+    from jobstore.storage import Storage
     cold = submit(client, case_files, max_iterations=2)
     wait_status(client, cold["id"], {"finished"})
     r = client.post("/v1/jobs", data={"from_job": cold["id"],
@@ -69,7 +69,7 @@ def test_from_job_of_uploads_outlives_the_earlier_job(client, one_worker, case_f
 
 
 def test_unknown_groups_and_bad_from_job_are_refused_before_queueing(client, settings):
-    from service.storage import Storage
+    from jobstore.storage import Storage
     storage = Storage(settings.storage_dir)
     before = set(storage.job_ids())
 
@@ -93,8 +93,8 @@ def test_unknown_groups_and_bad_from_job_are_refused_before_queueing(client, set
 
     # a sequence job has no one contact listing and is not re-solved from a result (its record written here:
     # a queued sequence would keep the worker busy with its chunks)
-    from service.schemas import JobRecord
-    from service.storage import new_job_id, utcnow
+    from jobstore.records import JobRecord
+    from jobstore.storage import new_job_id, utcnow
     seq = JobRecord(id=new_job_id(), created_at=utcnow(), status="cancelled", example=SEQUENCE, kind="sequence",
                     sequence={"frames": 2, "fps": 30.0, "chunks": []})
     storage.job_dir(seq.id).mkdir(parents=True)

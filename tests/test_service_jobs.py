@@ -115,8 +115,8 @@ def test_probes(client, one_worker):
 
 def test_finished_jobs_outlive_their_redis_records(client, one_worker, settings):
     """Once finished, status, quality and results come from storage: Redis forgetting the job changes nothing."""
-    from service.queue import JobQueue
-    from service.storage import Storage
+    from jobstore.queue import JobQueue
+    from jobstore.storage import Storage
     r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": '{"max_iterations": 2}'})
     done = wait_status(client, r.json()["id"], {"finished"})
     JobQueue(settings).fetch(done["id"]).delete()  # as after a Redis reset or once result_ttl_s has passed

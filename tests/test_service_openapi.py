@@ -3,7 +3,7 @@ import json
 
 from service.app import create_app
 from service.openapi import PATH, document
-from service.settings import Settings
+from jobstore.settings import Settings
 
 
 def test_committed_openapi_matches_the_app():

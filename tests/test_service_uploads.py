@@ -14,8 +14,8 @@ def nothing_queued(settings):
     """Asserts after the test that no job was queued, registered or stored."""
     from rq.registry import StartedJobRegistry
 
-    from service.queue import JobQueue
-    from service.storage import Storage
+    from jobstore.queue import JobQueue
+    from jobstore.storage import Storage
     queue, storage = JobQueue(settings), Storage(settings.storage_dir)
     before = (queue.queue.count, StartedJobRegistry(queue=queue.queue).count, storage.job_ids())
     yield

@@ -7,7 +7,7 @@ from service_helpers import submit, wait_for, wait_status
 
 
 def test_cancel_queued_and_running_jobs(client, one_worker, case_files, settings):
-    from service.queue import JobQueue
+    from jobstore.queue import JobQueue
     queue = JobQueue(settings)
     running = submit(client, case_files, max_iterations=400, min_iterations=400)
     waiting = submit(client, case_files, max_iterations=400, min_iterations=400)

@@ -17,7 +17,7 @@ use_one_blas_thread()  # before numpy loads: scale with worker processes, not BL
 from redis import Redis  # noqa: E402 -- after the thread settings, which numpy reads when it loads
 
 import worker.jobs  # noqa: F401,E402 -- imported once here so every forked horse starts with the solver loaded
-from service.settings import get_settings  # noqa: E402
+from jobstore.settings import get_settings  # noqa: E402
 from worker.rq_worker import TransferWorker  # noqa: E402
 
 

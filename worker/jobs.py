@@ -17,11 +17,10 @@ from rq.exceptions import AbandonedJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
-from service.inputs import load_job_inputs, load_job_start
-from service.schemas import RESULT_FORMATS
-from service.settings import get_settings
-from service.status import iteration_cap
-from service.storage import Storage, utcnow
+from jobstore.inputs import iteration_cap, load_job_inputs, load_job_start
+from jobstore.records import RESULT_FORMATS
+from jobstore.settings import get_settings
+from jobstore.storage import Storage, utcnow
 from solver.io.meshes import mesh_bytes
 from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup

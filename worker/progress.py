@@ -8,9 +8,9 @@ import time
 
 from rq.job import Job
 
-from service.queue import cancel_key
-from service.schemas import ProgressMeta
-from service.storage import Storage
+from jobstore.queue import cancel_key
+from jobstore.records import ProgressMeta
+from jobstore.storage import Storage
 from solver.fit.transfer import Progress
 
 

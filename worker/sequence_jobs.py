@@ -1,4 +1,4 @@
-"""The jobs of a sequence (service.sequences): one per chunk, then the assembly.
+"""The jobs of a sequence (jobstore.sequences): one per chunk, then the assembly.
 
 ``run_chunk(job_id, index)`` solves the frames of one chunk (its overlap
 included) and writes chunks/<index>.npz: the raw result vertices (float64),
@@ -22,10 +22,10 @@ from rq.exceptions import AbandonedJobError, NoSuchJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
-from service.queue import cancel_key
-from service.sequences import load_sequence_inputs, record_chunks
-from service.settings import get_settings
-from service.storage import Storage, utcnow
+from jobstore.queue import cancel_key
+from jobstore.sequences import load_sequence_inputs, record_chunks
+from jobstore.settings import get_settings
+from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
 from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
                              finish_frames, sequence_template, solve_chunk)

@@ -13,11 +13,11 @@ from fastapi import APIRouter, Depends, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
+from jobstore.records import TERMINAL
 from service import deps
 from service.auth import caller
 from service.errors import error_responses
 from service.jobs import Jobs
-from service.schemas import TERMINAL
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 

@@ -1,13 +1,30 @@
 """GET /v1/examples: the bundled examples (cases, or pose sequences) a job can name instead of uploading files."""
+from pathlib import Path
+
 from fastapi import APIRouter, Depends, Query
 
+from jobstore.inputs import EXAMPLE_KINDS, example_info, find_example
+from jobstore.settings import Settings
 from service import deps
 from service.auth import caller
-from service.inputs import list_examples
-from service.schemas import ExampleList, JobKind
-from service.settings import Settings
+from service.schemas import ExampleCase, ExampleList, JobKind
 
 router = APIRouter(prefix="/v1", tags=["examples"], dependencies=[Depends(caller)])
+
+
+def list_examples(examples_dir: Path, kind: str = "pose") -> list[ExampleCase]:
+    """Every bundled example of ``kind`` (pose: the cases, sequence: the pose sequences) with its description,
+    sorted by name."""
+    sub, marker = EXAMPLE_KINDS[kind]
+    examples = []
+    for folder in sorted(p.parent for p in (Path(examples_dir) / sub).glob(f"*/{marker}")):
+        if find_example(examples_dir, folder.name)[0] != kind:
+            continue  # a sequence shadowed by a case of the same name cannot be submitted by name
+        info = example_info(examples_dir, folder.name)
+        examples.append(ExampleCase(name=folder.name, kind=kind, description=info.get("description", ""),
+                                    up=info.get("up"), ground=info.get("ground"), frames=info.get("frames"),
+                                    fps=info.get("fps")))
+    return examples
 
 
 @router.get("/examples", response_model=ExampleList, summary="Bundled examples")

@@ -22,7 +22,7 @@ from pathlib import Path
 
 from solver.io.meshes import write_bytes_atomic
 
-from service.schemas import JobRecord
+from jobstore.records import JobRecord
 
 _ID = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{10}$")
 

@@ -14,8 +14,8 @@ vertex count, the template, the options), then
   the trajectories, locks the pinned feet, measures every frame and writes
   result.glb (animated), result.npz and result.zip.
 
-Progress is per frame: the frames solved so far by all chunks (their overlap
-frames included) out of all the frames the chunks solve.
+Where a sequence job stands (its progress summed over the chunks) is
+service.status.sequence_status.
 """
 import json
 from pathlib import Path
@@ -32,10 +32,8 @@ from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_g
 from solver.io.sequences import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
 from solver.io.validate import check_mesh, check_same_template
 
-from service.inputs import example_dir
-from service.schemas import TERMINAL, JobRecord, JobStatus, Progress
-from service.status import _RQ_TO_STATUS, job_links
-from service.storage import Storage
+from jobstore.inputs import example_dir
+from jobstore.records import JobRecord
 
 FRAMES_FIELD = "source_frames"
 SEQUENCE_TEXT = "sequence"
@@ -152,71 +150,3 @@ def cancel_chunks(queue, record: JobRecord) -> None:
             continue
         if job.get_status() in ("queued", "deferred", "scheduled"):
             job.cancel()
-
-
-def _fetch(redis, job_id: str) -> Job | None:
-    try:
-        return Job.fetch(job_id, connection=redis)
-    except NoSuchJobError:
-        return None
-
-
-def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested: bool = False) -> JobStatus:
-    """The JobStatus of a sequence job: progress summed over its chunks, in frames."""
-    chunks = record.sequence["chunks"]
-    total = sum(c["stop"] - c["first"] for c in chunks)
-    status, error, progress, energies, quality = record.status, record.error, None, None, None
-    if status not in TERMINAL:
-        assembly = _fetch(queue.redis, record.id)
-        if assembly is None:
-            status, error = "failed", "the queue has no record of this unfinished job (Redis was reset or its " \
-                                      "record expired); submit it again"
-        else:
-            done, elapsed, phase, started = 0, 0.0, "loading", False
-            for c in chunks:
-                job = _fetch(queue.redis, c["rq_id"])
-                state = job.get_status(refresh=False) if job is not None else None
-                meta = (job.meta.get("progress") if job is not None else None) or {}
-                if state == "finished":
-                    done += c["stop"] - c["first"]
-                else:
-                    done += meta.get("frames_done", 0)
-                if state in ("started", "finished"):
-                    started = True
-                elapsed = max(elapsed, meta.get("elapsed_s", 0.0))
-                if meta.get("energies"):
-                    energies = meta["energies"]
-            a_state = assembly.get_status(refresh=False)
-            if a_state == "started":
-                phase = (assembly.meta.get("progress") or {}).get("phase", "writing")
-                status = "running"
-            elif started:
-                phase, status = "solving", "running"
-            else:
-                status = _RQ_TO_STATUS.get(a_state or "", "queued")
-                if status == "failed":
-                    error = record.error or "failed"
-            eta = elapsed / done * (total - done) if done else None
-            progress = Progress(phase=phase, iteration=done, max_iterations=total,
-                                fraction=round(done / total, 4) if total else 0.0, elapsed_s=round(elapsed, 3),
-                                eta_s=None if eta is None else round(eta, 3), frames_done=done, frames=total)
-    if status == "finished":
-        report = storage.read_json(record.id, "report.json") or {}
-        quality = report.get("quality")
-        seconds = report.get("seconds", 0.0)
-        progress = Progress(phase="done", iteration=total, max_iterations=total, fraction=1.0,
-                            elapsed_s=round(seconds, 3), eta_s=0.0, frames_done=total, frames=total)
-    return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
-                     finished_at=record.finished_at, example=record.example, attempts=record.attempts,
-                     worker=record.worker, queue_position=None, progress=progress, energies=energies, error=error,
-                     cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
-                     converged=record.converged, quality=quality, options=record.options,
-                     links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
-                     fps=record.sequence["fps"])
-
-
-def sequence_links(job_id: str):
-    links = job_links(job_id)
-    base = f"/v1/jobs/{job_id}"
-    return links.model_copy(update={"result_obj": None, "result_ply": None, "result_npz": f"{base}/result.npz",
-                                    "result_zip": f"{base}/result.zip", "contacts": None})

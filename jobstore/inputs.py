@@ -1,5 +1,5 @@
-"""A job's inputs as the solver sees them: stored uploads or a bundled example, its options, and the start
-of a re-solve (from_job: the earlier job's result).
+"""A job's inputs as the solver sees them: stored uploads or a bundled example, its options (and the
+iteration cap they set), and the start of a re-solve (from_job: the earlier job's result).
 
 The API calls these before queueing (so a bad upload is refused with the
 solver's own reason) and the worker calls them again to run the job; every
@@ -20,7 +20,7 @@ from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
 from solver.fit.transfer import TransferInputs, validate_inputs
 
-from service.schemas import MESH_FIELDS, ExampleCase, JobRecord
+from jobstore.records import MESH_FIELDS, JobRecord
 
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 # a from_job job's copy of the earlier job's result, in its inputs/: the vertices it starts from
@@ -51,21 +51,6 @@ def example_info(examples_dir: Path, name: str) -> dict:
     """The case.json of an example ({} if it has none)."""
     path = example_dir(examples_dir, name) / "case.json"
     return json.loads(path.read_text()) if path.exists() else {}
-
-
-def list_examples(examples_dir: Path, kind: str = "pose") -> list[ExampleCase]:
-    """Every bundled example of ``kind`` (pose: the cases, sequence: the pose sequences) with its description,
-    sorted by name."""
-    sub, marker = EXAMPLE_KINDS[kind]
-    examples = []
-    for folder in sorted(p.parent for p in (Path(examples_dir) / sub).glob(f"*/{marker}")):
-        if find_example(examples_dir, folder.name)[0] != kind:
-            continue  # a sequence shadowed by a case of the same name cannot be submitted by name
-        info = example_info(examples_dir, folder.name)
-        examples.append(ExampleCase(name=folder.name, kind=kind, description=info.get("description", ""),
-                                    up=info.get("up"), ground=info.get("ground"), frames=info.get("frames"),
-                                    fps=info.get("fps")))
-    return examples
 
 
 def resolve_options(options_json: str | None, defaults: dict | None = None) -> TransferOptions:
@@ -107,6 +92,12 @@ def rerun_defaults(earlier: dict, options_json: str | None) -> dict:
     if isinstance(values, dict) and "preset" in values:
         return {k: earlier[k] for k in ("up", "ground") if k in earlier}
     return earlier
+
+
+def iteration_cap(record: JobRecord) -> int | None:
+    """The iteration cap the solver runs the job under: options.restart_max_iterations for a re-solve from an
+    earlier job's result (solver.fit.transfer caps a warm start so), options.max_iterations otherwise."""
+    return record.options.get("restart_max_iterations" if record.from_job else "max_iterations")
 
 
 def load_job_start(folder: Path, record: JobRecord) -> np.ndarray | None:

@@ -22,7 +22,7 @@ from rq.job import Job
 from rq.registry import StartedJobRegistry
 from rq.timeouts import TimerDeathPenalty
 
-from service.settings import Settings
+from jobstore.settings import Settings
 
 JOB_FUNCTION = "worker.jobs.run_transfer"
 FAILURE_CALLBACK = "worker.jobs.record_abandoned"
