@@ -16,6 +16,7 @@ from pydantic import ValidationError
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.io.meshes import mesh_bytes, read_mesh
+from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
 from solver.fit.transfer import TransferInputs, validate_inputs
@@ -57,10 +58,7 @@ def resolve_options(options_json: str | None, defaults: dict | None = None) -> T
     """Solver options from the form's JSON text; ``defaults`` (an example's up/ground) apply unless given."""
     values = {}
     if options_json:
-        try:
-            values = json.loads(options_json)
-        except json.JSONDecodeError as exc:
-            raise InputError("options", f"not valid JSON ({exc})") from None
+        values = loads_json(options_json, "options")  # no NaN/Infinity, no nesting past the parser
         if not isinstance(values, dict):
             raise InputError("options", "must be a JSON object of solver options")
     values = {**(defaults or {}), **values}
@@ -86,8 +84,8 @@ def rerun_defaults(earlier: dict, options_json: str | None) -> dict:
     TransferOptions dump), or only its up axis and ground when the new options name a preset (the earlier
     values would otherwise override every value of that preset)."""
     try:
-        values = json.loads(options_json) if options_json else {}
-    except json.JSONDecodeError:
+        values = loads_json(options_json, "options") if options_json else {}
+    except InputError:
         values = {}  # resolve_options reports it
     if isinstance(values, dict) and "preset" in values:
         return {k: earlier[k] for k in ("up", "ground") if k in earlier}
@@ -100,30 +98,33 @@ def iteration_cap(record: JobRecord) -> int | None:
     return record.options.get("restart_max_iterations" if record.from_job else "max_iterations")
 
 
-def load_job_start(folder: Path, record: JobRecord) -> np.ndarray | None:
+def load_job_start(folder: Path, record: JobRecord, limits: InputLimits = DEFAULT_LIMITS) -> np.ndarray | None:
     """(n, 3) vertices, input units, that the job stored in ``folder`` starts from: the earlier job's result for
     a from_job job (inputs/START_FILE), None for a cold start."""
     if record.from_job is None:
         return None
-    return read_mesh(folder / "inputs" / START_FILE)[0]
+    return read_mesh(folder / "inputs" / START_FILE, limits=limits)[0]
 
 
-def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path) -> TransferInputs:
-    """Read and validate the inputs of the job stored in ``folder`` (its inputs/ or its example)."""
+def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
+                    limits: InputLimits = DEFAULT_LIMITS) -> TransferInputs:
+    """Read and validate the inputs of the job stored in ``folder`` (its inputs/ or its example); ``limits``:
+    the deployment's (Settings.input_limits), checked before each file is parsed."""
     if record.example is not None:
         return case_inputs(load_case(example_dir(examples_dir, record.example)))
     meshes = {}
     for field in MESH_FIELDS:
         name = record.files[field]
         try:
-            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name)
+            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
         except InputError as exc:
-            raise InputError(field, exc.reason) from None
+            raise renamed(exc, field) from None
     segmentation = (folder / "inputs" / record.files["segmentation"]).read_bytes()
     return validate_inputs(meshes, segmentation, "segmentation")
 
 
-def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str) -> bytes:
+def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str,
+                   limits: InputLimits = DEFAULT_LIMITS) -> bytes:
     """Input mesh ``field`` (source_rest, source_pose, target_rest) of a stored job, encoded as GLB for viewers."""
     if record.example is not None:
         V, F = _example_mesh(examples_dir, record, field)
@@ -131,7 +132,7 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
         name = record.files.get(field)
         if name is None:  # e.g. a sequence job has source_frames instead of source_pose
             raise InputError(field, f"this job has no {field} input")
-        V, F = read_mesh((folder / "inputs" / name).read_bytes(), name)
+        V, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
     return mesh_bytes(V, F, "glb")
 
 

@@ -31,6 +31,7 @@ from solver.segmentation import load_segmentation
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
 from solver.io.sequences import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
 from solver.io.validate import check_mesh, check_same_template
+from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
 from jobstore.inputs import example_dir
 from jobstore.records import JobRecord
@@ -53,10 +54,7 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
     """SequenceOptions from the form's ``sequence`` JSON text (errors name ``sequence.<option>``)."""
     values = {}
     if text:
-        try:
-            values = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputError(SEQUENCE_TEXT, f"not valid JSON ({exc})") from None
+        values = loads_json(text, SEQUENCE_TEXT)  # no NaN/Infinity, no nesting past the parser
         if not isinstance(values, dict):
             raise InputError(SEQUENCE_TEXT, "must be a JSON object of sequence options")
     try:
@@ -67,10 +65,11 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
         raise InputError(f"{SEQUENCE_TEXT}.{where}" if where else SEQUENCE_TEXT, err["msg"]) from None
 
 
-def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path):
+def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS):
     """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job: its inputs/,
     validated, or its bundled sequence example (examples/sequences/<name>/, made consistent by
-    tools/make_sequences.py)."""
+    tools/make_sequences.py). ``limits``: the deployment's (Settings.input_limits), checked before each file
+    is decoded."""
     if record.example is not None:
         case = load_sequence_case(example_dir(examples_dir, record.example))
         seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="example")
@@ -79,9 +78,9 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path):
     for field in ("source_rest", "target_rest"):
         name = record.files[field]
         try:
-            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name)
+            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
         except InputError as exc:
-            raise InputError(field, exc.reason) from None
+            raise renamed(exc, field) from None
     for field, (V, F) in meshes.items():
         check_mesh(field, V, F)
     check_same_template(meshes)
@@ -90,15 +89,15 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path):
                             source="segmentation")
     name = record.files[FRAMES_FIELD]
     try:
-        frames = read_sequence((folder / "inputs" / name).read_bytes(), name)
+        frames = read_sequence((folder / "inputs" / name).read_bytes(), name, limits)
         check_sequence_template(frames, len(V_sr), F, name)
     except InputError as exc:
-        raise InputError(FRAMES_FIELD, exc.reason) from None
+        raise renamed(exc, FRAMES_FIELD) from None
     return V_sr, V_tr, F, seg, frames
 
 
 def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,
-                    example: str | None = None) -> JobRecord:
+                    example: str | None = None, limits: InputLimits = DEFAULT_LIMITS) -> JobRecord:
     """The validated JobRecord of a sequence submission, uploaded or ``example`` (a bundled sequence's name);
     InputError naming the field otherwise."""
     if "source_pose" in form.files:
@@ -110,7 +109,7 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence")
-    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir)
+    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir, limits)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
     plan = chunk_plan(len(frames.frames), seq)

@@ -12,6 +12,8 @@ from typing import Annotated
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from solver.limits import DEFAULT_LIMITS, InputLimits
+
 MiB = 1024 * 1024
 
 
@@ -29,6 +31,19 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
     max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")
     max_form_field_bytes: int = Field(64 * 1024, gt=0, description="Largest accepted text form field (`options`, `example`).")
+    max_vertices: int = Field(DEFAULT_LIMITS.max_vertices, gt=0, description=(
+        "Most vertices of one uploaded mesh or frame, checked against what the file declares before it is read "
+        "(413 naming `max_vertices`)."))
+    max_faces: int = Field(DEFAULT_LIMITS.max_faces, gt=0, description=(
+        "Most triangles of one uploaded mesh, checked against what the file declares before it is read "
+        "(413 naming `max_faces`)."))
+    max_frames: int = Field(DEFAULT_LIMITS.max_frames, gt=0, description=(
+        "Most frames of a sequence (zip members, .npz frames, glTF morph targets or keyframes), checked before "
+        "they are decoded (413 naming `max_frames`)."))
+    max_decompressed_bytes: int = Field(DEFAULT_LIMITS.max_decompressed_bytes, gt=0, description=(
+        "Most bytes a zip's members or an .npz's arrays declare in all, and the most the decoded frames "
+        "(float64) may take; checked from the headers before decompressing (413 naming "
+        "`max_decompressed_bytes`). One zip member is held to max_upload_bytes, like an uploaded mesh."))
     job_timeout_s: int = Field(3600, gt=0, description="A job running longer than this is killed and failed (RQ job timeout).")
     result_ttl_s: int = Field(7 * 86400, gt=0, description=(
         "How long Redis keeps a finished job's RQ record; the results stay in storage_dir after it expires."))
@@ -63,6 +78,13 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return [k.strip() for k in value.split(",") if k.strip()]
         return value
+
+    @property
+    def input_limits(self) -> InputLimits:
+        """The solver readers' limits (solver.limits.InputLimits) of this deployment."""
+        return InputLimits(max_vertices=self.max_vertices, max_faces=self.max_faces, max_frames=self.max_frames,
+                           max_decompressed_bytes=self.max_decompressed_bytes,
+                           max_member_bytes=self.max_upload_bytes)
 
     @property
     def jobs_dir(self) -> Path:

@@ -5,6 +5,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from solver.errors import InputError
+from solver.limits import LimitError
 
 from service.schemas import ErrorDetail, ErrorResponse
 
@@ -25,8 +26,11 @@ class ApiError(Exception):
 
     @classmethod
     def from_input_error(cls, exc: InputError, uploaded_names: dict[str, str]) -> "ApiError":
-        """422 naming the form field (InputError.source) and, for a file, the client's file name."""
+        """422 naming the form field (InputError.source) and, for a file, the client's file name; 413
+        (``too_large``) for input over one of the size limits (LimitError, its reason names the limit)."""
         field = exc.source
+        if isinstance(exc, LimitError):
+            return cls(413, exc.reason, code="too_large", field=field, file=uploaded_names.get(field))
         code = "invalid_options" if field.startswith("options") else "invalid_input"
         return cls(422, exc.reason, code=code, field=field, file=uploaded_names.get(field))
 

@@ -78,10 +78,13 @@ class Jobs:
             defaults = example_defaults(examples_dir, example) if example else {}
             options = resolve_options(form.text.get("options"), defaults)
             if kind == "sequence":
-                return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example)
+                return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example,
+                                       self.settings.input_limits)
             record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=example, files=form.files,
                                uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"))
-            self._store_contact_groups(staging, record, load_job_inputs(staging, record, examples_dir), options)
+            self._store_contact_groups(staging, record,
+                                       load_job_inputs(staging, record, examples_dir, self.settings.input_limits),
+                                       options)
         except InputError as exc:
             raise ApiError.from_input_error(exc, form.uploaded_names) from None
         return record
@@ -114,7 +117,8 @@ class Jobs:
                                files=earlier.files, uploaded_names=earlier.uploaded_names,
                                options=options.model_dump(mode="json"), from_job=from_job)
             # the inputs again: the example may have been removed since, and the groups follow the new options
-            self._store_contact_groups(staging, record, load_job_inputs(staging, record, self.settings.examples_dir),
+            self._store_contact_groups(staging, record, load_job_inputs(staging, record, self.settings.examples_dir,
+                                                                        self.settings.input_limits),
                                        options)
         except InputError as exc:
             raise ApiError.from_input_error(exc, earlier.uploaded_names) from None
@@ -266,7 +270,8 @@ class Jobs:
         path = self.storage.file(job_id, name)
         if path is None:
             try:
-                data = input_mesh_glb(self.storage.job_dir(job_id), record, self.settings.examples_dir, field)
+                data = input_mesh_glb(self.storage.job_dir(job_id), record, self.settings.examples_dir, field,
+                                      self.settings.input_limits)
             except InputError as exc:  # the example was removed since the job ran
                 raise ApiError(404, exc.reason, field=field) from None
             self.storage.write_file(job_id, name, data)

@@ -76,3 +76,10 @@ def loads_json(text, source: str, what: str = "JSON"):
         raise InputError(source, f"not valid {what} ({exc})") from None
     except (ValueError, TypeError, MemoryError) as exc:  # e.g. an integer of more than 4300 digits
         raise InputError(source, f"not valid {what} ({type(exc).__name__}: {str(exc)[:200]})") from None
+
+
+def renamed(exc: InputError, source: str) -> InputError:
+    """``exc`` with another source (a form field instead of a file name), a LimitError kept one."""
+    if isinstance(exc, LimitError):
+        return LimitError(source, exc.reason, exc.limit)
+    return InputError(source, exc.reason)

@@ -51,8 +51,8 @@ def run_transfer(job_id: str) -> dict:
     reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
     try:
         reporter.phase("loading", iteration_cap(record))
-        inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir)
-        start = load_job_start(storage.job_dir(job_id), record)
+        inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir, settings.input_limits)
+        start = load_job_start(storage.job_dir(job_id), record, settings.input_limits)
         options = TransferOptions(**record.options)
         result = transfer(inputs, options, progress=reporter, start=start)
         reporter.phase("writing")

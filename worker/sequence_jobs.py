@@ -81,7 +81,8 @@ def run_chunk(job_id: str, index: int) -> dict:
     reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
     try:
         reporter.flush()
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir)
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir,
+                                                      settings.input_limits)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
@@ -130,7 +131,8 @@ def assemble(job_id: str) -> dict:
     try:
         tic = time.perf_counter()
         phase("writing")
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir)
+        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir,
+                                                      settings.input_limits)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         plan = record_chunks(record)

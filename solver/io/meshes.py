@@ -138,6 +138,7 @@ def check_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
     view against its buffer and the buffer against the file; accessors with no data (zeros) count against
     max_decompressed_bytes. Returns the JSON."""
     doc, bin_length = gltf_json(data, name)
+    kind = "GLB" if data[:4] == b"glTF" else "glTF"
     try:
         buffers = doc.get("buffers") or []
         sizes = []
@@ -186,10 +187,12 @@ def check_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
         if zeros > limits.max_decompressed_bytes:
             raise LimitError(name, f"accessors with no buffer data expand to {zeros} bytes, over the limit of "
                                    f"{limits.max_decompressed_bytes} (max_decompressed_bytes)", "max_decompressed_bytes")
-    except InputError:
+    except LimitError:
         raise
+    except InputError as exc:
+        raise InputError(name, f"not a readable {kind} file ({exc.reason})") from None
     except (AttributeError, TypeError, ValueError, OverflowError) as exc:
-        raise InputError(name, f"not a readable glTF file (malformed JSON: {type(exc).__name__}: {exc})") from None
+        raise InputError(name, f"not a readable {kind} file (malformed JSON: {type(exc).__name__}: {exc})") from None
     return doc
 
 
