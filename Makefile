@@ -69,6 +69,6 @@ openapi: venv
 chromium:
 	test -x /usr/bin/chromium || { apt-get update -qq && apt-get install -y -qq chromium; }
 
-# Rewrites docs/screenshots/studio-running.png and studio-finished.png from a real run of the page.
+# Rewrites docs/screenshots/studio-*.png from a real run of the page.
 screenshots: venv node_modules/.package-lock.json chromium
-	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/test_studio_page.py -k example
+	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/test_studio_page.py -k "example or contact"

@@ -2,11 +2,14 @@
 
 Submits a bundled example through the page, sees the progress bar move and the energy chart draw, the
 result rendered in the 3D viewer (pixels, not just a canvas element), downloads a GLB the Khronos
-validator accepts; and submits a bad file to see the API's reason next to its field. Every request the
-page makes must stay on the loopback server: no CDN.
+validator accepts; and submits a bad file to see the API's reason next to its field. A finished job
+opened by link in fresh pages (and from the list) draws all three meshes with one viewer; cancelling a
+running and a queued job updates the text; dropping a contact group and re-solving gives a second job
+that does not hold it. Every request the page makes must stay on the loopback server (no CDN), and but
+for the bad-file test none may answer 4xx/5xx (a normal session logs no console error).
 
-STUDIO_SCREENSHOTS=docs/screenshots makes the first test save the page during and after the job
-(the PNGs docs/web.md shows).
+STUDIO_SCREENSHOTS=docs/screenshots makes the tests save the page during and after the job and the
+contact list (the PNGs docs/web.md shows).
 """
 import io
 import json
@@ -14,6 +17,7 @@ import os
 import shutil
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -45,13 +49,15 @@ def browser():
         b.close()
 
 
-@pytest.fixture
-def page(browser, api_url):
-    """A page at the studio; fails the test if it requests anything but the API server or logs an error."""
+@contextmanager
+def studio(browser, api_url, path="/", strict=True):
+    """A fresh browser context with a page at the studio (``path``: e.g. ``/#job=<id>``); fails if the page
+    requests anything but the API server or logs an error, and (``strict``) if any answer is a 4xx/5xx."""
     context = browser.new_context(viewport={"width": 1440, "height": 1000}, accept_downloads=True)
     page = context.new_page()
-    foreign, errors = [], []
+    foreign, errors, failed = [], [], []
     host = urlparse(api_url).netloc
+    page.on("response", lambda r: failed.append(f"{r.status} {r.request.method} {r.url}") if r.status >= 400 else None)
 
     def guard(route):
         url = urlparse(route.request.url)
@@ -65,13 +71,28 @@ def page(browser, api_url):
     # the browser logs every 4xx answer; those the page expects (422 of a bad file, 409 before the first
     # energies) are the API speaking, not page errors
     expected = "Failed to load resource: the server responded with a status of 4"
-    page.on("console", lambda m: errors.append(m.text) if m.type == "error" and not m.text.startswith(expected)
-            else None)
-    page.goto(api_url + "/")
+    page.on("console", lambda m: errors.append(m.text)
+            if m.type == "error" and (strict or not m.text.startswith(expected)) else None)
+    page.goto(api_url + path)
     yield page
     context.close()
     assert not foreign, f"the page fetched outside the service: {foreign}"
     assert not errors, f"page errors: {errors}"
+    assert not (strict and failed), f"answers 4xx/5xx in a normal session: {failed}"
+
+
+@pytest.fixture
+def page(browser, api_url):
+    """A page at the studio; no foreign request, no console error, no 4xx/5xx answer."""
+    with studio(browser, api_url) as p:
+        yield p
+
+
+@pytest.fixture
+def lenient_page(browser, api_url):
+    """As ``page``, but the API may refuse (the 422 of a bad file is the point of the test)."""
+    with studio(browser, api_url, strict=False) as p:
+        yield p
 
 
 def screenshot(page, name: str) -> None:
@@ -177,7 +198,8 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     assert time.monotonic() - started < 75
 
 
-def test_bad_file_shows_its_error_next_to_the_field(page, case_files, tmp_path):
+def test_bad_file_shows_its_error_next_to_the_field(lenient_page, case_files, tmp_path):
+    page = lenient_page
     bad = tmp_path / "pose.obj"
     bad.write_text(case_files["source_pose"].read_text() + "v 0 0 0\n")  # one vertex too many
     page.check("#source-files")
@@ -205,3 +227,116 @@ def test_bad_file_shows_its_error_next_to_the_field(page, case_files, tmp_path):
     for width, height in ((1280, 800), (2560, 1440)):
         page.set_viewport_size({"width": width, "height": height})
         assert page.evaluate("document.documentElement.scrollWidth <= window.innerWidth"), width
+
+
+BELLY = "hand_on_belly"  # contact groups belly~forearm_l:0, belly~hand_l:0, foot_l~ground:0, foot_r~ground:0
+_finished: dict[str, str] = {}
+
+
+def finished_job(client, example: str, **options) -> str:
+    """Id of a finished job of ``example`` submitted through the API (one per module and example)."""
+    if example not in _finished:
+        r = client.post("/v1/jobs", data={"example": example, "options": json.dumps(options)})
+        assert r.status_code == 202, r.text
+        job_id = r.json()["id"]
+        wait_for(lambda: client.get(f"/v1/jobs/{job_id}").json()["status"] in ("finished", "failed"), 60,
+                 what=f"{example} to finish")
+        assert client.get(f"/v1/jobs/{job_id}").json()["status"] == "finished"
+        _finished[example] = job_id
+    return _finished[example]
+
+
+def assert_three_meshes(page, job_id):
+    """The viewer, built once, has all three meshes of the job in its scenes, and each third of the canvas
+    is drawn."""
+    page.wait_for_function(f"document.getElementById('viewer').dataset.loaded === 'result' && "
+                           f"document.getElementById('viewer').dataset.job === '{job_id}'", timeout=30000)
+    assert page.evaluate("studio.viewerClass.constructions") == 1
+    summary = page.evaluate("studio.viewer.summary()")
+    assert all(summary[v]["vertices"] > 1000 for v in ("source_pose", "target_rest", "result")), summary
+    for name, third in zip(("source pose", "target", "result"),
+                           np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)):
+        assert third.std() > 8, f"the {name} view is blank (pixel std {third.std():.1f})"
+    assert page.inner_text("#viewer-message") == ""
+
+
+def test_finished_job_by_link_draws_all_three_meshes(browser, api_url, client, one_worker):
+    job_id = finished_job(client, BELLY)
+    for _ in range(3):  # the race it guards against lost a mesh one load in three
+        with studio(browser, api_url, f"/#job={job_id}") as page:
+            assert_three_meshes(page, job_id)
+            assert page.inner_text("#progress-text").startswith("Finished")
+    # first action after load: the job from the list
+    with studio(browser, api_url) as page:
+        page.click(f"#job-rows a[href='#job={job_id}']")
+        assert_three_meshes(page, job_id)
+        page.context.grant_permissions(["clipboard-read", "clipboard-write"])
+        page.click("#copy-link")
+        page.wait_for_function("document.getElementById('copy-status').textContent !== ''")
+        assert page.evaluate("navigator.clipboard.readText()") == f"{api_url}/#job={job_id}"
+
+
+def test_cancel_updates_the_text(page, client, one_worker):
+    slow = json.dumps({"max_iterations": 400, "min_iterations": 400})
+    running = client.post("/v1/jobs", data={"example": EXAMPLE, "options": slow}).json()["id"]
+    waiting = client.post("/v1/jobs", data={"example": EXAMPLE, "options": slow}).json()["id"]
+    wait_for(lambda: client.get(f"/v1/jobs/{running}").json()["status"] == "running", 30, what="the first job to run")
+
+    # the queued one: next in the queue (nothing queued ahead, a worker busy), then cancelled before it started
+    page.evaluate(f"location.hash = 'job={waiting}'")
+    page.wait_for_function("document.getElementById('job-detail').textContent.includes('next in the queue')")
+    assert page.inner_text("#progress-text") == "Queued: waiting for a worker."
+    page.click("#cancel-button")
+    page.wait_for_selector("#job-status.cancelled")
+    page.wait_for_function("document.getElementById('progress-text').textContent === 'Cancelled before it started.'")
+    page.wait_for_function("document.getElementById('viewer-message').textContent === 'Cancelled: there is no result.'")
+    assert page.is_hidden("#cancel-button")
+
+    # the running one: iterating, then cancelled where it stood
+    page.evaluate(f"location.hash = 'job={running}'")
+    page.wait_for_function("document.getElementById('progress-text').textContent.startsWith('Iteration')")
+    page.click("#cancel-button")
+    page.wait_for_selector("#job-status.cancelled", timeout=20000)
+    page.wait_for_function("/^Cancelled at iteration \\d+ \\/ 400\\.$/.test("
+                           "document.getElementById('progress-text').textContent)")
+    page.wait_for_function("document.getElementById('viewer-message').textContent === 'Cancelled: there is no result.'")
+    assert "left" not in page.inner_text("#progress-text")
+
+
+def test_drop_a_contact_group_and_resolve(page, client, one_worker):
+    job_id = finished_job(client, BELLY)
+    dropped = "belly~hand_l:0"
+    page.evaluate(f"location.hash = 'job={job_id}'")
+    assert_three_meshes(page, job_id)
+    page.wait_for_function(f"document.getElementById('contact-rows').dataset.job === '{job_id}' && "
+                           "document.getElementById('contact-rows').dataset.measured === 'true'")
+    assert sorted(page.eval_on_selector_all("#contact-rows tr", "rows => rows.map((r) => r.dataset.group)")) == [
+        "belly~forearm_l:0", dropped, "foot_l~ground:0", "foot_r~ground:0"]
+    row = page.locator(f"#contact-rows tr[data-group='{dropped}']")
+    assert "%" in row.inner_text()  # kept share of a finished job
+
+    # hover: a marker on the source pose and the result
+    row.hover()
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["marker"] and summary["result"]["marker"], summary
+    page.uncheck(f"#contact-rows input[data-group='{dropped}']")
+    screenshot(page, "studio-contacts.png")
+    page.mouse.move(0, 0)
+    assert not page.evaluate("studio.viewer.summary()")["source_pose"]["marker"]
+
+    page.click("#resolve-button")
+    page.wait_for_function(f"location.hash.startsWith('#job=') && location.hash !== '#job={job_id}'")
+    second = page.evaluate("location.hash.slice(5)")
+    assert_three_meshes(page, second)
+    # the second job's page: its earlier job linked, the group unticked, the Before column from the first job
+    assert page.get_attribute("#from-job-link", "href") == f"#job={job_id}"
+    page.wait_for_function(f"document.getElementById('contact-rows').dataset.job === '{second}' && "
+                           "document.getElementById('contact-rows').dataset.measured === 'true'")
+    assert not page.is_checked(f"#contact-rows input[data-group='{dropped}']")
+    assert page.is_visible("#contacts-before-head")
+    report = client.get(f"/v1/jobs/{second}/contacts").json()
+    held = {g["id"]: g["held"] for g in report["groups"]}
+    assert report["measured"] and held[dropped] is False and all(v for k, v in held.items() if k != dropped), held
+    assert client.get(f"/v1/jobs/{second}").json()["from_job"] == job_id
+    page.mouse.move(0, 0)
+    screenshot(page, "studio-resolved.png")

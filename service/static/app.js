@@ -8,7 +8,7 @@ const FILE_FIELDS = ['source_rest', 'source_pose', 'target_rest', 'segmentation'
 const ENERGY_REFRESH_MS = 700;  // at most this often while a job runs: the curves file is rewritten as it goes
 
 const state = { examples: [], job: null, stopFollow: null, curves: null, energyAt: 0, energyTimer: null,
-                viewer: null, viewerJob: null, snapshots: null };
+                viewer: null, viewerReady: null, view: null, snapshots: null, contacts: null, before: null };
 
 // ---------------------------------------------------------------- submit
 function selectedSource() {
@@ -162,16 +162,24 @@ function jobFromHash() {
 async function openJob(id) {
   state.stopFollow?.();
   clearTimeout(state.energyTimer);
-  Object.assign(state, { job: null, curves: null, snapshots: null, energyAt: 0 });
+  // view: this opening's viewer loads (inputs, result), each started once; a later openJob makes a new one
+  // and the loads of the old one drop what they fetch.
+  Object.assign(state, { job: null, curves: null, snapshots: null, energyAt: 0, energyTimer: null, view: {},
+                         contacts: null, before: null });
+  $('viewer').dataset.loaded = '';
+  $('viewer').dataset.job = id || '';
   if (!id) return;
+  const opening = state.view;
   let status;
   try { status = await api.getJob(id); } catch (err) {
+    if (state.view !== opening) return;
     $('job-title').textContent = `Job ${id}`;
     $('job-placeholder').hidden = false;
     $('job-placeholder').textContent = err.message;
     $('job-body').hidden = true;
     return;
   }
+  if (state.view !== opening) return;  // another job was opened meanwhile
   $('job-placeholder').hidden = true;
   $('job-body').hidden = false;
   $('job-title').textContent = `Job ${status.example ? `${status.example} · ` : ''}${id}`;
@@ -181,33 +189,71 @@ async function openJob(id) {
   $('highlight-toggle').disabled = true;
   $('highlight-summary').textContent = '';
   $('result-label').textContent = 'Result';
+  $('copy-status').textContent = '';
+  $('contacts-box').hidden = true;
+  $('resolve-error').textContent = '';
+  showFromJob(status);
   setDownloads(null);
   drawEnergyChart($('energy-chart'), null);
   renderStatus(status);
   refreshJobs();
   loadViewer(status, false);
+  if (status.status !== 'finished') loadContacts(status);  // finished() loads the measured ones
   if (api.TERMINAL.has(status.status)) { finished(status); return; }
   state.stopFollow = api.followJob(id, {
     onStatus: renderStatus,
-    onProgress: (p) => { state.job.progress = p; renderProgress(p, 'running'); scheduleEnergy(); },
+    onProgress: (p) => {
+      if (state.job?.id !== id) return;
+      state.job.progress = p;
+      renderProgress(p, state.job.status);
+      scheduleEnergy();
+    },
     onDone: (s) => { refreshJobs(); finished(s); },
   });
 }
 
 function renderStatus(status) {
+  // a cancelled or failed job's status has no progress: keep the last one seen, to say where it stopped
+  const last = state.job?.id === status.id ? state.job.progress : null;
   state.job = { ...(state.job || {}), ...status };
+  if (!status.progress && last && api.TERMINAL.has(status.status) && status.status !== 'finished') {
+    status = { ...status, progress: last };
+    state.job.progress = last;
+  }
   $('job-status').replaceWith(Object.assign(badge(status.status), { id: 'job-status' }));
-  const detail = status.status === 'queued'
-    ? `${status.queue_position ?? '?'} job(s) ahead`
-    : status.worker ? `worker ${status.worker}` : '';
-  $('job-detail').textContent = detail;
-  $('cancel-button').hidden = api.TERMINAL.has(status.status);
+  $('job-detail').textContent = queueText(status);
+  const terminal = api.TERMINAL.has(status.status);
+  $('cancel-button').hidden = terminal;
+  $('cancel-button').disabled = !!status.cancel_requested;
   if (status.error) $('job-error').textContent = status.error;
   if (status.progress) renderProgress(status.progress, status.status);
-  else if (status.status === 'queued') {
+  else {
     $('progress').value = 0;
-    $('progress-text').textContent = 'Queued: waiting for a worker.';
+    $('progress-text').textContent = {
+      queued: 'Queued: waiting for a worker.', running: 'Starting…',
+      cancelled: status.started_at ? 'Cancelled while running.' : 'Cancelled before it started.',
+      failed: status.started_at ? 'Failed while running.' : 'Failed before it started.',
+      finished: 'Finished.' }[status.status] || '';
   }
+  if (status.cancel_requested && !terminal) $('progress-text').textContent = 'Cancelling: the job stops at its next progress report…';
+  if (terminal && status.status !== 'finished') $('viewer-message').textContent = viewerHint();
+  $('resolve-button').disabled = status.status !== 'finished';
+}
+
+// queue_position counts the queued jobs ahead (0: next); a worker may still be busy with a running one.
+function queueText(status) {
+  if (status.status === 'queued') {
+    const n = status.queue_position;
+    if (n == null) return '';
+    return n === 0 ? 'next in the queue, waiting for a free worker' : `${n} job${n > 1 ? 's' : ''} ahead in the queue`;
+  }
+  return status.worker ? `worker ${status.worker}` : '';
+}
+
+// What the result view says while it has no result.
+function viewerHint() {
+  return { cancelled: 'Cancelled: there is no result.', failed: 'Failed: there is no result.' }[state.job?.status] ??
+         'The result appears here when the job has finished.';
 }
 
 function seconds(s) {
@@ -217,8 +263,15 @@ function seconds(s) {
 
 function renderProgress(p, status) {
   $('progress').value = status === 'finished' ? 1 : p.fraction || 0;
+  const at = p.iteration ? ` at iteration ${p.iteration} / ${p.max_iterations}` : ' before it started iterating';
   if (status === 'finished') {
     $('progress-text').textContent = `Finished: ${p.iteration} iterations in ${seconds(p.elapsed_s)}.`;
+  } else if (status === 'cancelled') {
+    $('progress-text').textContent = `Cancelled${at}.`;
+  } else if (status === 'failed') {
+    $('progress-text').textContent = `Failed${at}.`;
+  } else if (state.job?.cancel_requested) {
+    $('progress-text').textContent = 'Cancelling: the job stops at its next progress report…';
   } else if (p.phase === 'solving') {
     // eta_s assumes every remaining iteration runs: the solver may converge sooner
     $('progress-text').textContent = `Iteration ${p.iteration} / ${p.max_iterations} · ` +
@@ -228,9 +281,11 @@ function renderProgress(p, status) {
   }
 }
 
-// Refetch the curves at most every ENERGY_REFRESH_MS while progress events arrive.
+// Refetch the curves at most every ENERGY_REFRESH_MS while progress events arrive. The worker writes them with
+// each solving progress report (iteration >= 1), just after it: before that /energy answers 409.
 function scheduleEnergy() {
-  if (state.energyTimer) return;
+  if (state.energyTimer || !hasEnergy()) return;
+  if (!state.energyAt) state.energyAt = Date.now() - ENERGY_REFRESH_MS + 250;  // the first: a moment after
   const wait = Math.max(0, state.energyAt + ENERGY_REFRESH_MS - Date.now());
   state.energyTimer = setTimeout(async () => {
     state.energyTimer = null;
@@ -239,9 +294,14 @@ function scheduleEnergy() {
   }, wait);
 }
 
+function hasEnergy() {
+  const j = state.job;
+  return !!j && j.kind !== 'sequence' && (j.status === 'finished' || (j.progress?.phase === 'solving' && j.progress.iteration >= 1));
+}
+
 async function loadEnergy() {
   const id = state.job?.id;
-  if (!id) return;
+  if (!id || !hasEnergy()) return;
   try {
     const curves = await api.getEnergy(id);
     if (state.job?.id !== id) return;
@@ -256,11 +316,15 @@ function drawChart() {
 }
 
 async function finished(status) {
+  if (state.job?.id !== status.id) return;
+  clearTimeout(state.energyTimer);
+  state.energyTimer = null;
   renderStatus(status);
   await loadEnergy();
-  if (status.status !== 'finished') return;
+  if (status.status !== 'finished' || state.job?.id !== status.id) return;
   setDownloads(status);
   renderQuality(status.quality);
+  loadContacts(status);
   await loadViewer(status, true);
 }
 
@@ -306,47 +370,64 @@ function renderQuality(q) {
 }
 
 // ---------------------------------------------------------------- viewer
-async function ensureViewer() {
-  if (state.viewer) return state.viewer;
-  try {
-    // loaded on demand: a missing three.js (no `npm ci`) or WebGL leaves the rest of the page working
-    const { Viewer, webglAvailable } = await import('./viewer.js');
-    if (!webglAvailable()) throw new Error('this browser gives no WebGL');
-    state.viewer = new Viewer($('viewer-canvas'), { headers: api.authHeaders() });
-  } catch (err) {
-    $('viewer-message').textContent = `3D viewer unavailable: ${err.message}`;
-    return null;
-  }
-  return state.viewer;
+// One viewer for the page, built once however many loads ask for it at the same time.
+function ensureViewer() {
+  state.viewerReady ??= (async () => {
+    try {
+      // loaded on demand: a missing three.js (no `npm ci`) or WebGL leaves the rest of the page working
+      const { Viewer, webglAvailable } = await import('./viewer.js');
+      if (!webglAvailable()) throw new Error('this browser gives no WebGL');
+      state.viewer = new Viewer($('viewer-canvas'), { headers: api.authHeaders() });
+      state.viewerClass = Viewer;
+    } catch (err) {
+      $('viewer-message').textContent = `3D viewer unavailable: ${err.message}`;
+      return null;
+    }
+    return state.viewer;
+  })();
+  return state.viewerReady;
 }
 
+// The inputs once per opened job, then (withResult) the result once, whoever calls first; loads of a job
+// no longer open drop what they fetched. dataset.loaded: '' → 'inputs' → 'result' (highlights and snapshots in).
 async function loadViewer(status, withResult) {
+  const view = state.view;
+  const current = () => state.view === view && state.job?.id === status.id;
   const viewer = await ensureViewer();
-  if (!viewer) return;
+  if (!viewer || !current()) return;
   const id = status.id;
   const up = status.options?.up || 'y';
   try {
-    if (state.viewerJob !== id) {
-      state.viewerJob = id;
+    view.inputs ??= (async () => {
       viewer.clear();
       $('viewer').dataset.loaded = '';
       $('viewer-message').textContent = 'Loading meshes…';
-      await viewer.load({ source_pose: status.links.inputs.source_pose, target_rest: status.links.inputs.target_rest }, up);
-      $('viewer-message').textContent = withResult ? '' : 'The result appears here when the job has finished.';
+      await viewer.load({ source_pose: status.links.inputs.source_pose, target_rest: status.links.inputs.target_rest },
+                        up, current);
+      if (current()) $('viewer').dataset.loaded = 'inputs';
+    })();
+    await view.inputs;
+    if (!current()) return;
+    if (!withResult) {
+      if (!view.result) $('viewer-message').textContent = viewerHint();
+      return;
     }
-    if (!withResult || state.job?.id !== id) return;
-    await viewer.load({ result: status.links.result_glb }, up);
-    $('viewer-message').textContent = '';
-    $('viewer').dataset.loaded = 'result';
-    await Promise.all([loadHighlights(id), loadSnapshots(id)]);
+    view.result ??= (async () => {
+      if (!(await viewer.load({ result: status.links.result_glb }, up, current))) return;
+      $('viewer-message').textContent = '';
+      await Promise.all([loadHighlights(id, current), loadSnapshots(id, current)]);
+      if (current()) $('viewer').dataset.loaded = 'result';
+    })();
+    await view.result;
   } catch (err) {
-    $('viewer-message').textContent = `Could not load the meshes: ${err.message}`;
+    if (current()) $('viewer-message').textContent = `Could not load the meshes: ${err.message}`;
   }
 }
 
-async function loadHighlights(id) {
+async function loadHighlights(id, current) {
   try {
     const h = await api.getHighlights(id);
+    if (!current()) return;
     state.viewer.setHighlights(h);
     $('highlight-toggle').disabled = false;
     $('highlight-summary').textContent = `${h.penetrating.length + h.below_ground.length} penetrating, ` +
@@ -355,9 +436,9 @@ async function loadHighlights(id) {
   } catch { /* jobs from before highlights existed: the toggle stays off */ }
 }
 
-async function loadSnapshots(id) {
+async function loadSnapshots(id, current) {
   const list = await api.getSnapshots(id).catch(() => null);
-  if (!list || list.iterations.length < 2) return;
+  if (!current() || !list || list.iterations.length < 2) return;
   state.snapshots = list;
   const slider = $('snapshot-slider');
   slider.max = String(list.iterations.length - 1);
@@ -380,6 +461,114 @@ async function scrub() {
   await state.viewer.showResultPositions(last ? state.job.links.result_glb : state.snapshots.links[String(it)]);
 }
 
+// ---------------------------------------------------------------- shared link
+async function copyLink() {
+  const url = new URL(`#job=${state.job.id}`, location.href).href;
+  try {
+    await navigator.clipboard.writeText(url);
+    $('copy-status').textContent = 'Link copied.';
+  } catch {
+    // no clipboard (permission, insecure origin): show the link selected, for Ctrl+C
+    $('copy-status').textContent = `Copy this link: ${url}`;
+  }
+}
+
+// ---------------------------------------------------------------- contacts
+function showFromJob(status) {
+  const from = $('from-job');
+  from.hidden = !status.from_job;
+  if (!status.from_job) return;
+  const link = $('from-job-link');
+  link.href = `#job=${status.from_job}`;
+  link.textContent = status.from_job;
+}
+
+// The job's contact groups (GET /contacts: as submitted, then measured on the result), and for a re-solve
+// the earlier job's, for the Before column.
+async function loadContacts(status) {
+  if (status.kind === 'sequence') return;
+  const id = status.id;
+  const [groups, before] = await Promise.all([
+    api.getContacts(id).catch(() => null),
+    status.from_job ? api.getContacts(status.from_job).catch(() => null) : null]);
+  if (state.job?.id !== id || !groups) return;
+  state.contacts = groups;
+  state.before = before;
+  renderContacts();
+}
+
+function pct(f) {
+  return f == null ? '—' : `${Math.round(f * 100)} %`;
+}
+
+function renderContacts() {
+  const { groups, measured } = state.contacts;
+  const before = new Map((state.before?.groups || []).map((g) => [g.id, g]));
+  $('contacts-box').hidden = false;
+  Object.assign($('contact-rows').dataset, { job: state.contacts.id, measured: String(measured) });
+  $('contacts-before-head').hidden = !state.before;
+  $('contacts-summary').textContent = groups.length
+    ? `${groups.length} group${groups.length > 1 ? 's' : ''}, ${groups.filter((g) => g.held).length} held` +
+      (measured ? '' : ' (kept shares once the job has finished)')
+    : 'The source pose has no contacts.';
+  $('contact-rows').replaceChildren(...groups.map((g) => {
+    const row = document.createElement('tr');
+    row.dataset.group = g.id;
+    const box = Object.assign(document.createElement('input'), { type: 'checkbox', checked: g.held,
+                                                                 id: `hold-${g.id}` });
+    box.dataset.group = g.id;
+    box.setAttribute('aria-label', `hold ${g.parts.join(' and ')} (${g.id})`);
+    // several groups of one pair: numbered as their ids are (the largest first)
+    const k = Number(g.id.split(':').at(-1));
+    const several = groups.filter((o) => o.parts.join() === g.parts.join()).length > 1;
+    const name = Object.assign(document.createElement('label'), { htmlFor: box.id,
+                                                                  textContent: g.parts.join(' · ') + (several ? ` #${k + 1}` : '') });
+    name.title = g.id;
+    const cells = [box, name, g.kind, String(g.vertices), pct(g.kept_fraction)];
+    if (state.before) {
+      const b = before.get(g.id);
+      cells.push(b ? `${pct(b.kept_fraction)}${b.held ? '' : ' (dropped)'}` : '—');
+    }
+    row.replaceChildren(...cells.map((c) => {
+      const td = document.createElement('td');
+      td.append(c);
+      return td;
+    }));
+    if (!g.held) row.classList.add('dropped');
+    box.addEventListener('change', () => row.classList.toggle('dropped', !box.checked));
+    const show = () => { state.viewer?.showGroup(g); row.classList.add('shown'); };
+    const hide = () => { state.viewer?.showGroup(null); row.classList.remove('shown'); };
+    row.addEventListener('mouseenter', show);
+    row.addEventListener('mouseleave', hide);
+    row.addEventListener('focusin', show);
+    row.addEventListener('focusout', hide);
+    return row;
+  }));
+}
+
+// Re-solve the open (finished) job warm with the ticked groups held and the others dropped: `contacts`
+// replaces the earlier job's as a whole, so both lists are sent complete.
+async function resolve() {
+  const id = state.job?.id;
+  if (!id || !state.contacts) return;
+  const boxes = [...document.querySelectorAll('#contact-rows input[type=checkbox]')];
+  const contacts = { drop: boxes.filter((b) => !b.checked).map((b) => b.dataset.group),
+                     keep: boxes.filter((b) => b.checked).map((b) => b.dataset.group) };
+  const form = new FormData();
+  form.append('from_job', id);
+  form.append('options', JSON.stringify({ contacts }));
+  $('resolve-button').disabled = true;
+  $('resolve-error').textContent = '';
+  try {
+    const status = await api.submitJob(form);
+    location.hash = `job=${status.id}`;
+    refreshJobs();
+  } catch (err) {
+    $('resolve-error').textContent = err.message;
+    $('resolve-button').disabled = false;
+  }
+}
+
 // ---------------------------------------------------------------- wiring
 function init() {
   $('api-key').value = api.apiKey();
@@ -388,8 +577,16 @@ function init() {
   $('example').addEventListener('change', describeExample);
   $('submit-form').addEventListener('submit', submit);
   $('cancel-button').addEventListener('click', async () => {
-    try { renderStatus(await api.cancelJob(state.job.id)); } catch (err) { $('job-error').textContent = err.message; }
+    const id = state.job?.id;
+    try {
+      const status = await api.cancelJob(id);
+      if (state.job?.id !== id) return;
+      renderStatus(status);
+      if (api.TERMINAL.has(status.status)) { state.stopFollow?.(); refreshJobs(); finished(status); }
+    } catch (err) { $('job-error').textContent = err.message; }
   });
+  $('copy-link').addEventListener('click', copyLink);
+  $('resolve-button').addEventListener('click', resolve);
   $('highlight-toggle').addEventListener('change', (e) => state.viewer?.showHighlights(e.target.checked));
   $('snapshot-slider').addEventListener('input', scrub);
   $('downloads').addEventListener('click', downloadWithKey);

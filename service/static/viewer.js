@@ -9,11 +9,15 @@ const BASE = new THREE.Color('#c9c2b8');
 const RED = new THREE.Color('#e02020');
 const GREEN = new THREE.Color('#18a53a');
 const AMBER = new THREE.Color('#f0a020');
+const BLUE = new THREE.Color('#1f5fc4');
 const UP = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1], '-x': [-1, 0, 0], '-y': [0, -1, 0], '-z': [0, 0, -1] };
 export const VIEWS = ['source_pose', 'target_rest', 'result'];
 
 export class Viewer {
+  static constructions = 0;  // viewers built on this page (one is right: the tests read it)
+
   constructor(canvas, { headers = {} } = {}) {
+    Viewer.constructions += 1;
     this.canvas = canvas;
     this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
     this.renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
@@ -27,21 +31,80 @@ export class Viewer {
     this.meshes = {};
     this.highlights = null;
     this.highlightOn = false;
+    this.group = null;  // {ids, centroid} of the contact group shown (hover in the contacts list)
+    this.markers = {};
     new ResizeObserver(() => this.resize()).observe(canvas);
     this.resize();
   }
 
   clear() {
+    this.showGroup(null);
     for (const name of VIEWS) this.setMesh(name, null);
     this.highlights = null;
     this.render();
   }
 
-  // Load GLB urls {source_pose, target_rest, result} (any subset) and frame them all.
-  async load(urls, up = 'y') {
+  // Load GLB urls {source_pose, target_rest, result} (any subset) and frame them all. current(): whether the
+  // caller still wants them once downloaded (another job opened meanwhile: they are dropped, nothing changes).
+  async load(urls, up = 'y', current = () => true) {
     const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name, await this.loadGeometry(url)]));
+    if (!current()) { for (const [, geometry] of entries) geometry.dispose(); return false; }
     for (const [name, geometry] of entries) this.setMesh(name, geometry);
     this.frame(up);
+    return true;
+  }
+
+  // What each view draws, for the tests: vertices of the mesh in its scene (0: none) and whether it is visible.
+  summary() {
+    return Object.fromEntries(VIEWS.map((name) => {
+      const mesh = this.meshes[name];
+      const drawn = !!mesh && this.scenes[name].children.includes(mesh) && mesh.visible;
+      return [name, { vertices: drawn ? mesh.geometry.attributes.position.count : 0,
+                      marker: !!this.markers[name]?.visible }];
+    }));
+  }
+
+  // Show one contact group (GET /v1/jobs/{id}/contacts: centroid and vertex count on source_pose), or none:
+  // a marker at its centroid on the source pose and at the same vertices' place in the result, and its
+  // vertices in blue. The API gives no per-group vertex list: they are taken as the group's size of contact
+  // vertices (the highlights' kept and lost ones; every vertex before the job has finished) nearest the centroid.
+  showGroup(group) {
+    this.group = null;
+    const source = this.meshes.source_pose;
+    if (group && source) {
+      const pos = source.geometry.attributes.position;
+      const h = this.highlights;
+      const candidates = h ? [...h.contacts_kept, ...h.contacts_lost] : Array.from({ length: pos.count }, (_, i) => i);
+      const [cx, cy, cz] = group.centroid;
+      const d = (i) => (pos.getX(i) - cx) ** 2 + (pos.getY(i) - cy) ** 2 + (pos.getZ(i) - cz) ** 2;
+      const ids = candidates.filter((i) => i < pos.count).map((i) => [d(i), i]).sort((a, b) => a[0] - b[0])
+        .slice(0, Math.max(1, group.vertices)).map(([, i]) => i);
+      this.group = { ids, centroid: new THREE.Vector3(cx, cy, cz) };
+    }
+    for (const name of VIEWS) this.paint(name);
+    this.placeMarkers();
+    this.render();
+  }
+
+  placeMarkers() {
+    for (const name of ['source_pose', 'result']) {
+      let marker = this.markers[name];
+      const mesh = this.meshes[name];
+      if (!this.group || !mesh) { if (marker) marker.visible = false; continue; }
+      if (!marker) {
+        marker = new THREE.Mesh(new THREE.SphereGeometry(1, 16, 12),
+                                new THREE.MeshBasicMaterial({ color: BLUE, depthTest: false, transparent: true,
+                                                              opacity: 0.55 }));
+        marker.renderOrder = 2;
+        this.markers[name] = marker;
+        this.scenes[name].add(marker);
+      }
+      const where = name === 'source_pose' ? this.group.centroid : meanOf(mesh, this.group.ids);
+      mesh.geometry.computeBoundingSphere();
+      marker.scale.setScalar(mesh.geometry.boundingSphere.radius * 0.035);
+      marker.position.copy(where);
+      marker.visible = true;
+    }
   }
 
   async loadGeometry(url) {
@@ -81,6 +144,7 @@ export class Viewer {
     mesh.geometry.computeVertexNormals();
     mesh.geometry.computeBoundingSphere();
     geometry.dispose();
+    this.placeMarkers();
     this.render();
   }
 
@@ -111,6 +175,7 @@ export class Viewer {
     const set = (ids, c) => {
       for (const i of ids) if (i < colours.count) { colours.setXYZ(i, c.r, c.g, c.b); flagged.push(i); }
     };
+
     if (this.highlightOn && h) {
       if (name === 'result') {
         set(h.contacts_lost, AMBER);
@@ -122,6 +187,7 @@ export class Viewer {
         set(h.contacts_kept, GREEN);
       }
     }
+    if (this.group && name !== 'target_rest') set(this.group.ids, BLUE);
     colours.needsUpdate = true;
     this.setDots(name, flagged);
   }
@@ -182,6 +248,12 @@ export class Viewer {
       this.renderer.render(this.scenes[name], this.camera);
     });
   }
+}
+
+function meanOf(mesh, ids) {
+  const pos = mesh.geometry.attributes.position, out = new THREE.Vector3();
+  for (const i of ids) out.add(new THREE.Vector3(pos.getX(i), pos.getY(i), pos.getZ(i)));
+  return out.divideScalar(Math.max(1, ids.length));
 }
 
 function makeScene() {
