@@ -13,6 +13,7 @@ import httpx
 
 from cli.sequences import add_sequence_arguments, sequence_flags_given, sequence_options
 from solver.errors import InputError
+from solver.limits import loads_json
 from solver.io.sequences import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
@@ -94,10 +95,7 @@ def submission(args) -> tuple[dict, dict]:
     """(data, files) of the POST /v1/jobs form from the arguments: one pose (--source-pose), a pose sequence
     (--source-frames and the sequence flags, sent as the ``sequence`` field), a bundled --example, or a re-solve
     of an earlier job (--from-job)."""
-    try:
-        options = json.loads(args.options) if args.options else {}
-    except json.JSONDecodeError as exc:
-        raise InputError("--options", f"not valid JSON ({exc})") from None
+    options = loads_json(args.options, "--options") if args.options else {}
     if not isinstance(options, dict):
         raise InputError("--options", "must be a JSON object")
     if args.preset:

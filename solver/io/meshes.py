@@ -199,7 +199,7 @@ def check_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
 def check_mesh_header(data: bytes, ext: str, name: str, limits: InputLimits = DEFAULT_LIMITS) -> None:
     """The counts a mesh file declares (OBJ lines, PLY/OFF headers, glTF accessors) against ``limits`` and
     against the file's size, before it is parsed (LimitError / InputError)."""
-    check_limit(name, "file of bytes:", len(data), limits, "max_member_bytes")
+    check_limit(name, "file size in bytes:", len(data), limits, "max_member_bytes")
     if ext == "obj":
         _check_counts(name, _obj_count(data, b"v"), _obj_count(data, b"f"), limits)
     elif ext == "ply":
@@ -226,7 +226,7 @@ def read_mesh(path, name: str | None = None,
         name = name or Path(path).name
         ext = file_format(name)
         size = Path(path).stat().st_size if Path(path).exists() else 0
-        check_limit(name, "file of bytes:", size, limits, "max_member_bytes")
+        check_limit(name, "file size in bytes:", size, limits, "max_member_bytes")
         data = Path(path).read_bytes()
     ext = file_format(name)
     if not data:
