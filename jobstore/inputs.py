@@ -16,7 +16,7 @@ from pydantic import ValidationError
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.io.meshes import mesh_bytes, read_mesh
-from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
+from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
 from solver.fit.transfer import TransferInputs, validate_inputs

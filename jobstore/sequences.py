@@ -31,7 +31,7 @@ from solver.segmentation import load_segmentation
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
 from solver.io.sequences import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
 from solver.io.validate import check_mesh, check_same_template
-from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
+from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
 from jobstore.inputs import example_dir
 from jobstore.records import JobRecord

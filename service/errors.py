@@ -5,7 +5,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from solver.errors import InputError
-from solver.limits import LimitError
+from solver.io.limits import LimitError
 
 from service.schemas import ErrorDetail, ErrorResponse
 

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 
 from solver.errors import InputError
-from solver.limits import loads_json
+from solver.io.limits import loads_json
 
 
 @dataclass(frozen=True)

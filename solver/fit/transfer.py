@@ -256,9 +256,11 @@ def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Se
     return testable, recorded, chosen_groups(recorded, rest, geo, seg, faces, o.contact_threshold_ratio, o)
 
 
-def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None = None) -> list[dict]:
+def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None = None,
+                        vertex_ids: bool = False) -> list[dict]:
     """The contact groups of ``inputs``' source pose (solver.terms.contact_groups) as a solve records and holds
-    them with ``options``, before any solve: JSON-ready, centroids in input units."""
+    them with ``options``, before any solve: JSON-ready, centroids in input units (``vertex_ids``: with each
+    group's contact vertices)."""
     o = options or TransferOptions()
     up = up_vector(o.up)
     scale = character_height(inputs.source_rest, up)
@@ -270,7 +272,7 @@ def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None 
     seam_free = seam_free_pairs(rest, inputs.faces, inputs.segmentation, geo, o.seam_margin_ratio)
     _, recorded, groups = pose_contacts(rest, pose, inputs.faces, inputs.segmentation, geo, seam_free, o,
                                         None if ground is None else ground / scale)
-    return group_summaries(groups, recorded, inputs.source_pose)
+    return group_summaries(groups, recorded, inputs.source_pose, vertex_ids=vertex_ids)
 
 
 def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[Progress], None] | None = None,

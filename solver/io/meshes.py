@@ -15,7 +15,7 @@ import numpy as np
 import trimesh
 
 from solver.errors import InputError
-from solver.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit, loads_json
+from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit, loads_json
 
 READ_FORMATS = ("obj", "ply", "off", "glb", "gltf")
 WRITE_FORMATS = ("obj", "ply", "glb")

@@ -35,7 +35,7 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.io.meshes import READ_FORMATS, check_gltf, read_mesh, write_bytes_atomic
-from solver.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
+from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
 WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip")

@@ -157,9 +157,11 @@ def held_contacts(contacts: SourceContacts, groups: list[ContactGroup]) -> Sourc
 
 
 def group_summaries(groups: list[ContactGroup], contacts: SourceContacts, pose: np.ndarray,
-                    kept_pairs: np.ndarray | None = None, kept_ground: np.ndarray | None = None) -> list[dict]:
+                    kept_pairs: np.ndarray | None = None, kept_ground: np.ndarray | None = None,
+                    vertex_ids: bool = False) -> list[dict]:
     """JSON-ready groups: id, parts, kind, held, vertex count, centroid on ``pose`` (n, 3; its units) and,
-    given the (c,) and (g,) kept flags of every contact, the fraction of the group kept."""
+    given the (c,) and (g,) kept flags of every contact, the fraction of the group kept; with ``vertex_ids``
+    also the group's distinct contact vertices (sorted indices)."""
     out = []
     for g in groups:
         vertices = np.r_[contacts.pairs[g.pairs, 0], contacts.ground[g.ground]]
@@ -168,6 +170,8 @@ def group_summaries(groups: list[ContactGroup], contacts: SourceContacts, pose: 
         if kept_pairs is not None and kept_ground is not None:
             kept = np.r_[kept_pairs[g.pairs], kept_ground[g.ground]]
             item["kept_fraction"] = float(kept.mean())
+        if vertex_ids:
+            item["vertex_ids"] = np.unique(vertices).tolist()
         out.append(item)
     return out
 
