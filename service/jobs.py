@@ -127,9 +127,11 @@ class Jobs:
     def _store_contact_groups(self, staging: Path, record: JobRecord, inputs: TransferInputs,
                               options: TransferOptions) -> None:
         """List the source pose's contact groups with the job's options (what GET .../contacts answers until
-        the result has its own) into the staging folder; InputError('options.contacts.drop'/'.keep') for a
-        group or part pair the pose does not have, so that nothing is queued."""
-        self.storage.write_json(record.id, "contacts.json", list_contact_groups(inputs, options), folder=staging)
+        the result has its own), each with its vertex_ids, into the staging folder;
+        InputError('options.contacts.drop'/'.keep') for a group or part pair the pose does not have, so that
+        nothing is queued."""
+        self.storage.write_json(record.id, "contacts.json", list_contact_groups(inputs, options, vertex_ids=True),
+                                folder=staging)
 
     # -- read -----------------------------------------------------------------
     def record(self, job_id: str, owner: str | None, field: str | None = None) -> JobRecord:
@@ -233,20 +235,22 @@ class Jobs:
             raise ApiError(404, "this job has no highlights (it ran before the worker wrote them)")
         return Highlights.model_validate(data)
 
-    def contact_groups(self, job_id: str, owner: str | None) -> ContactGroups:
+    def contact_groups(self, job_id: str, owner: str | None, vertices: bool = False) -> ContactGroups:
         """The source pose's contact groups of a one-pose job: measured on the result once it has finished
-        (report.json), else as listed at submit (contacts.json); 409 for a sequence job."""
+        (report.json), else as listed at submit (contacts.json); 409 for a sequence job. ``vertices``: each
+        with its vertex_ids (from contacts.json; none for jobs listed before they were kept)."""
         record = self.record(job_id, owner)
         if record.kind == "sequence":
             raise ApiError(409, "a sequence job has no contact groups listing: contact groups are listed for "
                                 "one-pose jobs")
         report = self.storage.read_json(job_id, "report.json") if record.status == "finished" else None
-        if report and "contact_groups" in report:
-            return ContactGroups(id=job_id, measured=True, groups=report["contact_groups"])
-        groups = self.storage.read_json(job_id, "contacts.json")
-        if groups is None:
+        listed = self.storage.read_json(job_id, "contacts.json")
+        measured = bool(report and "contact_groups" in report)
+        if not measured and listed is None:
             raise ApiError(404, "this job has no contact groups (it was submitted before they were listed)")
-        return ContactGroups(id=job_id, measured=False, groups=groups)
+        ids = {g["id"]: g.get("vertex_ids") for g in listed or []} if vertices else {}
+        groups = [{**g, "vertex_ids": ids.get(g["id"])} for g in (report["contact_groups"] if measured else listed)]
+        return ContactGroups(id=job_id, measured=measured, groups=groups)
 
     def snapshots(self, job_id: str, owner: str | None) -> SnapshotList:
         """Iterations a finished job kept (empty unless options.snapshot_iterations asked for some)."""

@@ -98,6 +98,9 @@ class ContactGroupSummary(BaseModel):
     centroid: list[float] = Field(description="Mean position of those vertices on source_pose, input units.")
     kept_fraction: float | None = Field(None, description="Finished jobs: share of the group's contacts within 2t "
                                                           "in the result.")
+    vertex_ids: list[int] | None = Field(None, description="GET /contacts?vertices=true: the group's distinct contact "
+                                                           "vertices (indices, the vertex order of every mesh of the "
+                                                           "job), for a viewer to highlight it.")
 
 
 class ContactGroups(BaseModel):

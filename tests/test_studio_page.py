@@ -315,10 +315,14 @@ def test_drop_a_contact_group_and_resolve(page, client, one_worker):
     row = page.locator(f"#contact-rows tr[data-group='{dropped}']")
     assert "%" in row.inner_text()  # kept share of a finished job
 
-    # hover: a marker on the source pose and the result
+    # hover: a marker on the source pose and the result, the group's own vertices (/contacts?vertices=true) blue
+    listed = {g["id"]: g for g in client.get(f"/v1/jobs/{job_id}/contacts?vertices=true").json()["groups"]}
+    assert all(0 < len(g["vertex_ids"]) <= g["vertices"] for g in listed.values()), listed
+    assert all(g["vertex_ids"] is None for g in client.get(f"/v1/jobs/{job_id}/contacts").json()["groups"])
     row.hover()
     summary = page.evaluate("studio.viewer.summary()")
     assert summary["source_pose"]["marker"] and summary["result"]["marker"], summary
+    assert summary["source_pose"]["group"] == len(listed[dropped]["vertex_ids"]), summary
     page.uncheck(f"#contact-rows input[data-group='{dropped}']")
     screenshot(page, "studio-contacts.png")
     page.mouse.move(0, 0)

@@ -2,7 +2,7 @@
 contact groups."""
 from typing import Literal
 
-from fastapi import APIRouter, Depends
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import FileResponse
 from starlette.concurrency import run_in_threadpool
 
@@ -39,10 +39,12 @@ def highlights(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = De
             description="One-pose jobs: each contact group of source_pose (id, parts, kind, held with the job's "
                         "options, vertices, centroid), as listed at submit, or measured on the result once the job "
                         "has finished (`measured`, with each group's `kept_fraction`). A group id or part pair is "
-                        "what `options.contacts.drop` and `.keep` name. `409` for a sequence job.",
+                        "what `options.contacts.drop` and `.keep` name. `?vertices=true` adds each group's "
+                        "`vertex_ids`. `409` for a sequence job.",
             responses=error_responses(401, 404, 409))
-def contacts(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> ContactGroups:
-    return jobs.contact_groups(job_id, owner)
+def contacts(job_id: str, vertices: bool = Query(False, description="Add each group's vertex_ids."),
+             owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> ContactGroups:
+    return jobs.contact_groups(job_id, owner, vertices)
 
 
 @router.get("/{job_id}/snapshots", response_model=SnapshotList, summary="Iterations kept as snapshots",

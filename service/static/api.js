@@ -41,7 +41,7 @@ export const listJobs = (limit = 20) => json(`/v1/jobs?limit=${limit}`);
 export const getJob = (id) => json(`/v1/jobs/${id}`);
 export const getEnergy = (id) => json(`/v1/jobs/${id}/energy`);
 export const getHighlights = (id) => json(`/v1/jobs/${id}/highlights`);
-export const getContacts = (id) => json(`/v1/jobs/${id}/contacts`);
+export const getContacts = (id, vertices = false) => json(`/v1/jobs/${id}/contacts${vertices ? '?vertices=true' : ''}`);
 export const getSnapshots = (id) => json(`/v1/jobs/${id}/snapshots`);
 export const cancelJob = (id) => json(`/v1/jobs/${id}`, { method: 'DELETE' });
 

@@ -489,7 +489,7 @@ async function loadContacts(status) {
   if (status.kind === 'sequence') return;
   const id = status.id;
   const [groups, before] = await Promise.all([
-    api.getContacts(id).catch(() => null),
+    api.getContacts(id, true).catch(() => null),
     status.from_job ? api.getContacts(status.from_job).catch(() => null) : null]);
   if (state.job?.id !== id || !groups) return;
   state.contacts = groups;

@@ -60,18 +60,21 @@ export class Viewer {
       const mesh = this.meshes[name];
       const drawn = !!mesh && this.scenes[name].children.includes(mesh) && mesh.visible;
       return [name, { vertices: drawn ? mesh.geometry.attributes.position.count : 0,
-                      marker: !!this.markers[name]?.visible }];
+                      marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0 }];
     }));
   }
 
-  // Show one contact group (GET /v1/jobs/{id}/contacts: centroid and vertex count on source_pose), or none:
-  // a marker at its centroid on the source pose and at the same vertices' place in the result, and its
-  // vertices in blue. The API gives no per-group vertex list: they are taken as the group's size of contact
-  // vertices (the highlights' kept and lost ones; every vertex before the job has finished) nearest the centroid.
+  // Show one contact group (GET /v1/jobs/{id}/contacts?vertices=true: vertex_ids, centroid on source_pose),
+  // or none: a marker at its centroid on the source pose and at the same vertices' place in the result, and
+  // its vertices in blue. A job listed before vertex_ids were kept: the group's size of contact vertices (the
+  // highlights' kept and lost ones; every vertex before the job has finished) nearest the centroid.
   showGroup(group) {
     this.group = null;
     const source = this.meshes.source_pose;
-    if (group && source) {
+    if (group?.vertex_ids && source) {
+      const [cx, cy, cz] = group.centroid;
+      this.group = { ids: group.vertex_ids, centroid: new THREE.Vector3(cx, cy, cz) };
+    } else if (group && source) {
       const pos = source.geometry.attributes.position;
       const h = this.highlights;
       const candidates = h ? [...h.contacts_kept, ...h.contacts_lost] : Array.from({ length: pos.count }, (_, i) => i);
