@@ -17,6 +17,7 @@ import os
 import re
 import secrets
 import shutil
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -66,6 +67,22 @@ class Storage:
     def discard(self, job_id: str) -> None:
         """Remove a staging folder after a refused submission."""
         shutil.rmtree(self.incoming / job_id, ignore_errors=True)
+
+    def sweep_incoming(self, older_than_s: float) -> list[str]:
+        """Remove the staging folders not touched for ``older_than_s`` seconds (an API that died mid-upload
+        leaves its folder behind; younger ones may be another API's uploads in flight): their names."""
+        if not self.incoming.is_dir():
+            return []
+        cutoff = time.time() - older_than_s
+        stale = [p for p in self.incoming.iterdir() if p.is_dir() and p.stat().st_mtime < cutoff]
+        for path in stale:
+            shutil.rmtree(path, ignore_errors=True)
+        return sorted(p.name for p in stale)
+
+    def discard_chunks(self, job_id: str) -> None:
+        """Remove a sequence job's per-chunk raw results once its result is assembled (two thirds of the
+        job's files, and nothing reads them after)."""
+        shutil.rmtree(self.job_dir(job_id) / "chunks", ignore_errors=True)
 
     def read_record(self, job_id: str) -> JobRecord | None:
         try:

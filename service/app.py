@@ -15,6 +15,8 @@ from service.jobs import Jobs
 from service.routes import events, examples, health, jobs, results, views
 
 DEFAULT_STATIC = Path(__file__).parent / "static"
+# staging folders older than this at start-up were left by an API that died mid-upload
+STALE_UPLOAD_S = 3600.0
 # `npm ci` installs three.js here (package.json); the Dockerfile copies it to the same place in the image
 DEFAULT_THREE = Path(__file__).resolve().parents[1] / "node_modules" / "three"
 
@@ -30,6 +32,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or get_settings()
     app = FastAPI(title="shape-transfer", version="1.0.0", description=DESCRIPTION)
     storage = Storage(settings.storage_dir)
+    storage.sweep_incoming(STALE_UPLOAD_S)
     app.state.settings = settings
     app.state.jobs = Jobs(settings, storage, JobQueue(settings))
     install_error_handlers(app)

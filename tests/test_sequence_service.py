@@ -38,7 +38,8 @@ def sequence_files():
             "source_frames": ("walk.npz", npz_bytes(c.frames[:6], c.faces, 30.0))}
 
 
-def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers, sequence_files, tmp_path):
+def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers, sequence_files, tmp_path,
+                                                             settings):
     r = client.post("/v1/jobs", files=sequence_files,
                     data={"options": json.dumps(FAST), "sequence": json.dumps(SEQ)})
     assert r.status_code == 202, r.text
@@ -69,6 +70,7 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
     zipped = read_sequence(client.get(f"/v1/jobs/{job_id}/result.zip").content, "r.zip")
     assert np.allclose(npz.frames, served.frames, atol=1e-5) and np.allclose(zipped.frames, npz.frames, atol=1e-5)
     assert client.get(f"/v1/jobs/{job_id}/result.obj").status_code == 404
+    assert not (settings.storage_dir / "jobs" / job_id / "chunks").exists()  # removed once assembled
     assert done["quality"]["summary"]["penetrating_vertices"]["worst_frame"] in range(6)
     assert done["quality"]["temporal"]["foot_sliding_mm"]["max"] < 5.0
 

@@ -1,9 +1,12 @@
 """A worker SIGKILLed mid-job: the job is retried and finishes, or fails with a reason; never stuck running."""
 import hashlib
+import os
+import time
 from pathlib import Path
 
 import httpx
 
+from jobstore.storage import Storage, new_job_id
 from service_helpers import serve, submit, wait_for, wait_status
 
 
@@ -80,3 +83,14 @@ def test_killed_worker_without_retries_fails_with_a_reason(client, one_worker, c
     assert done["status"] == "failed" and done["attempts"] == 1
     assert "stopped responding (killed or lost)" in done["error"] and "no retries left" in done["error"]
     assert client.get(done["links"]["result_glb"]).status_code == 409
+
+
+def test_stale_staging_folders_are_swept_and_fresh_ones_kept(tmp_path):
+    """An API that died mid-upload leaves incoming/<id>; the next start removes it once it is old, never a
+    younger one (another API's upload in flight)."""
+    storage = Storage(tmp_path)
+    old, fresh = storage.staging_dir(new_job_id()), storage.staging_dir(new_job_id())
+    hour_ago = time.time() - 7200
+    os.utime(old, (hour_ago, hour_ago))
+    assert storage.sweep_incoming(3600) == [old.name]
+    assert not old.exists() and fresh.exists()

@@ -120,7 +120,7 @@ def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames
 def assemble(job_id: str) -> dict:
     """Blend, filter, lock and write the result of sequence job ``job_id`` (its chunks have all finished)."""
     settings, storage, job, record = open_job(job_id)
-    if record.status in ("cancelled", "failed"):
+    if record.status in ("cancelled", "failed", "finished"):  # finished: a retry after the chunks were removed
         return {"status": record.status}
 
     def phase(name: str) -> None:
@@ -178,6 +178,7 @@ def assemble(job_id: str) -> dict:
     storage.update_record(job_id, status="finished", finished_at=utcnow(),
                           iterations=int(sum(r["iterations"] for r in reports)),
                           converged=all(r["converged"] for r in reports))
+    storage.discard_chunks(job_id)
     return {"status": "finished", "frames": len(result)}
 
 
