@@ -40,7 +40,26 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     mount_vendor(app, settings.three_dir or DEFAULT_THREE)  # before "/": the page's mount would catch it
     mount_static(app, settings.static_dir or DEFAULT_STATIC)
+    if not settings.api_keys:
+        serve_openapi_without_keys(app)
     return app
+
+
+def serve_openapi_without_keys(app: FastAPI) -> None:
+    """Without API keys nothing asks for one: the served schema declares no security (the committed
+    document, service.openapi, describes a deployment with keys)."""
+    full = app.openapi
+
+    def without_keys() -> dict:
+        if app.openapi_schema is None:
+            doc = full()
+            for operations in doc["paths"].values():
+                for operation in operations.values():
+                    operation.pop("security", None)
+            doc.get("components", {}).pop("securitySchemes", None)
+            app.openapi_schema = doc
+        return app.openapi_schema
+    app.openapi = without_keys
 
 
 def mount_vendor(app: FastAPI, three: Path) -> None:

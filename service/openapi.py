@@ -14,8 +14,9 @@ PATH = Path(__file__).resolve().parents[1] / "openapi" / "openapi.json"
 
 
 def document() -> str:
-    """The app's OpenAPI schema as the committed file's text (the schema does not depend on settings)."""
-    return json.dumps(create_app(Settings()).openapi(), indent=2, ensure_ascii=False) + "\n"
+    """The OpenAPI schema of an app with API keys (how a deployment on a network runs), as the committed
+    file's text; without keys the app serves the same less its security (service.app)."""
+    return json.dumps(create_app(Settings(api_keys=["documented"])).openapi(), indent=2, ensure_ascii=False) + "\n"
 
 
 def main(argv=None) -> int:
