@@ -10,7 +10,7 @@ from fastapi.staticfiles import StaticFiles
 from jobstore.queue import JobQueue
 from jobstore.settings import Settings, get_settings
 from jobstore.storage import Storage
-from service.errors import install_error_handlers
+from service.errors import documented_errors, install_error_handlers
 from service.jobs import Jobs
 from service.routes import events, examples, health, jobs, results, views
 
@@ -40,26 +40,27 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(module.router)
     mount_vendor(app, settings.three_dir or DEFAULT_THREE)  # before "/": the page's mount would catch it
     mount_static(app, settings.static_dir or DEFAULT_STATIC)
-    if not settings.api_keys:
-        serve_openapi_without_keys(app)
+    install_openapi(app, keyed=bool(settings.api_keys))
     return app
 
 
-def serve_openapi_without_keys(app: FastAPI) -> None:
-    """Without API keys nothing asks for one: the served schema declares no security (the committed
-    document, service.openapi, describes a deployment with keys)."""
-    full = app.openapi
+def install_openapi(app: FastAPI, keyed: bool) -> None:
+    """The served schema: every 422 documented as the ErrorResponse it is (service.errors.documented_errors)
+    and, without API keys, no security declared (nothing asks for one then; the committed document,
+    service.openapi, describes a deployment with keys)."""
+    generated = app.openapi
 
-    def without_keys() -> dict:
+    def schema() -> dict:
         if app.openapi_schema is None:
-            doc = full()
-            for operations in doc["paths"].values():
-                for operation in operations.values():
-                    operation.pop("security", None)
-            doc.get("components", {}).pop("securitySchemes", None)
+            doc = documented_errors(generated())
+            if not keyed:
+                for operations in doc["paths"].values():
+                    for operation in operations.values():
+                        operation.pop("security", None)
+                doc.get("components", {}).pop("securitySchemes", None)
             app.openapi_schema = doc
         return app.openapi_schema
-    app.openapi = without_keys
+    app.openapi = schema
 
 
 def mount_vendor(app: FastAPI, three: Path) -> None:

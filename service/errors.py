@@ -3,6 +3,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import compile_path
 
 from solver.errors import InputError
 from solver.io.limits import LimitError
@@ -50,14 +51,41 @@ def install_error_handlers(app: FastAPI) -> None:
     async def _http_error(request: Request, exc: StarletteHTTPException):
         reason = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
         detail = ErrorDetail(code=_CODES.get(exc.status_code, "error"), reason=reason)
-        return error_response(exc.status_code, detail, getattr(exc, "headers", None))
+        headers = getattr(exc, "headers", None)
+        if exc.status_code == 405:
+            headers = {**(headers or {}), "Allow": ", ".join(allowed_methods(request))}
+        return error_response(exc.status_code, detail, headers)
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
         err = exc.errors()[0]
         loc = [str(x) for x in err.get("loc", ()) if x not in ("query", "path", "body", "header")]
-        detail = ErrorDetail(code="bad_request", field=".".join(loc) or None, reason=err.get("msg", "invalid request"))
+        detail = ErrorDetail(code="invalid_input", field=".".join(loc) or None,
+                             reason=err.get("msg", "invalid request"))
         return error_response(422, detail)
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the API documents at the request's path: Starlette's own 405 names only the first
+    route that matched the path (GET of /v1/jobs/{id}, not its DELETE)."""
+    methods = set()
+    for template, operations in request.app.openapi()["paths"].items():
+        if compile_path(template)[0].match(request.url.path):
+            methods |= {method.upper() for method in operations}
+    return sorted(methods)
+
+
+def documented_errors(schema: dict) -> dict:
+    """``schema`` (an OpenAPI document) with FastAPI's default 422 body (HTTPValidationError) replaced by
+    ErrorResponse, the body every 422 really has."""
+    for operations in schema["paths"].values():
+        for operation in operations.values():
+            body = operation.get("responses", {}).get("422", {}).get("content", {}).get("application/json", {})
+            if body.get("schema", {}).get("$ref", "").endswith("/HTTPValidationError"):
+                body["schema"] = {"$ref": "#/components/schemas/ErrorResponse"}
+    for name in ("HTTPValidationError", "ValidationError"):
+        schema.get("components", {}).get("schemas", {}).pop(name, None)
+    return schema
 
 
 def error_responses(*statuses: int) -> dict:

@@ -107,6 +107,20 @@ def test_unknown_job_is_404_with_the_error_schema(client):
         assert r.json()["detail"]["code"] == "not_found"
 
 
+def test_wrong_method_names_every_allowed_one_and_bad_query_values_are_error_responses(client):
+    """A 405 lists every method of the path (Starlette's alone named only the first route's); a bad query
+    value answers the ErrorResponse the OpenAPI document publishes for 422."""
+    r = client.put("/v1/jobs/20261215T000000-0123456789")
+    assert r.status_code == 405 and r.headers["allow"] == "DELETE, GET"
+    assert r.json()["detail"]["code"] == "method_not_allowed"
+    r = client.get("/v1/jobs", params={"limit": 0})
+    assert r.status_code == 422
+    assert r.json()["detail"] == {"code": "invalid_input", "field": "limit", "file": None,
+                                  "reason": "Input should be greater than or equal to 1"}
+    listed = client.get("/openapi.json").json()["paths"]["/v1/jobs"]["get"]["responses"]["422"]
+    assert listed["content"]["application/json"]["schema"]["$ref"].endswith("/ErrorResponse")
+
+
 def test_probes(client, one_worker):
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz")
