@@ -79,6 +79,12 @@ class Storage:
             shutil.rmtree(path, ignore_errors=True)
         return sorted(p.name for p in stale)
 
+    def remove(self, job_id: str) -> None:
+        """Remove a job's folder: its record first (the job is gone for every reader at once), then its files."""
+        folder = self.job_dir(job_id)
+        (folder / "job.json").unlink(missing_ok=True)
+        shutil.rmtree(folder, ignore_errors=True)
+
     def discard_chunks(self, job_id: str) -> None:
         """Remove a sequence job's per-chunk raw results once its result is assembled (two thirds of the
         job's files, and nothing reads them after)."""

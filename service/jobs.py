@@ -191,6 +191,14 @@ class Jobs:
             self.storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         return self.status(job_id, owner)
 
+    def purge(self, job_id: str, owner: str | None) -> None:
+        """Remove a finished, failed or cancelled job and every file of it; 409 while it is live (cancel it
+        first). A job re-solved from it keeps its own copy of the inputs."""
+        current = self.status(job_id, owner)
+        if current.status not in TERMINAL:
+            raise ApiError(409, f"job is {current.status}: cancel it before removing it")
+        self.storage.remove(job_id)
+
     # -- results --------------------------------------------------------------
     def energy(self, job_id: str, owner: str | None) -> EnergyCurves:
         """Energy curves: complete once finished, partial while running."""

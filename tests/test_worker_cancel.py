@@ -51,3 +51,23 @@ def test_a_finished_job_cannot_be_cancelled(client, one_worker):
     done = wait_status(client, r.json()["id"], {"finished"})
     r = client.delete(done["links"]["self"])
     assert r.status_code == 409 and r.json()["detail"]["code"] == "conflict"
+
+
+def test_purge_removes_a_finished_job_and_refuses_a_live_one(client, one_worker, settings):
+    """DELETE ?purge=true: a finished job and its files go (then 404, and off the list); a live job is
+    refused until cancelled; a job re-solved from the purged one still has its inputs."""
+    r = client.post("/v1/jobs", data={"example": "step_contact_free", "options": '{"max_iterations": 1}'})
+    done = wait_status(client, r.json()["id"], {"finished"})
+    again = client.post("/v1/jobs", data={"from_job": done["id"], "options": '{"max_iterations": 1}'})
+    assert again.status_code == 202, again.text
+    long = client.post("/v1/jobs", data={"example": "hands_on_hips_thin_to_big",
+                                          "options": '{"max_iterations": 500, "min_iterations": 500}'}).json()
+    live = client.delete(long["links"]["self"], params={"purge": "true"})
+    assert live.status_code == 409 and "cancel it" in live.json()["detail"]["reason"]
+    assert client.delete(long["links"]["self"]).status_code in (200, 202)
+    r = client.delete(done["links"]["self"], params={"purge": "true"})
+    assert r.status_code == 204
+    assert client.get(done["links"]["self"]).status_code == 404
+    assert not (settings.storage_dir / "jobs" / done["id"]).exists()
+    assert done["id"] not in [j["id"] for j in client.get("/v1/jobs", params={"limit": 100}).json()["jobs"]]
+    assert wait_status(client, again.json()["id"], {"finished", "failed"})["status"] == "finished"

@@ -42,12 +42,18 @@ def status(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depend
 
 
 @router.delete("/{job_id}", response_model=JobStatus, status_code=202,
-               summary="Cancel a queued or running job",
+               summary="Cancel a queued or running job, or remove a finished one (purge=true)",
                description="A queued job is cancelled at once (200); a running one is asked to stop and does "
-                           "within a few iterations (202, `cancel_requested`).",
-               responses={200: {"model": JobStatus, "description": "Cancelled"}, **error_responses(401, 404, 409)})
-async def cancel(job_id: str, response: Response, owner: str | None = Depends(caller),
-                 jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
+                           "within a few iterations (202, `cancel_requested`); cancelling again answers 200. "
+                           "With `purge=true` a finished, failed or cancelled job is removed with all its files "
+                           "(204; afterwards 404), a live one answers 409.",
+               responses={200: {"model": JobStatus, "description": "Cancelled"},
+                          204: {"description": "Removed (purge=true)"}, **error_responses(401, 404, 409)})
+async def cancel(job_id: str, response: Response, purge: bool = Query(False), owner: str | None = Depends(caller),
+                 jobs: Jobs = Depends(deps.jobs)) -> JobStatus | Response:
+    if purge:
+        await run_in_threadpool(jobs.purge, job_id, owner)
+        return Response(status_code=204)
     status = await run_in_threadpool(jobs.cancel, job_id, owner)
     response.status_code = 200 if status.status == "cancelled" else 202
     return status
