@@ -5,6 +5,7 @@ geometry; inputs are validated by the solver's own functions (jobstore.inputs).
 """
 import csv
 import io
+import re
 import shutil
 from pathlib import Path
 
@@ -228,6 +229,14 @@ class Jobs:
         if path is None:
             raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")
         return path
+
+    def download_name(self, job_id: str, owner: str | None, fmt: str) -> str:
+        """The file name a download of result.<fmt> gets: the example's name or the uploaded target's, then the
+        job id (``target-20261215T212837-f29fdb2b9d.glb``), so repeated runs stay apart and say what they are."""
+        record = self.record(job_id, owner)
+        base = record.example or Path(record.uploaded_names.get("target_rest", "")).stem
+        base = re.sub(r"[^A-Za-z0-9_.-]+", "_", base).strip("._")[:60] or "result"
+        return f"{base}-{job_id}.{fmt}"
 
     def _finished(self, job_id: str, owner: str | None) -> JobRecord:
         record = self.record(job_id, owner)

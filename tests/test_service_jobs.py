@@ -56,6 +56,8 @@ def test_job_runs_on_a_worker_streams_progress_and_its_glb_validates(client, one
 
     glb = client.get(status["links"]["result_glb"])
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
+    # named after the uploaded target and the job, so repeated downloads stay apart
+    assert f'filename="target-{job_id}.glb"' in glb.headers["content-disposition"]
     (tmp_path / "result.glb").write_bytes(glb.content)
     report = gltf_report(tmp_path / "result.glb")
     assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]

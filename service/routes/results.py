@@ -37,4 +37,4 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
 def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip"], owner: str | None = Depends(caller),
            jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
     path = jobs.result_file(job_id, owner, fmt)
-    return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=f"{job_id}.{fmt}")
+    return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=jobs.download_name(job_id, owner, fmt))
