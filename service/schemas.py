@@ -9,8 +9,8 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from jobstore.records import JobKind, JobStatusName
+from solver.terms.contact_groups import ContactKind
 
-ContactKind = Literal["pose", "morphology", "ground"]
 
 
 class ErrorDetail(BaseModel):

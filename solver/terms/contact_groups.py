@@ -17,6 +17,7 @@ largest first), so an animator can drop or keep one group by id, or every
 group of a pair by ``"<part>~<part>"``.
 """
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -29,7 +30,7 @@ from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, Segmentation
 from solver.terms.shape import vertex_adjacency
 
-KINDS = ("pose", "morphology", "ground")
+ContactKind = Literal["pose", "morphology", "ground"]
 GROUND = "ground"
 
 
@@ -38,13 +39,13 @@ class ContactGroup:
     """One connected patch of one kind of contact between two parts (or a part and the ground).
 
     id: ``"<part>~<part>:<k>"``; parts: the two part names (the second is
-    ``ground`` for a ground group); kind: one of KINDS; pairs: indices into the
+    ``ground`` for a ground group); kind: a ContactKind; pairs: indices into the
     SourceContacts' pairs; ground: indices into its ground contacts; held:
     whether the solver holds them.
     """
     id: str
     parts: tuple[str, str]
-    kind: str
+    kind: ContactKind
     pairs: np.ndarray
     ground: np.ndarray
     held: bool
