@@ -65,10 +65,10 @@ test: venv node_modules/.package-lock.json
 openapi: venv
 	$(PY) -m service.openapi
 
-# The browser the studio page tests drive (tests/test_studio_page.py): Debian's, never a downloaded build.
+# The browser the studio page tests drive (tests/page/test_studio_page.py): Debian's, never a downloaded build.
 chromium:
 	test -x /usr/bin/chromium || { apt-get update -qq && apt-get install -y -qq chromium; }
 
 # Rewrites docs/screenshots/studio-*.png from a real run of the page.
 screenshots: venv node_modules/.package-lock.json chromium
-	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/test_studio_page.py -k "example or contact"
+	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/page/test_studio_page.py -k "example or contact"

@@ -1,6 +1,6 @@
 """The committed OpenAPI document: ``python -m service.openapi`` rewrites openapi/openapi.json from the app.
 
-``--check`` exits 1 if the committed file differs (tests/test_service_openapi.py checks the same).
+``--check`` exits 1 if the committed file differs (tests/service/test_service_openapi.py checks the same).
 """
 import argparse
 import json

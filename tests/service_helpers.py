@@ -1,12 +1,16 @@
 """Helpers the service and worker tests share (fixtures are in conftest.py)."""
 import json
+import shutil
 import socket
+import subprocess
+import sys
 import threading
 import time
 from contextlib import contextmanager
 from pathlib import Path
 
 import httpx
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = "step_contact_free"
@@ -68,3 +72,19 @@ def wait_status(client: httpx.Client, job_id: str, statuses, timeout: float = 60
         body = client.get(f"/v1/jobs/{job_id}").json()
         return body if body["status"] in statuses else None
     return wait_for(check, timeout, what=f"job {job_id} to be {statuses}")
+
+
+def cli(args, env, cwd):
+    """Run the `cli` package (the service client) as a subprocess; its CompletedProcess."""
+    return subprocess.run([sys.executable, "-c", "import sys, cli; sys.exit(cli.main())", *args], env=env, cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def gltf_report(path) -> dict:
+    """The Khronos glTF validator's report on ``path`` (tests/js/gltf_validate.mjs), as a dict."""
+    node = shutil.which("node")
+    if node is None or not (REPO / "node_modules" / "gltf-validator").exists():
+        pytest.fail("the glTF validator is not installed: run `npm ci` in the repository")
+    out = subprocess.run([node, str(REPO / "tests" / "js" / "gltf_validate.mjs"), str(path)], capture_output=True,
+                         check=True, timeout=60)
+    return json.loads(out.stdout)

@@ -1,4 +1,6 @@
 """Shared helpers for the solver tests: bundled cases and one cached transfer per (case, options)."""
+import subprocess
+import sys
 from functools import lru_cache
 from pathlib import Path
 
@@ -22,3 +24,8 @@ def inputs(name: str):
 def solved(name: str, preset: str = "default", **overrides):
     """TransferResult of ``name`` with the case's up axis and ground; cached for the session."""
     return transfer(inputs(name), case_options(case(name), preset, **overrides))
+
+
+def run(*args):
+    """Run the installed `shape-transfer` command line; its CompletedProcess (text)."""
+    return subprocess.run([str(Path(sys.executable).parent / "shape-transfer"), *map(str, args)], capture_output=True, text=True, timeout=300)

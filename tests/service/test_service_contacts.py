@@ -7,7 +7,7 @@ import numpy as np
 
 from service_helpers import REPO, submit, wait_status
 from solver.io.meshes import read_mesh
-from test_service_cli import cli
+from service_helpers import cli
 
 CASE = "hand_on_belly"
 GROUPS = ["belly~forearm_l:0", "belly~hand_l:0", "foot_l~ground:0", "foot_r~ground:0"]

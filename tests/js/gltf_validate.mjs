@@ -1,5 +1,5 @@
 // Validate one .glb/.gltf file with the Khronos glTF validator; prints its JSON report on stdout.
-// Usage: node tests/gltf_validate.mjs FILE   (exit 0 whatever the result; the caller reads the report)
+// Usage: node tests/js/gltf_validate.mjs FILE   (exit 0 whatever the result; the caller reads the report)
 import { readFile } from 'node:fs/promises';
 import validator from 'gltf-validator';
 

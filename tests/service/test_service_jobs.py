@@ -1,13 +1,10 @@
 """A job over HTTP, end to end: it runs on a separate worker process, streams progress, and its GLB validates."""
 import json
-import shutil
-import subprocess
 
 import httpx
 import numpy as np
-import pytest
 
-from service_helpers import EXAMPLE, REPO, submit, wait_status
+from service_helpers import EXAMPLE, gltf_report, submit, wait_status
 from solver.io.meshes import read_mesh
 
 
@@ -24,14 +21,6 @@ def sse_events(client: httpx.Client, path: str) -> list[tuple[str, dict]]:
                 events.append((event, json.loads(line[6:])))
     return events
 
-
-def gltf_report(path) -> dict:
-    node = shutil.which("node")
-    if node is None or not (REPO / "node_modules" / "gltf-validator").exists():
-        pytest.fail("the glTF validator is not installed: run `npm ci` in the repository")
-    out = subprocess.run([node, str(REPO / "tests" / "gltf_validate.mjs"), str(path)], capture_output=True,
-                         check=True, timeout=60)
-    return json.loads(out.stdout)
 
 
 def test_job_runs_on_a_worker_streams_progress_and_its_glb_validates(client, one_worker, case_files, tmp_path):

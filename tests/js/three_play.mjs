@@ -1,6 +1,6 @@
 // Load an animated .glb with three.js's GLTFLoader and play its first clip with an AnimationMixer;
 // prints the clip and the morph target influences at the given times (seconds) as JSON.
-// Usage: node tests/three_play.mjs FILE T1 T2 ...
+// Usage: node tests/js/three_play.mjs FILE T1 T2 ...
 import { readFile } from 'node:fs/promises';
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';

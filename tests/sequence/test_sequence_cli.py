@@ -21,7 +21,7 @@ from sequence_helpers import FAST, WALK, walk
 from service_helpers import EXAMPLE, REPO, wait_for, wait_status
 from solver.io.meshes import mesh_bytes
 from solver.io.sequences import npz_bytes, read_sequence
-from test_service_cli import cli as run_cli
+from service_helpers import cli as run_cli
 
 SEQUENCE_EXAMPLE = "walk_thin_to_big"
 # fast: these tests check the command line and the service's plumbing, not the solver

@@ -1,19 +1,13 @@
 """`shape-transfer run` end to end: files in, result and report out; bad input exits 2 with one line."""
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 
 from solver.io.meshes import read_mesh, write_mesh
-from solver_cases import EXAMPLES, case
+from solver_cases import EXAMPLES, case, run
 
 CASE = "hands_on_hips_thin_to_big"
 
-
-def run(*args):
-    return subprocess.run([str(Path(sys.executable).parent / "shape-transfer"), *map(str, args)], capture_output=True, text=True, timeout=300)
 
 
 def _write_inputs(tmp_path, **replace):

@@ -10,7 +10,7 @@ from solver.errors import InputError
 from solver.io.meshes import mesh_bytes
 from solver.io.sequences import (animated_glb, check_sequence_template, encode_frame_deltas, npz_bytes,
                                 read_sequence, write_sequence, zip_bytes)
-from test_service_jobs import gltf_report
+from service_helpers import gltf_report
 
 # an octahedron, moved a little every frame
 V0 = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
@@ -94,7 +94,7 @@ def test_animated_glb_plays_in_three_js(tmp_path):
         pytest.fail("three.js is not installed: run `npm ci` in the repository")
     path = tmp_path / "anim.glb"
     write_sequence(path, FRAMES, F, 12.0)
-    out = subprocess.run(["node", str(REPO / "tests" / "three_play.mjs"), str(path), "0", str(0.5 / 12), "0.25"],
+    out = subprocess.run(["node", str(REPO / "tests" / "js" / "three_play.mjs"), str(path), "0", str(0.5 / 12), "0.25"],
                          capture_output=True, text=True, check=True, timeout=60, cwd=REPO)
     played = json.loads(out.stdout)
     assert abs(played["duration"] - 6 / 12) < 1e-6 and played["vertices"] == 6

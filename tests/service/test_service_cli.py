@@ -1,15 +1,9 @@
 """The script client: ``shape-transfer submit --wait``, ``status`` and ``download`` against the live service."""
 import json
-import subprocess
-import sys
 
-from service_helpers import EXAMPLE, REPO
+from service_helpers import EXAMPLE, REPO, cli
 from solver.io.meshes import read_mesh
 
-
-def cli(args, env, cwd):
-    return subprocess.run([sys.executable, "-c", "import sys, cli; sys.exit(cli.main())", *args], env=env, cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
 
 
 def test_submit_wait_status_download(api_url, one_worker, service_env, case_files, tmp_path):

@@ -1,5 +1,4 @@
 """Deformation transfer (Sumner & Popović 2004) on the bundled body cases."""
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -8,8 +7,8 @@ from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.deformation_transfer import deformation_transfer
 from solver.evaluation.metrics import evaluate_case
 from solver.fit.transfer import TransferInputs
+from solver_cases import EXAMPLES
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ import numpy as np
 
 from solver.io.meshes import write_mesh
 from solver_cases import EXAMPLES, case
-from test_solver_cli import run
+from solver_cases import run
 
 CASE = "hand_on_belly"
 GROUPS = ["belly~forearm_l:0", "belly~hand_l:0", "foot_l~ground:0", "foot_r~ground:0"]

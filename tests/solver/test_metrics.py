@@ -1,7 +1,6 @@
 """Quality measures on the bundled body cases: real geometry, known outcomes."""
 import functools
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -9,8 +8,8 @@ import pytest
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.metrics import evaluate_case, measure, metric_setup, quality_report
 from solver.fit.transfer import TransferInputs
+from solver_cases import EXAMPLES
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 @functools.cache

@@ -14,8 +14,6 @@ contact list (the PNGs docs/web.md shows).
 import io
 import json
 import os
-import shutil
-import subprocess
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,7 +22,7 @@ from urllib.parse import urlparse
 import numpy as np
 import pytest
 
-from service_helpers import REPO, wait_for
+from service_helpers import gltf_report, wait_for
 
 CHROMIUM = Path(os.environ.get("STUDIO_CHROMIUM", "/usr/bin/chromium"))
 # Software WebGL (SwiftShader) so three.js renders without a GPU; nothing phones home.
@@ -112,13 +110,6 @@ def pixels(locator) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(locator.screenshot())).convert("RGB")).astype(float)
 
 
-def validate_glb(path: Path) -> dict:
-    node = shutil.which("node")
-    assert node and (REPO / "node_modules" / "gltf-validator").exists(), "run `npm ci`"
-    out = subprocess.run([node, str(REPO / "tests" / "gltf_validate.mjs"), str(path)], capture_output=True,
-                         check=True, timeout=60)
-    return json.loads(out.stdout)
-
 
 def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     started = time.monotonic()
@@ -191,7 +182,7 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
         page.click("#dl-glb")
     path = tmp_path / "result.glb"
     download.value.save_as(path)
-    report = validate_glb(path)
+    report = gltf_report(path)
     assert report["issues"]["numErrors"] == 0, report["issues"]
     csv_href = page.get_attribute("#dl-csv", "href")
     assert csv_href == f"/v1/jobs/{job_id}/energy?format=csv"
