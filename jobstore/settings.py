@@ -31,6 +31,10 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
     max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")
     max_form_field_bytes: int = Field(64 * 1024, gt=0, description="Largest accepted text form field (`options`, `example`).")
+    max_segmentation_bytes: int = Field(8 * MiB, gt=0, description=(
+        "Largest accepted segmentation JSON upload, enforced while streaming (413 naming "
+        "`max_segmentation_bytes`): per-vertex part names of a 300,000-vertex mesh take about 4 MB, and JSON "
+        "expands about ten times when parsed."))
     max_vertices: int = Field(DEFAULT_LIMITS.max_vertices, gt=0, description=(
         "Most vertices of one uploaded mesh or frame, checked against what the file declares before it is read "
         "(413 naming `max_vertices`)."))
@@ -48,6 +52,12 @@ class Settings(BaseSettings):
     result_ttl_s: int = Field(7 * 86400, gt=0, description=(
         "How long Redis keeps a finished job's RQ record; the results stay in storage_dir after it expires."))
     failure_ttl_s: int = Field(7 * 86400, gt=0, description="How long Redis keeps a failed job's RQ record and traceback.")
+    retention_hours: float = Field(168.0, ge=0, description=(
+        "Finished, failed and cancelled jobs are removed (files, record, list entry) this many hours after "
+        "they ended, by the API's retention sweep; 0 keeps them for ever. Queued and running jobs are never "
+        "removed."))
+    retention_sweep_interval_s: float = Field(600.0, gt=0, description=(
+        "Seconds between two retention sweeps of an API process (the first runs at its start)."))
     retries: int = Field(1, ge=0, description=(
         "How many times a job whose worker died (SIGKILL, lost machine) is re-run before it is failed. "
         "Errors raised by the solver itself are never retried."))

@@ -33,6 +33,11 @@ def new_job_id() -> str:
     return f"{datetime.now(timezone.utc):%Y%m%dT%H%M%S}-{secrets.token_hex(5)}"
 
 
+def job_id_time(job_id: str) -> datetime:
+    """When the job was created, to the second (UTC): new_job_id's timestamp."""
+    return datetime.strptime(job_id[:15], "%Y%m%dT%H%M%S").replace(tzinfo=timezone.utc)
+
+
 def is_job_id(value: str) -> bool:
     """True for strings new_job_id could have made (so no path tricks reach the file system)."""
     return bool(_ID.match(value))

@@ -2,9 +2,14 @@
 
 Run it with ``uvicorn --factory service.app:create_app`` (``make up`` does).
 """
+import asyncio
+import logging
+from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI
+from redis.exceptions import RedisError
+from starlette.concurrency import run_in_threadpool
 from fastapi.staticfiles import StaticFiles
 
 from jobstore.queue import JobQueue
@@ -30,7 +35,7 @@ Every 4xx answer is an `ErrorResponse` naming the field at fault and the reason.
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A ready application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
-    app = FastAPI(title="shape-transfer", version="1.0.0", description=DESCRIPTION)
+    app = FastAPI(title="shape-transfer", version="1.0.0", description=DESCRIPTION, lifespan=maintenance)
     storage = Storage(settings.storage_dir)
     storage.sweep_incoming(STALE_UPLOAD_S)
     app.state.settings = settings
@@ -42,6 +47,36 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     mount_static(app, settings.static_dir or DEFAULT_STATIC)
     install_openapi(app, keyed=bool(settings.api_keys))
     return app
+
+
+@asynccontextmanager
+async def maintenance(app: FastAPI):
+    """While the app serves: the job list's index rebuilt if Redis does not have it (first start, a Redis
+    that lost its data), then the retention sweep every retention_sweep_interval_s. Both run here, in the
+    API, not in a worker: the API owns the job folders' life (it creates and purges them and keeps the
+    index), and it sweeps whether or not a worker runs. Several APIs on one storage folder each sweep;
+    removing a job twice is harmless."""
+    task = asyncio.create_task(_maintain(app.state.jobs))
+    yield
+    task.cancel()
+
+
+async def _maintain(jobs: Jobs) -> None:
+    log = logging.getLogger("shape_transfer.retention")
+    try:
+        await run_in_threadpool(jobs.index.ensure, jobs.storage)
+    except RedisError as exc:  # GET /v1/jobs rebuilds it once Redis answers
+        log.warning("job index not rebuilt at start-up: %s", exc)
+    while True:
+        try:
+            removed = await run_in_threadpool(jobs.sweep)
+        except Exception:  # a full disk, a permission: logged, and the next sweep tries again
+            log.exception("retention sweep failed")
+        else:
+            if removed:
+                log.info("retention: removed %d job(s) ended over %g h ago", len(removed),
+                         jobs.settings.retention_hours)
+        await asyncio.sleep(jobs.settings.retention_sweep_interval_s)
 
 
 def install_openapi(app: FastAPI, keyed: bool) -> None:

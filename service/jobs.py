@@ -7,6 +7,7 @@ import csv
 import io
 import re
 import shutil
+from datetime import datetime, timedelta
 from pathlib import Path
 
 from redis.exceptions import RedisError
@@ -17,13 +18,14 @@ from solver.errors import InputError
 from solver.options import TransferOptions
 from solver.fit.transfer import TransferInputs, list_contact_groups
 
+from jobstore.index import JobIndex
 from jobstore.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,
                              rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
 from jobstore.sequences import FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence, sequence_record
 from jobstore.settings import Settings
-from jobstore.storage import Storage, is_job_id, new_job_id, utcnow
+from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
 from service.errors import ApiError
 from service.schemas import ContactGroups, EnergyCurves, Highlights, JobList, JobStatus, SnapshotList
 from service.status import job_status, sequence_status
@@ -35,6 +37,7 @@ class Jobs:
 
     def __init__(self, settings: Settings, storage: Storage, queue: JobQueue):
         self.settings, self.storage, self.queue = settings, storage, queue
+        self.index = JobIndex(queue.redis, settings.queue_name)
 
     # -- submit ---------------------------------------------------------------
     async def submit(self, request: Request, owner: str | None) -> JobStatus:
@@ -50,12 +53,17 @@ class Jobs:
             self.storage.discard(job_id)
             raise
         try:
+            self.index.add(record)
             if record.kind == "sequence":
                 enqueue_sequence(self.queue, record)
             else:
                 self.queue.enqueue(job_id)
         except RedisError as exc:
             shutil.rmtree(self.storage.job_dir(job_id), ignore_errors=True)
+            try:
+                self.index.remove(job_id, owner)
+            except RedisError:
+                pass  # the rebuild after a lost Redis starts from the folders, where the job no longer is
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None
         return self._status(record)
 
@@ -165,12 +173,20 @@ class Jobs:
         return job_status(record, rq_job, self.storage, cancel)
 
     def recent(self, owner: str | None, limit: int, offset: int) -> JobList:
-        """Recent jobs of ``owner``, newest first."""
-        records = [r for r in map(self.storage.read_record, self.storage.job_ids()) if r and r.owner == owner]
-        records.sort(key=lambda r: r.created_at, reverse=True)  # ids order by the second only
-        page = records[offset:offset + limit]
-        more = offset + limit < len(records)
-        return JobList(jobs=[self._status(r) for r in page], total=len(records), limit=limit, offset=offset,
+        """Recent jobs of ``owner``, newest first: one page of ids from the index (jobstore.index), then only
+        that page's records."""
+        try:
+            self.index.ensure(self.storage)
+            ids, total = self.index.page(owner, offset, limit)
+            records = [self.storage.read_record(job_id) for job_id in ids]
+            for job_id, record in zip(ids, records):
+                if record is None:  # its folder was removed by hand
+                    self.index.remove(job_id, owner)
+        except RedisError as exc:
+            raise ApiError(503, f"the job queue is unavailable ({exc})") from None
+        page = [r for r in records if r is not None and r.owner == owner]
+        more = offset + limit < total
+        return JobList(jobs=[self._status(r) for r in page], total=total, limit=limit, offset=offset,
                        next=f"/v1/jobs?limit={limit}&offset={offset + limit}" if more else None)
 
     # -- cancel ---------------------------------------------------------------
@@ -198,7 +214,45 @@ class Jobs:
         current = self.status(job_id, owner)
         if current.status not in TERMINAL:
             raise ApiError(409, f"job is {current.status}: cancel it before removing it")
+        self._remove(job_id, owner)
+
+    def _remove(self, job_id: str, owner: str | None) -> None:
+        """Take a job off its owner's list, then remove its folder (record first)."""
+        try:
+            self.index.remove(job_id, owner)
+        except RedisError as exc:
+            raise ApiError(503, f"the job queue is unavailable ({exc})") from None
         self.storage.remove(job_id)
+
+    # -- retention ------------------------------------------------------------
+    def sweep(self, now: datetime | None = None) -> list[str]:
+        """Remove every job that ended (finished, failed, cancelled, as GET answers it) more than
+        ``retention_hours`` before ``now``: files, record and list entry; the removed ids. Live jobs
+        (queued, running) are never removed, however old; nothing is removed when retention_hours is 0.
+        A job whose status cannot be read (Redis unreachable) is left for the next sweep."""
+        hours = self.settings.retention_hours
+        if not hours:
+            return []
+        cutoff = (now or utcnow()) - timedelta(hours=hours)
+        removed = []
+        for job_id in self.storage.job_ids():
+            if job_id_time(job_id) >= cutoff:  # created after the cutoff: it cannot have ended before it
+                continue
+            record = self.storage.read_record(job_id)
+            if record is None:
+                continue
+            try:
+                status = self._status(record)
+            except ApiError:
+                continue
+            ended = status.finished_at or record.created_at
+            if status.status in TERMINAL and ended < cutoff:
+                try:
+                    self._remove(job_id, record.owner)
+                except ApiError:
+                    continue
+                removed.append(job_id)
+        return removed
 
     # -- results --------------------------------------------------------------
     def energy(self, job_id: str, owner: str | None) -> EnergyCurves:

@@ -4,7 +4,7 @@ Starlette's own form parser spools file parts to disk with no total cap, so
 POST /v1/jobs reads ``request.stream()`` itself through python-multipart's
 streaming parser: file parts go straight to the job's staging folder chunk
 by chunk, text parts stay in memory, and the request is refused with 413 the
-moment one file passes ``max_upload_bytes``, a text field passes
+moment one file passes ``max_upload_bytes`` (the segmentation ``max_segmentation_bytes``), a text field passes
 ``max_form_field_bytes`` or the body passes ``max_request_bytes`` (or at once,
 when Content-Length already says so).
 """
@@ -91,6 +91,10 @@ class _FormSink:
     def _data(self, data, start, end):
         self._size += end - start
         if self._out is not None:
+            if self._name == "segmentation" and self._size > self.settings.max_segmentation_bytes:
+                raise ApiError(413, f"segmentation is larger than the {self.settings.max_segmentation_bytes}-byte "
+                                    "limit (max_segmentation_bytes)",
+                               field=self._name, file=self.form.uploaded_names[self._name])
             if self._size > self.settings.max_upload_bytes:
                 raise ApiError(413, f"file is larger than the {self.settings.max_upload_bytes}-byte limit per file",
                                field=self._name, file=self.form.uploaded_names[self._name])

@@ -5,15 +5,12 @@ Nothing here touches 127.0.0.1:6379: the session starts its own redis-server
 folder and its own queue name, and stops all of it at the end.
 """
 import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import httpx
 import pytest
 
-from service_helpers import EXAMPLE, REPO, free_port, serve, wait_for
+from service_helpers import EXAMPLE, REPO, WorkerPool, free_port, serve, wait_for
 
 
 @pytest.fixture(scope="session")
@@ -33,6 +30,7 @@ def service_values(tmp_path_factory, redis_url) -> dict:
     return {"redis_url": redis_url, "queue_name": f"test-{os.getpid()}",
             "storage_dir": str(tmp_path_factory.mktemp("storage")), "examples_dir": str(REPO / "examples"),
             "max_upload_bytes": 3 * 1024 * 1024, "max_request_bytes": 16 * 1024 * 1024,
+            "max_segmentation_bytes": 1024 * 1024,
             "retries": 1, "progress_interval_s": 0.2, "events_poll_interval_s": 0.1,
             "worker_maintenance_interval_s": 1, "worker_heartbeat_grace_s": 2}
 
@@ -57,47 +55,6 @@ def settings(service_values, service_env):
     os.environ.clear()
     os.environ.update(saved)
     get_settings.cache_clear()
-
-
-class WorkerPool:
-    """Real ``python -m worker`` processes, each in its own session so it can be SIGKILLed alone."""
-
-    def __init__(self, env: dict, log_dir: Path):
-        self.env, self.log_dir = env, log_dir
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.main: str | None = None
-        self._started = 0
-
-    def start(self, role: str) -> str:
-        """Start a worker named ``<role>-<n>`` (names are never reused: RQ refuses a dead worker's name
-        until its key expires); returns the name."""
-        self._started += 1
-        name = f"{role}-{self._started}"
-        log = open(self.log_dir / f"{name}.log", "ab")
-        proc = subprocess.Popen([sys.executable, "-m", "worker", "--name", name], cwd=REPO, env=self.env,
-                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        self.procs[name] = proc
-        return name
-
-    def kill(self, name: str) -> None:
-        """SIGKILL the worker's main process, as the OOM killer or a lost machine would."""
-        proc = self.procs.pop(name)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(10)
-
-    def alive(self) -> list[str]:
-        return [n for n, p in self.procs.items() if p.poll() is None]
-
-    def stop_all(self) -> None:
-        for proc in self.procs.values():
-            if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-        for proc in self.procs.values():
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)
-        self.procs.clear()
 
 
 @pytest.fixture(scope="session")

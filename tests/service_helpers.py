@@ -1,6 +1,8 @@
 """Helpers the service and worker tests share (fixtures are in conftest.py)."""
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -50,6 +52,47 @@ def serve(settings):
     finally:
         server.should_exit = True
         thread.join(10)
+
+
+class WorkerPool:
+    """Real ``python -m worker`` processes, each in its own session so it can be SIGKILLed alone."""
+
+    def __init__(self, env: dict, log_dir: Path):
+        self.env, self.log_dir = env, log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.main: str | None = None
+        self._started = 0
+
+    def start(self, role: str) -> str:
+        """Start a worker named ``<role>-<n>`` (names are never reused: RQ refuses a dead worker's name
+        until its key expires); returns the name."""
+        self._started += 1
+        name = f"{role}-{self._started}"
+        log = open(self.log_dir / f"{name}.log", "ab")
+        proc = subprocess.Popen([sys.executable, "-m", "worker", "--name", name], cwd=REPO, env=self.env,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs[name] = proc
+        return name
+
+    def kill(self, name: str) -> None:
+        """SIGKILL the worker's main process, as the OOM killer or a lost machine would."""
+        proc = self.procs.pop(name)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+
+    def alive(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+        self.procs.clear()
 
 
 def upload(files: dict[str, Path], replace: dict | None = None) -> dict:
