@@ -11,6 +11,7 @@ from redis import Redis
 from jobstore.records import JobRecord
 from jobstore.storage import Storage
 
+INDEX_MAX = 2 ** 32 - 1  # the most members a Redis sorted set holds: no offset can be past it
 NO_OWNER = "-"  # the owner of jobs submitted without API keys (owners are key hashes: never "-")
 
 

@@ -2,6 +2,7 @@
 from fastapi import APIRouter, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from jobstore.index import INDEX_MAX
 from service import deps
 from service.auth import caller
 from service.errors import error_responses
@@ -21,7 +22,7 @@ _FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {
                          "sequence), plus an optional `options` JSON object (and `sequence` for a sequence). "
                          "Everything is validated before the job is queued; a refusal names the field and the "
                          "reason.",
-             openapi_extra=_FORM, responses=error_responses(400, 401, 413, 415, 422, 503))
+             openapi_extra=_FORM, responses=error_responses(400, 401, 404, 409, 413, 415, 422, 503))
 async def submit(request: Request, response: Response, owner: str | None = Depends(caller),
                  jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
     status = await jobs.submit(request, owner)
@@ -30,7 +31,9 @@ async def submit(request: Request, response: Response, owner: str | None = Depen
 
 
 @router.get("", response_model=JobList, summary="Recent jobs, newest first", responses=error_responses(401))
-def recent(limit: int = Query(20, ge=1), offset: int = Query(0, ge=0), owner: str | None = Depends(caller),
+def recent(limit: int = Query(20, ge=1, description="Page size; at most jobs_page_max (default 100) are given."),
+           offset: int = Query(0, ge=0, le=INDEX_MAX, description="Jobs to skip, newest first."),
+           owner: str | None = Depends(caller),
            jobs: Jobs = Depends(deps.jobs)) -> JobList:
     return jobs.recent(owner, min(limit, jobs.settings.jobs_page_max), offset)
 
