@@ -16,6 +16,8 @@ import time
 from datetime import datetime, timezone
 
 from redis import Redis
+from redis.backoff import ExponentialBackoff
+from redis.retry import Retry as RedisRetry
 from rq import Callback, Queue, Retry, Worker
 from rq.exceptions import NoSuchJobError
 from rq.job import Job
@@ -27,6 +29,10 @@ from jobstore.settings import Settings
 JOB_FUNCTION = "worker.jobs.run_transfer"
 FAILURE_CALLBACK = "worker.jobs.record_abandoned"
 CANCEL_KEY = "shape-transfer:cancel:{}"
+LOST = "the queue has no record of this unfinished job (Redis was reset or its record expired); submit it again"
+# the API's client fails fast (a 503, /readyz within seconds) but retries once on a fresh connection: after a
+# Redis restart the pool's first connection is dead
+API_RETRY = RedisRetry(ExponentialBackoff(cap=0.2, base=0.05), retries=2)
 
 
 def cancel_key(job_id: str) -> str:
@@ -39,7 +45,8 @@ class JobQueue:
 
     def __init__(self, settings: Settings, redis: Redis | None = None):
         self.settings = settings
-        self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=5)
+        self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=5,
+                                                retry=API_RETRY)
         self.queue = Queue(settings.queue_name, connection=self.redis)
         self._last_reap = 0.0
 
@@ -67,8 +74,9 @@ class JobQueue:
         return bool(self.redis.exists(cancel_key(job_id)))
 
     def alive_workers(self) -> int:
-        """Workers on this queue whose last heartbeat is recent enough to be alive."""
-        horizon = 3 * self.settings.worker_maintenance_interval_s + self.settings.worker_heartbeat_grace_s
+        """Workers on this queue whose last heartbeat is recent enough to be alive: within two heartbeat
+        intervals and a second (a dead one drops out within 5 s by default)."""
+        horizon = 2 * self.settings.worker_heartbeat_interval_s + 1
         now = datetime.now(timezone.utc)
         alive = 0
         for worker in Worker.all(queue=self.queue):

@@ -9,7 +9,7 @@ from typing import Literal
 
 from pydantic import BaseModel, Field
 
-JobStatusName = Literal["queued", "running", "finished", "failed", "cancelled"]
+JobStatusName = Literal["queued", "running", "retrying", "finished", "failed", "cancelled"]
 JobKind = Literal["pose", "sequence"]
 TERMINAL: frozenset[str] = frozenset({"finished", "failed", "cancelled"})
 MESH_FIELDS = ("source_rest", "source_pose", "target_rest")
@@ -30,9 +30,11 @@ class ProgressMeta(BaseModel):
 class JobRecord(BaseModel):
     """The durable record of one job: ``job.json`` in its storage folder.
 
-    Written atomically by the API (queued, cancelled), the worker (running,
-    finished, failed) and the failure callback (abandoned). It is what
-    answers once Redis has forgotten the job.
+    Written atomically by the API (queued, cancelled; failed when RQ failed
+    it or lost it), the worker (running, finished, failed, retrying after a
+    killed work horse) and the failure callback (abandoned: retrying or
+    failed), always through ``advanced``. It is what answers once Redis has
+    forgotten the job.
     """
     id: str
     owner: str | None = Field(None, description="Hash of the API key that submitted the job, None without auth.")
@@ -43,6 +45,7 @@ class JobRecord(BaseModel):
     uploaded_names: dict[str, str] = Field(default_factory=dict, description="Form field -> client's file name.")
     options: dict = Field(default_factory=dict, description="Validated solver options (full TransferOptions dump).")
     attempts: int = 0
+    max_attempts: int | None = Field(None, description="Attempts a lost worker allows (retries + 1, set at submit).")
     worker: str | None = Field(None, description="Name of the RQ worker of the latest attempt.")
     started_at: datetime | None = None
     finished_at: datetime | None = None
@@ -53,3 +56,12 @@ class JobRecord(BaseModel):
     sequence: dict | None = Field(None, description="Sequence jobs: frames, fps, ground, sequence options, chunks.")
     from_job: str | None = Field(None, description="The finished job whose inputs this one reuses (copied into its "
                                                    "inputs/) and whose result it starts from (POST from_job).")
+
+    def advanced(self, **changes) -> "JobRecord":
+        """This record with ``changes``, or this record itself when they would move it backwards: a terminal
+        status (finished, failed, cancelled) is final, whoever writes next (a late worker, a retry, a failure
+        callback), and no status returns to ``queued`` once a worker took the job (a retry is ``retrying``)."""
+        new = changes.get("status", self.status)
+        if self.status in TERMINAL or (new == "queued" and self.status != "queued"):
+            return self
+        return self.model_copy(update=changes)

@@ -70,10 +70,16 @@ class Settings(BaseSettings):
         "Least time between two progress writes to Redis by a running job; also how often it checks for a cancel."))
     events_poll_interval_s: float = Field(0.5, gt=0, description="How often an /events stream reads the job's progress from Redis.")
     worker_maintenance_interval_s: int = Field(5, ge=1, description=(
-        "Seconds between a worker's maintenance passes (abandoned-job detection, registry cleanup) and between "
-        "its heartbeats; RQ's default is 600."))
+        "Seconds between a worker's maintenance passes (abandoned-job detection, registry cleanup); RQ's "
+        "default is 600."))
+    worker_heartbeat_interval_s: int = Field(2, ge=1, description=(
+        "Seconds between a worker's heartbeats, idle or busy (RQ's job monitoring interval). /readyz counts a "
+        "worker alive for two of them plus a second, so it notices a dead worker within that (5 s)."))
+    worker_redis_retry_s: float = Field(60, ge=0, description=(
+        "How long each Redis command of a worker retries through an outage (a Redis restart) before it gives "
+        "up; past it the worker waits for Redis and starts its work loop again, never exits."))
     worker_heartbeat_grace_s: int = Field(10, ge=1, description=(
-        "A running job whose worker has not sent a heartbeat for this long (plus one maintenance interval) is "
+        "A running job whose worker has not sent a heartbeat for this long (plus one heartbeat interval) is "
         "abandoned: it is retried or failed. RQ's built-in grace is 60 s."))
     jobs_page_max: int = Field(100, ge=1, description="Largest page size of GET /v1/jobs.")
     static_dir: Path | None = Field(None, description=(

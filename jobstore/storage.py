@@ -12,6 +12,7 @@ Every file is written by temporary file + rename, so a reader sees either the
 old or the new content, never half a file; job.json is written last, so once
 it says ``finished`` every result file is complete.
 """
+import fcntl
 import json
 import os
 import re
@@ -25,6 +26,7 @@ from solver.io.meshes import write_bytes_atomic
 
 from jobstore.records import JobRecord
 
+RECORD_LOCK = ".job.lock"  # flock()ed around every read-change-write of job.json
 _ID = re.compile(r"^[0-9]{8}T[0-9]{6}-[0-9a-f]{10}$")
 
 
@@ -107,13 +109,23 @@ class Storage:
         write_bytes_atomic(folder / "job.json", record.model_dump_json(indent=1).encode())
 
     def update_record(self, job_id: str, **changes) -> JobRecord | None:
-        """Read, change and rewrite job.json; None if the job has no record."""
-        record = self.read_record(job_id)
-        if record is None:
+        """Read, change and rewrite job.json under the job's lock (API, workers and failure callbacks may
+        write at once); the record as it stands after, None if the job has no record. Changes that would move
+        it backwards (JobRecord.advanced: a terminal status is final) leave it as it is: callers check the
+        returned status."""
+        try:
+            lock = open(self.job_dir(job_id) / RECORD_LOCK, "a")
+        except FileNotFoundError:  # no such job (or purged meanwhile)
             return None
-        record = record.model_copy(update=changes)
-        self.write_record(record)
-        return record
+        with lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # released when closed
+            record = self.read_record(job_id)
+            if record is None:
+                return None
+            updated = record.advanced(**changes)
+            if updated is not record:
+                self.write_record(updated)
+            return updated
 
     def write_json(self, job_id: str, name: str, data, folder: Path | None = None) -> None:
         """Write ``data`` as JSON file ``name`` of the job (into ``folder`` while it is still being staged)."""

@@ -6,7 +6,9 @@
 ``ensure`` starts one only if nothing answers at the URL, and only on a
 loopback address (it is never exposed); it daemonizes with a pidfile and
 keeps an append-only file under the run folder, so queued jobs survive a
-restart. ``stop`` stops only a server this module started (its pidfile, and
+restart. A Redis that already answers is used as it is, with a warning on
+stderr when it does not persist (``CONFIG GET save`` empty and
+``appendonly no``): its restart would lose the queue. ``stop`` stops only a server this module started (its pidfile, and
 the process still being that redis-server).
 """
 import argparse
@@ -35,6 +37,21 @@ def answers(url: str) -> bool:
         return bool(redis.Redis.from_url(url, socket_connect_timeout=1, socket_timeout=1).ping())
     except redis.RedisError:
         return False
+
+
+def persistence_warning(url: str) -> str | None:
+    """Why the Redis at ``url`` would lose queued jobs when it restarts (no RDB snapshots, no append-only
+    file), or None when it persists; a Redis that refuses CONFIG (managed services) is reported unchecked."""
+    try:
+        client = redis.Redis.from_url(url, socket_connect_timeout=1, socket_timeout=1, decode_responses=True)
+        config = {**client.config_get("save"), **client.config_get("appendonly")}  # one each: Redis < 7
+    except redis.RedisError as exc:
+        return f"could not check whether the Redis at {url} persists (CONFIG GET: {exc})"
+    if config.get("appendonly") == "yes" or config.get("save"):
+        return None
+    return (f"the Redis at {url} does not persist (save '', appendonly no): a restart loses every queued and "
+            f"running job (they then answer failed). Turn on appendonly, or point SHAPE_TRANSFER_REDIS_URL at a "
+            f"free port and `make up` starts a persistent one")
 
 
 def _host_port(url: str) -> tuple[str, int]:
@@ -102,6 +119,9 @@ def main(argv=None) -> int:
     if args.action == "ensure":
         started = ensure(args.url, args.run_dir, persist=not args.no_persist)
         print(f"redis: {'started embedded server' if started else 'already answering'} at {args.url}")
+        warning = None if started else persistence_warning(args.url)
+        if warning:
+            print(f"redis: WARNING: {warning}", file=sys.stderr)
     else:
         stopped = stop(args.url, args.run_dir)
         print(f"redis: {'stopped embedded server' if stopped else 'none started by us'} at {args.url}")

@@ -47,6 +47,7 @@ class Jobs:
         try:
             form = await receive_form(request, staging / "inputs", self.settings)
             record = await run_in_threadpool(self._validated_record, job_id, staging, form, owner)
+            record.max_attempts = self.settings.retries + 1
             self.storage.write_record(record, staging)
             self.storage.commit(job_id)
         except BaseException:

@@ -112,14 +112,19 @@ class ContactGroups(BaseModel):
 
 
 class JobStatus(BaseModel):
-    """GET /v1/jobs/{id}: where a job stands."""
+    """GET /v1/jobs/{id}: where a job stands. ``finished``, ``failed`` and ``cancelled`` are final: once one is
+    answered, every later answer says the same."""
     id: str
-    status: JobStatusName
+    status: JobStatusName = Field(description="queued, running, retrying (its worker or work horse died, the next "
+                                              "attempt waits for a worker), finished, failed, cancelled.")
     created_at: datetime
     started_at: datetime | None = None
     finished_at: datetime | None = None
     example: str | None = None
     attempts: int = Field(0, description="Runs started so far (more than 1 after a worker died and it was retried).")
+    max_attempts: int | None = Field(None, description="Runs a job may take when its worker dies (retries + 1): "
+                                                       "`retrying` is attempt `attempts` of these lost, the next "
+                                                       "one waiting for a worker.")
     worker: str | None = Field(None, description="Name of the worker that ran (or runs) the latest attempt.")
     queue_position: int | None = Field(None, description="Jobs ahead of this one in the queue (0 = next); queued only.")
     progress: Progress | None = None

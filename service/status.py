@@ -1,9 +1,11 @@
 """Where a job stands, from its durable record (storage) and its live RQ job (Redis).
 
 The record wins once it is terminal (finished, failed, cancelled): that is
-what survives Redis. Before that, RQ's status and job.meta tell queued or
-running and the progress; a job Redis has forgotten without a terminal
-record can never finish, so it is reported failed with that reason.
+what survives Redis. Before that, RQ's status and job.meta tell queued,
+running or retrying and the progress. A terminal status that only RQ knows
+(RQ failed the job, or Redis has forgotten it, so it can never finish) is
+written to job.json before it is answered, so no later answer can differ:
+a terminal answer is never reversed (jobstore.records.JobRecord.advanced).
 
 A sequence job's progress is per frame: the frames solved so far by all its
 chunks (their overlap frames included) out of all the frames the chunks solve.
@@ -12,13 +14,14 @@ from rq.exceptions import NoSuchJobError
 from rq.job import Job
 
 from jobstore.inputs import iteration_cap
+from jobstore.queue import LOST
 from jobstore.records import MESH_FIELDS, TERMINAL, JobRecord, ProgressMeta
-from jobstore.storage import Storage
+from jobstore.storage import Storage, utcnow
 from service.schemas import JobLinks, JobStatus, Progress
 
 _RQ_TO_STATUS = {"queued": "queued", "deferred": "queued", "scheduled": "queued", "started": "running",
                  "finished": "finished", "failed": "failed", "stopped": "cancelled", "canceled": "cancelled"}
-LOST = "the queue has no record of this unfinished job (Redis was reset or its record expired); submit it again"
+_WAITING = ("queued", "deferred", "scheduled")
 
 
 def job_links(job_id: str) -> JobLinks:
@@ -44,22 +47,38 @@ def _progress(meta: ProgressMeta) -> Progress:
                     eta_s=None if eta is None else round(eta, 3))
 
 
+def settle(storage: Storage, record: JobRecord, status: str, error: str | None) -> JobRecord:
+    """Write terminal ``status`` that the queue reports to job.json before it is answered; the record as it
+    stands after (a worker may have settled it first: then that is the answer)."""
+    changes = {"status": status, "error": error, "finished_at": utcnow()}
+    return storage.update_record(record.id, **changes) or record.model_copy(update=changes)  # None: purged
+
+
+def live_status(record: JobRecord, rq_state: str | None) -> str:
+    """The status of a job whose record is not terminal, from RQ's state of it: a job RQ has queued again
+    after a worker took it is ``retrying``; RQ's ``finished`` counts once job.json (written first) says so."""
+    if rq_state in _WAITING:
+        return "retrying" if record.status in ("running", "retrying") else "queued"
+    status = _RQ_TO_STATUS.get(rq_state or "", "queued")
+    return "running" if status == "finished" else status
+
+
 def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_requested: bool = False) -> JobStatus:
     """The JobStatus of one job (reads Redis via rq_job and, once finished, the report in storage)."""
     status, error, progress, energies, position = record.status, record.error, None, None, None
     if status not in TERMINAL:
         if rq_job is None:
-            status, error = "failed", LOST
-        else:
-            status = _RQ_TO_STATUS.get(rq_job.get_status(refresh=False) or "", "queued")
-            if status == "failed":
-                error = record.error or _rq_error(rq_job)
-            elif status == "queued":
-                position = rq_job.get_position()
-            raw = rq_job.meta.get("progress")
-            if raw and status == "running":
-                meta = ProgressMeta.model_validate(raw)
-                progress, energies = _progress(meta), meta.energies or None
+            return job_status(settle(storage, record, "failed", LOST), None, storage)
+        status = live_status(record, rq_job.get_status(refresh=False))
+        if status in TERMINAL:
+            reason = (record.error or _rq_error(rq_job)) if status == "failed" else None
+            return job_status(settle(storage, record, status, reason), None, storage)
+        if status == "queued":
+            position = rq_job.get_position()
+        raw = rq_job.meta.get("progress")
+        if raw and status == "running":
+            meta = ProgressMeta.model_validate(raw)
+            progress, energies = _progress(meta), meta.energies or None
     quality, groups = None, None
     if status == "finished":
         report = storage.read_json(record.id, "report.json") or {}
@@ -71,7 +90,8 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
                             fraction=1.0, elapsed_s=round(seconds, 3), eta_s=0.0)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
                      finished_at=record.finished_at, example=record.example, attempts=record.attempts,
-                     worker=record.worker, queue_position=position, progress=progress, energies=energies, error=error,
+                     max_attempts=record.max_attempts, worker=record.worker, queue_position=position,
+                     progress=progress, energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL,
                      iterations=record.iterations, converged=record.converged, quality=quality,
                      options=record.options, links=job_links(record.id), from_job=record.from_job,
@@ -93,8 +113,7 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
     if status not in TERMINAL:
         assembly = _fetch(queue.redis, record.id)
         if assembly is None:
-            status, error = "failed", "the queue has no record of this unfinished job (Redis was reset or its " \
-                                      "record expired); submit it again"
+            return sequence_status(settle(storage, record, "failed", LOST), queue, storage)
         else:
             done, elapsed, phase, started = 0, 0.0, "loading", False
             for c in chunks:
@@ -117,9 +136,10 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
             elif started:
                 phase, status = "solving", "running"
             else:
-                status = _RQ_TO_STATUS.get(a_state or "", "queued")
-                if status == "failed":
-                    error = record.error or "failed"
+                status = live_status(record, a_state)
+                if status in TERMINAL:
+                    reason = (record.error or _rq_error(assembly)) if status == "failed" else None
+                    return sequence_status(settle(storage, record, status, reason), queue, storage)
             eta = elapsed / done * (total - done) if done else None
             progress = Progress(phase=phase, iteration=done, max_iterations=total,
                                 fraction=round(done / total, 4) if total else 0.0, elapsed_s=round(elapsed, 3),
@@ -132,7 +152,8 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                             elapsed_s=round(seconds, 3), eta_s=0.0, frames_done=total, frames=total)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
                      finished_at=record.finished_at, example=record.example, attempts=record.attempts,
-                     worker=record.worker, queue_position=None, progress=progress, energies=energies, error=error,
+                     max_attempts=record.max_attempts, worker=record.worker, queue_position=None, progress=progress,
+                     energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
                      converged=record.converged, quality=quality, options=record.options,
                      links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],

@@ -32,7 +32,7 @@ def service_values(tmp_path_factory, redis_url) -> dict:
             "max_upload_bytes": 3 * 1024 * 1024, "max_request_bytes": 16 * 1024 * 1024,
             "max_segmentation_bytes": 1024 * 1024,
             "retries": 1, "progress_interval_s": 0.2, "events_poll_interval_s": 0.1,
-            "worker_maintenance_interval_s": 1, "worker_heartbeat_grace_s": 2}
+            "worker_maintenance_interval_s": 1, "worker_heartbeat_interval_s": 1, "worker_heartbeat_grace_s": 2}
 
 
 @pytest.fixture(scope="session")

@@ -131,3 +131,65 @@ def gltf_report(path) -> dict:
     out = subprocess.run([node, str(REPO / "tests" / "js" / "gltf_validate.mjs"), str(path)], capture_output=True,
                          check=True, timeout=60)
     return json.loads(out.stdout)
+
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+class WorkerPool:
+    """Real ``python -m worker`` processes, each in its own session so it can be SIGKILLed alone."""
+
+    def __init__(self, env: dict, log_dir: Path):
+        self.env, self.log_dir = env, log_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.main: str | None = None
+        self._started = 0
+
+    def start(self, role: str) -> str:
+        """Start a worker named ``<role>-<n>`` (names are never reused: RQ refuses a dead worker's name
+        until its key expires); returns the name."""
+        self._started += 1
+        name = f"{role}-{self._started}"
+        log = open(self.log_dir / f"{name}.log", "ab")
+        proc = subprocess.Popen([sys.executable, "-m", "worker", "--name", name], cwd=REPO, env=self.env,
+                                stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs[name] = proc
+        return name
+
+    def kill(self, name: str) -> None:
+        """SIGKILL the worker's main process, as the OOM killer or a lost machine would."""
+        proc = self.procs.pop(name)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+
+    def alive(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is None]
+
+    def stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in self.procs.values():
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+        self.procs.clear()

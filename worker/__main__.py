@@ -3,7 +3,8 @@
 Scale by starting more of them, on this machine or others that share Redis
 and the storage folder. SIGTERM finishes the current job then exits (RQ's
 warm shutdown); a second SIGTERM or a SIGKILL abandons it, and a live
-worker (or the API) retries or fails it within seconds.
+worker (or the API) retries or fails it within seconds. A Redis outage does
+not end it: it waits for Redis and works on (worker.rq_worker.work_supervised).
 """
 import argparse
 import os
@@ -14,11 +15,9 @@ from worker.blas_threads import use_one_blas_thread
 
 use_one_blas_thread()  # before numpy loads: scale with worker processes, not BLAS threads
 
-from redis import Redis  # noqa: E402 -- after the thread settings, which numpy reads when it loads
-
 import worker.jobs  # noqa: F401,E402 -- imported once here so every forked horse starts with the solver loaded
 from jobstore.settings import get_settings  # noqa: E402
-from worker.rq_worker import TransferWorker  # noqa: E402
+from worker.rq_worker import TransferWorker, work_supervised, worker_connection  # noqa: E402
 
 
 def main(argv=None) -> None:
@@ -30,12 +29,12 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     s = get_settings()
     interval = s.worker_maintenance_interval_s
-    w = TransferWorker([s.queue_name], connection=Redis.from_url(s.redis_url),
+    w = TransferWorker([s.queue_name], connection=worker_connection(s.redis_url, s.worker_redis_retry_s),
                        name=args.name or f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(3)}",
-                       maintenance_interval=interval, job_monitoring_interval=interval,
+                       maintenance_interval=interval, job_monitoring_interval=s.worker_heartbeat_interval_s,
                        worker_ttl=max(interval + 15, 30), heartbeat_grace_s=s.worker_heartbeat_grace_s,
                        default_result_ttl=s.result_ttl_s)
-    w.work(burst=args.burst, logging_level=args.log_level)
+    work_supervised(w, burst=args.burst, logging_level=args.log_level)
 
 
 if __name__ == "__main__":

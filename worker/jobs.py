@@ -18,7 +18,8 @@ from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
 from jobstore.inputs import iteration_cap, load_job_inputs, load_job_start
-from jobstore.records import RESULT_FORMATS
+from jobstore.queue import LOST
+from jobstore.records import RESULT_FORMATS, TERMINAL
 from jobstore.settings import get_settings
 from jobstore.storage import Storage, utcnow
 from solver.io.meshes import mesh_bytes
@@ -26,7 +27,7 @@ from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup
 from solver.options import TransferOptions
 from solver.fit.transfer import TransferInputs, TransferResult, transfer
-from worker.progress import JobCancelled, ProgressReporter
+from worker.progress import JobCancelled, JobLost, ProgressReporter
 
 log = logging.getLogger(__name__)
 
@@ -44,10 +45,10 @@ def open_job(job_id: str):
 def run_transfer(job_id: str) -> dict:
     """Run the transfer of stored job ``job_id``; returns a small summary (RQ keeps it as the job's result)."""
     settings, storage, job, record = open_job(job_id)
-    if record.status == "cancelled":
-        return {"status": "cancelled"}
     record = storage.update_record(job_id, status="running", attempts=record.attempts + 1, started_at=utcnow(),
                                    worker=job.worker_name, error=None)
+    if record.status in TERMINAL:  # cancelled while queued, or a late retry of a job already settled
+        return {"status": record.status}
     reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
     try:
         reporter.phase("loading", iteration_cap(record))
@@ -61,15 +62,19 @@ def run_transfer(job_id: str) -> dict:
         storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         log.info("job %s cancelled", job_id)
         return {"status": "cancelled"}
+    except JobLost:
+        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=LOST)
+        log.warning("job %s failed: Redis lost it while it ran", job_id)
+        return {"status": "failed"}
     except Exception as exc:
         job.retries_left = 0  # deterministic: running it again would fail again
         reason = (f"timed out after {settings.job_timeout_s} s (job_timeout_s)"
                   if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
         storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
         raise
-    storage.update_record(job_id, status="finished", finished_at=utcnow(), iterations=result.iterations,
-                          converged=result.converged)
-    return {"status": "finished", "iterations": result.iterations, "converged": result.converged}
+    record = storage.update_record(job_id, status="finished", finished_at=utcnow(), iterations=result.iterations,
+                                   converged=result.converged)
+    return {"status": record.status, "iterations": result.iterations, "converged": result.converged}
 
 
 def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,
@@ -100,18 +105,33 @@ def record_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> No
     """RQ failure callback: note in job.json that the job's worker died (retried or failed).
 
     RQ calls it from whichever process runs StartedJobRegistry.cleanup (a
-    worker's maintenance pass or the API) for a job whose heartbeat expired.
-    Other failures are recorded by run_transfer itself.
+    worker's maintenance pass or the API) for a job whose heartbeat expired,
+    before it retries or fails the job. Other failures are recorded by the
+    job function itself, a killed work horse by the worker
+    (worker.rq_worker.TransferWorker.handle_job_failure).
     """
     if exc_type is None or not issubclass(exc_type, AbandonedJobError):
         return
+    record_failed_attempt(job, "the worker running it stopped responding (killed or lost)",
+                          retried=bool(job.retries_left and job.retries_left > 0))
+
+
+def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
+    """job.json after RQ failed an attempt of RQ job ``job`` for ``cause`` (its worker or its work horse died):
+    ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A chunk job fails its sequence job
+    once out of retries (a retried chunk leaves it running)."""
     storage = Storage(get_settings().storage_dir)
-    if job.retries_left:
-        storage.update_record(job.id, status="queued",
-                              error=f"worker lost during attempt; retrying ({job.retries_left} retries left)")
+    job_id, _, chunk = job.id.partition("_chunk")
+    record = storage.read_record(job_id)
+    if record is None:
+        return
+    attempt = f"attempt {record.attempts}" + (f" of {record.max_attempts}" if record.max_attempts else "")
+    if chunk:
+        if not retried:
+            storage.update_record(job_id, status="failed", finished_at=utcnow(),
+                                  error=f"{job.id}: {cause}; no retries left")
+    elif retried:
+        storage.update_record(job_id, status="retrying", error=f"{attempt} stopped: {cause}; retrying")
     else:
-        record = storage.read_record(job.id)
-        attempts = record.attempts if record else "?"
-        storage.update_record(job.id, status="failed", finished_at=utcnow(),
-                              error=f"the worker running this job stopped responding (killed or lost) after "
-                                    f"{attempts} attempt(s); no retries left")
+        storage.update_record(job_id, status="failed", finished_at=utcnow(),
+                              error=f"{attempt} stopped: {cause}; no retries left")

@@ -3,9 +3,13 @@
 The solver calls it after every iteration. Redis and the file system are
 touched at most every ``progress_interval_s`` (and on the last iteration), so
 progress costs the solver nothing measurable and readers pay Redis reads only.
+A progress write is also where a job notices a Redis outage (the write is
+skipped, the solve goes on) and a Redis that forgot it (``JobLost``).
 """
+import logging
 import time
 
+from redis.exceptions import RedisError
 from rq.job import Job
 
 from jobstore.queue import cancel_key
@@ -14,8 +18,36 @@ from jobstore.storage import Storage
 from solver.fit.transfer import Progress
 
 
+log = logging.getLogger(__name__)
+
+
 class JobCancelled(Exception):
     """Raised from the progress callback to stop the solver when the job's cancel flag is up."""
+
+
+class JobLost(Exception):
+    """Raised from the progress callback when Redis no longer has the running job (restarted without
+    persistence): RQ can neither finish nor retry it, so the job fails now, once, rather than run on unseen."""
+
+
+def publish(job: Job, progress: dict, cancel_id: str) -> None:
+    """Write ``progress`` to RQ job ``job``'s meta; JobCancelled if job ``cancel_id`` has its cancel flag up,
+    JobLost if Redis has lost the job. With Redis unreachable (past the connection's own retries) the write is
+    skipped and the solve goes on: progress is advisory, the result is what job.json commits."""
+    try:
+        with job.connection.pipeline(transaction=False) as p:
+            p.exists(job.key)
+            p.exists(cancel_key(cancel_id))
+            known, cancelled = p.execute()
+        if not known:
+            raise JobLost(job.id)
+        job.meta["progress"] = progress
+        job.save_meta()
+    except RedisError as exc:
+        log.warning("job %s: progress not published, Redis unavailable (%s)", job.id, exc)
+        return
+    if cancelled:
+        raise JobCancelled(cancel_id)
 
 
 class ProgressReporter:
@@ -48,9 +80,6 @@ class ProgressReporter:
                                     {"iterations": self.iterations, "terms": self.curves, "complete": False})
 
     def flush(self) -> None:
-        """Write the progress to job.meta and stop the solve if a cancel was requested."""
+        """Write the progress to job.meta and stop the solve if a cancel was requested (see publish)."""
         self._last_flush = time.monotonic()
-        self.job.meta["progress"] = self.meta.model_dump()
-        self.job.save_meta()
-        if self.job.connection.exists(cancel_key(self.job_id)):
-            raise JobCancelled(self.job_id)
+        publish(self.job, self.meta.model_dump(), self.job_id)

@@ -18,13 +18,13 @@ import logging
 import time
 
 import numpy as np
-from rq.exceptions import AbandonedJobError, NoSuchJobError
+from rq.exceptions import NoSuchJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
-from jobstore.queue import cancel_key
+from jobstore.queue import LOST
+from jobstore.records import TERMINAL
 from jobstore.sequences import load_sequence_inputs, record_chunks
-from jobstore.settings import get_settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
 from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
@@ -32,8 +32,8 @@ from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgres
 from solver.io.sequences import sequence_bytes
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
 from solver.fit.transfer import prepare_template
-from worker.jobs import open_job
-from worker.progress import JobCancelled
+from worker.jobs import open_job, record_abandoned
+from worker.progress import JobCancelled, JobLost, publish
 
 log = logging.getLogger(__name__)
 
@@ -55,10 +55,7 @@ class ChunkProgress:
 
     def flush(self) -> None:
         self._last = time.monotonic()
-        self.job.meta["progress"] = dict(self.meta)
-        self.job.save_meta()
-        if self.job.connection.exists(cancel_key(self.parent_id)):
-            raise JobCancelled(self.parent_id)
+        publish(self.job, dict(self.meta), self.parent_id)
 
 
 def _fail(storage: Storage, job, job_id: str, reason: str) -> None:
@@ -72,11 +69,11 @@ def _fail(storage: Storage, job, job_id: str, reason: str) -> None:
 def run_chunk(job_id: str, index: int) -> dict:
     """Solve chunk ``index`` of sequence job ``job_id``."""
     settings, storage, job, record = open_job(job_id)
-    if record.status in ("cancelled", "failed"):
-        return {"status": record.status}
     if record.status == "queued":
         record = storage.update_record(job_id, status="running", started_at=utcnow(), attempts=1,
                                        worker=job.worker_name, error=None)
+    if record.status in TERMINAL:  # failed or cancelled by another chunk meanwhile
+        return {"status": record.status}
     chunk = record_chunks(record)[index]
     reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
     try:
@@ -98,6 +95,9 @@ def run_chunk(job_id: str, index: int) -> dict:
     except JobCancelled:
         storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         return {"status": "cancelled"}
+    except JobLost:
+        _fail(storage, job, job_id, f"chunk {index}: {LOST}")
+        return {"status": "failed"}
     except Exception as exc:
         job.retries_left = 0
         reason = (f"chunk {index} timed out after {settings.job_timeout_s} s (job_timeout_s)"
@@ -124,10 +124,7 @@ def assemble(job_id: str) -> dict:
         return {"status": record.status}
 
     def phase(name: str) -> None:
-        job.meta["progress"] = {"phase": name}
-        job.save_meta()
-        if job.connection.exists(cancel_key(job_id)):
-            raise JobCancelled(job_id)
+        publish(job, {"phase": name}, job_id)
     try:
         tic = time.perf_counter()
         phase("writing")
@@ -171,23 +168,22 @@ def assemble(job_id: str) -> dict:
     except JobCancelled:
         storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         return {"status": "cancelled"}
+    except JobLost:
+        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=LOST)
+        return {"status": "failed"}
     except Exception as exc:
         job.retries_left = 0
         storage.update_record(job_id, status="failed", finished_at=utcnow(), error=f"{type(exc).__name__}: {exc}")
         raise
-    storage.update_record(job_id, status="finished", finished_at=utcnow(),
-                          iterations=int(sum(r["iterations"] for r in reports)),
-                          converged=all(r["converged"] for r in reports))
-    storage.discard_chunks(job_id)
-    return {"status": "finished", "frames": len(result)}
+    record = storage.update_record(job_id, status="finished", finished_at=utcnow(),
+                                   iterations=int(sum(r["iterations"] for r in reports)),
+                                   converged=all(r["converged"] for r in reports))
+    if record.status == "finished":
+        storage.discard_chunks(job_id)
+    return {"status": record.status, "frames": len(result)}
 
 
 def chunk_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> None:
-    """RQ failure callback of a chunk job: its worker died; once out of retries, the sequence job fails."""
-    if exc_type is None or not issubclass(exc_type, AbandonedJobError):
-        return
-    parent = job.id.split("_chunk")[0]
-    storage = Storage(get_settings().storage_dir)
-    if not job.retries_left:
-        storage.update_record(parent, status="failed", finished_at=utcnow(),
-                              error=f"the worker running {job.id} stopped responding (killed or lost); no retries left")
+    """RQ failure callback of a chunk job: its worker died; once out of retries, the sequence job fails
+    (worker.jobs.record_failed_attempt)."""
+    record_abandoned(job, connection, exc_type, exc_value, traceback)

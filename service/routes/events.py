@@ -2,8 +2,11 @@
 
 Events: ``status`` (a JobStatus, whenever the status changes), ``progress``
 (a Progress plus ``energies``, whenever the iteration changes) and, last,
-``done`` (the terminal JobStatus). The stream reads Redis every
-``events_poll_interval_s`` and sends a comment every 15 s to keep proxies open.
+``done`` (the terminal JobStatus), or ``error`` (an ErrorDetail: Redis went
+away, ``not_ready``) when the stream cannot go on; the job may still be
+running: read its status again, or follow it again, later. The stream reads
+Redis every ``events_poll_interval_s`` and sends a comment every 15 s to keep
+proxies open.
 """
 import asyncio
 import json
@@ -16,7 +19,7 @@ from starlette.concurrency import run_in_threadpool
 from jobstore.records import TERMINAL
 from service import deps
 from service.auth import caller
-from service.errors import error_responses
+from service.errors import ApiError, error_responses
 from service.jobs import Jobs
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -40,7 +43,11 @@ async def events(job_id: str, request: Request, owner: str | None = Depends(call
     async def stream():
         last_status, last_iteration, last_sent = None, None, time.monotonic()
         while True:
-            status = await run_in_threadpool(jobs.status, job_id, owner)
+            try:
+                status = await run_in_threadpool(jobs.status, job_id, owner)
+            except ApiError as exc:  # Redis unavailable (503), or the job purged meanwhile (404)
+                yield sse("error", exc.detail.model_dump())
+                return
             if status.status in TERMINAL:
                 yield sse("done", status.model_dump(mode="json"))
                 return

@@ -130,8 +130,11 @@ def test_finished_jobs_outlive_their_redis_records(client, one_worker, settings)
     assert client.get(done["links"]["result_glb"]).status_code == 200
     assert client.get(done["links"]["energy"]).json()["complete"]
 
-    # an unfinished job Redis no longer knows can never run: it is reported failed, with the reason
+    # an unfinished job Redis no longer knows can never run: it is reported failed, with the reason, and that
+    # answer is written to job.json first, so it is final (update_record itself refuses to reopen a record)
     storage = Storage(settings.storage_dir)
-    storage.update_record(done["id"], status="queued")
+    assert storage.update_record(done["id"], status="queued").status == "finished"
+    storage.write_record(storage.read_record(done["id"]).model_copy(update={"status": "queued"}))
     lost = client.get(done["links"]["self"]).json()
     assert lost["status"] == "failed" and "no record of this unfinished job" in lost["error"]
+    assert storage.read_record(done["id"]).status == "failed"

@@ -7,28 +7,7 @@ from pathlib import Path
 import httpx
 
 from jobstore.storage import Storage, new_job_id
-from service_helpers import serve, submit, wait_for, wait_status
-
-
-def children(pid: int) -> list[int]:
-    """Processes whose parent is ``pid`` (Linux /proc)."""
-    found = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            found.append(int(stat.parent.name))
-    return found
-
-
-def alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
+from service_helpers import alive, children, serve, submit, wait_for, wait_status
 
 
 def running_at(client, job_id: str, iteration: int) -> dict:
