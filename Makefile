@@ -1,4 +1,5 @@
-# One machine: `make up` starts Redis (if none answers), the API and one worker; `make down` stops them.
+# One machine: `make up` starts Redis (if none answers; warns if the one it finds does not persist), the API and one
+# worker; `make down` stops them.
 # Settings come from the environment (SHAPE_TRANSFER_*, see docs/service.md).
 
 PYTHON3  ?= python3.11

@@ -7,6 +7,7 @@ The service URL and API key come from --url/--api-key or the environment
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 import httpx
@@ -18,6 +19,7 @@ from solver.io.sequences import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
 SEQUENCE_FIELDS = ("source_rest", "target_rest", "segmentation", "source_frames")  # --source-frames
+RECONNECT_S = 2.0  # --wait: pause before following a job again after its events stream ended with a Redis outage
 
 
 def register(sub) -> None:
@@ -136,7 +138,8 @@ def submission(args) -> tuple[dict, dict]:
 
 
 def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
-    """Follow the job's Server-Sent Events with a progress bar; the final status."""
+    """Follow the job's Server-Sent Events with a progress bar (again after RECONNECT_S while the service answers
+    that Redis is unavailable); the final status."""
     bar = None
     if not quiet and sys.stderr.isatty():
         from tqdm import tqdm
@@ -146,22 +149,29 @@ def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:
             cap = "restart_max_iterations" if job.get("from_job") else "max_iterations"  # jobstore.inputs.iteration_cap
             total, unit = job["options"].get(cap), "it"
         bar = tqdm(total=total, unit=unit, file=sys.stderr, leave=False)
-    event, final = None, None
+    final = None
     try:
-        with http.stream("GET", job["links"]["events"]) as r:
-            checked(r)
-            for line in r.iter_lines():
-                if line.startswith("event: "):
-                    event = line[7:]
-                elif line.startswith("data: "):
-                    data = json.loads(line[6:])
-                    if event == "progress" and bar is not None:
-                        bar.n = data["iteration"]
-                        if (data.get("energies") or {}).get("total") is not None:
-                            bar.set_postfix_str(f"E={data['energies']['total']:.3e}", refresh=False)
-                        bar.refresh()
-                    elif event == "done":
-                        final = data
+        while final is None:
+            event, data = None, None
+            with http.stream("GET", job["links"]["events"]) as r:
+                checked(r)
+                for line in r.iter_lines():
+                    if line.startswith("event: "):
+                        event = line[7:]
+                    elif line.startswith("data: "):
+                        data = json.loads(line[6:])
+                        if event == "progress" and bar is not None:
+                            bar.n = data["iteration"]
+                            if (data.get("energies") or {}).get("total") is not None:
+                                bar.set_postfix_str(f"E={data['energies']['total']:.3e}", refresh=False)
+                            bar.refresh()
+                        elif event == "done":
+                            final = data
+            if event == "error" and data.get("code") == "not_ready":  # Redis went away: the job may run on
+                print(f"waiting: {data.get('reason')}", file=sys.stderr)
+                time.sleep(RECONNECT_S)
+            elif final is None:
+                break
     finally:
         if bar is not None:
             bar.close()

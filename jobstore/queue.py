@@ -30,7 +30,7 @@ JOB_FUNCTION = "worker.jobs.run_transfer"
 FAILURE_CALLBACK = "worker.jobs.record_abandoned"
 CANCEL_KEY = "shape-transfer:cancel:{}"
 LOST = "the queue has no record of this unfinished job (Redis was reset or its record expired); submit it again"
-# the API's client fails fast (a 503, /readyz within seconds) but retries once on a fresh connection: after a
+# the API's client fails fast (1 s to connect, 3 tries: a 503 and /readyz within 5 s) but does retry: after a
 # Redis restart the pool's first connection is dead
 API_RETRY = RedisRetry(ExponentialBackoff(cap=0.2, base=0.05), retries=2)
 
@@ -45,7 +45,7 @@ class JobQueue:
 
     def __init__(self, settings: Settings, redis: Redis | None = None):
         self.settings = settings
-        self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=5,
+        self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=1,
                                                 retry=API_RETRY)
         self.queue = Queue(settings.queue_name, connection=self.redis)
         self._last_reap = 0.0

@@ -137,13 +137,13 @@ class TransferWorker(Worker):
         self._horse_death = horse_death(ret_val)
 
     def handle_job_failure(self, job, queue, started_job_registry=None, exc_string="", execution=None):
-        """RQ's failure handling (retry, or the failed registry), then job.json for a horse that died: the job
-        function records its own errors, a killed horse cannot."""
-        retried = bool(job.should_retry) and self._stopped_job_id != job.id
-        super().handle_job_failure(job, queue, started_job_registry, exc_string, execution)
+        """job.json for a horse that died (the job function records its own errors, a killed horse cannot),
+        then RQ's failure handling (retry, or the failed registry): in that order, so that an API reading RQ's
+        ``failed`` finds the record already written, with this reason."""
         cause, self._horse_death = getattr(self, "_horse_death", None), None
         if cause is not None:
-            record_failed_attempt(job, cause, retried)
+            record_failed_attempt(job, cause, retried=bool(job.should_retry) and self._stopped_job_id != job.id)
+        super().handle_job_failure(job, queue, started_job_registry, exc_string, execution)
 
 
 def horse_death(status: int | None) -> str:

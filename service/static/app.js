@@ -231,6 +231,7 @@ function renderStatus(status) {
     $('progress').value = 0;
     $('progress-text').textContent = {
       queued: 'Queued: waiting for a worker.', running: 'Starting…',
+      retrying: `Retrying: attempt ${status.attempts} of ${status.max_attempts ?? '?'} lost its worker; the next waits for one.`,
       cancelled: status.started_at ? 'Cancelled while running.' : 'Cancelled before it started.',
       failed: status.started_at ? 'Failed while running.' : 'Failed before it started.',
       finished: 'Finished.' }[status.status] || '';
