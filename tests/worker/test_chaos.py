@@ -3,7 +3,8 @@
 
 What each shows (docs/service.md, "Failure modes"): the worker survives a Redis restart and its job finishes (or,
 when Redis forgot it, fails) once, every status answered while polling in an order that never goes back; /events
-ends with an ``error`` event, not a broken body; /readyz says the truth within 5 s; a killed work horse is
+ends with an ``error`` event, not a broken body (and the command line's --wait follows on to the end); /readyz
+says the truth within 5 s; a killed work horse is
 ``retrying`` (attempt 1 of 2) and then ``failed`` with the signal in job.json.
 """
 import json
@@ -16,6 +17,7 @@ import time
 import httpx
 import pytest
 
+from cli.remote import follow
 from jobstore.queue import LOST
 from jobstore.storage import Storage
 from service import embedded_redis
@@ -179,7 +181,11 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     events = EventsLog(chaos["url"], job["id"])
-    time.sleep(0.3)  # the stream is open
+    followed = {}  # what `shape-transfer submit --wait` ends with: it follows again after the error event
+    cli_thread = threading.Thread(target=lambda: followed.update(
+        follow(httpx.Client(base_url=chaos["url"], timeout=30), job, quiet=True)), daemon=True)
+    cli_thread.start()
+    time.sleep(0.3)  # the streams are open
 
     def not_ready():
         r = client.get("/readyz")
@@ -198,6 +204,8 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
     assert events.broken is None and events.events, events.broken
     last, data = events.events[-1]
     assert last == "error" and data["code"] == "not_ready", events.events[-1]
+    cli_thread.join(30)
+    assert followed.get("status") == "finished", followed
 
 
 def test_redis_restart_without_persistence(chaos, case_files):
