@@ -24,7 +24,7 @@ def register(sub) -> None:
     run.add_argument("--target-rest", type=Path)
     run.add_argument("--segmentation", type=Path)
     run.add_argument("--out", type=Path, required=True,
-                     help="result mesh (.ply, .obj or .glb); for a sequence .glb, .npz or .zip")
+                     help="result mesh (.ply, .obj, .glb or .usdc); for a sequence .glb, .npz, .zip or .usdc")
     run.add_argument("--report", type=Path, help="write a JSON report here")
     run.add_argument("--preset", choices=sorted(PRESETS), default="default")
     run.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"])
@@ -88,13 +88,15 @@ def is_sequence_case(path: Path | None) -> bool:
 
 
 def cmd_run(args) -> int:
-    if args.source_frames is not None or is_sequence_case(args.case):
+    if args.source_frames is not None or args.source_animated is not None or is_sequence_case(args.case):
         if args.from_result is not None:
-            raise InputError("--from-result", "re-solves one pose, not a sequence (--source-frames or a sequence "
-                                              "--case): give --source-pose or a case folder")
+            raise InputError("--from-result", "re-solves one pose, not a sequence (--source-frames, "
+                                              "--source-animated or a sequence --case): give --source-pose or a "
+                                              "case folder")
         return cmd_run_sequence(args)
     if sequence_flags_given(args):
-        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames (or a sequence --case)")
+        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames, --source-animated (or "
+                                                                "a sequence --case)")
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     options = options_from_args(args)
@@ -128,10 +130,14 @@ def cmd_run_sequence(args) -> int:
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
                                         + ", ".join("." + f for f in WRITE_SEQUENCE_FORMATS))
-    given = [flag for flag, value in (("--source-frames", args.source_frames), ("--case", args.case),
-                                      ("--source-pose", args.source_pose)) if value is not None]
+    given = [flag for flag, value in (("--source-frames", args.source_frames), ("--source-animated",
+                                                                                args.source_animated),
+                                      ("--case", args.case), ("--source-pose", args.source_pose)) if value is not None]
     if len(given) > 1:
-        raise InputError("command line", f"give one of --source-frames, --case, --source-pose, not {' and '.join(given)}")
+        raise InputError("command line", f"give one of --source-frames, --source-animated, --case, --source-pose, "
+                                         f"not {' and '.join(given)}")
+    if args.joint_parts is not None and args.source_animated is None:
+        raise InputError("--joint-parts", "only with --source-animated (it groups a skin's joints into parts)")
     seq = sequence_options(args)
     case = None if args.case is None else load_sequence_case(args.case)
     up = args.up or (None if case is None else case.info.get("up"))
@@ -141,6 +147,8 @@ def cmd_run_sequence(args) -> int:
         seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="segmentation.json")
         template = prepare_template(case.source_rest, case.target_rest, case.faces, seg, options)
         frames = FrameSequence(case.frames, case.fps, case.faces)
+    elif args.source_animated is not None:
+        template, frames = animated_files(args, options)
     else:
         template, frames = sequence_files(args, options)
     run_sequence(args, template, frames, options, seq)
@@ -173,6 +181,36 @@ def sequence_files(args, options):
     seg = load_segmentation(args.segmentation.read_bytes(), len(V_sr), F, source=args.segmentation.name)
     frames = read_sequence(args.source_frames)
     check_sequence_template(frames, len(V_sr), F, args.source_frames.name)
+    return prepare_template(V_sr, V_tr, F, seg, options), frames
+
+
+def animated_files(args, options):
+    """The template and the frames of ``run --source-animated``: the skinned file's bind pose and skinned
+    animation (solver.io.skinning), its segmentation (--segmentation, --joint-parts or the skin weights'), the
+    target from --target-rest."""
+    from solver.io.skinning import animated_source
+    from solver.fit.transfer import prepare_template
+    from solver.io.validate import check_mesh, check_same_template
+
+    if args.source_rest is not None:
+        raise InputError("--source-rest", "not with --source-animated: its bind pose is the source's rest")
+    if args.target_rest is None:
+        raise InputError("command line", "missing --target-rest")
+    for path in (args.source_animated, args.target_rest, args.segmentation, args.joint_parts):
+        if path is not None and not path.exists():
+            raise InputError(str(path), "no such file")
+    name = args.source_animated.name
+    V_sr, F, seg, frames = animated_source(
+        args.source_animated.read_bytes(), name, args.fps,
+        None if args.segmentation is None else args.segmentation.read_bytes(),
+        None if args.joint_parts is None else args.joint_parts.read_bytes(),
+        segmentation_source=args.segmentation.name if args.segmentation else "segmentation",
+        joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts")
+    V_tr, F_tr = read_mesh(args.target_rest)
+    meshes = {name: (V_sr, F), args.target_rest.name if args.target_rest.name != name else "target_rest": (V_tr, F_tr)}
+    for key, (V, faces) in meshes.items():
+        check_mesh(key, V, faces)
+    check_same_template(meshes)
     return prepare_template(V_sr, V_tr, F, seg, options), frames
 
 

@@ -26,11 +26,19 @@ def _default(field: str):
 
 def add_sequence_arguments(parser) -> None:
     """--source-frames and the sequence flags, as one argument group of ``parser``."""
-    seq = parser.add_argument_group("sequences (--source-frames instead of --source-pose)")
+    seq = parser.add_argument_group("sequences (--source-frames or --source-animated instead of --source-pose)")
     seq.add_argument("--source-frames", type=Path,
                      help="a pose sequence instead of --source-pose: .zip of per-frame meshes, .npz (frames), "
-                          ".glb/.gltf with morph targets; the result is .glb (animated), .npz or .zip")
-    seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30)")
+                          ".glb/.gltf with morph targets; the result is .glb (animated), .npz, .zip or .usdc")
+    seq.add_argument("--source-animated", type=Path,
+                     help="a skinned, animated .glb/.gltf instead of --source-rest and --source-pose: its bind pose "
+                          "is the source's rest, its first animation (linear blend skinning) the frames, its skin "
+                          "weights the segmentation unless --segmentation or --joint-parts is given")
+    seq.add_argument("--joint-parts", type=Path,
+                     help="with --source-animated: JSON {joint name: part name} grouping the skin's joints into "
+                          "parts (unnamed joints take their nearest named ancestor's part)")
+    seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30); with --source-animated "
+                                               "the animation is sampled at this rate (default: at its keyframes)")
     seq.add_argument("--cutoff", type=float, help=f"low-pass cut-off, Hz (default {_default('cutoff_hz'):g})")
     seq.add_argument("--no-filter", action="store_true", help="no temporal filter")
     seq.add_argument("--chunk-frames", type=int, help=f"frames per chunk, each started cold "
@@ -56,12 +64,14 @@ def json_file(path: Path | None) -> dict:
 
 
 def sequence_flags_given(args) -> list[str]:
-    """The sequence flags (not --source-frames) given on the command line."""
+    """The sequence flags (not --source-frames / --source-animated) given on the command line."""
     given = [f"--{dest.replace('_', '-')}" for dest in FLAG_FIELDS if getattr(args, dest) is not None]
     if args.no_filter:
         given.append("--no-filter")
     if args.sequence_options is not None:
         given.append("--sequence-options")
+    if args.joint_parts is not None:
+        given.append("--joint-parts")
     return given
 
 

@@ -12,7 +12,7 @@ vertex count, the template, the options), then
 - one job with the service's id (worker.sequence_jobs.assemble) depends on
   all of them (RQ ``depends_on``): it blends the chunks' overlaps, filters
   the trajectories, locks the pinned feet, measures every frame and writes
-  result.glb (animated), result.npz and result.zip.
+  result.glb (animated), result.npz, result.zip and result.usdc (time-sampled points).
 
 Where a sequence job stands (its progress summed over the chunks) is
 service.status.sequence_status.
@@ -43,7 +43,7 @@ CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
 ASSEMBLE_FUNCTION = "worker.sequence_jobs.assemble"
 CHUNK_FAILURE_CALLBACK = "worker.sequence_jobs.chunk_abandoned"
 ASSEMBLE_FAILURE_CALLBACK = "worker.jobs.record_abandoned"
-SEQUENCE_RESULT_FORMATS = ("glb", "npz", "zip")
+SEQUENCE_RESULT_FORMATS = ("glb", "npz", "zip", "usdc")
 
 
 def chunk_job_id(job_id: str, index: int) -> str:

@@ -77,6 +77,8 @@ class JobLinks(BaseModel):
     result_ply: str | None = Field(None, description="One-pose jobs only.")
     result_npz: str | None = Field(None, description="Sequence jobs: frames (F, n, 3), faces, fps.")
     result_zip: str | None = Field(None, description="Sequence jobs: one PLY per frame.")
+    result_usdc: str | None = Field(None, description="USD (usd-core's crate format): the mesh; for a sequence job "
+                                                      "its points time-sampled at the sequence's frame rate.")
     highlights: str
     snapshots: str
     contacts: str | None = Field(None, description="One-pose jobs: the source pose's contact groups.")

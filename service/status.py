@@ -27,7 +27,7 @@ _WAITING = ("queued", "deferred", "scheduled")
 def job_links(job_id: str) -> JobLinks:
     base = f"/v1/jobs/{job_id}"
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
-                    result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply",
+                    result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply", result_usdc=f"{base}/result.usdc",
                     highlights=f"{base}/highlights", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
                     inputs={name: f"{base}/inputs/{name}.glb" for name in MESH_FIELDS})
 

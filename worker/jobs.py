@@ -2,7 +2,7 @@
 
 It reads the job's inputs from the storage folder (and, for a from_job job,
 the earlier job's result to start from), runs the solver with a
-bounded-rate progress callback, and writes result.glb/.obj/.ply, energy.json,
+bounded-rate progress callback, and writes result.glb/.obj/.ply/.usdc, energy.json,
 report.json, highlights.json (per-vertex flags for the studio's viewer) and
 snapshots/<iteration>.glb (when options.snapshot_iterations asked for them)
 atomically, then job.json last (its ``finished`` is the

@@ -7,7 +7,7 @@ every chunk has finished (RQ depends_on): it blends the overlaps, filters,
 locks the pinned feet exactly as solver.sequence.solve.retarget_sequence does, so a
 sequence job gives what ``shape-transfer run --source-frames`` gives, then
 measures every frame and writes result.glb (animated), result.npz,
-result.zip, report.json and energy.json, and job.json last.
+result.zip, result.usdc, report.json and energy.json, and job.json last.
 
 A chunk's own error fails the whole job at once (job.json ``failed``, the
 assembly cancelled); a chunk whose worker died is retried by RQ like any job.
@@ -24,7 +24,7 @@ from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
 from jobstore.records import TERMINAL
-from jobstore.sequences import load_sequence_inputs, record_chunks
+from jobstore.sequences import SEQUENCE_RESULT_FORMATS, load_sequence_inputs, record_chunks
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
 from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
@@ -139,7 +139,7 @@ def assemble(job_id: str) -> dict:
         template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
         fps = record.sequence["fps"]
         result = finish_frames(raw, frames.frames, pinned, fps, seq, template)
-        for fmt in ("glb", "npz", "zip"):
+        for fmt in SEQUENCE_RESULT_FORMATS:
             storage.write_file(job_id, f"result.{fmt}", sequence_bytes(result, F, fps, fmt))
         phase("measuring")
         seq_options = options.model_copy(update={"ground": "none" if record.sequence["ground"] is None

@@ -1,4 +1,4 @@
-"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip}."""
+"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip,usdc}."""
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Request
@@ -13,7 +13,8 @@ from service.schemas import EnergyCurves
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
 
 MEDIA_TYPES = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream",
-               "npz": "application/octet-stream", "zip": "application/zip"}
+               "npz": "application/octet-stream", "zip": "application/zip",
+               "usdc": "application/octet-stream"}  # USD crate: no registered media type
 
 
 @router.get("/{job_id}/energy", response_model=EnergyCurves, summary="Energy per term per iteration",
@@ -29,12 +30,13 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
 
 
 @router.get("/{job_id}/result.{fmt}", summary="The result mesh (vertex order of the inputs kept)",
-            description="One-pose jobs: glb, obj, ply. Sequence jobs: glb (one mesh, the frames as morph targets, "
-                        "a weights animation at the sequence's frame rate), npz (frames, faces, fps), zip (one PLY "
-                        "per frame).",
+            description="One-pose jobs: glb, obj, ply, usdc. Sequence jobs: glb (one mesh, the frames as morph "
+                        "targets, a weights animation at the sequence's frame rate), npz (frames, faces, fps), zip "
+                        "(one PLY per frame), usdc (USD: the mesh's points time-sampled, one time code per frame, "
+                        "at the sequence's frame rate).",
             response_class=FileResponse,
             responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})
-def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip"], owner: str | None = Depends(caller),
+def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip", "usdc"], owner: str | None = Depends(caller),
            jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
     path = jobs.result_file(job_id, owner, fmt)
     return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=jobs.download_name(job_id, owner, fmt))

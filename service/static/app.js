@@ -330,7 +330,7 @@ async function finished(status) {
 }
 
 function setDownloads(status) {
-  const links = { 'dl-glb': 'result_glb', 'dl-obj': 'result_obj', 'dl-ply': 'result_ply' };
+  const links = { 'dl-glb': 'result_glb', 'dl-obj': 'result_obj', 'dl-ply': 'result_ply', 'dl-usdc': 'result_usdc' };
   for (const [id, key] of Object.entries(links)) enable($(id), status && status.links[key], `${status?.id}.${id.slice(3)}`);
   enable($('dl-csv'), status && `${status.links.energy}?format=csv`, `${status?.id}-energy.csv`);
   enable($('dl-json'), status && `${status.links.energy}?format=json`, `${status?.id}-energy.json`);

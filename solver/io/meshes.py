@@ -18,7 +18,7 @@ from solver.errors import InputError
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit, loads_json
 
 READ_FORMATS = ("obj", "ply", "off", "glb", "gltf")
-WRITE_FORMATS = ("obj", "ply", "glb")
+WRITE_FORMATS = ("obj", "ply", "glb", "usdc")
 
 
 def file_format(name: str) -> str:
@@ -258,7 +258,7 @@ def read_mesh(path, name: str | None = None,
 
 
 def write_mesh(path, V: np.ndarray, F: np.ndarray) -> None:
-    """Write (V, F) to ``path`` (.obj, .ply or .glb) atomically: temp file then rename."""
+    """Write (V, F) to ``path`` (.obj, .ply, .glb or .usdc) atomically: temp file then rename."""
     path = Path(path)
     ext = path.suffix.lower().lstrip(".")
     if ext not in WRITE_FORMATS:
@@ -267,7 +267,10 @@ def write_mesh(path, V: np.ndarray, F: np.ndarray) -> None:
 
 
 def mesh_bytes(V: np.ndarray, F: np.ndarray, ext: str) -> bytes:
-    """Encode (V, F) as an OBJ, PLY or GLB file, vertex order kept."""
+    """Encode (V, F) as an OBJ, PLY, GLB or USD (solver.io.usd) file, vertex order kept."""
+    if ext == "usdc":
+        from solver.io.usd import usd_bytes
+        return usd_bytes(V, F)
     mesh = trimesh.Trimesh(vertices=np.asarray(V, dtype=np.float64), faces=np.asarray(F), process=False)
     data = mesh.export(file_type=ext)
     return data.encode() if isinstance(data, str) else data

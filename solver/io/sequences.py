@@ -38,7 +38,7 @@ from solver.io.meshes import READ_FORMATS, check_gltf, read_mesh, write_bytes_at
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
-WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip")
+WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip", "usdc")
 
 
 @dataclass
@@ -483,7 +483,10 @@ def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: s
 
 
 def sequence_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, fmt: str) -> bytes:
-    """The sequence encoded as an animated GLB, an .npz or a zip of PLY frames."""
+    """The sequence encoded as an animated GLB, an .npz, a zip of PLY frames or a time-sampled .usdc."""
+    if fmt == "usdc":
+        from solver.io.usd import usd_bytes
+        return usd_bytes(frames, faces, fps)
     if fmt == "glb":
         return animated_glb(frames, faces, fps)
     if fmt == "npz":
@@ -494,7 +497,7 @@ def sequence_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, fmt: str) 
 
 
 def write_sequence(path, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
-    """Write the sequence to ``path`` (.glb, .npz or .zip, by its extension) atomically."""
+    """Write the sequence to ``path`` (.glb, .npz, .zip or .usdc, by its extension) atomically."""
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in WRITE_SEQUENCE_FORMATS:
