@@ -20,6 +20,7 @@ from solver.io.sequences import sequence_format
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
 SEQUENCE_FIELDS = ("source_rest", "target_rest", "segmentation", "source_frames")  # --source-frames
 RECONNECT_S = 2.0  # --wait: pause before following a job again after its events stream ended with a Redis outage
+ANIMATED_FIELDS = ("target_rest", "source_animated")  # --source-animated; --segmentation, --joint-parts optional
 
 
 def register(sub) -> None:
@@ -36,7 +37,7 @@ def register(sub) -> None:
     submit.add_argument("--wait", action="store_true", help="follow the job's progress (iterations; frames for a "
                                                             "sequence), then download the result (see --out)")
     submit.add_argument("--out", type=Path, help="where --wait saves the result, format from the extension: .glb, "
-                                                 ".obj, .ply (a sequence: .glb animated, .npz, .zip); "
+                                                 ".obj, .ply, .usdc (a sequence: .glb animated, .npz, .zip, .usdc); "
                                                  "default: <id>.glb")
     submit.add_argument("--quiet", action="store_true", help="no progress bar")
     add_sequence_arguments(submit)
@@ -50,8 +51,8 @@ def register(sub) -> None:
 
     download = sub.add_parser("download", help="download a finished job's result mesh")
     download.add_argument("id")
-    download.add_argument("--format", choices=["glb", "obj", "ply", "npz", "zip"], default="glb",
-                          help="obj, ply: one-pose jobs; npz, zip: sequence jobs")
+    download.add_argument("--format", choices=["glb", "obj", "ply", "npz", "zip", "usdc"], default="glb",
+                          help="obj, ply: one-pose jobs; npz, zip: sequence jobs; usdc: both")
     download.add_argument("--out", type=Path, help="output path (default: <id>.<format>)")
     _common(download)
     download.set_defaults(func=cmd_download)
@@ -106,14 +107,17 @@ def submission(args) -> tuple[dict, dict]:
         options["max_iterations"] = args.max_iters
     data = {"options": json.dumps(options)}
     flags = sequence_flags_given(args)
-    given = [_flag(f) for f in (*FIELDS, "source_frames") if getattr(args, f) is not None]
+    given = [_flag(f) for f in (*FIELDS, "source_frames", "source_animated") if getattr(args, f) is not None]
     if args.from_job:
         others = given + flags + (["--example"] if args.example else [])
         if others:
             raise InputError("--from-job", f"reuses that job's inputs: give no {', '.join(others)} with it")
         return {**data, "from_job": args.from_job}, {}
-    if flags and args.source_frames is None and args.example is None:
-        raise InputError(", ".join(flags), "only with --source-frames (or a sequence --example)")
+    animated = args.source_animated is not None
+    if flags and args.source_frames is None and not animated and args.example is None:
+        raise InputError(", ".join(flags), "only with --source-frames, --source-animated (or a sequence --example)")
+    if args.joint_parts is not None and not animated:
+        raise InputError("--joint-parts", "only with --source-animated (it groups a skin's joints into parts)")
     if flags:
         data["sequence"] = json.dumps(sequence_options(args).model_dump(mode="json", exclude_unset=True))
     if args.example:
@@ -122,10 +126,17 @@ def submission(args) -> tuple[dict, dict]:
         return {**data, "example": args.example}, {}
     if args.source_frames is not None and args.source_pose is not None:
         raise InputError("command line", "give --source-frames (a sequence) or --source-pose (one pose), not both")
-    fields = FIELDS if args.source_frames is None else SEQUENCE_FIELDS
+    if animated:
+        clash = [_flag(f) for f in ("source_rest", "source_pose", "source_frames") if getattr(args, f) is not None]
+        if clash:
+            raise InputError("command line", f"give --source-animated or {', '.join(clash)}, not both: its bind pose "
+                                             "is the source's rest and its animation the frames")
+    fields = ANIMATED_FIELDS if animated else FIELDS if args.source_frames is None else SEQUENCE_FIELDS
     missing = [_flag(f) for f in fields if getattr(args, f) is None]
     if missing:
         raise InputError("command line", f"missing {', '.join(missing)} (or give --example)")
+    if animated:
+        fields += tuple(f for f in ("segmentation", "joint_parts") if getattr(args, f) is not None)
     files = {}
     for field in fields:
         path = getattr(args, field)

@@ -1,8 +1,10 @@
 """Sequence jobs: a pose sequence split into chunks that run as RQ jobs in parallel, then one assembly job.
 
-A submission with a ``source_frames`` file (instead of ``source_pose``), or
-``example=<name>`` of a bundled sequence (examples/sequences/<name>/), is a
-sequence job. It is validated whole before anything is queued (every frame's
+A submission with a ``source_frames`` file (instead of ``source_pose``), a
+``source_animated`` file (a skinned, animated glTF instead of ``source_rest`` and
+``source_pose``: solver.io.skinning; ``segmentation`` or a ``joint_parts`` JSON
+optional), or ``example=<name>`` of a bundled sequence
+(examples/sequences/<name>/), is a sequence job. It is validated whole before anything is queued (every frame's
 vertex count, the template, the options), then
 
 - the chunks of solver.sequence.solve.chunk_plan (a function of the frame count and
@@ -37,8 +39,11 @@ from jobstore.inputs import example_dir
 from jobstore.records import JobRecord
 
 FRAMES_FIELD = "source_frames"
+ANIMATED_FIELD = "source_animated"
+JOINT_PARTS_FIELD = "joint_parts"
 SEQUENCE_TEXT = "sequence"
 SEQUENCE_FILE_FIELDS = ("source_rest", "target_rest", "segmentation", FRAMES_FIELD)
+ANIMATED_FILE_FIELDS = ("target_rest", ANIMATED_FIELD)  # segmentation, joint_parts optional
 CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
 ASSEMBLE_FUNCTION = "worker.sequence_jobs.assemble"
 CHUNK_FAILURE_CALLBACK = "worker.sequence_jobs.chunk_abandoned"
@@ -65,15 +70,20 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
         raise InputError(f"{SEQUENCE_TEXT}.{where}" if where else SEQUENCE_TEXT, err["msg"]) from None
 
 
-def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS):
+def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS,
+                         fps: float | None = None):
     """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job: its inputs/,
     validated, or its bundled sequence example (examples/sequences/<name>/, made consistent by
     tools/make_sequences.py). ``limits``: the deployment's (Settings.input_limits), checked before each file
-    is decoded."""
+    is decoded. ``fps``: the rate a source_animated file is sampled at (default: the record's sequence
+    options' fps, else its keyframes)."""
     if record.example is not None:
         case = load_sequence_case(example_dir(examples_dir, record.example))
         seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="example")
         return case.source_rest, case.target_rest, case.faces, seg, FrameSequence(case.frames, case.fps, case.faces)
+    if ANIMATED_FIELD in record.files:
+        return _animated_inputs(folder, record, limits, fps if fps is not None else
+                                ((record.sequence or {}).get("options") or {}).get("fps"))
     meshes = {}
     for field in ("source_rest", "target_rest"):
         name = record.files[field]
@@ -96,20 +106,54 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
     return V_sr, V_tr, F, seg, frames
 
 
+def _animated_inputs(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
+    """The inputs of a source_animated job: the skinned file's bind pose, frames and segmentation
+    (solver.io.skinning.animated_source), the target checked against its template."""
+    from solver.io.skinning import animated_source
+    inputs = folder / "inputs"
+    name = record.files[ANIMATED_FIELD]
+    optional = {f: (inputs / record.files[f]).read_bytes() if f in record.files else None
+                for f in ("segmentation", JOINT_PARTS_FIELD)}
+    try:
+        V_sr, F, seg, frames = animated_source((inputs / name).read_bytes(), name, fps, optional["segmentation"],
+                                               optional[JOINT_PARTS_FIELD], limits)
+    except InputError as exc:
+        raise (renamed(exc, ANIMATED_FIELD) if exc.source == name else exc) from None
+    target = record.files["target_rest"]
+    try:
+        V_tr, F_tr = read_mesh((inputs / target).read_bytes(), target, limits)
+    except InputError as exc:
+        raise renamed(exc, "target_rest") from None
+    meshes = {ANIMATED_FIELD: (V_sr, F), "target_rest": (V_tr, F_tr)}
+    for field, (V, faces) in meshes.items():
+        check_mesh(field, V, faces)
+    check_same_template(meshes)
+    return V_sr, V_tr, F, seg, frames
+
+
 def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,
                     example: str | None = None, limits: InputLimits = DEFAULT_LIMITS) -> JobRecord:
     """The validated JobRecord of a sequence submission, uploaded or ``example`` (a bundled sequence's name);
     InputError naming the field otherwise."""
     if "source_pose" in form.files:
         raise InputError("source_pose", "give source_frames (a sequence) or source_pose (one pose), not both")
-    missing = [f for f in SEQUENCE_FILE_FIELDS if f not in form.files] if example is None else []
+    animated = ANIMATED_FIELD in form.files
+    if animated:
+        clash = [f for f in ("source_rest", FRAMES_FIELD) if f in form.files]
+        if clash:
+            raise InputError(clash[0], f"not with {ANIMATED_FIELD}: its bind pose is the source's rest and its "
+                                       "animation the frames")
+    elif JOINT_PARTS_FIELD in form.files:
+        raise InputError(JOINT_PARTS_FIELD, f"only with {ANIMATED_FIELD} (it groups a skin's joints into parts)")
+    fields = ANIMATED_FILE_FIELDS if animated else SEQUENCE_FILE_FIELDS
+    missing = [f for f in fields if f not in form.files] if example is None else []
     if missing:
         raise InputError(missing[0], f"missing file field(s): {', '.join(missing)}")
     seq = resolve_sequence_options(form.text.get(SEQUENCE_TEXT))
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence")
-    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir, limits)
+    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
     plan = chunk_plan(len(frames.frames), seq)

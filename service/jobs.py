@@ -23,7 +23,7 @@ from jobstore.inputs import (START_FILE, example_defaults, find_example, input_m
                              rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
-from jobstore.sequences import FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence, sequence_record
+from jobstore.sequences import ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence, sequence_record
 from jobstore.settings import Settings
 from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
 from service.errors import ApiError
@@ -79,7 +79,7 @@ class Jobs:
             if example:
                 kind = find_example(examples_dir, example)[0]  # a bundled case or a bundled sequence
             else:
-                kind = "sequence" if FRAMES_FIELD in form.files else "pose"
+                kind = "sequence" if FRAMES_FIELD in form.files or ANIMATED_FIELD in form.files else "pose"
             if kind == "pose" and form.text.get("sequence"):
                 raise InputError("sequence", "sequence options need a source_frames file or a sequence example")
             missing = [f for f in FILE_FIELDS if f not in form.files] if kind == "pose" and not example else []

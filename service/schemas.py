@@ -46,6 +46,15 @@ class JobSubmitForm(BaseModel):
         "A pose sequence instead of source_pose (an animation job): .zip of per-frame meshes (natural name "
         "order), .npz with a `frames` array (frames, vertices, 3), or .glb/.gltf whose mesh animates morph "
         "targets. The result is an animated GLB (result.glb), result.npz and result.zip."))
+    source_animated: bytes | None = Field(None, json_schema_extra={"format": "binary"}, description=(
+        "A skinned, animated .glb/.gltf instead of source_rest and source_frames (a sequence job): its bind pose "
+        "is the source's rest, its first animation evaluated by linear blend skinning the frames (at its "
+        "keyframes, or at `sequence` fps), its skin weights the segmentation unless `segmentation` or "
+        "`joint_parts` is given. Refused (422) without a skin, weights, keyframes or with joints outside the "
+        "node hierarchy."))
+    joint_parts: bytes | None = Field(None, json_schema_extra={"format": "binary"}, description=(
+        "With source_animated: JSON {joint name: part name} grouping the skin's joints into parts (a joint it "
+        "does not name takes its nearest named ancestor's part)."))
     sequence: str | None = Field(None, description='JSON object of sequence options (with source_frames or a '
                                                    'sequence example), e.g. '
                                                    '{"fps": 30, "cutoff_hz": 6, "filter": true, "chunk_frames": 16}.')

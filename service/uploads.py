@@ -20,8 +20,8 @@ from jobstore.settings import Settings
 from service.errors import ApiError
 
 TEXT_FIELDS = ("options", "example", "sequence", "from_job")
-# a pose sequence instead of source_pose (jobstore.sequences)
-UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames")
+# a pose sequence instead of source_pose, a skinned animated source and its joint -> part map (jobstore.sequences)
+UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames", "source_animated", "joint_parts")
 
 
 @dataclass

@@ -1,0 +1,199 @@
+"""A skinned, animated glTF as the source (solver/io/skinning.py) and USD out (solver/io/usd.py): the bundled
+skinned anny (examples/skinned/walk_thin_to_big, tools/make_skinned.py) against anny's own posed meshes, the
+segmentation from its weights against the bundled one, the refusals, the command line and the service."""
+import json
+
+import numpy as np
+import pygltflib
+import pytest
+
+import cli
+from sequence_helpers import FAST
+from service_helpers import REPO, gltf_report, wait_status
+from solver.errors import InputError
+from solver.io.meshes import read_mesh
+from solver.io.sequences import sequence_bytes
+from solver.io.skinning import animated_source, read_animated_source, read_skinned, weight_segmentation
+from solver.io.usd import usd_bytes
+from solver.segmentation import load_segmentation
+
+SKINNED = REPO / "examples" / "skinned" / "walk_thin_to_big"
+CHARACTER = SKINNED / "character.glb"
+
+
+@pytest.fixture(scope="module")
+def animated():
+    return read_animated_source(CHARACTER.read_bytes(), CHARACTER.name)
+
+
+def labels_by_name(seg: dict) -> np.ndarray:
+    return np.array(seg["parts"])[np.asarray(seg["labels"])]
+
+
+def test_skinned_frames_equal_annys_own_posed_meshes(animated):
+    skinned, seq = animated
+    reference = np.load(SKINNED / "reference.npz")
+    height = np.ptp(skinned.rest[:, 1])
+    assert seq.frames.shape == (36, 13718, 3) and seq.fps == 30.0
+    error = np.abs(seq.frames[reference["frames"]] - reference["vertices"]).max()
+    assert error < 1e-5 * height, error
+    # the bind pose is the rest: the first keyframe has moved the body (walk phase 0, root motion)
+    assert np.abs(seq.frames[0] - skinned.rest).max() > 0.05
+
+
+def test_animation_sampled_at_a_given_fps(animated):
+    _, keyframes = animated
+    skinned, at15 = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=15.0)
+    assert at15.fps == 15.0 and len(at15.frames) == 18  # 35/30 s at 15 fps: t = 0, 1/15, ..., 17/15
+    # every other keyframe (up to the float32 keyframe times: 0.1 µm)
+    assert np.abs(at15.frames - keyframes.frames[::2]).max() < 1e-6
+    between = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=60.0)[1].frames[1]
+    lo, hi = keyframes.frames[0], keyframes.frames[1]  # halfway between two keyframes: between them
+    assert np.abs(between - (lo + hi) / 2).max() < 0.2 * np.abs(hi - lo).max()
+
+
+def test_segmentation_from_skin_weights_matches_the_bundled_one(animated):
+    skinned, _ = animated
+    bundled = json.loads((SKINNED / "segmentation.json").read_text())
+    mapped = weight_segmentation(skinned, json.loads((SKINNED / "joint_parts.json").read_text()))
+    assert (labels_by_name(mapped) == labels_by_name(bundled)).mean() >= 0.95
+    assert mapped["parents"] == bundled["parents"] and mapped["root"] == bundled["root"]
+    # the default grouping by the hierarchy refines the bundled parts: each of its parts lies in one of them
+    default = weight_segmentation(skinned)
+    load_segmentation(default, len(skinned.rest), skinned.faces)  # a tree of touching parts
+    ours, theirs = np.asarray(default["labels"]), labels_by_name(bundled)
+    inside = sum(np.unique(theirs[ours == p], return_counts=True)[1].max() for p in np.unique(ours))
+    assert inside / len(ours) >= 0.99, inside / len(ours)
+    assert 17 <= len(default["parts"]) <= 30 and default["root"] == "root"
+    assert {"head", "wrist.L", "foot.R"} <= set(default["parts"])  # fingers, face joints, toes merged in
+
+
+def test_the_skinned_example_passes_the_gltf_validator():
+    report = gltf_report(CHARACTER)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"]
+    assert report["info"]["animationCount"] == 1 and report["info"]["hasSkins"]
+
+
+def edited(change) -> bytes:
+    gltf = pygltflib.GLTF2.load_from_bytes(CHARACTER.read_bytes())
+    change(gltf)
+    return b"".join(gltf.save_to_bytes())
+
+
+def strip_weights(g):
+    for k in range(3):
+        setattr(g.meshes[0].primitives[0].attributes, f"JOINTS_{k}", None)
+        setattr(g.meshes[0].primitives[0].attributes, f"WEIGHTS_{k}", None)
+
+
+def empty_animation(g):
+    g.animations[0].channels = []
+
+
+def joint_outside(g):
+    g.skins[0].joints[5] = len(g.nodes) + 3
+
+
+def second_root(g):
+    g.nodes[0].children.remove(1)  # pelvis.L's subtree cut off from the root: two trees
+
+
+@pytest.mark.parametrize("change, message", [
+    (strip_weights, "its skin has no weights"),
+    (empty_animation, "has no frames"),
+    (lambda g: setattr(g, "animations", []), "has no animation"),
+    (joint_outside, "joints outside the hierarchy"),
+    (second_root, "joints outside one hierarchy"),
+])
+def test_bad_skinned_sources_are_refused_by_name(change, message):
+    with pytest.raises(InputError, match=message) as info:
+        read_animated_source(edited(change), "char.glb")
+    assert info.value.source == "char.glb"
+
+
+def test_an_unskinned_glb_and_an_unknown_joint_are_refused():
+    with pytest.raises(InputError, match="has no skin: an animated source must be a skinned glTF"):
+        read_animated_source((SKINNED / "target_rest.glb").read_bytes(), "target_rest.glb")
+    with pytest.raises(InputError, match="joints outside the hierarchy.*'tail'") as info:
+        animated_source(CHARACTER.read_bytes(), "char.glb", joint_parts=b'{"root": "hips", "tail": "hips"}')
+    assert info.value.source == "joint_parts"
+
+
+def test_usd_reads_back_with_the_points_and_time_samples(tmp_path, animated):
+    from pxr import Usd, UsdGeom
+    skinned, seq = animated
+    path = tmp_path / "walk.usdc"
+    path.write_bytes(sequence_bytes(seq.frames[:5], skinned.faces, 30.0, "usdc"))
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh"))
+    points = mesh.GetPointsAttr()
+    assert points.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert stage.GetTimeCodesPerSecond() == 30.0 and UsdGeom.GetStageUpAxis(stage) == "Y"
+    assert len(points.Get(3)) == 13718 and np.abs(np.array(points.Get(3)) - seq.frames[3]).max() < 1e-5
+    assert len(mesh.GetFaceVertexIndicesAttr().Get()) == skinned.faces.size
+    # one pose with UVs: no time samples, the UVs as primvars:st
+    uv = skinned.rest[:, :2]
+    path = tmp_path / "rest.usdc"  # a new file: usd-core maps the one it opened (rewriting it would crash it)
+    path.write_bytes(usd_bytes(skinned.rest, skinned.faces, uvs=uv))
+    stage = Usd.Stage.Open(str(path))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh"))
+    assert mesh.GetPointsAttr().GetTimeSamples() == []
+    st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
+    assert st.GetInterpolation() == "vertex" and np.abs(np.array(st.Get()) - uv).max() < 1e-6
+
+
+def test_the_skinned_example_runs_end_to_end_through_the_cli(tmp_path, capsys):
+    from pxr import Usd, UsdGeom
+    out = tmp_path / "walk.usdc"
+    rc = cli.main(["run", "--source-animated", str(CHARACTER), "--target-rest", str(SKINNED / "target_rest.glb"),
+                   "--joint-parts", str(SKINNED / "joint_parts.json"), "--fps", "3", "--no-filter",
+                   "--max-iters", "4", "--warm-iters", "1", "--out", str(out), "--quiet"])
+    assert rc == 0, capsys.readouterr().err
+    stage = Usd.Stage.Open(str(out))  # held: a prim does not keep its stage alive
+    points = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh")).GetPointsAttr()
+    assert points.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0] and len(points.Get(0)) == 13718
+    # the big target's shape (its edge lengths), the walk's motion (where the source frame has gone)
+    result = np.array(points.Get(3), dtype=np.float64)
+    skinned, seq = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=3.0)
+    target = read_mesh(SKINNED / "target_rest.glb")[0]
+    edges = np.concatenate([skinned.faces[:, [0, 1]], skinned.faces[:, [1, 2]], skinned.faces[:, [2, 0]]])
+
+    def edge_error(V):
+        lengths = np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
+        target_lengths = np.linalg.norm(target[edges[:, 0]] - target[edges[:, 1]], axis=1)
+        return np.mean(np.abs(lengths - target_lengths) / target_lengths)
+    assert edge_error(result) < 0.3 * edge_error(seq.frames[3])
+    assert np.linalg.norm(result.mean(0)[[0, 2]] - seq.frames[3].mean(0)[[0, 2]]) < 0.05
+
+    rc = cli.main(["run", "--source-animated", str(SKINNED / "target_rest.glb"), "--target-rest",
+                   str(SKINNED / "target_rest.glb"), "--out", str(out)])
+    assert rc == 2 and "target_rest.glb: has no skin" in capsys.readouterr().err
+
+
+def test_the_service_takes_a_skinned_source(client, one_worker, tmp_path):
+    files = {"source_animated": ("char.glb", CHARACTER.read_bytes()),
+             "target_rest": ("big.glb", (SKINNED / "target_rest.glb").read_bytes()),
+             "joint_parts": ("parts.json", (SKINNED / "joint_parts.json").read_bytes())}
+    seq = {"fps": 3, "filter": False, "warm_max_iterations": 1, "warm_min_iterations": 1, "quality_every": 0}
+    r = client.post("/v1/jobs", files=files, data={"options": json.dumps({**FAST, "max_iterations": 4,
+                                                                           "min_iterations": 1}),
+                                                  "sequence": json.dumps(seq)})
+    assert r.status_code == 202, r.text
+    assert r.json()["kind"] == "sequence" and r.json()["frames"] == 4 and r.json()["fps"] == 3.0
+    done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
+    assert done["status"] == "finished", done
+    usd = client.get(done["links"]["result_usdc"])
+    assert usd.status_code == 200
+    (tmp_path / "r.usdc").write_bytes(usd.content)
+    from pxr import Usd, UsdGeom
+    stage = Usd.Stage.Open(str(tmp_path / "r.usdc"))
+    points = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh")).GetPointsAttr()
+    assert len(points.GetTimeSamples()) == 4 and len(points.Get(2)) == 13718
+
+    unskinned = {**files, "source_animated": ("plain.glb", (SKINNED / "target_rest.glb").read_bytes())}
+    r = client.post("/v1/jobs", files=unskinned)
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert detail["field"] == "source_animated" and detail["file"] == "plain.glb" and "has no skin" in detail["reason"]
+    r = client.post("/v1/jobs", files={**files, "source_rest": ("rest.glb", CHARACTER.read_bytes())})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "source_rest"
