@@ -319,14 +319,20 @@ def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
     return out
 
 
-def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
+def load_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS):
+    """The pygltflib document of a .glb (by ``name``'s extension) or .gltf, every accessor checked against its
+    buffer and the limits before any is read; InputError naming ``name`` otherwise."""
     from pygltflib import GLTF2
-    check_gltf(data, name, limits)  # every accessor against its buffer and the limits, before any is read
+    check_gltf(data, name, limits)
     try:
-        gltf = GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
+        return GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
             GLTF2.gltf_from_json(data.decode("utf-8"))
     except Exception as exc:
         raise InputError(name, f"not a readable glTF file ({type(exc).__name__}: {exc})") from None
+
+
+def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
+    gltf = load_gltf(data, name, limits)
     buffers: dict = {}
     mesh_index = next((m for m, mesh in enumerate(gltf.meshes or [])
                        if mesh.primitives and mesh.primitives[0].targets), None)

@@ -27,9 +27,9 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from solver.errors import InputError
 from solver.io.limits import DEFAULT_LIMITS, InputLimits
-from solver.io.meshes import check_gltf
-from solver.io.sequences import FrameSequence, _accessor, check_frame_count
+from solver.io.sequences import FrameSequence, _accessor, check_frame_count, load_gltf
 from solver.segmentation import part_adjacency
+from solver.terms.shape import vertex_adjacency
 
 # the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
 # parts, each within one of the bundled 17 for 99.5 % of its vertices (2 %: 23 parts, 96.5 %; 3 %: 16, 90 %)
@@ -76,13 +76,9 @@ def _node_parents(gltf, name: str) -> np.ndarray:
 
 def read_skinned(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> SkinnedMesh:
     """The first skinned mesh node of a .glb / .gltf (embedded buffers); InputError naming ``name`` otherwise."""
-    from pygltflib import GLTF2
-    check_gltf(data, name, limits)  # every accessor against its buffer and the limits, before any is read
-    try:
-        gltf = GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
-            GLTF2.gltf_from_json(data.decode("utf-8"))
-    except Exception as exc:
-        raise InputError(name, f"not a readable glTF file ({type(exc).__name__}: {exc})") from None
+    if not name.lower().endswith((".glb", ".gltf")):
+        raise InputError(name, "an animated source must be a skinned .glb or .gltf")
+    gltf = load_gltf(data, name, limits)
     nodes = gltf.nodes or []
     skinned = next((i for i, n in enumerate(nodes) if n.mesh is not None and n.skin is not None), None)
     if skinned is None or not gltf.skins:
@@ -318,14 +314,6 @@ def hierarchy_groups(parents: np.ndarray, mass: np.ndarray, min_share: float = M
         top.pop(g)
     order = {g: k for k, g in enumerate(sorted(top, key=lambda x: top[x]))}
     return np.array([order[g] for g in group])
-
-
-def vertex_adjacency(faces: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) symmetric 0/1 vertex adjacency of a triangle mesh."""
-    rows = faces[:, [0, 1, 2]].ravel()
-    cols = faces[:, [1, 2, 0]].ravel()
-    adj = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
-    return ((adj + adj.T) > 0).astype(np.int8).tocsr()
 
 
 def connected_labels(labels: np.ndarray, V: np.ndarray, faces: np.ndarray, max_rounds: int = 10) -> np.ndarray:
