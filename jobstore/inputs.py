@@ -130,6 +130,11 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
         V, F = _example_mesh(examples_dir, record, field)
     else:
         name = record.files.get(field)
+        animated = record.files.get("source_animated")
+        if name is None and field == "source_rest" and animated is not None:  # a skinned source: its bind pose
+            from solver.io.skinning import read_skinned
+            skinned = read_skinned((folder / "inputs" / animated).read_bytes(), animated, limits)
+            return mesh_bytes(skinned.rest, skinned.faces, "glb")
         if name is None:  # e.g. a sequence job has source_frames instead of source_pose
             raise InputError(field, f"this job has no {field} input")
         V, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)

@@ -13,7 +13,7 @@ from service_helpers import REPO, gltf_report, wait_status
 from solver.errors import InputError
 from solver.io.meshes import read_mesh
 from solver.io.sequences import sequence_bytes
-from solver.io.skinning import animated_source, read_animated_source, read_skinned, weight_segmentation
+from solver.io.skinning import animated_source, read_animated_source, weight_segmentation
 from solver.io.usd import usd_bytes
 from solver.segmentation import load_segmentation
 
@@ -189,6 +189,9 @@ def test_the_service_takes_a_skinned_source(client, one_worker, tmp_path):
     stage = Usd.Stage.Open(str(tmp_path / "r.usdc"))
     points = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh")).GetPointsAttr()
     assert len(points.GetTimeSamples()) == 4 and len(points.Get(2)) == 13718
+    bind_pose = client.get(done["links"]["inputs"]["source_rest"])  # what the page shows as the source
+    assert bind_pose.status_code == 200
+    assert np.abs(read_mesh(bind_pose.content, "rest.glb")[0] - read_mesh(CHARACTER)[0]).max() < 1e-6
 
     unskinned = {**files, "source_animated": ("plain.glb", (SKINNED / "target_rest.glb").read_bytes())}
     r = client.post("/v1/jobs", files=unskinned)
