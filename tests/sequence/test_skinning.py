@@ -9,7 +9,8 @@ import pytest
 
 import cli
 from sequence_helpers import FAST
-from service_helpers import REPO, gltf_report, wait_status
+from service_helpers import REPO, gltf_report
+from service_helpers import cli as run_cli
 from solver.errors import InputError
 from solver.io.meshes import read_mesh
 from solver.io.sequences import sequence_bytes
@@ -170,29 +171,32 @@ def test_the_skinned_example_runs_end_to_end_through_the_cli(tmp_path, capsys):
     assert rc == 2 and "target_rest.glb: has no skin" in capsys.readouterr().err
 
 
-def test_the_service_takes_a_skinned_source(client, one_worker, tmp_path):
-    files = {"source_animated": ("char.glb", CHARACTER.read_bytes()),
-             "target_rest": ("big.glb", (SKINNED / "target_rest.glb").read_bytes()),
-             "joint_parts": ("parts.json", (SKINNED / "joint_parts.json").read_bytes())}
-    seq = {"fps": 3, "filter": False, "warm_max_iterations": 1, "warm_min_iterations": 1, "quality_every": 0}
-    r = client.post("/v1/jobs", files=files, data={"options": json.dumps({**FAST, "max_iterations": 4,
-                                                                           "min_iterations": 1}),
-                                                  "sequence": json.dumps(seq)})
-    assert r.status_code == 202, r.text
-    assert r.json()["kind"] == "sequence" and r.json()["frames"] == 4 and r.json()["fps"] == 3.0
-    done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
-    assert done["status"] == "finished", done
-    usd = client.get(done["links"]["result_usdc"])
-    assert usd.status_code == 200
-    (tmp_path / "r.usdc").write_bytes(usd.content)
+def test_the_service_takes_a_skinned_source(client, api_url, one_worker, service_env, tmp_path):
+    """``shape-transfer submit --source-animated ... --wait --out r.usdc`` (the README's flow) on the live
+    service, then the refusals of the API itself."""
+    out = tmp_path / "r.usdc"
+    (tmp_path / "seq.json").write_text(json.dumps({"warm_max_iterations": 1, "warm_min_iterations": 1,
+                                                   "quality_every": 0}))
+    done = run_cli(["submit", "--source-animated", str(CHARACTER), "--target-rest", str(SKINNED / "target_rest.glb"),
+                    "--joint-parts", str(SKINNED / "joint_parts.json"), "--fps", "3", "--no-filter",
+                    "--sequence-options", str(tmp_path / "seq.json"), "--max-iters", "4",
+                    "--options", json.dumps({**FAST, "max_iterations": 4, "min_iterations": 1}),
+                    "--wait", "--out", str(out), "--quiet"],
+                   {**service_env, "PYTHONPATH": str(REPO), "SHAPE_TRANSFER_URL": api_url}, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "finished, 4 frames at 3 fps" in done.stdout, done.stdout
+    job = client.get(f"/v1/jobs/{done.stdout.split('job ')[1].split()[0]}").json()
+    assert job["kind"] == "sequence" and job["frames"] == 4 and job["links"]["result_usdc"].endswith("result.usdc")
     from pxr import Usd, UsdGeom
-    stage = Usd.Stage.Open(str(tmp_path / "r.usdc"))
+    stage = Usd.Stage.Open(str(out))  # held: a prim does not keep its stage alive
     points = UsdGeom.Mesh(stage.GetPrimAtPath("/Result/Mesh")).GetPointsAttr()
-    assert len(points.GetTimeSamples()) == 4 and len(points.Get(2)) == 13718
-    bind_pose = client.get(done["links"]["inputs"]["source_rest"])  # what the page shows as the source
+    assert len(points.GetTimeSamples()) == 4 and len(points.Get(2)) == 13718 and stage.GetTimeCodesPerSecond() == 3
+    bind_pose = client.get(job["links"]["inputs"]["source_rest"])  # what the page shows as the source
     assert bind_pose.status_code == 200
     assert np.abs(read_mesh(bind_pose.content, "rest.glb")[0] - read_mesh(CHARACTER)[0]).max() < 1e-6
 
+    files = {"source_animated": ("char.glb", CHARACTER.read_bytes()),
+             "target_rest": ("big.glb", (SKINNED / "target_rest.glb").read_bytes())}
     unskinned = {**files, "source_animated": ("plain.glb", (SKINNED / "target_rest.glb").read_bytes())}
     r = client.post("/v1/jobs", files=unskinned)
     assert r.status_code == 422
@@ -200,3 +204,10 @@ def test_the_service_takes_a_skinned_source(client, one_worker, tmp_path):
     assert detail["field"] == "source_animated" and detail["file"] == "plain.glb" and "has no skin" in detail["reason"]
     r = client.post("/v1/jobs", files={**files, "source_rest": ("rest.glb", CHARACTER.read_bytes())})
     assert r.status_code == 422 and r.json()["detail"]["field"] == "source_rest"
+    r = client.post("/v1/jobs", files={**files, "joint_parts": ("p.json", b'{"root": "hips", "tail": "hips"}')})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "joint_parts"
+    assert "joints outside the hierarchy" in r.json()["detail"]["reason"]
+    still = edited(lambda g: setattr(g, "animations", []))
+    r = client.post("/v1/jobs", files={**files, "source_animated": ("still.glb", still)})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "source_animated"
+    assert "has no animation" in r.json()["detail"]["reason"]
