@@ -183,7 +183,9 @@ def _interpolate(times: np.ndarray, values: np.ndarray, method: str, at: np.ndar
                + (-2 * s**3 + 3 * s**2) * p1 + (s**3 - s**2) * m1)
         return out / np.linalg.norm(out, axis=1, keepdims=True) if rotation else out
     if method == "STEP" or len(times) == 1:
-        return values[np.clip(np.searchsorted(times, at, side="right") - 1, 0, len(times) - 1)]
+        # a sample at a key time computed in float64 may fall a rounding step before the float32 key time
+        slack = 1e-6 * max(1.0, float(np.abs(times).max()))
+        return values[np.clip(np.searchsorted(times, at + slack, side="right") - 1, 0, len(times) - 1)]
     if rotation:
         return Slerp(times, Rotation.from_quat(values))(at).as_quat()
     return np.stack([np.interp(at, times, values[:, c]) for c in range(values.shape[1])], axis=1)
@@ -215,7 +217,7 @@ def animation_times(skinned: SkinnedMesh, fps: float | None = None, animation: i
         raise InputError(name, f"{label} moves none of the skin's joints")
     if fps is None:
         return keys
-    count = int(np.floor((keys[-1] - keys[0]) * fps + 1e-6)) + 1
+    count = int(np.floor((keys[-1] - keys[0]) * fps + 1e-3)) + 1  # keeps a last key time rounded to float32
     return keys[0] + np.arange(count) / fps
 
 

@@ -211,3 +211,44 @@ def test_the_service_takes_a_skinned_source(client, api_url, one_worker, service
     r = client.post("/v1/jobs", files={**files, "source_animated": ("still.glb", still)})
     assert r.status_code == 422 and r.json()["detail"]["field"] == "source_animated"
     assert "has no animation" in r.json()["detail"]["reason"]
+
+
+def resampled(interpolation: str) -> bytes:
+    """The example with every sampler STEP, or CUBICSPLINE with zero tangents (each value between two zeros)."""
+    def change(g):
+        blob = bytearray(g.binary_blob())
+        for sampler in g.animations[0].samplers:
+            sampler.interpolation = interpolation
+            if interpolation != "CUBICSPLINE":
+                continue
+            acc = g.accessors[sampler.output]
+            view = g.bufferViews[acc.bufferView]
+            width = {"VEC3": 3, "VEC4": 4}[acc.type]
+            values = np.frombuffer(bytes(blob[view.byteOffset:view.byteOffset + view.byteLength]), np.float32)
+            spline = np.zeros((acc.count, 3, width), np.float32)
+            spline[:, 1] = values.reshape(acc.count, width)
+            while len(blob) % 4:
+                blob += b"\0"
+            g.bufferViews.append(pygltflib.BufferView(buffer=0, byteOffset=len(blob), byteLength=spline.nbytes))
+            blob += spline.tobytes()
+            acc.bufferView, acc.count = len(g.bufferViews) - 1, acc.count * 3
+        g.buffers[0].byteLength = len(blob)
+        g.set_binary_blob(bytes(blob))
+    return edited(change)
+
+
+def test_step_and_cubic_spline_samplers(animated):
+    _, linear = animated
+    at120 = {kind: read_animated_source(data, "c.glb", fps=120.0)[1].frames for kind, data in
+             (("LINEAR", CHARACTER.read_bytes()), ("STEP", resampled("STEP")),
+              ("CUBICSPLINE", resampled("CUBICSPLINE")))}
+    for frames in at120.values():  # at the keyframes (every 4th sample) all three give the keyframes
+        assert np.abs(frames[::4] - linear.frames).max() < 1e-5
+    assert np.abs(at120["STEP"][2::4] - linear.frames[:-1]).max() < 1e-5  # STEP holds the earlier keyframe
+    lo, hi = linear.frames[:-1], linear.frames[1:]
+
+    def along(frames):  # median over the steps of how far along lo -> hi the quarter-step frames are
+        return np.median(((frames - lo) * (hi - lo)).sum((1, 2)) / ((hi - lo) ** 2).sum((1, 2)))
+    # a quarter of the way: LINEAR at 1/4, zero tangents ease in (Hermite h01(1/4) = 0.156)
+    assert abs(along(at120["LINEAR"][1::4]) - 0.25) < 0.01
+    assert abs(along(at120["CUBICSPLINE"][1::4]) - 0.15625) < 0.01
