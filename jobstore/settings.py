@@ -7,9 +7,9 @@ checks that it lists every setting).
 """
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from solver.io.limits import DEFAULT_LIMITS, InputLimits
@@ -24,9 +24,23 @@ class Settings(BaseSettings):
 
     redis_url: str = Field("redis://127.0.0.1:6379/0", description="Redis holding the queue, job state and progress.")
     queue_name: str = Field("shape-transfer", description="RQ queue the API enqueues on and the workers listen to.")
+    storage: Literal["local", "s3"] = Field("local", description=(
+        "Where job inputs and results live: `local`, the folder storage_dir (a shared volume when API and "
+        "workers run on different machines); `s3`, the bucket s3_bucket of an S3-compatible object store "
+        "(then machines share no file system). Finished results live there, not only in Redis."))
     storage_dir: Path = Field(Path("var/storage"), description=(
-        "Folder of job inputs and results (a shared volume when API and workers run on different machines). "
-        "Finished results live here, not only in Redis."))
+        "Folder of job inputs and results with storage=local. With storage=s3, only this machine's own "
+        "files: uploads being validated (incoming/) and inputs downloaded for a solve (scratch/)."))
+    s3_endpoint_url: str | None = Field(None, description=(
+        "URL of the S3 API (`http://seaweedfs:8333`, `http://minio:9000`); unset: AWS S3 of s3_region."))
+    s3_bucket: str = Field("shape-transfer", description=(
+        "Bucket of the jobs with storage=s3; an API creates it at its start if it does not exist."))
+    s3_prefix: str = Field("", description=(
+        "Key prefix of this deployment's objects in the bucket (`prod/`), so deployments can share one."))
+    s3_region: str = Field("us-east-1", description="Region name the S3 requests are signed for.")
+    s3_access_key_id: str | None = Field(None, description=(
+        "Access key of the object store; unset: boto3's own chain (AWS_ACCESS_KEY_ID, ~/.aws, instance role)."))
+    s3_secret_access_key: SecretStr | None = Field(None, description="Secret key paired with s3_access_key_id.")
     examples_dir: Path = Field(Path("examples"), description="Folder of bundled examples (`example=` submissions): cases in <name>/, pose sequences in sequences/<name>/.")
     max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
     max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")
@@ -94,6 +108,12 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return [k.strip() for k in value.split(",") if k.strip()]
         return value
+
+    @model_validator(mode="after")
+    def _s3_keys_paired(self):
+        if (self.s3_access_key_id is None) != (self.s3_secret_access_key is None):
+            raise ValueError("set both s3_access_key_id and s3_secret_access_key, or neither")
+        return self
 
     @property
     def input_limits(self) -> InputLimits:

@@ -1,6 +1,10 @@
 """Job folders in the storage directory, and their atomic writes.
 
-Layout (``storage_dir``)::
+``Storage`` keeps the jobs in a local folder (the embedded default); ``jobstore.s3.S3Storage`` keeps the same
+layout as objects of an S3-compatible bucket, so API and workers on many machines share no file system
+(``open_storage`` picks one from the settings). Uploads are always staged in the local folder.
+
+Layout (``storage_dir``, or ``<prefix>`` in the bucket)::
 
     incoming/<id>/         uploads being streamed in; renamed to jobs/<id> once valid
     jobs/<id>/job.json     the durable JobRecord
@@ -19,6 +23,8 @@ import re
 import secrets
 import shutil
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -52,6 +58,15 @@ class Storage:
         self.root = Path(root)
         self.jobs = self.root / "jobs"
         self.incoming = self.root / "incoming"
+
+    @property
+    def where(self) -> str:
+        """Where the jobs are, for messages."""
+        return str(self.jobs)
+
+    def ensure_ready(self) -> None:
+        """Create what the jobs need before an API's first submission: nothing here (folders appear with the
+        first job); S3Storage creates its bucket if it does not exist."""
 
     def job_dir(self, job_id: str) -> Path:
         if not is_job_id(job_id):
@@ -119,34 +134,58 @@ class Storage:
             return None
         with lock:
             fcntl.flock(lock, fcntl.LOCK_EX)  # released when closed
-            record = self.read_record(job_id)
-            if record is None:
-                return None
-            updated = record.advanced(**changes)
-            if updated is not record:
-                self.write_record(updated)
-            return updated
+            return self._advance(job_id, changes)
+
+    def _advance(self, job_id: str, changes: dict) -> JobRecord | None:
+        """The read-change-write of update_record, run under the job's lock."""
+        record = self.read_record(job_id)
+        if record is None:
+            return None
+        updated = record.advanced(**changes)
+        if updated is not record:
+            self.write_record(updated)
+        return updated
 
     def write_json(self, job_id: str, name: str, data, folder: Path | None = None) -> None:
         """Write ``data`` as JSON file ``name`` of the job (into ``folder`` while it is still being staged)."""
         write_bytes_atomic((folder or self.job_dir(job_id)) / name, json.dumps(data, indent=1).encode())
 
     def read_json(self, job_id: str, name: str):
+        data = self.read_bytes(job_id, name)
+        return None if data is None else json.loads(data)
+
+    def read_bytes(self, job_id: str, name: str) -> bytes | None:
+        """Content of file ``name`` (``chunks/0.npz``) of the job; None if it has none."""
         path = self.job_dir(job_id) / name
-        return json.loads(path.read_bytes()) if path.exists() else None
+        return path.read_bytes() if path.is_file() else None
 
     def write_file(self, job_id: str, name: str, data: bytes) -> None:
         write_bytes_atomic(self.job_dir(job_id) / name, data)
 
-    def file(self, job_id: str, name: str) -> Path | None:
+    def exists(self, job_id: str, name: str) -> bool:
+        return (self.job_dir(job_id) / name).is_file()
+
+    def file(self, job_id: str, name: str) -> Path | bytes | None:
+        """File ``name`` of the job to send: its path here (served from disk); S3Storage gives its bytes."""
         path = self.job_dir(job_id) / name
         return path if path.is_file() else None
 
-    @staticmethod
-    def share_file(source: Path, target: Path) -> None:
-        """Give ``target`` the content of ``source`` (another job's input): a hard link where the file system
-        allows (no second copy; every file here is replaced by rename, never rewritten in place, and removing
-        one job's folder leaves the other's link), else a copy."""
+    def names(self, job_id: str, folder: str) -> list[str]:
+        """Names of the files in sub-folder ``folder`` (``snapshots``) of the job, sorted."""
+        path = self.job_dir(job_id) / folder
+        return sorted(p.name for p in path.iterdir() if p.is_file()) if path.is_dir() else []
+
+    @contextmanager
+    def inputs_folder(self, job_id: str) -> Iterator[Path]:
+        """A local folder with the job's ``inputs/`` for the readers of jobstore.inputs: the job's own folder
+        here; S3Storage downloads them into a scratch folder, removed on exit."""
+        yield self.job_dir(job_id)
+
+    def copy_input(self, job_id: str, name: str, target: Path) -> None:
+        """Give local file ``target`` (in a staging folder) the content of file ``name`` of job ``job_id``: a
+        hard link where the file system allows (no second copy; every file here is replaced by rename, never
+        rewritten in place, and removing one job's folder leaves the other's link), else a copy."""
+        source = self.job_dir(job_id) / name
         target.parent.mkdir(parents=True, exist_ok=True)
         try:
             os.link(source, target)
@@ -158,6 +197,15 @@ class Storage:
         if not self.jobs.exists():
             return []
         return sorted((p.name for p in self.jobs.iterdir() if is_job_id(p.name)), reverse=True)
+
+
+def open_storage(settings) -> Storage:
+    """The Storage that ``settings.storage`` names: the local folder storage_dir, or the S3 bucket (then
+    storage_dir holds only this machine's staged uploads and scratch copies)."""
+    if settings.storage == "s3":
+        from jobstore.s3 import S3Storage  # boto3 is imported only by deployments that use it
+        return S3Storage.from_settings(settings)
+    return Storage(settings.storage_dir)
 
 
 def utcnow() -> datetime:

@@ -14,7 +14,7 @@ from fastapi.staticfiles import StaticFiles
 
 from jobstore.queue import JobQueue
 from jobstore.settings import Settings, get_settings
-from jobstore.storage import Storage
+from jobstore.storage import open_storage
 from service.errors import documented_errors, install_error_handlers
 from service.jobs import Jobs
 from service.routes import events, examples, health, jobs, results, views
@@ -36,8 +36,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     """A ready application for ``settings`` (default: from the environment)."""
     settings = settings or get_settings()
     app = FastAPI(title="shape-transfer", version="1.0.0", description=DESCRIPTION, lifespan=maintenance)
-    storage = Storage(settings.storage_dir)
+    storage = open_storage(settings)
     storage.sweep_incoming(STALE_UPLOAD_S)
+    storage.ensure_ready()
     app.state.settings = settings
     app.state.jobs = Jobs(settings, storage, JobQueue(settings))
     install_error_handlers(app)

@@ -6,7 +6,6 @@ geometry; inputs are validated by the solver's own functions (jobstore.inputs).
 import csv
 import io
 import re
-import shutil
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -60,7 +59,7 @@ class Jobs:
             else:
                 self.queue.enqueue(job_id)
         except RedisError as exc:
-            shutil.rmtree(self.storage.job_dir(job_id), ignore_errors=True)
+            self.storage.remove(job_id)
             try:
                 self.index.remove(job_id, owner)
             except RedisError:
@@ -112,14 +111,12 @@ class Jobs:
         if earlier.kind == "sequence":
             raise ApiError(422, f"job '{from_job}' is a sequence job: only one-pose jobs are re-solved from a result",
                            field="from_job")
-        result = self.storage.file(from_job, "result.ply") if earlier.status == "finished" else None
-        if result is None:
+        if earlier.status != "finished" or not self.storage.exists(from_job, "result.ply"):
             raise ApiError(409, f"job '{from_job}' is {self._status(earlier).status}: it can be re-solved from once "
                                 "it has finished", field="from_job")
-        earlier_dir = self.storage.job_dir(from_job)
         for name in earlier.files.values():
-            self.storage.share_file(earlier_dir / "inputs" / name, staging / "inputs" / name)
-        self.storage.share_file(result, staging / "inputs" / START_FILE)
+            self.storage.copy_input(from_job, f"inputs/{name}", staging / "inputs" / name)
+        self.storage.copy_input(from_job, "result.ply", staging / "inputs" / START_FILE)
         try:
             text = form.text.get("options")
             options = resolve_options(text, rerun_defaults(earlier.options, text))
@@ -274,8 +271,8 @@ class Jobs:
             writer.writerow([iteration, *(repr(curves.terms[t][i]) for t in terms)])
         return out.getvalue()
 
-    def result_file(self, job_id: str, owner: str | None, fmt: str) -> Path:
-        """Path of result.<fmt> of a finished job; 409 before that."""
+    def result_file(self, job_id: str, owner: str | None, fmt: str) -> Path | bytes:
+        """result.<fmt> of a finished job (Storage.file: a path or the bytes); 409 before that."""
         record = self.record(job_id, owner)
         formats = SEQUENCE_RESULT_FORMATS if record.kind == "sequence" else RESULT_FORMATS
         if fmt not in formats:
@@ -327,27 +324,28 @@ class Jobs:
     def snapshots(self, job_id: str, owner: str | None) -> SnapshotList:
         """Iterations a finished job kept (empty unless options.snapshot_iterations asked for some)."""
         self._finished(job_id, owner)
-        folder = self.storage.job_dir(job_id) / "snapshots"
-        found = sorted(int(p.stem) for p in folder.glob("*.glb") if p.stem.isdigit()) if folder.is_dir() else []
+        stems = [name.removesuffix(".glb") for name in self.storage.names(job_id, "snapshots") if name.endswith(".glb")]
+        found = sorted(int(stem) for stem in stems if stem.isdigit())
         return SnapshotList(iterations=found,
                             links={str(i): f"/v1/jobs/{job_id}/snapshots/{i}.glb" for i in found})
 
-    def snapshot_file(self, job_id: str, owner: str | None, iteration: int) -> Path:
+    def snapshot_file(self, job_id: str, owner: str | None, iteration: int) -> Path | bytes:
         self._finished(job_id, owner)
         path = self.storage.file(job_id, f"snapshots/{iteration}.glb")
         if path is None:
             raise ApiError(404, f"no snapshot of iteration {iteration} (GET /v1/jobs/{job_id}/snapshots lists them)")
         return path
 
-    def input_glb(self, job_id: str, owner: str | None, field: str) -> Path:
+    def input_glb(self, job_id: str, owner: str | None, field: str) -> Path | bytes:
         """Input mesh ``field`` as GLB, converted once and kept in the job folder (views/<field>.glb)."""
         record = self.record(job_id, owner)
         name = f"views/{field}.glb"
         path = self.storage.file(job_id, name)
         if path is None:
             try:
-                data = input_mesh_glb(self.storage.job_dir(job_id), record, self.settings.examples_dir, field,
-                                      self.settings.input_limits)
+                with self.storage.inputs_folder(job_id) as folder:
+                    data = input_mesh_glb(folder, record, self.settings.examples_dir, field,
+                                          self.settings.input_limits)
             except InputError as exc:  # the example was removed since the job ran
                 raise ApiError(404, exc.reason, field=field) from None
             self.storage.write_file(job_id, name, data)

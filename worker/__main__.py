@@ -1,7 +1,7 @@
 """``python -m worker``: one RQ worker on the service's queue, configured by the SHAPE_TRANSFER_ settings.
 
 Scale by starting more of them, on this machine or others that share Redis
-and the storage folder. SIGTERM finishes the current job then exits (RQ's
+and the storage (the folder, or with storage=s3 the bucket). SIGTERM finishes the current job then exits (RQ's
 warm shutdown); a second SIGTERM or a SIGKILL abandons it, and a live
 worker (or the API) retries or fails it within seconds. A Redis outage does
 not end it: it waits for Redis and works on (worker.rq_worker.work_supervised).

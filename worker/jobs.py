@@ -21,7 +21,7 @@ from jobstore.inputs import iteration_cap, load_job_inputs, load_job_start
 from jobstore.queue import LOST
 from jobstore.records import RESULT_FORMATS, TERMINAL
 from jobstore.settings import get_settings
-from jobstore.storage import Storage, utcnow
+from jobstore.storage import Storage, open_storage, utcnow
 from solver.io.meshes import mesh_bytes
 from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup
@@ -35,10 +35,11 @@ log = logging.getLogger(__name__)
 def open_job(job_id: str):
     """(settings, storage, current RQ job, job record) of stored job ``job_id``, for a job function."""
     settings = get_settings()
-    storage = Storage(settings.storage_dir)
+    storage = open_storage(settings)
     record = storage.read_record(job_id)
     if record is None:
-        raise RuntimeError(f"job {job_id} has no job.json under {storage.root} (is storage_dir shared with the API?)")
+        raise RuntimeError(f"job {job_id} has no job.json in {storage.where} (does this worker use the API's "
+                           "storage settings?)")
     return settings, storage, get_current_job(), record
 
 
@@ -52,8 +53,9 @@ def run_transfer(job_id: str) -> dict:
     reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
     try:
         reporter.phase("loading", iteration_cap(record))
-        inputs = load_job_inputs(storage.job_dir(job_id), record, settings.examples_dir, settings.input_limits)
-        start = load_job_start(storage.job_dir(job_id), record, settings.input_limits)
+        with storage.inputs_folder(job_id) as folder:
+            inputs = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
+            start = load_job_start(folder, record, settings.input_limits)
         options = TransferOptions(**record.options)
         result = transfer(inputs, options, progress=reporter, start=start)
         reporter.phase("writing")
@@ -120,7 +122,7 @@ def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
     """job.json after RQ failed an attempt of RQ job ``job`` for ``cause`` (its worker or its work horse died):
     ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A chunk job fails its sequence job
     once out of retries (a retried chunk leaves it running)."""
-    storage = Storage(get_settings().storage_dir)
+    storage = open_storage(get_settings())
     job_id, _, chunk = job.id.partition("_chunk")
     record = storage.read_record(job_id)
     if record is None:

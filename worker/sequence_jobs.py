@@ -78,8 +78,9 @@ def run_chunk(job_id: str, index: int) -> dict:
     reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
     try:
         reporter.flush()
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir,
-                                                      settings.input_limits)
+        with storage.inputs_folder(job_id) as folder:
+            V_sr, V_tr, F, seg, frames = load_sequence_inputs(folder, record, settings.examples_dir,
+                                                          settings.input_limits)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
@@ -108,7 +109,7 @@ def run_chunk(job_id: str, index: int) -> dict:
 
 
 def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames, str]:
-    with np.load(storage.job_dir(job_id) / "chunks" / f"{index}.npz") as data:
+    with np.load(io.BytesIO(storage.read_bytes(job_id, f"chunks/{index}.npz"))) as data:
         n = int(data["n_vertices"])
         pinned = np.unpackbits(data["pinned"], axis=1, count=n).astype(bool)
         reports = [FrameReport(**r) for r in json.loads(data["reports"].tobytes().decode())]
@@ -128,8 +129,9 @@ def assemble(job_id: str) -> dict:
     try:
         tic = time.perf_counter()
         phase("writing")
-        V_sr, V_tr, F, seg, frames = load_sequence_inputs(storage.job_dir(job_id), record, settings.examples_dir,
-                                                      settings.input_limits)
+        with storage.inputs_folder(job_id) as folder:
+            V_sr, V_tr, F, seg, frames = load_sequence_inputs(folder, record, settings.examples_dir,
+                                                          settings.input_limits)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         plan = record_chunks(record)

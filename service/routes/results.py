@@ -1,8 +1,9 @@
 """/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip,usdc}."""
+from pathlib import Path
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Request
-from fastapi.responses import FileResponse, PlainTextResponse
+from fastapi.responses import FileResponse, PlainTextResponse, Response
 
 from service import deps
 from service.auth import caller
@@ -15,6 +16,14 @@ router = APIRouter(prefix="/v1/jobs", tags=["results"])
 MEDIA_TYPES = {"glb": "model/gltf-binary", "obj": "model/obj", "ply": "application/octet-stream",
                "npz": "application/octet-stream", "zip": "application/zip",
                "usdc": "application/octet-stream"}  # USD crate: no registered media type
+
+
+def stored_response(stored: Path | bytes, media_type: str, filename: str) -> Response:
+    """A download of a stored file (Storage.file): sent from disk when it is a local path, else its bytes
+    (an object store's), with the same headers."""
+    if isinstance(stored, Path):
+        return FileResponse(stored, media_type=media_type, filename=filename)
+    return Response(stored, media_type=media_type, headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
 
 @router.get("/{job_id}/energy", response_model=EnergyCurves, summary="Energy per term per iteration",
@@ -37,6 +46,5 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
             response_class=FileResponse,
             responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})
 def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip", "usdc"], owner: str | None = Depends(caller),
-           jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
-    path = jobs.result_file(job_id, owner, fmt)
-    return FileResponse(path, media_type=MEDIA_TYPES[fmt], filename=jobs.download_name(job_id, owner, fmt))
+           jobs: Jobs = Depends(deps.jobs)) -> Response:
+    return stored_response(jobs.result_file(job_id, owner, fmt), MEDIA_TYPES[fmt], jobs.download_name(job_id, owner, fmt))

@@ -3,13 +3,14 @@ contact groups."""
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Query
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, Response
 from starlette.concurrency import run_in_threadpool
 
 from service import deps
 from service.auth import caller
 from service.errors import error_responses
 from service.jobs import Jobs
+from service.routes.results import stored_response
 from service.schemas import ContactGroups, Highlights, SnapshotList
 
 router = APIRouter(prefix="/v1/jobs", tags=["views"])
@@ -22,9 +23,9 @@ GLB = {200: {"content": {"model/gltf-binary": {}}}}
                         "converted to GLB (vertex order kept) for viewers.",
             response_class=FileResponse, responses={**GLB, **error_responses(401, 404)})
 async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "target_rest"],
-                     owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
-    path = await run_in_threadpool(jobs.input_glb, job_id, owner, name)
-    return FileResponse(path, media_type="model/gltf-binary", filename=f"{job_id}-{name}.glb")
+                     owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Response:
+    stored = await run_in_threadpool(jobs.input_glb, job_id, owner, name)
+    return stored_response(stored, "model/gltf-binary", f"{job_id}-{name}.glb")
 
 
 @router.get("/{job_id}/highlights", response_model=Highlights, summary="Penetrating and contact vertices of the result",
@@ -57,6 +58,6 @@ def snapshots(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Dep
 @router.get("/{job_id}/snapshots/{iteration}.glb", summary="The vertices at one kept iteration, as GLB",
             response_class=FileResponse, responses={**GLB, **error_responses(401, 404, 409)})
 def snapshot(job_id: str, iteration: int, owner: str | None = Depends(caller),
-             jobs: Jobs = Depends(deps.jobs)) -> FileResponse:
-    path = jobs.snapshot_file(job_id, owner, iteration)
-    return FileResponse(path, media_type="model/gltf-binary", filename=f"{job_id}-iteration-{iteration}.glb")
+             jobs: Jobs = Depends(deps.jobs)) -> Response:
+    stored = jobs.snapshot_file(job_id, owner, iteration)
+    return stored_response(stored, "model/gltf-binary", f"{job_id}-iteration-{iteration}.glb")
