@@ -27,10 +27,7 @@ import argparse
 import json
 import os
 import platform
-import shutil
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -129,14 +126,8 @@ def resampled(frames: np.ndarray, fps: float, n: int) -> tuple[np.ndarray, float
 
 def run_service(n_frames: int, log_dir: Path) -> dict:
     import httpx
-    import socket
 
-    from service import embedded_redis
-
-    def free_port():
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            return s.getsockname()[1]
+    from bench.deployment import LocalDeployment
 
     case = load_sequence_case(SEQUENCES / "walk_thin_to_big")
     frames, fps = resampled(case.frames, case.fps, n_frames)
@@ -145,46 +136,14 @@ def run_service(n_frames: int, log_dir: Path) -> dict:
              "target_rest": ("target.ply", mesh_bytes(case.target_rest, case.faces, "ply")),
              "segmentation": ("seg.json", json.dumps(case.segmentation).encode()),
              "source_frames": ("walk60.npz", npz_bytes(frames, case.faces, fps))}
-    tmp = Path(tempfile.mkdtemp(prefix="bench-seq-"))
-    url = f"redis://127.0.0.1:{free_port()}/0"
-    assert embedded_redis.ensure(url, tmp / "redis", persist=False)
-    port = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPE_TRANSFER_")}
-    env.update({"SHAPE_TRANSFER_REDIS_URL": url, "SHAPE_TRANSFER_QUEUE_NAME": "bench-seq",
-                "SHAPE_TRANSFER_STORAGE_DIR": str(tmp / "storage"), "SHAPE_TRANSFER_MAX_UPLOAD_BYTES": str(1 << 28),
-                "SHAPE_TRANSFER_MAX_REQUEST_BYTES": str(1 << 29), "SHAPE_TRANSFER_WORKER_MAINTENANCE_INTERVAL_S": "1"})
-    procs = []
-
-    def start(cmd, name):
-        log = open(log_dir / f"{name}.log", "ab")
-        p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
-        procs.append(p)
-        return p
-
-    start([sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--host", "127.0.0.1",
-                 "--port", str(port), "--log-level", "warning"], "api")
     out = {"frames": n_frames, "fps": fps, "runs": []}
-    try:
-        client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120)
-        workers = 0
-
-        def ready(n):
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline:
-                try:
-                    r = client.get("/readyz")
-                    if r.status_code == 200 and r.json()["workers"] >= n:
-                        return
-                except httpx.HTTPError:
-                    pass
-                time.sleep(0.5)
-            raise RuntimeError(f"{n} workers not ready")
+    with LocalDeployment("seq", log_dir, {"max_upload_bytes": 1 << 28, "max_request_bytes": 1 << 29}) as d:
+        client = httpx.Client(base_url=d.url, timeout=120)
         results = {}
         for n_workers in (1, 2):
-            while workers < n_workers:
-                workers += 1
-                start([sys.executable, "-m", "worker", "--name", f"bench-w{workers}"], f"worker{workers}")
-            ready(n_workers)
+            while d.workers < n_workers:
+                d.start_worker()
+            d.ready(n_workers)
             tic = time.perf_counter()
             r = client.post("/v1/jobs", files=files,
                             data={"sequence": json.dumps({"quality_every": 10})})
@@ -202,24 +161,13 @@ def run_service(n_frames: int, log_dir: Path) -> dict:
             import io
             with np.load(io.BytesIO(data)) as z:
                 results[n_workers] = z["frames"].astype(np.float64)
-            report = json.loads((tmp / "storage" / "jobs" / job / "report.json").read_text())
+            report = json.loads((d.tmp / "storage" / "jobs" / job / "report.json").read_text())
             out["runs"].append({"workers": n_workers, "wall_s": wall, "job": job,
                                 "chunks": report["chunks"],
                                 "foot_sliding_mm": report["quality"]["temporal"]["foot_sliding_mm"],
                                 "smoothness_ratio": report["quality"]["temporal"]["smoothness_ratio"]})
         out["max_difference_mm"] = float(np.linalg.norm(results[1] - results[2], axis=2).max() * MM)
         out["speedup"] = out["runs"][0]["wall_s"] / out["runs"][1]["wall_s"]
-    finally:
-        for p in reversed(procs):
-            if p.poll() is None:
-                os.killpg(p.pid, 15)
-        for p in procs:
-            try:
-                p.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, 9)
-        embedded_redis.stop(url, tmp / "redis")
-        shutil.rmtree(tmp, ignore_errors=True)
     return out
 
 

@@ -16,6 +16,7 @@ import time
 from datetime import datetime, timezone
 
 from redis import Redis
+from redis.asyncio import Redis as AsyncRedis
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry as RedisRetry
 from rq import Callback, Queue, Retry, Worker
@@ -47,6 +48,7 @@ class JobQueue:
         self.settings = settings
         self.redis = redis or Redis.from_url(settings.redis_url, socket_timeout=10, socket_connect_timeout=1,
                                                 retry=API_RETRY)
+        self._async_redis: AsyncRedis | None = None
         self.queue = Queue(settings.queue_name, connection=self.redis)
         self._last_reap = 0.0
 
@@ -62,6 +64,34 @@ class JobQueue:
             return Job.fetch(job_id, connection=self.redis)
         except NoSuchJobError:
             return None
+
+    def fetch_with_cancel(self, job_id: str) -> tuple[Job | None, bool]:
+        """The RQ job (None if Redis has no record of it) and whether a cancel was asked, in one round trip
+        (what every status read of a live job needs)."""
+        with self.redis.pipeline(transaction=False) as pipe:
+            pipe.hgetall(Job.key_for(job_id))
+            pipe.exists(cancel_key(job_id))
+            data, cancel = pipe.execute()
+        return self._restored(job_id, data), bool(cancel)
+
+    async def fetch_with_cancel_async(self, job_id: str) -> tuple[Job | None, bool]:
+        """fetch_with_cancel on the event loop (redis.asyncio): the API's status reads of running jobs take
+        no threadpool hop. The Job it gives uses the sync connection for anything further."""
+        if self._async_redis is None:  # made on first use, in the loop that uses it
+            self._async_redis = AsyncRedis.from_url(self.settings.redis_url, socket_timeout=10,
+                                                    socket_connect_timeout=5)
+        async with self._async_redis.pipeline(transaction=False) as pipe:
+            pipe.hgetall(Job.key_for(job_id))
+            pipe.exists(cancel_key(job_id))
+            data, cancel = await pipe.execute()
+        return self._restored(job_id, data), bool(cancel)
+
+    def _restored(self, job_id: str, data: dict) -> Job | None:
+        if not data:
+            return None
+        job = Job(job_id, connection=self.redis)
+        job.restore(data)
+        return job
 
     def request_cancel(self, job_id: str) -> None:
         """Raise the cancel flag (seen by the running job) and drop the job if it is still queued."""
@@ -85,9 +115,15 @@ class JobQueue:
                 alive += 1
         return alive
 
-    def reap_abandoned(self) -> None:
-        """Retry or fail jobs whose worker stopped sending heartbeats (at most once per maintenance interval)."""
-        if time.monotonic() - self._last_reap < self.settings.worker_maintenance_interval_s:
-            return
+    def reap_due(self) -> bool:
+        """True when reap_abandoned would look now."""
+        return time.monotonic() - self._last_reap >= self.settings.worker_maintenance_interval_s
+
+    def reap_abandoned(self) -> bool:
+        """Retry or fail jobs whose worker stopped sending heartbeats (at most once per maintenance interval);
+        True if it looked."""
+        if not self.reap_due():
+            return False
         self._last_reap = time.monotonic()
         StartedJobRegistry(queue=self.queue, death_penalty_class=TimerDeathPenalty).cleanup()
+        return True

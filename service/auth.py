@@ -19,9 +19,10 @@ def owner_of(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()[:24]
 
 
-def caller(request: Request, header_key: str | None = Depends(_header),
-           bearer: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> str | None:
-    """Owner id of the request's API key; None when the service has no keys; 401 otherwise."""
+async def caller(request: Request, header_key: str | None = Depends(_header),
+                 bearer: HTTPAuthorizationCredentials | None = Depends(_bearer)) -> str | None:
+    """Owner id of the request's API key; None when the service has no keys; 401 otherwise. ``async``: no
+    I/O, so no threadpool hop (see service.deps)."""
     keys = request.app.state.settings.api_keys
     if not keys:
         return None

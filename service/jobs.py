@@ -152,6 +152,23 @@ class Jobs:
     def status(self, job_id: str, owner: str | None) -> JobStatus:
         return self._status(self.record(job_id, owner))
 
+    async def status_async(self, job_id: str, owner: str | None) -> JobStatus:
+        """status() for GET /v1/jobs/{id}, the read every poller repeats: a running one-pose job (the common
+        case under load) is answered on the event loop, its record read from disk and its RQ job and cancel
+        flag in one redis.asyncio round trip; a terminal one from its record; anything else (queued,
+        sequences, a reap due, a state change to record) by _status in the threadpool, as before."""
+        record = self.record(job_id, owner)
+        if record.kind == "pose" and record.status in TERMINAL:
+            return job_status(record, None, self.storage)
+        if record.kind == "pose" and not self.queue.reap_due():
+            try:
+                rq_job, cancel = await self.queue.fetch_with_cancel_async(record.id)
+            except RedisError as exc:
+                raise ApiError(503, f"the job queue is unavailable ({exc})") from None
+            if rq_job is not None and record.status == "running" and rq_job.get_status(refresh=False) == "started":
+                return job_status(record, rq_job, self.storage, cancel)
+        return await run_in_threadpool(self._status, record)
+
     def _status(self, record: JobRecord) -> JobStatus:
         if record.kind == "sequence":
             try:
@@ -162,10 +179,9 @@ class Jobs:
         if record.status in TERMINAL:
             return job_status(record, None, self.storage)
         try:
-            self.queue.reap_abandoned()
-            record = self.storage.read_record(record.id) or record  # the reaper may have just updated it
-            rq_job = self.queue.fetch(record.id)
-            cancel = self.queue.cancel_requested(record.id)
+            if self.queue.reap_abandoned():
+                record = self.storage.read_record(record.id) or record  # the reaper may have just updated it
+            rq_job, cancel = self.queue.fetch_with_cancel(record.id)
         except RedisError as exc:
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None
         return job_status(record, rq_job, self.storage, cancel)

@@ -40,8 +40,10 @@ def recent(limit: int = Query(20, ge=1, description="Page size; at most jobs_pag
 
 @router.get("/{job_id}", response_model=JobStatus, summary="Status, progress, energies and quality of a job",
             responses=error_responses(401, 404, 503))
-def status(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
-    return jobs.status(job_id, owner)
+async def status(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Response:
+    # serialized here: returned as a model, FastAPI would dump it, validate the dump and dump it again
+    status = await jobs.status_async(job_id, owner)
+    return Response(status.model_dump_json(), media_type="application/json")
 
 
 @router.delete("/{job_id}", response_model=JobStatus, status_code=202,

@@ -1,0 +1,162 @@
+"""Load benchmark: latency of GET /v1/jobs/{id} (status reads) with many concurrent pollers while a job runs.
+
+Loopback only and bounded: it starts its own Redis, API (uvicorn, as `make up` runs it) and one worker
+(bench/deployment.py), submits one long job (the bundled example with many iterations) and waits until it is
+running, then ``--pollers`` asyncio tasks (default 200, one httpx.AsyncClient) each read the job's status,
+wait ``--interval`` seconds (default 1 s, the studio page's polling interval) and read again, for
+``--seconds`` (default 20, after a ``--warmup`` of 3 s that is not counted). It reports the p50, p90, p99 and
+max of the status reads, the achieved request rate and any error, then cancels the job and stops everything.
+The pollers run in this process, on the same machine, so their own CPU time is part of what they measure.
+
+Latency depends on what else the machine runs (the load average is reported with it); the API's CPU time per
+status read does much less, so it is measured too: over the polling, and over ``--sequential`` (1000) reads
+one after another.
+
+    python -m bench.load [--pollers 200] [--interval 1] [--seconds 20] [--out bench/out]
+
+Writes bench/out/load.json and load.md; exits 1 when p99 is over ``--target-ms`` (default 500) or any read
+failed.
+"""
+import argparse
+import asyncio
+import json
+import os
+import platform
+import random
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from bench.deployment import ROOT, LocalDeployment
+
+EXAMPLE = "step_contact_free"
+LONG_JOB = {"max_iterations": 5000, "min_iterations": 5000}
+
+
+async def poll(client: httpx.AsyncClient, path: str, interval: float, start: float, warm: float, stop: float,
+               latencies: list[float], errors: list[str]) -> None:
+    """One poller: GET ``path`` every ``interval`` s (after each answer) until ``stop``; the latency of every
+    read that started after ``warm`` goes to ``latencies``, and anything but a running 200 to ``errors``."""
+    await asyncio.sleep(random.uniform(0, interval))  # spread the pollers over one interval, as clients are
+    while (now := time.perf_counter()) < stop:
+        try:
+            r = await client.get(path)
+            ok = r.status_code == 200 and r.json()["status"] == "running"
+            failure = None if ok else f"{r.status_code} {r.text[:120]}"
+        except httpx.HTTPError as exc:
+            failure = f"{type(exc).__name__}: {exc}"
+        elapsed = time.perf_counter() - now
+        if now >= warm:
+            latencies.append(elapsed)
+            if failure:
+                errors.append(failure)
+        await asyncio.sleep(max(0.0, interval - elapsed) if interval else 0.0)
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far (/proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def sequential_cpu_ms(client: httpx.Client, path: str, pid: int, n: int) -> float:
+    """The API process's CPU milliseconds per GET ``path``, over ``n`` reads one after another."""
+    before = cpu_seconds(pid)
+    for _ in range(n):
+        client.get(path).raise_for_status()
+    return round((cpu_seconds(pid) - before) / n * 1000, 2)
+
+
+async def measure(url: str, job_id: str, pollers: int, interval: float, seconds: float, warmup: float,
+                  api_pid: int) -> dict:
+    latencies, errors = [], []
+    limits = httpx.Limits(max_connections=pollers, max_keepalive_connections=pollers)
+    async with httpx.AsyncClient(base_url=url, timeout=30, limits=limits) as client:
+        start = time.perf_counter()
+        warm, stop = start + warmup, start + warmup + seconds
+        tasks = [asyncio.create_task(poll(client, f"/v1/jobs/{job_id}", interval, start, warm, stop, latencies,
+                                          errors)) for _ in range(pollers)]
+        await asyncio.sleep(max(0.0, warm - time.perf_counter()))
+        cpu_before, counted_before = cpu_seconds(api_pid), len(latencies)
+        await asyncio.gather(*tasks)
+        cpu_used, counted = cpu_seconds(api_pid) - cpu_before, len(latencies) - counted_before
+    ms = np.asarray(latencies) * 1000
+    return {"pollers": pollers, "interval_s": interval, "seconds": seconds, "reads": len(ms),
+            "api_cpu_ms_per_read": round(cpu_used / max(counted, 1) * 1000, 2),
+            "rate_per_s": round(len(ms) / seconds, 1), "errors": len(errors), "error_examples": errors[:5],
+            **{f"p{q}_ms": round(float(np.percentile(ms, q)), 1) for q in (50, 90, 99)},
+            "max_ms": round(float(ms.max()), 1)}
+
+
+def run(args) -> dict:
+    with LocalDeployment("load", args.out) as d:
+        d.start_worker()
+        d.ready(1)
+        with httpx.Client(base_url=d.url, timeout=60) as client:
+            r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": json.dumps(LONG_JOB)})
+            r.raise_for_status()
+            job_id = r.json()["id"]
+            deadline = time.monotonic() + 60
+            while client.get(f"/v1/jobs/{job_id}").json()["status"] != "running":
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"job {job_id} did not start")
+                time.sleep(0.2)
+            api_pid = d.procs[0].pid
+            load_before = os.getloadavg()[0]
+            result = asyncio.run(measure(d.url, job_id, args.pollers, args.interval, args.seconds, args.warmup,
+                                         api_pid))
+            result["load_average"] = [round(load_before, 1), round(os.getloadavg()[0], 1)]
+            result["sequential_api_cpu_ms"] = {
+                "status": sequential_cpu_ms(client, f"/v1/jobs/{job_id}", api_pid, args.sequential),
+                "healthz": sequential_cpu_ms(client, "/healthz", api_pid, args.sequential)}
+            status = client.get(f"/v1/jobs/{job_id}").json()
+            result["job_iteration_at_end"] = (status.get("progress") or {}).get("iteration")
+            client.delete(f"/v1/jobs/{job_id}")
+    return result
+
+
+def markdown(result: dict, meta: dict, target_ms: float) -> str:
+    verdict = "meets" if result["p99_ms"] <= target_ms and not result["errors"] else "misses"
+    seq = result["sequential_api_cpu_ms"]
+    return "\n".join([
+        "# Load: status reads while a job runs", "",
+        f"{meta['machine']}, {meta['date']}; `python -m bench.load --pollers {result['pollers']} "
+        f"--interval {result['interval_s']:g} --seconds {result['seconds']:g}`; load average "
+        f"{result['load_average'][0]} before, {result['load_average'][1]} after.", "",
+        "| pollers | interval s | reads | reads/s | p50 ms | p90 ms | p99 ms | max ms | errors | API CPU ms/read |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| {result['pollers']} | {result['interval_s']:g} | {result['reads']} | {result['rate_per_s']} | "
+        f"{result['p50_ms']} | {result['p90_ms']} | {result['p99_ms']} | {result['max_ms']} | {result['errors']} | "
+        f"{result['api_cpu_ms_per_read']} |",
+        "", f"Sequential reads: the API spends {seq['status']} ms of CPU per status read, {seq['healthz']} ms per "
+            "/healthz (the framework's own cost).",
+        "", f"p99 {verdict} the {target_ms:g} ms target. One job running on one worker throughout "
+            f"(iteration {result['job_iteration_at_end']} at the end).", ""])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--pollers", type=int, default=200)
+    parser.add_argument("--interval", type=float, default=1.0, help="seconds between a poller's reads (0: none)")
+    parser.add_argument("--seconds", type=float, default=20.0)
+    parser.add_argument("--warmup", type=float, default=3.0)
+    parser.add_argument("--target-ms", type=float, default=500.0)
+    parser.add_argument("--sequential", type=int, default=1000, help="reads for the sequential CPU figure")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    random.seed(0)
+    result = run(args)
+    meta = {"machine": f"{platform.node()} ({os.cpu_count()} CPUs, {platform.processor() or platform.machine()})",
+            "date": time.strftime("%Y-%m-%d %H:%M")}
+    (args.out / "load.json").write_text(json.dumps({"meta": meta, "result": result}, indent=1))
+    (args.out / "load.md").write_text(markdown(result, meta, args.target_ms))
+    print((args.out / "load.md").read_text())
+    return 0 if result["p99_ms"] <= args.target_ms and not result["errors"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
