@@ -2,7 +2,8 @@
 
 Loopback only and bounded: it starts its own Redis, API (uvicorn, as `make up` runs it) and one worker
 (bench/deployment.py), submits one long job (the bundled example with many iterations) and waits until it is
-running, then ``--pollers`` asyncio tasks (default 200, one httpx.AsyncClient) each read the job's status,
+running, then ``--pollers`` asyncio tasks (default 200, each on its own keep-alive connection) each read the
+job's status,
 wait ``--interval`` seconds (default 1 s, the studio page's polling interval) and read again, for
 ``--seconds`` (default 20, after a ``--warmup`` of 3 s that is not counted). It reports the p50, p90, p99 and
 max of the status reads, the achieved request rate and any error, then cancels the job and stops everything.
@@ -36,24 +37,54 @@ EXAMPLE = "step_contact_free"
 LONG_JOB = {"max_iterations": 5000, "min_iterations": 5000}
 
 
-async def poll(client: httpx.AsyncClient, path: str, interval: float, start: float, warm: float, stop: float,
-               latencies: list[float], errors: list[str]) -> None:
-    """One poller: GET ``path`` every ``interval`` s (after each answer) until ``stop``; the latency of every
-    read that started after ``warm`` goes to ``latencies``, and anything but a running 200 to ``errors``."""
+class Connection:
+    """One keep-alive HTTP/1.1 connection to the API, reading answers by Content-Length (uvicorn always
+    sends one here). A load generator of its own: httpx costs several ms of CPU per request, more than the
+    API it measures, on the same two cores."""
+
+    def __init__(self, host: str, port: int):
+        self.host, self.port = host, port
+        self.reader = self.writer = None
+
+    async def get(self, path: str) -> tuple[int, bytes]:
+        if self.writer is None:
+            self.reader, self.writer = await asyncio.open_connection(self.host, self.port)
+        self.writer.write(f"GET {path} HTTP/1.1\r\nHost: {self.host}\r\n\r\n".encode())
+        head = await self.reader.readuntil(b"\r\n\r\n")
+        lines = head.decode("latin-1").split("\r\n")
+        length = next(int(line.split(":", 1)[1]) for line in lines if line.lower().startswith("content-length:"))
+        return int(lines[0].split()[1]), await self.reader.readexactly(length)
+
+    async def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+async def poll(url: str, path: str, interval: float, warm: float, stop: float, latencies: list[float],
+               errors: list[str]) -> None:
+    """One poller on its own connection: GET ``path`` every ``interval`` s (after each answer) until
+    ``stop``; the latency of every read that started after ``warm`` goes to ``latencies``, and anything but
+    a running 200 to ``errors``."""
+    address = httpx.URL(url)
+    connection = Connection(address.host, address.port)
     await asyncio.sleep(random.uniform(0, interval))  # spread the pollers over one interval, as clients are
-    while (now := time.perf_counter()) < stop:
-        try:
-            r = await client.get(path)
-            ok = r.status_code == 200 and r.json()["status"] == "running"
-            failure = None if ok else f"{r.status_code} {r.text[:120]}"
-        except httpx.HTTPError as exc:
-            failure = f"{type(exc).__name__}: {exc}"
-        elapsed = time.perf_counter() - now
-        if now >= warm:
-            latencies.append(elapsed)
-            if failure:
-                errors.append(failure)
-        await asyncio.sleep(max(0.0, interval - elapsed) if interval else 0.0)
+    try:
+        while (now := time.perf_counter()) < stop:
+            try:
+                code, body = await connection.get(path)
+                failure = None if code == 200 and json.loads(body)["status"] == "running" else f"{code} {body[:120]}"
+            except (OSError, asyncio.IncompleteReadError, ValueError) as exc:
+                failure = f"{type(exc).__name__}: {exc}"
+                await connection.close()
+                connection = Connection(address.host, address.port)
+            elapsed = time.perf_counter() - now
+            if now >= warm:
+                latencies.append(elapsed)
+                if failure:
+                    errors.append(failure)
+            await asyncio.sleep(max(0.0, interval - elapsed) if interval else 0.0)
+    finally:
+        await connection.close()
 
 
 def cpu_seconds(pid: int) -> float:
@@ -73,19 +104,19 @@ def sequential_cpu_ms(client: httpx.Client, path: str, pid: int, n: int) -> floa
 async def measure(url: str, job_id: str, pollers: int, interval: float, seconds: float, warmup: float,
                   api_pid: int) -> dict:
     latencies, errors = [], []
-    limits = httpx.Limits(max_connections=pollers, max_keepalive_connections=pollers)
-    async with httpx.AsyncClient(base_url=url, timeout=30, limits=limits) as client:
-        start = time.perf_counter()
-        warm, stop = start + warmup, start + warmup + seconds
-        tasks = [asyncio.create_task(poll(client, f"/v1/jobs/{job_id}", interval, start, warm, stop, latencies,
-                                          errors)) for _ in range(pollers)]
-        await asyncio.sleep(max(0.0, warm - time.perf_counter()))
-        cpu_before, counted_before = cpu_seconds(api_pid), len(latencies)
-        await asyncio.gather(*tasks)
-        cpu_used, counted = cpu_seconds(api_pid) - cpu_before, len(latencies) - counted_before
+    start = time.perf_counter()
+    warm, stop = start + warmup, start + warmup + seconds
+    tasks = [asyncio.create_task(poll(url, f"/v1/jobs/{job_id}", interval, warm, stop, latencies, errors))
+             for _ in range(pollers)]
+    await asyncio.sleep(max(0.0, warm - time.perf_counter()))
+    cpu_before, mine_before, counted_before = cpu_seconds(api_pid), cpu_seconds(os.getpid()), len(latencies)
+    await asyncio.gather(*tasks)
+    cpu_used, counted = cpu_seconds(api_pid) - cpu_before, max(len(latencies) - counted_before, 1)
+    mine_used = cpu_seconds(os.getpid()) - mine_before
     ms = np.asarray(latencies) * 1000
     return {"pollers": pollers, "interval_s": interval, "seconds": seconds, "reads": len(ms),
-            "api_cpu_ms_per_read": round(cpu_used / max(counted, 1) * 1000, 2),
+            "api_cpu_ms_per_read": round(cpu_used / counted * 1000, 2),
+            "poller_cpu_ms_per_read": round(mine_used / counted * 1000, 2),
             "rate_per_s": round(len(ms) / seconds, 1), "errors": len(errors), "error_examples": errors[:5],
             **{f"p{q}_ms": round(float(np.percentile(ms, q)), 1) for q in (50, 90, 99)},
             "max_ms": round(float(ms.max()), 1)}

@@ -16,7 +16,8 @@ import time
 from datetime import datetime, timezone
 
 from redis import Redis
-from redis.asyncio import Redis as AsyncRedis
+from redis.asyncio import BlockingConnectionPool, Redis as AsyncRedis
+from redis.asyncio.retry import Retry as AsyncRetry
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry as RedisRetry
 from rq import Callback, Queue, Retry, Worker
@@ -34,6 +35,7 @@ LOST = "the queue has no record of this unfinished job (Redis was reset or its r
 # the API's client fails fast (1 s to connect, 3 tries: a 503 and /readyz within 5 s) but does retry: after a
 # Redis restart the pool's first connection is dead
 API_RETRY = RedisRetry(ExponentialBackoff(cap=0.2, base=0.05), retries=2)
+ASYNC_CONNECTIONS = 32  # Redis connections of the API's event loop (status reads), shared by all its requests
 
 
 def cancel_key(job_id: str) -> str:
@@ -76,10 +78,14 @@ class JobQueue:
 
     async def fetch_with_cancel_async(self, job_id: str) -> tuple[Job | None, bool]:
         """fetch_with_cancel on the event loop (redis.asyncio): the API's status reads of running jobs take
-        no threadpool hop. The Job it gives uses the sync connection for anything further."""
+        no threadpool hop; it fails fast and retries like the sync client (API_RETRY). The Job it gives uses
+        the sync connection for anything further."""
         if self._async_redis is None:  # made on first use, in the loop that uses it
-            self._async_redis = AsyncRedis.from_url(self.settings.redis_url, socket_timeout=10,
-                                                    socket_connect_timeout=5)
+            # a blocking pool: 200 concurrent reads wait a moment for one of its connections, where the
+            # default pool refuses past its size ("Too many connections", bench/load.py found it)
+            self._async_redis = AsyncRedis(connection_pool=BlockingConnectionPool.from_url(
+                self.settings.redis_url, max_connections=ASYNC_CONNECTIONS, timeout=10, socket_timeout=10,
+                socket_connect_timeout=1), retry=AsyncRetry(ExponentialBackoff(cap=0.2, base=0.05), retries=2))
         async with self._async_redis.pipeline(transaction=False) as pipe:
             pipe.hgetall(Job.key_for(job_id))
             pipe.exists(cancel_key(job_id))
