@@ -15,18 +15,20 @@ from solver.segmentation import Segmentation
 
 @dataclass(frozen=True)
 class PoseModel:
-    """Which parts rotate, the ancestor table and the subtree of every part.
+    """Which parts rotate, the ancestor table and the part of every vertex.
 
     rotating (r,) part indices with a rotation variable; parent (k,) each part's
-    parent (-1: the root); ancestors (k, k) bool; subtree (k, n) bool vertex
-    masks; translate: whether a translation follows.
+    parent (-1: the root); ancestors (k, k) bool; labels (n,) the part of every
+    vertex; order: parts root first; translate: whether a translation follows;
+    slices: the vertices grouped by part (part_slices).
     """
     rotating: np.ndarray
     parent: np.ndarray
     ancestors: np.ndarray
-    subtree: np.ndarray
+    labels: np.ndarray
     order: np.ndarray
     translate: bool
+    slices: tuple[np.ndarray, np.ndarray]
 
     @property
     def n_vars(self) -> int:
@@ -37,25 +39,55 @@ def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -
     anc = seg.ancestors()
     rotating = np.array([p for p in seg.order() if p != seg.root or root_rotation], dtype=np.int64)
     return PoseModel(rotating=rotating, parent=np.asarray(seg.parent, np.int64), ancestors=anc,
-                     subtree=anc[:, seg.labels], order=seg.order(), translate=root_translation)
+                     labels=seg.labels, order=seg.order(), translate=root_translation,
+                     slices=part_slices(seg.labels, seg.n_parts))
+
+
+def part_slices(labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n,) vertex order grouping the parts, and (k + 1,) bounds: part p is order[bounds[p]:bounds[p + 1]]."""
+    order = np.argsort(labels, kind="stable")
+    return order, np.searchsorted(labels[order], np.arange(n_parts + 1))
+
+
+def part_moments(X: np.ndarray, Y: np.ndarray, slices: tuple[np.ndarray, np.ndarray]):
+    """Per part (see part_slices): vertex count (k,), Σx (k, 3), Σy (k, 3) and Σ x yᵀ (k, 3, 3) of X, Y (n, 3).
+
+    One 3×3 product per part on contiguous rows: no (n, 9) temporaries.
+    """
+    order, bounds = slices
+    Xs, Ys = X[order], Y[order]
+    k = len(bounds) - 1
+    sx, sy, sxy = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3, 3))
+    for p in range(k):
+        x, y = Xs[bounds[p]:bounds[p + 1]], Ys[bounds[p]:bounds[p + 1]]
+        sx[p], sy[p], sxy[p] = x.sum(0), y.sum(0), x.T @ y
+    return np.diff(bounds).astype(float), sx, sy, sxy
 
 
 def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t."""
-    R = np.tile(np.eye(3), (n_parts, 1, 1))
-    t = np.zeros((n_parts, 3))
-    for p in range(n_parts):
-        idx = np.flatnonzero(labels == p)
-        if len(idx) < 3:
-            if len(idx):
-                t[p] = (b[idx] - a[idx]).mean(0)
-            continue
-        ca, cb = a[idx].mean(0), b[idx].mean(0)
-        H = (a[idx] - ca).T @ (b[idx] - cb)
-        U, _, Vt = np.linalg.svd(H)
-        d = np.sign(np.linalg.det(Vt.T @ U.T))
-        Rp = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
-        R[p], t[p] = Rp, cb - Rp @ ca
+    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t.
+
+    All parts at once: the cross-covariances from per-part sums (Σ a bᵀ − N c_a c_bᵀ, about each part's
+    first vertex so that nothing cancels far from the origin) and one batched SVD.
+    """
+    origin = np.zeros((n_parts, 3))
+    first = np.full(n_parts, len(labels))
+    np.minimum.at(first, labels, np.arange(len(labels)))
+    present = first < len(labels)
+    origin[present] = a[first[present]]
+    a0 = a - origin[labels]
+    b0 = b - origin[labels]
+    count, sa, sb, sab = part_moments(a0, b0, part_slices(labels, n_parts))
+    N = np.maximum(count, 1)[:, None]
+    ca, cb = sa / N, sb / N
+    H = sab - count[:, None, None] * ca[:, :, None] * cb[:, None, :]
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)))
+    Vt[:, 2] *= d[:, None]
+    R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)
+    R[count < 3] = np.eye(3)
+    t = (cb + origin) - np.einsum("kij,kj->ki", R, ca + origin)
+    t[count == 0] = 0.0
     return R, t
 
 
@@ -74,21 +106,32 @@ def pose_deviation(V: np.ndarray, rest: np.ndarray, turns: np.ndarray, labels: n
     return Rotation.from_matrix(R[p] @ wanted[p].transpose(0, 2, 1)).as_rotvec()
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b over the last axis of two broadcastable (..., 3) arrays (np.cross without its axis handling)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
                       model: PoseModel) -> np.ndarray:
-    """(m, n_vars) derivative of every residual with respect to the pose variables at θ = 0."""
-    part_a = labels[res.a]
-    corners = labels[res.b_faces]
+    """(m, n_vars) derivative of every residual with respect to the pose variables at θ = 0.
+
+    (x − c_p) × u = x × u − c_p × u, so every rotating part p at once: its column block is
+    on_a·(x_A × u) − Σ_corners w·on_B·(x_B × u) − (on_a − Σ_corners w·on_B)·(c_p × u).
+    """
+    anc = model.ancestors[model.rotating]  # (r, k): rotating part p is the part or an ancestor of it
+    on_a = anc[:, labels[res.a]].T.astype(float)  # (m, r)
+    J_rot = on_a[:, :, None] * _cross(V[res.a], res.u)[:, None, :]
+    moved = on_a
+    # B is a barycentric point whose corners may sit on different parts at a seam.
+    for corner in range(3):
+        w = (res.b_bary[:, corner] * res.has_b)[:, None] * anc[:, labels[res.b_faces[:, corner]]].T  # (m, r)
+        J_rot -= w[:, :, None] * _cross(V[res.b_faces[:, corner]], res.u)[:, None, :]
+        moved = moved - w
+    J_rot -= moved[:, :, None] * _cross(joints[model.rotating][None, :, :], res.u[:, None, :])
     J = np.zeros((len(res.a), model.n_vars))
-    for k, p in enumerate(model.rotating):
-        c = joints[p]
-        on_a = model.ancestors[p, part_a]
-        J[on_a, 3 * k:3 * k + 3] += np.cross(V[res.a[on_a]] - c, res.u[on_a])
-        # B is a barycentric point whose corners may sit on different parts at a seam.
-        for corner in range(3):
-            on_b = model.ancestors[p, corners[:, corner]] & res.has_b
-            w = res.b_bary[on_b, corner, None]
-            J[on_b, 3 * k:3 * k + 3] -= w * np.cross(V[res.b_faces[on_b, corner]] - c, res.u[on_b])
+    J[:, :3 * len(model.rotating)] = J_rot.reshape(len(res.a), 3 * len(model.rotating))
     if model.translate:
         J[:, -3:] = res.u * (1.0 - res.has_b)[:, None]
     return J
@@ -112,19 +155,18 @@ def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, m
     child counter-rotate to keep still whatever its parent moves.
     """
     n_parts = len(model.order)
-    w = np.ones(len(V)) if counted is None else counted[labels].astype(float)
-    count = np.bincount(labels, w, minlength=n_parts)
-    first = np.column_stack([np.bincount(labels, w * V[:, k], n_parts) for k in range(3)])
-    products = (w[:, None, None] * V[:, :, None] * V[:, None, :]).reshape(-1, 9)
-    second = np.column_stack([np.bincount(labels, products[:, k], n_parts) for k in range(9)]).reshape(-1, 3, 3)
-    anc = model.ancestors.astype(float)  # [a, p]: a is p or above it, so rows sum subtrees
+    w = np.ones(n_parts) if counted is None else counted.astype(float)
+    count, first, _, second = part_moments(V, V, model.slices)
+    anc = model.ancestors * w  # [a, p]: a is p or above it (p counted), so rows sum the counted subtrees
     count, first, second = anc @ count, anc @ first, np.einsum("ap,pij->aij", anc, second)
-    M = np.zeros((3 * len(model.rotating),) * 2)
-    for x, a in enumerate(model.rotating):
-        c, N, S1, S2 = joints[a], count[a], first[a], second[a]
-        outer = S2 - np.outer(S1, c) - np.outer(c, S1) + N * np.outer(c, c)
-        M[3 * x:3 * x + 3, 3 * x:3 * x + 3] = np.trace(outer) * np.eye(3) - outer
-    return M
+    a = model.rotating
+    c, N, S1, S2 = joints[a], count[a], first[a], second[a]
+    S1c = S1[:, :, None] * c[:, None, :]
+    outer = S2 - S1c - np.swapaxes(S1c, 1, 2) + N[:, None, None] * c[:, :, None] * c[:, None, :]
+    blocks = np.trace(outer, axis1=1, axis2=2)[:, None, None] * np.eye(3) - outer
+    M = np.zeros((len(a), 3, len(a), 3))
+    M[np.arange(len(a)), :, np.arange(len(a)), :] = blocks
+    return M.reshape(3 * len(a), 3 * len(a))
 
 
 def prior_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel, chain: np.ndarray,
@@ -225,16 +267,21 @@ def apply_pose(V: np.ndarray, delta: np.ndarray, joints: np.ndarray, model: Pose
     Deepest first composes the rotations the way the linearisation assumes:
     a parent's rotation carries its already-rotated children along.
     """
-    V = V.copy()
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
-    depth_rank = {p: i for i, p in enumerate(model.order)}
-    for k in sorted(range(len(model.rotating)), key=lambda k: -depth_rank[model.rotating[k]]):
-        if not rot[k].any():
-            continue
-        p = model.rotating[k]
-        sub = model.subtree[p]
-        R = Rotation.from_rotvec(rot[k]).as_matrix()
-        V[sub] = joints[p] + (V[sub] - joints[p]) @ R.T
+    turn = np.tile(np.eye(3), (len(model.parent), 1, 1))
+    turn[model.rotating] = Rotation.from_rotvec(rot).as_matrix()
+    # Each part's composite motion x -> R x + t, its own rotation about its joint first, then its
+    # parent's (parents come first in model.order, so theirs is already composed).
+    R = np.zeros_like(turn)
+    t = np.zeros((len(model.parent), 3))
+    for p in model.order:
+        own_t = joints[p] - turn[p] @ joints[p]
+        q = model.parent[p]
+        if q < 0:
+            R[p], t[p] = turn[p], own_t
+        else:
+            R[p], t[p] = R[q] @ turn[p], R[q] @ own_t + t[q]
+    V = np.einsum("nij,nj->ni", R[model.labels], V) + t[model.labels]
     if model.translate:
         V += delta[-3:]
     return V
