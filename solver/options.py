@@ -101,10 +101,10 @@ class TransferOptions(BaseModel):
     inside_test: Literal["winding", "ray"] = Field(
         "winding", description="'winding': libigl fast winding numbers; 'ray': the paper's ray parity.")
     inside_refresh: int = Field(
-        4, ge=1, le=50,
+        50, ge=1, le=50,
         description="Most iterations between two searches of the pairs within inside_margin_ratio of a part, the "
-                    "only ones tested in between; a search is also due once a vertex has moved half the margin "
-                    "since the last (1: every pair every iteration, the paper).")
+                    "only ones tested in between; a search is also due once two vertices have moved half the "
+                    "margin apart since the last (1: every pair every iteration, the paper).")
     inside_margin_ratio: float = Field(
         0.02, gt=0, le=0.5, description="Distance, as a fraction of the height, that makes a pair 'near'.")
     pose_step: Literal["gauss-newton", "gradient"] = Field(

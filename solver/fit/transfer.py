@@ -320,9 +320,16 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # after inside_refresh iterations, or once a vertex has moved half the margin: two parts then came at
     # most a margin closer. A cold start's first step moves that far; a warm-started frame's rarely do.
     margin = o.inside_margin_ratio
-    tested = testable if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin)
-    tested_at, since = V, 0
-    pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
+    near = None if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin, o.inside_test)
+    since = 0
+
+    def penetrations(V):
+        """The penetrations at V: of every testable pair, or of the near ones since the last search."""
+        if near is None:
+            return find_penetrations(V, geo, testable, o.inside_test, tp.target_overlap)
+        return near.penetrations(V, geo, o.inside_test, tp.target_overlap)
+
+    pens = penetrations(V)
     res = contact_residuals(V, pens, contacts, t, up, ground, weights)
     history = {k: [] for k in TERMS}
     snapshots = {0: V * scale} if 0 in o.snapshot_iterations else {}
@@ -372,9 +379,9 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
         since += 1
-        if o.inside_refresh > 1 and (since >= o.inside_refresh or largest_motion(V, tested_at) > margin / 2):
-            tested, tested_at, since = near_pairs(V, geo, testable, margin), V, 0
-        pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
+        if near is not None and (since >= o.inside_refresh or near.moved(V).max() > margin / 2):
+            near, since = near_pairs(V, geo, testable, margin, o.inside_test), 0
+        pens = penetrations(V)
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
@@ -404,7 +411,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     # A few pose steps with the shape held: the last vertex step's small penetrations are left to them
     # rather than to a next iteration that would reshape again.
     for _ in range(o.final_pose_steps):
-        pens = find_penetrations(V, geo, tested, o.inside_test, tp.target_overlap)
+        pens = penetrations(V)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,

@@ -120,18 +120,90 @@ def boxed_candidates(V: np.ndarray, X: np.ndarray, geo: PartGeometry, pairs: np.
         yield rows[r], cols[np.flatnonzero(boxed[r])]
 
 
-def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float) -> np.ndarray:
-    """(k, n) bool: the (part, vertex) ``pairs`` with the vertex within ``margin`` of the closed part.
+def _penetrations_of(V: np.ndarray, geo: PartGeometry, found: list[tuple[int, np.ndarray]],
+                     allowed: np.ndarray | None) -> Penetrations:
+    """Penetrations of the vertices ``found`` inside each part [(q, vertex indices)], deeper than ``allowed``."""
+    out = []
+    for q, inside in found:
+        depth, faces, bary = closest_points(V[inside], V, geo.surface(q))
+        allowance = np.zeros(len(inside)) if allowed is None else allowed[q, inside]
+        out.append((inside, np.full(len(inside), q), faces, bary, depth, allowance))
+    if not out:
+        return empty_penetrations()
+    pens = Penetrations(*(np.concatenate(c) for c in zip(*out)))
+    return pens if allowed is None else pens.subset(pens.depth > pens.allowance)
+
+
+def _inside_of(V: np.ndarray, X: np.ndarray, geo: PartGeometry, q: int, cand: np.ndarray, method: str) -> np.ndarray:
+    """The vertices ``cand`` (c,) inside part q (extended positions X)."""
+    # The part alone as a compact mesh: the winding-number tree is built over its points only.
+    Xq = X[geo.points(q)]
+    if method == "ray":
+        cand = cand[in_tighter_box(V[cand], Xq)]
+    return cand[inside_part(V[cand], Xq, geo.local_closed(q), method)]
+
+
+@dataclass(frozen=True)
+class NearPairs:
+    """The (part, vertex) pairs within a margin of the part at positions ``at`` (n, 3), with what they were there.
+
+    part, vertex (p,): the pairs; distance (p,): the vertex's distance to the closed part at ``at``;
+    inside (p,) bool: whether it was inside. A pair farther from its part than the vertex has moved since
+    plus the most any vertex of the part has moved cannot have crossed the part's surface (exactly: the
+    distance cannot have reached zero on the way), so only the others need a new inside test: a vertex of a
+    hand on a hip is retested as the hand or the hip moves, not at every step of the whole body.
+    """
+    at: np.ndarray
+    part: np.ndarray
+    vertex: np.ndarray
+    distance: np.ndarray
+    inside: np.ndarray
+
+    def moved(self, V: np.ndarray) -> np.ndarray:
+        """(n,) how far every vertex of V (n, 3) moved since ``at``, less a common shift: what counts between a
+        vertex and a surface is their motion relative to each other, which a translation of both leaves as
+        it is (the pose step moves the whole body by the root's translation)."""
+        d = V - self.at
+        return np.sqrt(np.sum((d - 0.5 * (d.min(0) + d.max(0))) ** 2, axis=1))
+
+    def penetrations(self, V: np.ndarray, geo: PartGeometry, method: str,
+                     allowed: np.ndarray | None = None) -> Penetrations:
+        """Every near pair with the vertex inside its part at V (n, 3) (see find_penetrations)."""
+        moved = self.moved(V)
+        parts = np.unique(self.part)
+        surface_moved = np.zeros(geo.adjacency.shape[0])
+        for q in parts:  # the loop centroids move no more than the part's own vertices
+            points = geo.points(q)
+            surface_moved[q] = moved[points[points < len(V)]].max()
+        inside = self.inside.copy()
+        retest = np.flatnonzero(self.distance <= moved[self.vertex] + surface_moved[self.part])
+        if len(retest):
+            X = geo.extended(V)
+            parts = self.part[retest]
+            for q in np.unique(parts):
+                rows = retest[parts == q]
+                inside[rows] = np.isin(self.vertex[rows], _inside_of(V, X, geo, q, self.vertex[rows], method))
+        found = [(q, self.vertex[inside & (self.part == q)]) for q in np.unique(self.part[inside])]
+        return _penetrations_of(V, geo, found, allowed)
+
+
+def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float, method: str) -> NearPairs:
+    """The (part, vertex) ``pairs`` (k, n) with the vertex within ``margin`` of the closed part, at V (n, 3).
 
     Between two refreshes of this set, only these pairs need an inside test, as
     long as nothing moves by more than the margin relative to a part.
     """
     X = geo.extended(V)
-    near = np.zeros_like(pairs)
+    found = []
     for q, cand in boxed_candidates(V, X, geo, pairs, margin):
         sq, _, _ = igl.point_mesh_squared_distance(V[cand], X[geo.points(q)], geo.local_closed(q))
-        near[q, cand[sq <= margin * margin]] = True
-    return near
+        near = sq <= margin * margin
+        vertex = cand[near]
+        inside = np.isin(vertex, _inside_of(V, X, geo, q, vertex, method))
+        found.append((np.full(len(vertex), q), vertex, np.sqrt(sq[near]), inside))
+    cols = [np.concatenate(c) for c in zip(*found)] if found else \
+        [np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool)]
+    return NearPairs(V, *cols)
 
 
 def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
@@ -143,23 +215,8 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
     with the tighter of the axis-aligned and oriented boxes).
     """
     X = geo.extended(V)
-    out = []
-    for q, cand in boxed_candidates(V, X, geo, testable, 0.0):
-        # The part alone as a compact mesh: the winding-number tree is built over its points only.
-        Xq = X[geo.points(q)]
-        if method == "ray":
-            cand = cand[in_tighter_box(V[cand], Xq)]
-        inside = cand[inside_part(V[cand], Xq, geo.local_closed(q), method)]
-        if len(inside) == 0:
-            continue
-        depth, faces, bary = closest_points(V[inside], V, geo.surface(q))
-        allowance = np.zeros(len(inside)) if allowed is None else allowed[q, inside]
-        out.append((inside, np.full(len(inside), q), faces, bary, depth, allowance))
-    if not out:
-        return empty_penetrations()
-    cols = list(zip(*out))
-    pens = Penetrations(*(np.concatenate(c) for c in cols))
-    return pens if allowed is None else pens.subset(pens.depth > pens.allowance)
+    found = [(q, _inside_of(V, X, geo, q, cand, method)) for q, cand in boxed_candidates(V, X, geo, testable, 0.0)]
+    return _penetrations_of(V, geo, [(q, inside) for q, inside in found if len(inside)], allowed)
 
 
 def rest_overlaps(rest: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> np.ndarray:
