@@ -9,13 +9,15 @@ ends, so one sparse matrix refines all three meshes alike and keeps the shapes
 and the pose exactly; a new vertex takes the smaller part label of its edge.
 Every size is solved in a fresh spawned process (as bench.run does), --repeats
 times, with the iteration count fixed (30) so that time per iteration
-compares; peak MiB is that process's peak resident set (VmHWM) during the
+compares; CPU seconds (the process's, all threads) say what the solve cost
+where other jobs share the machine and stretch the wall time; peak MiB is that process's peak resident set (VmHWM) during the
 first solve, the whole process included (what a worker needs), and beyond
 what was resident before the solve. Writes <out>/scaling.md.
 """
 import argparse
 import multiprocessing
 import statistics
+import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -96,12 +98,15 @@ def timed_size(case_path: str, size: str, repeats: int) -> dict:
     options = case_options(case, "default", min_iterations=ITERATIONS, max_iterations=ITERATIONS)
     Path("/proc/self/clear_refs").write_text("5")  # restart the peak-RSS count here
     before = _resident_kib("VmRSS")
-    runs, peak = [], None
+    runs, cpu, peak = [], [], None
     for _ in range(repeats):
+        start = time.process_time()
         runs.append(transfer(inp, options))
+        cpu.append(time.process_time() - start)
         if peak is None:
             peak = _resident_kib("VmHWM")
     return {"vertices": len(inp.source_rest), "seconds": statistics.median(r.seconds for r in runs),
+            "cpu_seconds": statistics.median(cpu),
             "iterations": runs[-1].iterations, "peak_mib": peak / 1024, "added_mib": (peak - before) / 1024,
             "inside": runs[-1].penetrations["vertices_inside_other_parts"]}
 
@@ -119,11 +124,12 @@ def main(argv=None) -> None:
             rows.append(pool.submit(timed_size, str(EXAMPLES / args.case), size, args.repeats).result())
         print(rows[-1], flush=True)
     n0, s0 = rows[0]["vertices"], rows[0]["seconds"]
-    lines = ["| vertices | seconds (median) | iterations | s / iteration | time ratio | n ratio | peak MiB (process) "
-             "| peak MiB (solve) | inside |", "|---|---|---|---|---|---|---|---|---|"]
-    lines += [f"| {r['vertices']} | {r['seconds']:.2f} | {r['iterations']} | {r['seconds'] / r['iterations']:.3f} "
-              f"| {r['seconds'] / s0:.2f} | {r['vertices'] / n0:.2f} | {r['peak_mib']:.0f} | {r['added_mib']:.0f} "
-              f"| {r['inside']} |" for r in rows]
+    c0 = rows[0]["cpu_seconds"]
+    lines = ["| vertices | seconds (median) | CPU seconds | iterations | s / iteration | time ratio | CPU ratio | n ratio "
+             "| peak MiB (process) | peak MiB (solve) | inside |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['vertices']} | {r['seconds']:.2f} | {r['cpu_seconds']:.2f} | {r['iterations']} "
+              f"| {r['seconds'] / r['iterations']:.3f} | {r['seconds'] / s0:.2f} | {r['cpu_seconds'] / c0:.2f} "
+              f"| {r['vertices'] / n0:.2f} | {r['peak_mib']:.0f} | {r['added_mib']:.0f} | {r['inside']} |" for r in rows]
     lines.append(f"\ncase {args.case}, {args.repeats} repeats, {ITERATIONS} iterations each")
     print("\n".join(lines))
     args.out.mkdir(parents=True, exist_ok=True)
