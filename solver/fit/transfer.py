@@ -316,9 +316,10 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     V = pose.copy() if start is None else np.asarray(start, float) / scale
     normals = vertex_normals(V, F)
     aux = shape.prepare(V, normals)
-    # Between two refreshes only the pairs near a part are tested (solver.terms.inside.near_pairs); a refresh is due
-    # after inside_refresh iterations, or once a vertex has moved half the margin: two parts then came at
-    # most a margin closer. A cold start's first step moves that far; a warm-started frame's rarely do.
+    # Between two refreshes only the pairs near a part are tested (solver.terms.inside.near_pairs), and of those
+    # only the ones that may have crossed their part's surface (NearPairs.penetrations); a refresh is due after
+    # inside_refresh iterations, or once a vertex has moved half the margin less the common shift: two parts
+    # then came at most a margin closer. A cold start's first steps move that far; a warm-started frame's rarely do.
     margin = o.inside_margin_ratio
     near = None if o.inside_refresh == 1 else near_pairs(V, geo, testable, margin, o.inside_test)
     since = 0
