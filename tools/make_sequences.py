@@ -26,7 +26,7 @@ anny ships no animation data, so the motions are procedural, on anny's rig
   abducted/adducted and ankles rolled so both feet stay flat and planted.
   The hands ride with the pelvis, so their contacts hold in every frame.
 
-Each goes thin → big and big → thin (make_examples.THIN_F / BIG_M bodies).
+Each goes thin → big and big → thin (the bodies in specs()).
 
 A sequence folder holds
   sequence.npz       first_frame float32 (n, 3) and frame_deltas float16 (F-1, n, 3):
@@ -148,10 +148,13 @@ class SequenceSpec:
 
 
 def specs() -> list[SequenceSpec]:
+    # The bodies the committed walks were made with (examples/sequences/walk_*/case.json)
+    walk_thin = {"gender": 0.9, "age": 0.6, "muscle": 0.3, "weight": 0.0, "height": 0.5, "proportions": 0.5}
+    walk_big = {"gender": 0.1, "age": 0.85, "muscle": 0.4, "weight": 1.0, "height": 0.45, "proportions": 0.5}
     hips_thin = {"gender": 0.0, "age": 0.6, "muscle": 0.35, "weight": 0.05, "height": 0.55, "proportions": 0.5}
     hips_big = {"gender": 1.0, "age": 0.9, "muscle": 0.3, "weight": 1.0, "height": 0.35, "proportions": 0.5}
     out = []
-    for direction, (src, tgt) in {"thin_to_big": (mx.THIN_F, mx.BIG_M), "big_to_thin": (mx.BIG_M, mx.THIN_F)}.items():
+    for direction, (src, tgt) in {"thin_to_big": (walk_thin, walk_big), "big_to_thin": (walk_big, walk_thin)}.items():
         out.append(SequenceSpec(f"walk_{direction}", f"Walk cycle, {direction.replace('_', ' ')}: feet planted "
                                 "alternately, arms swinging; 36 frames at 30 fps.", "walk", src, tgt, []))
     for direction, (src, tgt) in {"thin_to_big": (hips_thin, hips_big), "big_to_thin": (hips_big, hips_thin)}.items():
