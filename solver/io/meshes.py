@@ -276,12 +276,25 @@ def mesh_bytes(V: np.ndarray, F: np.ndarray, ext: str) -> bytes:
     return data.encode() if isinstance(data, str) else data
 
 
+def new_file_mode(path: Path) -> int:
+    """The permission bits ``path`` should get: its own where it exists, else what open() would give a new
+    file (0o666 less the umask). mkstemp's temporary files are 0o600, which a result must not keep."""
+    try:
+        return path.stat().st_mode & 0o777
+    except FileNotFoundError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o666 & ~mask
+
+
 def write_bytes_atomic(path, data: bytes) -> None:
     """Write ``data`` to ``path`` via a temporary file in the same folder and os.replace."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    mode = new_file_mode(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
+        os.fchmod(fd, mode)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

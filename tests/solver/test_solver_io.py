@@ -1,5 +1,6 @@
 """Mesh reading keeps vertex order; bad files and mismatched inputs get one clear message."""
 import json
+import os
 
 import numpy as np
 import pytest
@@ -27,6 +28,23 @@ def test_round_trip_keeps_vertex_order(tmp_path, body, ext):
     V2, F2 = read_mesh(path)
     assert V2.shape == V.shape and np.array_equal(F2, F)
     assert np.abs(V2 - V).max() < 1e-5
+
+
+def test_written_results_get_the_usual_file_mode(tmp_path, body):
+    """A result is written atomically through a temporary file (0o600), but lands with the mode a new file gets
+    (0o666 less the umask), or keeps the mode of the file it replaces."""
+    V, F, _ = body
+    old = os.umask(0o022)
+    try:
+        write_mesh(tmp_path / "new.ply", V, F)
+        replaced = tmp_path / "old.ply"
+        replaced.write_bytes(b"")
+        replaced.chmod(0o640)
+        write_mesh(replaced, V, F)
+    finally:
+        os.umask(old)
+    assert (tmp_path / "new.ply").stat().st_mode & 0o777 == 0o644
+    assert replaced.stat().st_mode & 0o777 == 0o640
 
 
 def _off(V, F) -> bytes:
