@@ -31,7 +31,8 @@ from solver.errors import InputError
 from solver.io.meshes import read_mesh
 from solver.segmentation import load_segmentation
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
-from solver.io.sequences import FrameSequence, check_sequence_template, load_sequence_case, read_sequence
+from solver.io.sequences import (FrameSequence, animated_glb, check_sequence_template, load_sequence_case,
+                                 read_sequence)
 from solver.io.validate import check_mesh, check_same_template
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
@@ -129,6 +130,13 @@ def _animated_inputs(folder: Path, record: JobRecord, limits: InputLimits, fps: 
         check_mesh(field, V, faces)
     check_same_template(meshes)
     return V_sr, V_tr, F, seg, frames
+
+
+def source_frames_glb(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS) -> bytes:
+    """The source frames of a stored sequence job as an animated GLB (frame 0 the base, frame k morph target k-1,
+    at the job's fps: what result.glb is for the result), for a viewer to play the two in step."""
+    _, _, F, _, frames = load_sequence_inputs(folder, record, examples_dir, limits)
+    return animated_glb(frames.frames, F, record.sequence["fps"])
 
 
 def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,

@@ -22,7 +22,8 @@ from jobstore.inputs import (START_FILE, example_defaults, find_example, input_m
                              rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
-from jobstore.sequences import ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence, sequence_record
+from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
+                                sequence_record, source_frames_glb)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
 from service.errors import ApiError
@@ -353,15 +354,22 @@ class Jobs:
         return path
 
     def input_glb(self, job_id: str, owner: str | None, field: str) -> Path | bytes:
-        """Input mesh ``field`` as GLB, converted once and kept in the job folder (views/<field>.glb)."""
+        """Input mesh ``field`` as GLB, converted once and kept in the job folder (views/<field>.glb); a sequence
+        job's ``source_frames`` as an animated GLB. 404 for the field the job's kind has not (a sequence job's
+        source_pose, a one-pose job's source_frames)."""
         record = self.record(job_id, owner)
+        sequence = record.kind == "sequence"
+        if (field == FRAMES_FIELD) != sequence and field in (FRAMES_FIELD, "source_pose"):
+            raise ApiError(404, f"a {record.kind} job has no {field} input (its links.inputs lists those it has)",
+                           field=field)
         name = f"views/{field}.glb"
         path = self.storage.file(job_id, name)
         if path is None:
             try:
                 with self.storage.inputs_folder(job_id) as folder:
-                    data = input_mesh_glb(folder, record, self.settings.examples_dir, field,
-                                          self.settings.input_limits)
+                    examples, limits = self.settings.examples_dir, self.settings.input_limits
+                    data = (source_frames_glb(folder, record, examples, limits) if field == FRAMES_FIELD
+                            else input_mesh_glb(folder, record, examples, field, limits))
             except InputError as exc:  # the example was removed since the job ran
                 raise ApiError(404, exc.reason, field=field) from None
             self.storage.write_file(job_id, name, data)

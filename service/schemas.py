@@ -91,7 +91,8 @@ class JobLinks(BaseModel):
     highlights: str
     snapshots: str
     contacts: str | None = Field(None, description="One-pose jobs: the source pose's contact groups.")
-    inputs: dict[str, str] = Field(description="Input meshes as GLB, by field (source_rest, source_pose, target_rest).")
+    inputs: dict[str, str] = Field(description="Input meshes as GLB, by field: source_rest, source_pose (one-pose "
+                                                "jobs) or source_frames (sequence jobs: an animated GLB), target_rest.")
 
 
 class ContactGroupSummary(BaseModel):
@@ -152,6 +153,9 @@ class JobStatus(BaseModel):
     frames: int | None = Field(None, description="Sequence jobs: frames in the sequence.")
     fps: float | None = Field(None, description="Sequence jobs: frame rate of the result's animation.")
     from_job: str | None = Field(None, description="The job this one re-solves from (POST from_job).")
+    ground: float | None = Field(None, description="The ground height the solver used, along the up axis in input "
+                                                   "units (null: no ground): sequence jobs from the submit on, "
+                                                   "one-pose jobs once finished.")
     contact_groups: list[ContactGroupSummary] | None = Field(
         None, description="Finished one-pose jobs: the source pose's contact groups, whether each was held and "
                           "the fraction kept in the result (also GET /v1/jobs/{id}/contacts).")
@@ -199,6 +203,7 @@ class ExampleCase(BaseModel):
     ground: str | float | None = None
     frames: int | None = Field(None, description="Sequence examples: frames in the sequence.")
     fps: float | None = Field(None, description="Sequence examples: its frame rate.")
+    preview: str | None = Field(None, description="URL of the example's preview picture (PNG), if it has one.")
 
 
 class ExampleList(BaseModel):

@@ -79,10 +79,10 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
         if raw and status == "running":
             meta = ProgressMeta.model_validate(raw)
             progress, energies = _progress(meta), meta.energies or None
-    quality, groups = None, None
+    quality, groups, ground = None, None, None
     if status == "finished":
         report = storage.read_json(record.id, "report.json") or {}
-        quality, groups = report.get("quality"), report.get("contact_groups")
+        quality, groups, ground = report.get("quality"), report.get("contact_groups"), report.get("ground")
         energies = report.get("final_energies")
         n = record.iterations or 0
         seconds = report.get("seconds", 0.0)
@@ -95,7 +95,7 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
                      cancel_requested=cancel_requested and status not in TERMINAL,
                      iterations=record.iterations, converged=record.converged, quality=quality,
                      options=record.options, links=job_links(record.id), from_job=record.from_job,
-                     contact_groups=groups)
+                     contact_groups=groups, ground=ground)
 
 
 def _fetch(redis, job_id: str) -> Job | None:
@@ -157,11 +157,12 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                      cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
                      converged=record.converged, quality=quality, options=record.options,
                      links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
-                     fps=record.sequence["fps"])
+                     fps=record.sequence["fps"], ground=record.sequence["ground"])
 
 
 def sequence_links(job_id: str):
     links = job_links(job_id)
     base = f"/v1/jobs/{job_id}"
+    inputs = {name: f"{base}/inputs/{name}.glb" for name in ("source_rest", "source_frames", "target_rest")}
     return links.model_copy(update={"result_obj": None, "result_ply": None, "result_npz": f"{base}/result.npz",
-                                    "result_zip": f"{base}/result.zip", "contacts": None})
+                                    "result_zip": f"{base}/result.zip", "contacts": None, "inputs": inputs})

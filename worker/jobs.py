@@ -99,6 +99,7 @@ def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result:
     setup = metric_setup(inputs, options)
     vertices = result.vertices.astype("float64")
     report["quality"] = measure(vertices, setup)
+    report["ground"] = setup.ground  # height along the up axis, input units (None: no ground); a viewer's floor
     storage.write_json(job_id, "highlights.json", highlights(vertices, setup))
     storage.write_json(job_id, "report.json", report)
 

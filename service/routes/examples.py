@@ -2,12 +2,17 @@
 from pathlib import Path
 
 from fastapi import APIRouter, Depends, Query
+from fastapi.responses import FileResponse
 
 from jobstore.inputs import EXAMPLE_KINDS, example_info, find_example
 from jobstore.settings import Settings
+from solver.errors import InputError
 from service import deps
 from service.auth import caller
+from service.errors import ApiError, error_responses
 from service.schemas import ExampleCase, ExampleList, JobKind
+
+PREVIEW = "preview.png"  # tools/make_examples.py draws one per case
 
 router = APIRouter(prefix="/v1", tags=["examples"], dependencies=[Depends(caller)])
 
@@ -23,7 +28,9 @@ def list_examples(examples_dir: Path, kind: str = "pose") -> list[ExampleCase]:
         info = example_info(examples_dir, folder.name)
         examples.append(ExampleCase(name=folder.name, kind=kind, description=info.get("description", ""),
                                     up=info.get("up"), ground=info.get("ground"), frames=info.get("frames"),
-                                    fps=info.get("fps")))
+                                    fps=info.get("fps"),
+                                    preview=f"/v1/examples/{folder.name}/{PREVIEW}"
+                                    if (folder / PREVIEW).exists() else None))
     return examples
 
 
@@ -32,3 +39,15 @@ def examples(kind: JobKind = Query("pose", description="pose: the example cases 
                                                        "sequence: the pose sequences (examples/sequences/*/)."),
              settings: Settings = Depends(deps.settings)) -> ExampleList:
     return ExampleList(examples=list_examples(settings.examples_dir, kind))
+
+
+@router.get("/examples/{name}/preview.png", summary="An example's preview picture", response_class=FileResponse,
+            responses={200: {"content": {"image/png": {}}}, **error_responses(401, 404)})
+def preview(name: str, settings: Settings = Depends(deps.settings)) -> FileResponse:
+    try:
+        path = find_example(settings.examples_dir, name)[1] / PREVIEW
+    except InputError as exc:
+        raise ApiError(404, exc.reason, field="name") from None
+    if not path.exists():
+        raise ApiError(404, f"example '{name}' has no preview picture", field="name")
+    return FileResponse(path, media_type="image/png")

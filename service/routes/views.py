@@ -19,10 +19,12 @@ GLB = {200: {"content": {"model/gltf-binary": {}}}}
 
 
 @router.get("/{job_id}/inputs/{name}.glb", summary="An input mesh of the job as GLB",
-            description="`source_rest`, `source_pose` or `target_rest`, uploaded or of the job's example, "
-                        "converted to GLB (vertex order kept) for viewers.",
+            description="`source_rest`, `source_pose` (one-pose jobs) or `target_rest`, uploaded or of the job's "
+                        "example, converted to GLB (vertex order kept) for viewers; a sequence job's `source_frames` "
+                        "as an animated GLB laid out as its result.glb (frame 0 the base, frame k morph target k-1, "
+                        "a weights animation at the job's fps).",
             response_class=FileResponse, responses={**GLB, **error_responses(401, 404)})
-async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "target_rest"],
+async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "source_frames", "target_rest"],
                      owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Response:
     stored = await run_in_threadpool(jobs.input_glb, job_id, owner, name)
     return stored_response(stored, "model/gltf-binary", f"{job_id}-{name}.glb")

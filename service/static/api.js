@@ -36,7 +36,7 @@ async function request(path, init = {}) {
 
 const json = async (path, init) => (await request(path, init)).json();
 
-export const listExamples = () => json('/v1/examples');
+export const listExamples = (kind = 'pose') => json(`/v1/examples?kind=${kind}`);
 export const listJobs = (limit = 20) => json(`/v1/jobs?limit=${limit}`);
 export const getJob = (id) => json(`/v1/jobs/${id}`);
 export const getEnergy = (id) => json(`/v1/jobs/${id}/energy`);
@@ -48,9 +48,12 @@ export const cancelJob = (id) => json(`/v1/jobs/${id}`, { method: 'DELETE' });
 // formData: FormData with `example` or the four files, plus `options` (JSON text)
 export const submitJob = (formData) => json('/v1/jobs', { method: 'POST', body: formData });
 
-// A file of the API as a Blob (downloads when a key is needed: a plain link cannot send the header).
-export async function fetchBlob(path) {
-  return (await request(path)).blob();
+// A file of the API as {blob, filename} (downloads when a key is needed: a plain link cannot send the header);
+// filename: the one the API's Content-Disposition gives, if any.
+export async function fetchDownload(path) {
+  const response = await request(path);
+  const match = /filename="?([^";]+)"?/.exec(response.headers.get('content-disposition') || '');
+  return { blob: await response.blob(), filename: match ? match[1] : null };
 }
 
 export const TERMINAL = new Set(['finished', 'failed', 'cancelled']);

@@ -1,34 +1,56 @@
 // The studio page: submit a transfer, watch it (progress, energies), compare in 3D, download.
 // Plain ES modules, no build step: the service serves these files as they are.
 import * as api from './api.js';
-import { drawEnergyChart } from './chart.js';
+import { drawEnergyChart, drawFrameChart } from './chart.js';
 
 const $ = (id) => document.getElementById(id);
 const FILE_FIELDS = ['source_rest', 'source_pose', 'target_rest', 'segmentation'];
+// an animation's upload: the frames (zip / npz / GLB morph targets, solver/io/sequences.py) instead of the pose
+const FRAME_FILE_FIELDS = ['source_rest', 'source_frames', 'target_rest', 'segmentation'];
+const SEQUENCE_FIELDS = ['fps', 'quality_every'];  // the sequence options the form sets
 const ENERGY_REFRESH_MS = 700;  // at most this often while a job runs: the curves file is rewritten as it goes
 
 const state = { examples: [], job: null, stopFollow: null, curves: null, energyAt: 0, energyTimer: null,
-                viewer: null, viewerReady: null, view: null, snapshots: null, contacts: null, before: null };
+                viewer: null, viewerReady: null, view: null, snapshots: null, contacts: null, before: null,
+                player: { frame: 0, frames: 0, playing: false, raf: null, started: 0, from: 0 } };
 
 // ---------------------------------------------------------------- submit
 function selectedSource() {
   return document.querySelector('input[name="source"]:checked').value;
 }
 
+// 'sequence' for a bundled animation or an uploaded frames file, else 'pose'.
+function selectedKind() {
+  if (selectedSource() === 'files') return document.querySelector('input[name="motion"]:checked').value === 'frames'
+    ? 'sequence' : 'pose';
+  return state.examples.find((x) => x.name === $('example').value)?.kind || 'pose';
+}
+
 function showSource() {
   const files = selectedSource() === 'files';
   $('file-inputs').hidden = !files;
   $('example-inputs').hidden = files;
+  const sequence = selectedKind() === 'sequence';
+  $('pose-drop').hidden = sequence;
+  $('frames-drop').hidden = !sequence;
+  $('sequence-options').hidden = !sequence;
+  $('snapshot-field').hidden = sequence;  // a sequence keeps no iteration snapshots
 }
 
 async function loadExamples() {
   try {
-    state.examples = (await api.listExamples()).examples;
+    const [poses, sequences] = await Promise.all([api.listExamples('pose'), api.listExamples('sequence')]);
+    state.examples = [...poses.examples, ...sequences.examples];
+    const group = (label, list) => {
+      const g = Object.assign(document.createElement('optgroup'), { label });
+      g.append(...list.map((e) => new Option(e.name, e.name)));
+      return g;
+    };
+    $('example').replaceChildren(group('Poses', poses.examples), group('Animations', sequences.examples));
   } catch (err) {
     showFieldError({ field: 'example', reason: `cannot list examples: ${err.message}` });
     return;
   }
-  $('example').replaceChildren(...state.examples.map((e) => new Option(e.name, e.name)));
   const preferred = state.examples.find((e) => e.name === 'hands_on_hips_thin_to_big');
   if (preferred) $('example').value = preferred.name;
   describeExample();
@@ -36,7 +58,22 @@ async function loadExamples() {
 
 function describeExample() {
   const e = state.examples.find((x) => x.name === $('example').value);
-  $('example-description').textContent = e ? `${e.description} (up ${e.up ?? 'y'}, ground ${e.ground ?? 'auto'})` : '';
+  const animation = e?.kind === 'sequence' ? `${e.frames} frames at ${e.fps} fps, ` : '';
+  $('example-description').textContent = e
+    ? `${e.description} (${animation}up ${e.up ?? 'y'}, ground ${e.ground ?? 'auto'})` : '';
+  showSource();
+  showPreview(e);
+}
+
+// Before any job: the selected example's preview picture (GET /v1/examples: preview), in the job view.
+function showPreview(example) {
+  const show = !jobFromHash() && !!example?.preview;
+  $('preview').hidden = !show;
+  if (!show) return;
+  $('preview-img').src = example.preview;
+  $('preview-img').alt = `${example.name}: source at rest and posed, target at rest and the naive transfer, ` +
+    'front and side, coloured by part';
+  $('preview-caption').textContent = `${example.name}: ${example.description}`;
 }
 
 // Only the options the user set: the others keep the preset's (and the example's up/ground) values.
@@ -48,7 +85,7 @@ function options() {
   if ($('contact_threshold_ratio').value) out.contact_threshold_ratio = Number($('contact_threshold_ratio').value);
   if ($('max_iterations').value) out.max_iterations = Number($('max_iterations').value);
   const every = Number($('snapshot_every').value);
-  if (every >= 1) {
+  if (every >= 1 && selectedKind() === 'pose') {
     // up to the options' iteration cap: the solver keeps only the iterations it reaches
     const last = out.max_iterations || 5000;
     out.snapshot_iterations = Array.from({ length: Math.floor(last / every) + 1 }, (_, k) => k * every);
@@ -62,18 +99,28 @@ function clearErrors() {
   document.querySelectorAll('[aria-invalid]').forEach((el) => el.removeAttribute('aria-invalid'));
 }
 
+// The sequence options the user set (none: the sequence's own fps, every frame measured).
+function sequenceOptions() {
+  const out = {};
+  for (const name of SEQUENCE_FIELDS) if ($(name).value) out[name] = Number($(name).value);
+  return out;
+}
+
 // detail: the API's {code, field, file, reason}. "options.max_iterations" shows under the max_iterations input,
-// a file field under its file input; anything else under the submit button.
+// "sequence.fps" under fps, a file field under its file input; anything else under the submit button.
 function showFieldError(detail) {
-  const name = (detail.field || '').replace(/^options\./, '').split('.')[0];
+  const name = (detail.field || '').replace(/^(options|sequence)\./, '').split('.')[0];
   const slot = $(`err-${name}`) || $('err-form');
   slot.textContent = (detail.file ? `${detail.file}: ` : '') + detail.reason +
                      (slot.id === 'err-form' && detail.field ? ` (${detail.field})` : '');
   const input = $(name);
   if (input && slot.id !== 'err-form') {
     input.setAttribute('aria-invalid', 'true');
-    if (name === 'example' || FILE_FIELDS.includes(name)) {
+    if (name === 'example' || FRAME_FILE_FIELDS.includes(name) || name === 'source_pose') {
       document.querySelector(`input[name="source"][value="${name === 'example' ? 'example' : 'files'}"]`).checked = true;
+      if (name === 'source_frames' || name === 'source_pose') {
+        $(name === 'source_frames' ? 'motion-frames' : 'motion-pose').checked = true;
+      }
       showSource();
     }
     input.focus();
@@ -87,18 +134,21 @@ async function submit(event) {
   if (selectedSource() === 'example') {
     form.append('example', $('example').value);
   } else {
-    for (const field of FILE_FIELDS) {
+    for (const field of selectedKind() === 'sequence' ? FRAME_FILE_FIELDS : FILE_FIELDS) {
       const file = $(field).files[0];
       if (!file) { showFieldError({ field, reason: 'choose or drop a file' }); return; }
       form.append(field, file, file.name);
     }
   }
   form.append('options', JSON.stringify(options()));
+  if (selectedKind() === 'sequence') form.append('sequence', JSON.stringify(sequenceOptions()));
   $('submit-button').disabled = true;
   try {
     const status = await api.submitJob(form);
     location.hash = `job=${status.id}`;  // hashchange opens it
     refreshJobs();
+    // one column (narrow screens): the job view is below the form and the list
+    if (matchMedia('(max-width: 1099px)').matches) $('job-view').scrollIntoView({ block: 'start' });
   } catch (err) {
     showFieldError(err instanceof api.ApiError ? err.detail : { reason: err.message });
   } finally {
@@ -166,9 +216,11 @@ async function openJob(id) {
   // and the loads of the old one drop what they fetch.
   Object.assign(state, { job: null, curves: null, snapshots: null, energyAt: 0, energyTimer: null, view: {},
                          contacts: null, before: null });
+  stopPlaying();
+  Object.assign(state.player, { frame: 0, frames: 0 });
   $('viewer').dataset.loaded = '';
   $('viewer').dataset.job = id || '';
-  if (!id) return;
+  if (!id) { showPreview(state.examples.find((x) => x.name === $('example').value)); return; }
   const opening = state.view;
   let status;
   try { status = await api.getJob(id); } catch (err) {
@@ -192,6 +244,12 @@ async function openJob(id) {
   $('copy-status').textContent = '';
   $('contacts-box').hidden = true;
   $('resolve-error').textContent = '';
+  const sequence = status.kind === 'sequence';
+  $('energy-box').hidden = sequence;  // a sequence has one energy per frame, no iterations to chart
+  $('timeline').hidden = true;
+  $('source-label').textContent = sequence ? 'Source frames' : 'Source pose';
+  $('grid-toggle').disabled = true;
+  $('preview').hidden = true;
   showFromJob(status);
   setDownloads(null);
   drawEnergyChart($('energy-chart'), null);
@@ -264,6 +322,7 @@ function seconds(s) {
 
 function renderProgress(p, status) {
   $('progress').value = status === 'finished' ? 1 : p.fraction || 0;
+  if (p.frames != null) { renderFrameProgress(p, status); return; }
   const at = p.iteration ? ` at iteration ${p.iteration} / ${p.max_iterations}` : ' before it started iterating';
   if (status === 'finished') {
     $('progress-text').textContent = `Finished: ${p.iteration} iterations in ${seconds(p.elapsed_s)}.`;
@@ -280,6 +339,19 @@ function renderProgress(p, status) {
   } else {
     $('progress-text').textContent = `${p.phase[0].toUpperCase()}${p.phase.slice(1)}…`;
   }
+}
+
+// A sequence job's progress counts frames: those its chunks have solved (their warm-up overlaps included).
+function renderFrameProgress(p, status) {
+  const at = ` after ${p.frames_done} / ${p.frames} frames`;
+  $('progress-text').textContent = {
+    finished: `Finished: ${state.job?.frames ?? p.frames} frames in ${seconds(p.elapsed_s)}.`,
+    cancelled: `Cancelled${at}.`, failed: `Failed${at}.`,
+  }[status] ?? (state.job?.cancel_requested ? 'Cancelling: the job stops at its next progress report…'
+    : p.phase === 'solving' ? `Frame ${p.frames_done} / ${p.frames} solved (chunk overlaps included) · ` +
+                              `${Math.round((p.fraction || 0) * 100)} % · about ${seconds(p.eta_s)} left`
+      : p.phase === 'measuring' ? 'Measuring every frame…'
+        : `${p.phase[0].toUpperCase()}${p.phase.slice(1)}…`);
 }
 
 // Refetch the curves at most every ENERGY_REFRESH_MS while progress events arrive. The worker writes them with
@@ -324,16 +396,25 @@ async function finished(status) {
   await loadEnergy();
   if (status.status !== 'finished' || state.job?.id !== status.id) return;
   setDownloads(status);
-  renderQuality(status.quality);
+  if (status.kind === 'sequence') renderSequenceQuality(status);
+  else renderQuality(status.quality);
   loadContacts(status);
   await loadViewer(status, true);
 }
 
+// The result links; the name a download gets is the API's own (Content-Disposition: `<example|target>-<id>.<fmt>`,
+// so the result links carry an empty download attribute); the energies are named the same way here.
 function setDownloads(status) {
-  const links = { 'dl-glb': 'result_glb', 'dl-obj': 'result_obj', 'dl-ply': 'result_ply', 'dl-usdc': 'result_usdc' };
-  for (const [id, key] of Object.entries(links)) enable($(id), status && status.links[key], `${status?.id}.${id.slice(3)}`);
-  enable($('dl-csv'), status && `${status.links.energy}?format=csv`, `${status?.id}-energy.csv`);
-  enable($('dl-json'), status && `${status.links.energy}?format=json`, `${status?.id}-energy.json`);
+  const sequence = status?.kind === 'sequence';
+  const links = { 'dl-glb': 'result_glb', 'dl-obj': 'result_obj', 'dl-ply': 'result_ply', 'dl-npz': 'result_npz',
+                  'dl-zip': 'result_zip', 'dl-usdc': 'result_usdc' };
+  for (const [id, key] of Object.entries(links)) {
+    enable($(id), status && status.links[key], '');
+    $(id).parentElement.hidden = ['dl-npz', 'dl-zip'].includes(id) ? !sequence : sequence && id !== 'dl-glb';
+  }
+  const base = `${status?.example || 'result'}-${status?.id}-energy`;
+  enable($('dl-csv'), status && `${status.links.energy}?format=csv`, `${base}.csv`);
+  enable($('dl-json'), status && `${status.links.energy}?format=json`, `${base}.json`);
 }
 
 function enable(link, href, filename) {
@@ -341,13 +422,15 @@ function enable(link, href, filename) {
   else { link.removeAttribute('href'); link.setAttribute('aria-disabled', 'true'); }
 }
 
-// With an API key a plain link cannot authenticate: fetch the file and hand the browser a blob instead.
+// With an API key a plain link cannot authenticate: fetch the file and hand the browser a blob instead, named
+// as the API names it.
 async function downloadWithKey(event) {
   const link = event.target.closest('a[href]');
   if (!link || !api.apiKey()) return;
   event.preventDefault();
-  const url = URL.createObjectURL(await api.fetchBlob(link.getAttribute('href')));
-  const a = Object.assign(document.createElement('a'), { href: url, download: link.download });
+  const { blob, filename } = await api.fetchDownload(link.getAttribute('href'));
+  const url = URL.createObjectURL(blob);
+  const a = Object.assign(document.createElement('a'), { href: url, download: link.download || filename || '' });
   a.click();
   setTimeout(() => URL.revokeObjectURL(url), 10000);
 }
@@ -370,6 +453,29 @@ function renderQuality(q) {
     Object.assign(document.createElement('dd'), { textContent: v })]));
 }
 
+// A sequence job's report (status.quality: summary over the measured frames, per_frame, temporal).
+function renderSequenceQuality(status) {
+  const q = status.quality || {}, sum = q.summary || {}, t = q.temporal || {};
+  const worst = (name, f = (v) => v) => {
+    const m = sum[name];
+    return m ? `${f(m.mean)} mean, ${f(m.worst)} worst (frame ${m.worst_frame})` : '—';
+  };
+  const pctOf = (v) => `${Math.round(v * 100)} %`, one = (v) => v.toFixed(1);
+  const rows = [
+    ['Frames', `${status.frames} at ${status.fps} fps; measured: ${(q.per_frame || []).length}`],
+    ['Penetrating vertices', worst('penetrating_vertices', one)],
+    ['Below ground', status.ground == null ? 'no ground' : worst('below_ground_vertices', one)],
+    ['Contact pairs kept', sum.contacts_kept_fraction ? worst('contacts_kept_fraction', pctOf) : 'no contact pairs'],
+    ['Ground contacts kept', sum.ground_kept_fraction ? worst('ground_kept_fraction', pctOf) : '—'],
+    ['Foot sliding', t.foot_sliding_mm ? `${t.foot_sliding_mm.max.toFixed(2)} mm max` : '—'],
+    ['Smoothness', t.smoothness_ratio == null ? '—' : `${t.smoothness_ratio.toFixed(2)} × the source's`],
+    ['Edge length error', worst('edge_error_mean_pct', (v) => `${v.toFixed(2)} %`)],
+  ];
+  $('quality').replaceChildren(...rows.flatMap(([k, v]) => [
+    Object.assign(document.createElement('dt'), { textContent: k }),
+    Object.assign(document.createElement('dd'), { textContent: v })]));
+}
+
 // ---------------------------------------------------------------- viewer
 // One viewer for the page, built once however many loads ask for it at the same time.
 function ensureViewer() {
@@ -380,6 +486,8 @@ function ensureViewer() {
       if (!webglAvailable()) throw new Error('this browser gives no WebGL');
       state.viewer = new Viewer($('viewer-canvas'), { headers: api.authHeaders() });
       state.viewerClass = Viewer;
+      state.viewer.setWireframe($('wire-toggle').checked);
+      showViews();
     } catch (err) {
       $('viewer-message').textContent = `3D viewer unavailable: ${err.message}`;
       return null;
@@ -398,14 +506,20 @@ async function loadViewer(status, withResult) {
   if (!viewer || !current()) return;
   const id = status.id;
   const up = status.options?.up || 'y';
+  const sequence = status.kind === 'sequence';
   try {
     view.inputs ??= (async () => {
       viewer.clear();
       $('viewer').dataset.loaded = '';
-      $('viewer-message').textContent = 'Loading meshes…';
-      await viewer.load({ source_pose: status.links.inputs.source_pose, target_rest: status.links.inputs.target_rest },
-                        up, current);
-      if (current()) $('viewer').dataset.loaded = 'inputs';
+      $('viewer-message').textContent = sequence ? 'Loading the source frames…' : 'Loading meshes…';
+      // a sequence job's source view plays its source frames (an animated GLB, as its result)
+      const inputs = status.links.inputs;
+      if (!(await viewer.load({ source_pose: sequence ? inputs.source_frames : inputs.source_pose,
+                                target_rest: inputs.target_rest }, up, current))) return;
+      viewer.setOverlay($('overlay-toggle').checked);
+      showGround(status);
+      if (sequence) setupTimeline(status);
+      $('viewer').dataset.loaded = 'inputs';
     })();
     await view.inputs;
     if (!current()) return;
@@ -416,7 +530,9 @@ async function loadViewer(status, withResult) {
     view.result ??= (async () => {
       if (!(await viewer.load({ result: status.links.result_glb }, up, current))) return;
       $('viewer-message').textContent = '';
-      await Promise.all([loadHighlights(id, current), loadSnapshots(id, current)]);
+      showGround(status);
+      if (sequence) setupTimeline(status);  // the result's frames join the source's, in step
+      else await Promise.all([loadHighlights(id, current), loadSnapshots(id, current)]);
       if (current()) $('viewer').dataset.loaded = 'result';
     })();
     await view.result;
@@ -460,6 +576,101 @@ async function scrub() {
   const last = Number($('snapshot-slider').value) === state.snapshots.iterations.length - 1;
   $('result-label').textContent = last ? 'Result' : `Iteration ${it}`;
   await state.viewer.showResultPositions(last ? state.job.links.result_glb : state.snapshots.links[String(it)]);
+}
+
+// The ground grid at the height the solver used (status.ground: a sequence's from the submit, a pose job's
+// once finished), if there is one.
+function showGround(status) {
+  const ground = status.ground ?? state.job?.ground;
+  $('grid-toggle').disabled = ground == null;
+  state.viewer.setGround(ground != null && $('grid-toggle').checked ? ground : null);
+}
+
+// ---------------------------------------------------------------- animation
+// The frames of the open sequence job: the source frames and (once finished) the result, shown in step; the
+// slider and the fps are the player's, the chart under them the per-frame quality of the report.
+function setupTimeline(status) {
+  const frames = state.viewer.frameCount();
+  if (!frames) return;
+  state.player.frames = frames;
+  const slider = $('frame-slider');
+  slider.max = String(frames - 1);
+  if (!state.player.playing) $('play-fps').value = String(Math.round(status.fps || 30));
+  $('timeline').hidden = false;
+  showFrame(Math.min(state.player.frame, frames - 1));
+  drawFrames();
+}
+
+function showFrame(k) {
+  state.player.frame = k;
+  state.viewer?.showFrame(k);
+  const slider = $('frame-slider');
+  slider.value = String(k);
+  const text = `Frame ${k + 1} of ${state.player.frames}`;
+  slider.setAttribute('aria-valuetext', text);
+  $('frame-value').textContent = `${k + 1} / ${state.player.frames}`;
+  $('timeline').dataset.frame = String(k);
+  drawFrames();
+}
+
+// The report's per-frame rows (finished jobs): penetrating vertices and contacts kept on the measured frames
+// (sequence option quality_every), foot slide on every frame.
+function frameSeries() {
+  const q = state.job?.status === 'finished' ? state.job.quality : null;
+  const measured = q?.per_frame || [];
+  const at = (name, f = (v) => v) => measured.filter((m) => m[name] != null).map((m) => [m.frame, f(m[name])]);
+  return [
+    { label: 'Penetrating vertices', unit: '', points: at('penetrating_vertices'), colour: '#e02020' },
+    { label: 'Contact pairs kept', unit: '%', points: at('contacts_kept_fraction', (v) => v * 100), colour: '#18a53a',
+      floor: 100 },
+    { label: 'Ground contacts kept', unit: '%', points: at('ground_kept_fraction', (v) => v * 100), colour: '#1f7a8c',
+      floor: 100 },
+    { label: 'Foot slide', unit: 'mm', points: (q?.temporal?.foot_sliding_mm?.per_frame || []).map((v, k) => [k, v]),
+      colour: '#f0a020' },
+  ];
+}
+
+function drawFrames() {
+  const drawn = drawFrameChart($('frame-chart'), frameSeries(), state.player.frames, state.player.frame);
+  $('frame-chart').dataset.rows = String(drawn);
+  $('frame-chart-caption').hidden = false;
+}
+
+function stopPlaying() {
+  cancelAnimationFrame(state.player.raf);
+  state.player.playing = false;
+  state.player.raf = null;
+  $('play-button').textContent = 'Play';
+  $('play-button').setAttribute('aria-pressed', 'false');
+}
+
+// Play from the frame shown at the fps set, looping; requestAnimationFrame, so a slow browser drops frames
+// rather than falling behind.
+function play() {
+  if (state.player.playing) { stopPlaying(); return; }
+  if (!state.player.frames) return;
+  Object.assign(state.player, { playing: true, started: performance.now(), from: state.player.frame });
+  $('play-button').textContent = 'Pause';
+  $('play-button').setAttribute('aria-pressed', 'true');
+  const tick = (now) => {
+    if (!state.player.playing) return;
+    const fps = Math.max(1, Number($('play-fps').value) || 30);
+    const k = (state.player.from + Math.floor(((now - state.player.started) / 1000) * fps)) % state.player.frames;
+    if (k !== state.player.frame) showFrame(k);
+    state.player.raf = requestAnimationFrame(tick);
+  };
+  state.player.raf = requestAnimationFrame(tick);
+}
+
+// Solo/hide: the views ticked under Show, at least one.
+function showViews() {
+  const boxes = [...document.querySelectorAll('.view-toggles input')];
+  if (!boxes.some((b) => b.checked)) boxes.find((b) => b !== document.activeElement).checked = true;
+  const shown = boxes.filter((b) => b.checked).map((b) => b.dataset.view);
+  state.viewer?.setShown(shown);
+  const labels = { source_pose: 'source-label', target_rest: 'target-label', result: 'result-label' };
+  for (const [view, id] of Object.entries(labels)) $(id).hidden = !shown.includes(view);
+  document.querySelector('.view-labels').style.gridTemplateColumns = `repeat(${shown.length}, 1fr)`;
 }
 
 // ---------------------------------------------------------------- shared link
@@ -590,6 +801,32 @@ function init() {
   $('resolve-button').addEventListener('click', resolve);
   $('highlight-toggle').addEventListener('change', (e) => state.viewer?.showHighlights(e.target.checked));
   $('snapshot-slider').addEventListener('input', scrub);
+  $('play-button').addEventListener('click', play);
+  $('frame-slider').addEventListener('input', () => {
+    stopPlaying();
+    showFrame(Number($('frame-slider').value));
+  });
+  $('play-fps').addEventListener('change', () => { if (state.player.playing) { stopPlaying(); play(); } });
+  $('frame-chart').addEventListener('click', (e) => {
+    if (!state.player.frames) return;
+    const box = e.target.getBoundingClientRect();
+    stopPlaying();
+    showFrame(Math.min(state.player.frames - 1, Math.max(0, Math.round(((e.clientX - box.left) / box.width) *
+                                                                       (state.player.frames - 1)))));
+  });
+  $('motion-pose').addEventListener('change', showSource);
+  $('motion-frames').addEventListener('change', showSource);
+  $('frame-all').addEventListener('click', () => state.viewer?.frame());
+  $('grid-toggle').addEventListener('change', () => state.job && state.viewer && showGround(state.job));
+  $('wire-toggle').addEventListener('change', (e) => state.viewer?.setWireframe(e.target.checked));
+  $('overlay-toggle').addEventListener('change', (e) => state.viewer?.setOverlay(e.target.checked));
+  document.querySelectorAll('.view-toggles input').forEach((box) => box.addEventListener('change', showViews));
+  // f or Home frames all (not while typing, nor Home on a slider: it goes to its start)
+  document.addEventListener('keydown', (e) => {
+    if (e.ctrlKey || e.metaKey || e.altKey || !state.viewer) return;
+    if (e.target.closest('input, select, textarea, [contenteditable]')) return;
+    if (e.key === 'f' || e.key === 'Home') { e.preventDefault(); state.viewer.frame(); }
+  });
   $('downloads').addEventListener('click', downloadWithKey);
   window.addEventListener('hashchange', () => openJob(jobFromHash()));
   new ResizeObserver(() => drawChart()).observe($('energy-chart'));

@@ -98,3 +98,56 @@ function niceStep(raw) {
   for (const m of [1, 2, 5, 10]) if (m * p >= raw) return m * p;
   return 10 * p;
 }
+
+// Per-frame quality of a sequence under its timeline: one row per series, each on its own scale (0 to its largest
+// value, or to ``floor`` for a share in %, drawn down from 100), the frames along x, a line at the frame shown.
+// series: [{label, unit, points: [[frame, value], ...], colour, floor?}]. Returns the rows that had points.
+export function drawFrameChart(canvas, series, frames, current) {
+  const { ctx, width, height } = fitCanvas(canvas);
+  ctx.clearRect(0, 0, width, height);
+  ctx.fillStyle = '#fff';
+  ctx.fillRect(0, 0, width, height);
+  const pad = { left: 150, right: 70, top: 4, bottom: 16 };
+  const plotW = width - pad.left - pad.right;
+  const rowH = (height - pad.top - pad.bottom) / Math.max(1, series.length);
+  ctx.font = '11px system-ui, sans-serif';
+  if (frames < 1 || plotW < 20) return 0;
+  const x = (k) => pad.left + (frames > 1 ? k / (frames - 1) : 0.5) * plotW;
+  let rows = 0;
+  series.forEach((s, r) => {
+    const top = pad.top + r * rowH, bottom = top + rowH - 4;
+    ctx.fillStyle = '#333'; ctx.textAlign = 'right'; ctx.textBaseline = 'middle';
+    ctx.fillText(s.label, pad.left - 8, top + rowH / 2);
+    ctx.strokeStyle = '#e3e3e3'; ctx.lineWidth = 1;
+    ctx.strokeRect(pad.left, top, plotW, bottom - top);
+    ctx.textAlign = 'left';
+    if (!s.points.length) {
+      ctx.fillStyle = '#888';
+      ctx.fillText(frames && s.floor ? 'none in this sequence, or not measured yet' : 'not measured yet', pad.left + 6,
+                   top + rowH / 2);
+      return;
+    }
+    rows += 1;
+    const values = s.points.map(([, v]) => v);
+    // a share (%) reads from 100 down to its lowest; a count or a length from 0 up to its largest
+    const lo = s.floor != null ? Math.min(...values, s.floor - 1) : 0;
+    const hi = s.floor != null ? s.floor : Math.max(...values, 1e-9);
+    const y = (v) => bottom - ((v - lo) / (hi - lo || 1)) * (bottom - top - 2);
+    ctx.strokeStyle = s.colour; ctx.fillStyle = s.colour; ctx.lineWidth = 1.6;
+    ctx.beginPath();
+    s.points.forEach(([k, v], j) => (j ? ctx.lineTo(x(k), y(v)) : ctx.moveTo(x(k), y(v))));
+    ctx.stroke();
+    for (const [k, v] of s.points) ctx.fillRect(x(k) - 1.5, y(v) - 1.5, 3, 3);
+    ctx.fillStyle = '#555';
+    const fmt = (v) => `${Number.isInteger(v) ? v : v.toFixed(v < 10 ? 2 : 0)}${s.unit ? ` ${s.unit}` : ''}`;
+    ctx.fillText(s.floor != null ? `≥ ${fmt(Math.min(...values))}` : `≤ ${fmt(Math.max(...values))}`,
+                 pad.left + plotW + 6, top + rowH / 2);
+  });
+  // frame ticks and the cursor
+  ctx.fillStyle = '#555'; ctx.textAlign = 'center'; ctx.textBaseline = 'top';
+  const step = niceStep(frames / 8);
+  for (let k = 0; k < frames; k += step) ctx.fillText(String(k + 1), x(k), height - pad.bottom + 3);
+  ctx.strokeStyle = '#1f5fc4'; ctx.lineWidth = 2;
+  ctx.beginPath(); ctx.moveTo(x(current), pad.top); ctx.lineTo(x(current), height - pad.bottom); ctx.stroke();
+  return rows;
+}

@@ -33,14 +33,24 @@ export class Viewer {
     this.highlightOn = false;
     this.group = null;  // {ids, centroid} of the contact group shown (hover in the contacts list)
     this.markers = {};
+    this.shown = [...VIEWS];  // the views drawn, left to right (solo/hide)
+    this.up = 'y';
+    this.currentFrame = 0;  // of an animated (sequence) job: the frame its meshes show
+    this.grids = {};
+    this.wireframe = false;
+    this.ghost = null;  // the source pose drawn see-through in the result view (overlay)
+    canvas.addEventListener('dblclick', () => this.frame());
     new ResizeObserver(() => this.resize()).observe(canvas);
     this.resize();
   }
 
   clear() {
     this.showGroup(null);
+    this.setOverlay(false);
     for (const name of VIEWS) this.setMesh(name, null);
     this.highlights = null;
+    this.currentFrame = 0;
+    this.setGround(null);
     this.render();
   }
 
@@ -50,8 +60,36 @@ export class Viewer {
     const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name, await this.loadGeometry(url)]));
     if (!current()) { for (const [, geometry] of entries) geometry.dispose(); return false; }
     for (const [name, geometry] of entries) this.setMesh(name, geometry);
+    if (this.frameCount()) this.showFrame(this.currentFrame);
     this.frame(up);
     return true;
+  }
+
+  // Frames of the animated meshes (a sequence job's source frames and result: the same count), 0 if none.
+  frameCount() {
+    return Math.max(0, ...Object.values(this.meshes).map((m) => m.geometry.userData.frames?.deltas.length + 1 || 0));
+  }
+
+  // Show frame k of every animated mesh: its positions are base + delta k (k >= 1), written on the CPU so that
+  // the dots, markers and bounds follow, and the source frames and the result step together.
+  showFrame(k) {
+    this.currentFrame = k;
+    for (const mesh of Object.values(this.meshes)) {
+      const frames = mesh.geometry.userData.frames;
+      if (!frames) continue;
+      const position = mesh.geometry.attributes.position;
+      const j = Math.min(k, frames.deltas.length);
+      if (j === 0) position.array.set(frames.base);
+      else {
+        const delta = frames.deltas[j - 1], out = position.array, base = frames.base;
+        for (let i = 0; i < out.length; i++) out[i] = base[i] + delta[i];
+      }
+      position.needsUpdate = true;
+      mesh.geometry.computeVertexNormals();
+      mesh.geometry.computeBoundingSphere();
+    }
+    this.placeMarkers();
+    this.render();
   }
 
   // What each view draws, for the tests: vertices of the mesh in its scene (0: none) and whether it is visible.
@@ -59,8 +97,13 @@ export class Viewer {
     return Object.fromEntries(VIEWS.map((name) => {
       const mesh = this.meshes[name];
       const drawn = !!mesh && this.scenes[name].children.includes(mesh) && mesh.visible;
+      const centroid = drawn ? meanOf(mesh, Array.from({ length: mesh.geometry.attributes.position.count }, (_, i) => i))
+        .toArray() : null;
       return [name, { vertices: drawn ? mesh.geometry.attributes.position.count : 0,
-                      marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0 }];
+                      marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0,
+                      shown: this.shown.includes(name), frame: mesh?.geometry.userData.frames ? this.currentFrame : null,
+                      centroid, wireframe: !!mesh?.material.wireframe, grid: !!this.grids[name]?.visible,
+                      ghost: name === 'result' && !!this.ghost }];
     }));
   }
 
@@ -115,6 +158,14 @@ export class Viewer {
     let geometry = null;
     gltf.scene.traverse((o) => { if (!geometry && o.isMesh) geometry = o.geometry; });
     if (!geometry) throw new Error(`${url}: no mesh`);
+    const targets = geometry.morphAttributes.position;
+    if (targets?.length) {
+      // an animated GLB (solver/io/sequences.py animated_glb): frame 0 the base, frame k morph target k-1, as
+      // deltas. Kept as arrays and applied by showFrame instead of by the GPU.
+      geometry.userData.frames = { base: geometry.attributes.position.array.slice(),
+                                   deltas: targets.map((t) => t.array) };
+      geometry.morphAttributes = {};
+    }
     if (!geometry.attributes.normal) geometry.computeVertexNormals();
     return geometry;
   }
@@ -131,7 +182,7 @@ export class Viewer {
     const n = geometry.attributes.position.count;
     geometry.setAttribute('color', new THREE.BufferAttribute(new Float32Array(n * 3), 3));
     const material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0.0,
-                                                      side: THREE.DoubleSide });
+                                                      side: THREE.DoubleSide, wireframe: this.wireframe });
     this.meshes[name] = new THREE.Mesh(geometry, material);
     scene.add(this.meshes[name]);
     this.paint(name);
@@ -213,18 +264,33 @@ export class Viewer {
     mesh.add(mesh.userData.dots);
   }
 
-  // Point the shared camera at the union of the meshes' boxes, looking at the character's front.
-  frame(up = 'y') {
+  // Frame all: point the shared camera at the meshes from the character's front, far enough that the bounding
+  // sphere of all of them (every frame of an animated one) fits the narrower of the view's two angles (a view
+  // is a third of the canvas wide: a wide result was cut off when only the vertical angle was used).
+  frame(up = this.up) {
+    this.up = up;
     const box = new THREE.Box3();
-    for (const mesh of Object.values(this.meshes)) box.expandByObject(mesh);
+    for (const mesh of Object.values(this.meshes)) {
+      box.expandByObject(mesh);
+      const frames = mesh.geometry.userData.frames;
+      for (const delta of frames?.deltas ?? []) {
+        const p = new THREE.Vector3();
+        for (let i = 0; i < delta.length; i += 3 * 97) {  // a sample of each frame: enough for the bounds
+          box.expandByPoint(p.set(frames.base[i] + delta[i], frames.base[i + 1] + delta[i + 1],
+                                  frames.base[i + 2] + delta[i + 2]));
+        }
+      }
+    }
     if (box.isEmpty()) return;
-    const center = box.getCenter(new THREE.Vector3());
-    const size = box.getSize(new THREE.Vector3()).length();
+    const sphere = box.getBoundingSphere(new THREE.Sphere());
+    const center = sphere.center;
     const upVector = new THREE.Vector3(...(UP[up] || UP.y));
     this.camera.up.copy(upVector);
     // front: a horizontal axis orthogonal to up (+z for y-up characters, -y for z-up ones)
     const front = Math.abs(upVector.z) > 0.5 ? new THREE.Vector3(0, -1, 0) : new THREE.Vector3(0, 0, 1);
-    const distance = size / (2 * Math.tan((this.camera.fov * Math.PI) / 360)) * 0.95;
+    const half = (this.camera.fov * Math.PI) / 360;
+    const narrow = Math.min(half, Math.atan(Math.tan(half) * this.camera.aspect));
+    const distance = sphere.radius / Math.sin(narrow) * 1.02;
     this.camera.position.copy(center).addScaledVector(front, distance);
     this.camera.near = distance / 100; this.camera.far = distance * 100;
     this.camera.updateProjectionMatrix();
@@ -237,15 +303,64 @@ export class Viewer {
     const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
     if (!w || !h) return;
     this.renderer.setSize(w, h, false);
-    this.camera.aspect = w / VIEWS.length / h;
+    this.camera.aspect = w / Math.max(1, this.shown.length) / h;
     this.camera.updateProjectionMatrix();
+    this.render();
+  }
+
+  // Solo/hide: draw only the views ``names`` (in VIEWS order), each taking an equal share of the width.
+  setShown(names) {
+    this.shown = VIEWS.filter((v) => names.includes(v));
+    this.resize();
+    this.frame();
+  }
+
+  // A grid on the ground the solver used (height along the up axis, input units; null: none), in every view.
+  setGround(height) {
+    for (const name of VIEWS) {
+      const grid = this.grids[name];
+      if (grid) { this.scenes[name].remove(grid); grid.geometry.dispose(); grid.material.dispose(); }
+      delete this.grids[name];
+    }
+    if (height == null) return;
+    const up = new THREE.Vector3(...(UP[this.up] || UP.y));
+    for (const name of VIEWS) {
+      const grid = new THREE.GridHelper(4, 40, '#8d99a6', '#c3cbd3');  // 4 m, 10 cm squares
+      grid.quaternion.setFromUnitVectors(new THREE.Vector3(0, 1, 0), up);
+      grid.position.copy(up).multiplyScalar(height);
+      this.grids[name] = grid;
+      this.scenes[name].add(grid);
+    }
+    this.render();
+  }
+
+  setWireframe(on) {
+    this.wireframe = on;
+    for (const mesh of Object.values(this.meshes)) mesh.material.wireframe = on;
+    this.render();
+  }
+
+  // Overlay: the source pose drawn see-through (blue) over the result, sharing its geometry (so an animated
+  // source steps with the result).
+  setOverlay(on) {
+    if (this.ghost) { this.scenes.result.remove(this.ghost); this.ghost.material.dispose(); this.ghost = null; }
+    const source = this.meshes.source_pose;
+    if (on && source) {
+      this.ghost = new THREE.Mesh(source.geometry, new THREE.MeshBasicMaterial({
+        color: BLUE, transparent: true, opacity: 0.28, depthWrite: false, side: THREE.DoubleSide }));
+      this.ghost.renderOrder = 1;
+      this.scenes.result.add(this.ghost);
+    }
     this.render();
   }
 
   render() {
     const w = this.canvas.clientWidth, h = this.canvas.clientHeight;
-    const vw = Math.floor(w / VIEWS.length);
-    VIEWS.forEach((name, k) => {
+    const vw = Math.floor(w / Math.max(1, this.shown.length));
+    this.renderer.setScissor(0, 0, w, h);
+    this.renderer.setClearColor('#f4f6f8');
+    this.renderer.clear();
+    this.shown.forEach((name, k) => {
       this.renderer.setViewport(k * vw, 0, vw, h);
       this.renderer.setScissor(k * vw, 0, vw, h);
       this.renderer.render(this.scenes[name], this.camera);

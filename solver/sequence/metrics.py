@@ -79,7 +79,10 @@ def temporal_quality(source_frames: np.ndarray, result_frames: np.ndarray, pinne
     out["foot_sliding_mm"] = {"max": float(drift.max()) if len(drift) else 0.0,
                               "mean_over_pinned_frames": float(drift[planted.any(axis=1)].mean())
                               if planted.any() else 0.0,
-                              "pinned_frames": int(planted.any(axis=1).sum())}
+                              "pinned_frames": int(planted.any(axis=1).sum()),
+                              # (F,) the worst planted vertex's slide into each frame (0: none planted), for a
+                              # per-frame chart (the studio page's timeline)
+                              "per_frame": [round(float(d), 4) for d in drift]}
     if raw_frames is not None:
         out["second_difference_raw_mm"] = second_difference(raw_frames) * MM
         raw = pin_drift(raw_frames, planted, u) * MM

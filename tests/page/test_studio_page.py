@@ -335,3 +335,67 @@ def test_drop_a_contact_group_and_resolve(page, client, one_worker):
     assert client.get(f"/v1/jobs/{second}").json()["from_job"] == job_id
     page.mouse.move(0, 0)
     screenshot(page, "studio-resolved.png")
+
+
+def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
+    """An animation through the page: frames uploaded (8 frames of the bundled walk, as .npz), per-frame
+    progress, then the source frames and the animated result play in step with the per-frame quality chart."""
+    from sequence_helpers import walk
+    from solver.io.meshes import mesh_bytes
+    from solver.io.sequences import npz_bytes
+    c = walk()
+    files = {"source_rest": ("rest.ply", mesh_bytes(c.source_rest, c.faces, "ply")),
+             "target_rest": ("target.ply", mesh_bytes(c.target_rest, c.faces, "ply")),
+             "segmentation": ("seg.json", json.dumps(c.segmentation).encode()),
+             "source_frames": ("walk8.npz", npz_bytes(c.frames[:8], c.faces, 30.0))}
+    for field, (name, data) in files.items():
+        (tmp_path / name).write_bytes(data)
+    # the bundled animations are listed too, under their own group
+    page.wait_for_selector("#example optgroup[label='Animations'] option[value='walk_thin_to_big']", state="attached")
+    page.check("#source-files")
+    page.check("#motion-frames")
+    assert page.is_hidden("#source_pose") and page.is_visible("#source_frames") and page.is_hidden("#snapshot_every")
+    for field, (name, _) in files.items():
+        page.set_input_files(f"#{field}", str(tmp_path / name))
+    page.fill("#max_iterations", "6")
+    page.fill("#quality_every", "2")
+    page.click("#submit-button")
+    page.wait_for_function("location.hash.startsWith('#job=')")
+    job_id = page.evaluate("location.hash.slice(5)")
+
+    # the source frames play before the result exists; progress counts frames
+    page.wait_for_selector("#timeline:not([hidden])", timeout=30000)
+    assert page.get_attribute("#frame-slider", "max") == "7"
+    page.wait_for_function("/Frame \\d+ \\/ 8 solved|Finished|Measuring|Writing/.test("
+                           "document.getElementById('progress-text').textContent)", timeout=30000)
+    page.wait_for_selector("#job-status.finished", timeout=90000)
+    page.wait_for_function(f"document.getElementById('viewer').dataset.loaded === 'result' && "
+                           f"document.getElementById('viewer').dataset.job === '{job_id}'", timeout=30000)
+    assert page.inner_text("#progress-text").startswith("Finished: 8 frames")
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["frame"] == 0 and summary["result"]["frame"] == 0, summary
+    assert page.is_hidden("#energy-box") and page.is_hidden("#dl-obj")
+    assert page.get_attribute("#dl-npz", "href") == f"/v1/jobs/{job_id}/result.npz"
+    assert "Foot sliding" in page.inner_text("#quality")
+    assert int(page.get_attribute("#frame-chart", "data-rows")) >= 2  # penetrations, ground contacts, foot slide
+
+    # play: the displayed frame advances, source and result together, and the meshes move
+    page.fill("#play-fps", "10")
+    page.click("#play-button")
+    page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 3", timeout=20000)
+    page.click("#play-button")  # pause
+    shown = int(page.get_attribute("#timeline", "data-frame"))
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == shown, summary
+    before = pixels(page.locator("#viewer-canvas"))
+    page.focus("#frame-slider")
+    page.keyboard.press("Home")
+    page.wait_for_function("document.getElementById('timeline').dataset.frame === '0'")
+    assert page.get_attribute("#frame-slider", "aria-valuetext") == "Frame 1 of 8"
+    first = page.evaluate("studio.viewer.summary()")
+    moved = np.linalg.norm(np.subtract(summary["result"]["centroid"], first["result"]["centroid"]))
+    assert moved > 0.01, f"the result moved {moved:.4f} m from frame 0 to frame {shown}"
+    after = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)
+    assert np.abs(np.array_split(before, 3, axis=1)[2] - after[2]).mean() > 0.5, "the result view did not change"
+    page.evaluate("document.activeElement.blur()")
+    screenshot(page, "studio-sequence.png")
