@@ -34,6 +34,10 @@ def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
     assert client.get(links["highlights"]).status_code in (409, 200)
 
     wait_status(client, job["id"], {"finished"}, 60)
+    # the ground the solver used ('auto': the source pose's lowest point), for the viewer's grid
+    from solver.fit.transfer import ground_height, up_vector
+    status = client.get(links["self"]).json()
+    assert status["ground"] == ground_height(case.meshes["source_pose"], up_vector("y"), "auto")
     h = client.get(links["highlights"]).json()
     n = len(case.meshes["source_rest"])
     assert h["vertex_count"] == n
@@ -68,3 +72,45 @@ def test_highlights_list_what_the_quality_report_counts():
     assert len(h["penetrating"]) > 0
     assert len(h["below_ground"]) == (pen["below_ground"] or {}).get("vertices", 0)
     assert len(h["contacts_kept"]) >= q["contacts"]["ground_kept"] > 0
+
+
+def test_a_sequence_jobs_source_frames_as_an_animated_glb(client):
+    """A sequence job's inputs for the viewer: its source frames as an animated GLB (its result's layout), no
+    source_pose, the ground from the submit; read while it is queued (no worker: it is cancelled after)."""
+    from solver.io.sequences import load_sequence_case, read_sequence
+    from solver.sequence.solve import sequence_ground
+    from solver.options import preset_options
+    from jobstore.inputs import example_defaults
+    name = "walk_thin_to_big"
+    case = load_sequence_case(REPO / "examples" / "sequences" / name)
+    job = client.post("/v1/jobs", data={"example": name}).json()
+    try:
+        links = job["links"]
+        assert set(links["inputs"]) == {"source_rest", "source_frames", "target_rest"}
+        r = client.get(links["inputs"]["source_frames"])
+        assert r.status_code == 200 and r.headers["content-type"] == "model/gltf-binary"
+        frames = read_sequence(r.content, "source_frames.glb")
+        assert frames.frames.shape == case.frames.shape and frames.fps == job["fps"]
+        np.testing.assert_allclose(frames.frames, case.frames, atol=1e-5)
+        missing = client.get(f"/v1/jobs/{job['id']}/inputs/source_pose.glb")
+        assert missing.status_code == 404 and missing.json()["detail"]["field"] == "source_pose"
+        defaults = example_defaults(REPO / "examples", name)
+        assert job["ground"] == sequence_ground(case.frames, preset_options("default", **defaults))
+    finally:
+        client.delete(f"/v1/jobs/{job['id']}")
+    pose = client.post("/v1/jobs", data={"example": EXAMPLE}).json()
+    client.delete(f"/v1/jobs/{pose['id']}")
+    assert client.get(f"/v1/jobs/{pose['id']}/inputs/source_frames.glb").status_code == 404
+
+
+def test_example_previews(client):
+    examples = {e["name"]: e for e in client.get("/v1/examples").json()["examples"]}
+    link = examples[EXAMPLE]["preview"]
+    assert link == f"/v1/examples/{EXAMPLE}/preview.png"
+    r = client.get(link)
+    assert r.status_code == 200 and r.headers["content-type"] == "image/png"
+    assert r.content == (REPO / "examples" / EXAMPLE / "preview.png").read_bytes()
+    sequences = client.get("/v1/examples?kind=sequence").json()["examples"]
+    assert sequences and all(e["preview"] is None for e in sequences)  # none drawn for the animations
+    assert client.get(f"/v1/examples/{sequences[0]['name']}/preview.png").status_code == 404
+    assert client.get("/v1/examples/no_such_case/preview.png").json()["detail"]["field"] == "name"
