@@ -133,6 +133,8 @@ class JobStatus(BaseModel):
     started_at: datetime | None = None
     finished_at: datetime | None = None
     example: str | None = None
+    uploaded_names: dict[str, str] = Field(default_factory=dict, description="Uploaded jobs: form field -> the "
+                                                                             "file's name as the client sent it.")
     attempts: int = Field(0, description="Runs started so far (more than 1 after a worker died and it was retried).")
     max_attempts: int | None = Field(None, description="Runs a job may take when its worker dies (retries + 1): "
                                                        "`retrying` is attempt `attempts` of these lost, the next "

@@ -89,7 +89,8 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
         progress = Progress(phase="done", iteration=n, max_iterations=iteration_cap(record) or n,
                             fraction=1.0, elapsed_s=round(seconds, 3), eta_s=0.0)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
-                     finished_at=record.finished_at, example=record.example, attempts=record.attempts,
+                     finished_at=record.finished_at, example=record.example,
+                     uploaded_names=record.uploaded_names, attempts=record.attempts,
                      max_attempts=record.max_attempts, worker=record.worker, queue_position=position,
                      progress=progress, energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL,
@@ -151,13 +152,14 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
         progress = Progress(phase="done", iteration=total, max_iterations=total, fraction=1.0,
                             elapsed_s=round(seconds, 3), eta_s=0.0, frames_done=total, frames=total)
     return JobStatus(id=record.id, status=status, created_at=record.created_at, started_at=record.started_at,
-                     finished_at=record.finished_at, example=record.example, attempts=record.attempts,
+                     finished_at=record.finished_at, example=record.example,
+                     uploaded_names=record.uploaded_names, attempts=record.attempts,
                      max_attempts=record.max_attempts, worker=record.worker, queue_position=None, progress=progress,
                      energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
                      converged=record.converged, quality=quality, options=record.options,
                      links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
-                     fps=record.sequence["fps"], ground=record.sequence["ground"])
+                     fps=record.sequence["fps"], ground=record.sequence.get("ground"))
 
 
 def sequence_links(job_id: str):

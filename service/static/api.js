@@ -37,13 +37,15 @@ async function request(path, init = {}) {
 const json = async (path, init) => (await request(path, init)).json();
 
 export const listExamples = (kind = 'pose') => json(`/v1/examples?kind=${kind}`);
-export const listJobs = (limit = 20) => json(`/v1/jobs?limit=${limit}`);
+export const listJobs = (limit = 20, offset = 0) => json(`/v1/jobs?limit=${limit}&offset=${offset}`);
 export const getJob = (id) => json(`/v1/jobs/${id}`);
 export const getEnergy = (id) => json(`/v1/jobs/${id}/energy`);
 export const getHighlights = (id) => json(`/v1/jobs/${id}/highlights`);
 export const getContacts = (id, vertices = false) => json(`/v1/jobs/${id}/contacts${vertices ? '?vertices=true' : ''}`);
 export const getSnapshots = (id) => json(`/v1/jobs/${id}/snapshots`);
 export const cancelJob = (id) => json(`/v1/jobs/${id}`, { method: 'DELETE' });
+// a finished, failed or cancelled job and its files (204)
+export const deleteJob = (id) => request(`/v1/jobs/${id}?purge=true`, { method: 'DELETE' });
 
 // formData: FormData with `example` or the four files, plus `options` (JSON text)
 export const submitJob = (formData) => json('/v1/jobs', { method: 'POST', body: formData });

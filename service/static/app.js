@@ -12,7 +12,7 @@ const ENERGY_REFRESH_MS = 700;  // at most this often while a job runs: the curv
 
 const state = { examples: [], job: null, stopFollow: null, curves: null, energyAt: 0, energyTimer: null,
                 viewer: null, viewerReady: null, view: null, snapshots: null, contacts: null, before: null,
-                player: { frame: 0, frames: 0, playing: false, raf: null, started: 0, from: 0 } };
+                player: { frame: 0, frames: 0, playing: false, raf: null, started: 0, from: 0 }, jobsOffset: 0 };
 
 // ---------------------------------------------------------------- submit
 function selectedSource() {
@@ -147,8 +147,7 @@ async function submit(event) {
     const status = await api.submitJob(form);
     location.hash = `job=${status.id}`;  // hashchange opens it
     refreshJobs();
-    // one column (narrow screens): the job view is below the form and the list
-    if (matchMedia('(max-width: 1099px)').matches) $('job-view').scrollIntoView({ block: 'start' });
+    state.scrollToJob = true;  // once it is open (openJob), on narrow screens
   } catch (err) {
     showFieldError(err instanceof api.ApiError ? err.detail : { reason: err.message });
   } finally {
@@ -179,17 +178,45 @@ function age(iso) {
   return `${Math.round(s / 86400)} d`;
 }
 
+const JOBS_PAGE = 10;
+
+// What a job is: its example, or the names of the files uploaded (posed source or frames → target).
+function jobName(job) {
+  if (job.example) return job.example;
+  const n = job.uploaded_names || {};
+  const source = n.source_frames || n.source_pose;
+  return source && n.target_rest ? `${source} → ${n.target_rest}` : job.id.slice(-10);
+}
+
 async function refreshJobs() {
   let list;
-  try { list = await api.listJobs(); } catch { return; }
+  try { list = await api.listJobs(JOBS_PAGE, state.jobsOffset); } catch { return; }
+  if (!list.jobs.length && state.jobsOffset > 0) {  // the last page emptied (jobs deleted)
+    state.jobsOffset = Math.max(0, state.jobsOffset - JOBS_PAGE);
+    refreshJobs();
+    return;
+  }
+  const focused = document.activeElement?.closest?.('#job-rows [data-action]');
+  const refocus = focused && `#job-rows [data-action="${focused.dataset.action}"][data-job="${focused.dataset.job}"]`;
   $('job-rows').replaceChildren(...list.jobs.map((job) => {
     const row = document.createElement('tr');
+    row.dataset.job = job.id;
     if (state.job?.id === job.id) row.classList.add('current');
-    const link = Object.assign(document.createElement('a'), { href: `#job=${job.id}`,
-                                                              textContent: job.example || job.id.slice(-10) });
-    link.title = job.id;
-    const pct = job.progress ? `${Math.round(job.progress.fraction * 100)} %` : '';
-    const cells = [link, badge(job.status), pct, age(job.created_at)];
+    const link = Object.assign(document.createElement('a'), { href: `#job=${job.id}`, textContent: jobName(job) });
+    link.title = `${job.id}${job.kind === 'sequence' ? ` · ${job.frames} frames` : ''}`;
+    const status = document.createElement('span');
+    status.append(badge(job.status));
+    if (job.progress && !api.TERMINAL.has(job.status)) status.append(` ${Math.round(job.progress.fraction * 100)} %`);
+    const created = new Date(job.created_at);
+    const time = Object.assign(document.createElement('time'), {
+      dateTime: job.created_at, title: created.toLocaleString(),
+      textContent: `${created.toLocaleTimeString([], { hour: '2-digit', minute: '2-digit' })} (${age(job.created_at)} ago)` });
+    const live = !api.TERMINAL.has(job.status);
+    const action = Object.assign(document.createElement('button'), { type: 'button', className: 'secondary small',
+                                                                     textContent: live ? 'Cancel' : 'Delete' });
+    Object.assign(action.dataset, { action: live ? 'cancel' : 'delete', job: job.id });
+    action.setAttribute('aria-label', `${live ? 'Cancel' : 'Delete'} job ${jobName(job)} (${job.id})`);
+    const cells = [link, job.options?.preset ?? '', status, time, action];
     row.replaceChildren(...cells.map((c) => {
       const td = document.createElement('td');
       td.append(c);
@@ -197,6 +224,32 @@ async function refreshJobs() {
     }));
     return row;
   }));
+  if (refocus) document.querySelector(refocus)?.focus();
+  const first = list.total ? list.offset + 1 : 0;
+  $('jobs-range').textContent = `${first}–${list.offset + list.jobs.length} of ${list.total}`;
+  $('jobs-newer').disabled = list.offset === 0;
+  $('jobs-older').disabled = !list.next;
+}
+
+// The list's Cancel (a live job) and Delete (a finished, failed or cancelled one: DELETE ?purge=true).
+async function jobAction(event) {
+  const button = event.target.closest('button[data-action]');
+  if (!button) return;
+  const id = button.dataset.job;
+  button.disabled = true;
+  $('jobs-error').textContent = '';
+  try {
+    if (button.dataset.action === 'cancel') {
+      const status = await api.cancelJob(id);
+      if (state.job?.id === id) renderStatus(status);
+    } else {
+      await api.deleteJob(id);
+      if (state.job?.id === id) location.hash = '';
+    }
+  } catch (err) {
+    $('jobs-error').textContent = `${id}: ${err.message}`;
+  }
+  refreshJobs();
 }
 
 function badge(status) {
@@ -220,7 +273,14 @@ async function openJob(id) {
   Object.assign(state.player, { frame: 0, frames: 0 });
   $('viewer').dataset.loaded = '';
   $('viewer').dataset.job = id || '';
-  if (!id) { showPreview(state.examples.find((x) => x.name === $('example').value)); return; }
+  if (!id) {
+    $('job-title').textContent = 'No job selected';
+    $('job-placeholder').textContent = 'Submit a transfer or pick one in the job list.';
+    $('job-placeholder').hidden = false;
+    $('job-body').hidden = true;
+    showPreview(state.examples.find((x) => x.name === $('example').value));
+    return;
+  }
   const opening = state.view;
   let status;
   try { status = await api.getJob(id); } catch (err) {
@@ -234,10 +294,14 @@ async function openJob(id) {
   if (state.view !== opening) return;  // another job was opened meanwhile
   $('job-placeholder').hidden = true;
   $('job-body').hidden = false;
-  $('job-title').textContent = `Job ${status.example ? `${status.example} · ` : ''}${id}`;
+  // just submitted, one column (narrow screens): the job view is below the form and the list
+  if (state.scrollToJob && matchMedia('(max-width: 1099px)').matches) $('job-view').scrollIntoView({ block: 'start' });
+  state.scrollToJob = false;
+  $('job-title').textContent = `Job ${jobName(status) === id.slice(-10) ? '' : `${jobName(status)} · `}${id}`;
   $('job-error').textContent = '';
   $('quality').replaceChildren();
   $('snapshot-row').hidden = true;
+  $('snapshot-note').hidden = true;
   $('highlight-toggle').disabled = true;
   $('highlight-summary').textContent = '';
   $('result-label').textContent = 'Result';
@@ -566,7 +630,9 @@ async function loadSnapshots(id, current) {
 
 function showSnapshotLabel() {
   const it = state.snapshots.iterations[Number($('snapshot-slider').value)];
-  $('snapshot-value').textContent = `${it} / ${state.snapshots.iterations.at(-1)}`;
+  const lastIt = state.snapshots.iterations.at(-1);
+  $('snapshot-value').textContent = `${it} / ${lastIt}`;
+  $('snapshot-slider').setAttribute('aria-valuetext', `Iteration ${it} of ${lastIt}`);
   return it;
 }
 
@@ -575,6 +641,9 @@ async function scrub() {
   const it = showSnapshotLabel();
   const last = Number($('snapshot-slider').value) === state.snapshots.iterations.length - 1;
   $('result-label').textContent = last ? 'Result' : `Iteration ${it}`;
+  // the highlights are the final result's: the API keeps none per snapshot, so an iteration shows none
+  state.viewer.setResultFlags(last);
+  $('snapshot-note').hidden = last;
   await state.viewer.showResultPositions(last ? state.job.links.result_glb : state.snapshots.links[String(it)]);
 }
 
@@ -798,6 +867,9 @@ function init() {
     } catch (err) { $('job-error').textContent = err.message; }
   });
   $('copy-link').addEventListener('click', copyLink);
+  $('job-rows').addEventListener('click', jobAction);
+  $('jobs-newer').addEventListener('click', () => { state.jobsOffset = Math.max(0, state.jobsOffset - JOBS_PAGE); refreshJobs(); });
+  $('jobs-older').addEventListener('click', () => { state.jobsOffset += JOBS_PAGE; refreshJobs(); });
   $('resolve-button').addEventListener('click', resolve);
   $('highlight-toggle').addEventListener('change', (e) => state.viewer?.showHighlights(e.target.checked));
   $('snapshot-slider').addEventListener('input', scrub);

@@ -12,6 +12,7 @@ const AMBER = new THREE.Color('#f0a020');
 const BLUE = new THREE.Color('#1f5fc4');
 const UP = { x: [1, 0, 0], y: [0, 1, 0], z: [0, 0, 1], '-x': [-1, 0, 0], '-y': [0, -1, 0], '-z': [0, 0, -1] };
 export const VIEWS = ['source_pose', 'target_rest', 'result'];
+const ELEVATION = (8 * Math.PI) / 180;  // the camera's angle above the horizontal when it frames all
 
 export class Viewer {
   static constructions = 0;  // viewers built on this page (one is right: the tests read it)
@@ -31,6 +32,7 @@ export class Viewer {
     this.meshes = {};
     this.highlights = null;
     this.highlightOn = false;
+    this.resultFlags = true;  // false while the result view shows an iteration (its highlights are the final's)
     this.group = null;  // {ids, centroid} of the contact group shown (hover in the contacts list)
     this.markers = {};
     this.shown = [...VIEWS];  // the views drawn, left to right (solo/hide)
@@ -45,6 +47,7 @@ export class Viewer {
   }
 
   clear() {
+    this.resultFlags = true;
     this.showGroup(null);
     this.setOverlay(false);
     for (const name of VIEWS) this.setMesh(name, null);
@@ -202,6 +205,12 @@ export class Viewer {
     this.render();
   }
 
+  setResultFlags(on) {
+    this.resultFlags = on;
+    this.paint('result');
+    this.render();
+  }
+
   // highlights: GET /v1/jobs/{id}/highlights (vertex index lists of the result)
   setHighlights(highlights) {
     this.highlights = highlights;
@@ -231,7 +240,7 @@ export class Viewer {
     };
 
     if (this.highlightOn && h) {
-      if (name === 'result') {
+      if (name === 'result' && this.resultFlags) {  // not on an iteration snapshot: these are the final's
         set(h.contacts_lost, AMBER);
         set(h.contacts_kept, GREEN);
         set(h.penetrating, RED);
@@ -264,9 +273,9 @@ export class Viewer {
     mesh.add(mesh.userData.dots);
   }
 
-  // Frame all: point the shared camera at the meshes from the character's front, far enough that the bounding
-  // sphere of all of them (every frame of an animated one) fits the narrower of the view's two angles (a view
-  // is a third of the canvas wide: a wide result was cut off when only the vertical angle was used).
+  // Frame all: look at the meshes from the character's front, a little from above (the ground grid reads as a
+  // floor), far enough that their box (every frame of an animated one) fits both of the view's angles: a view is
+  // a third of the canvas wide, and a wide result was cut off when only the vertical angle was used.
   frame(up = this.up) {
     this.up = up;
     const box = new THREE.Box3();
@@ -282,16 +291,25 @@ export class Viewer {
       }
     }
     if (box.isEmpty()) return;
-    const sphere = box.getBoundingSphere(new THREE.Sphere());
-    const center = sphere.center;
+    const center = box.getCenter(new THREE.Vector3());
     const upVector = new THREE.Vector3(...(UP[up] || UP.y));
     this.camera.up.copy(upVector);
     // front: a horizontal axis orthogonal to up (+z for y-up characters, -y for z-up ones)
     const front = Math.abs(upVector.z) > 0.5 ? new THREE.Vector3(0, -1, 0) : new THREE.Vector3(0, 0, 1);
-    const half = (this.camera.fov * Math.PI) / 360;
-    const narrow = Math.min(half, Math.atan(Math.tan(half) * this.camera.aspect));
-    const distance = sphere.radius / Math.sin(narrow) * 1.02;
-    this.camera.position.copy(center).addScaledVector(front, distance);
+    const side = new THREE.Vector3().crossVectors(upVector, front);
+    const direction = front.clone().multiplyScalar(Math.cos(ELEVATION)).addScaledVector(upVector, Math.sin(ELEVATION));
+    // the box's corners seen from there: the distance at which each fits the two half-angles (with a margin)
+    const tanV = Math.tan((this.camera.fov * Math.PI) / 360) * 0.92, tanH = tanV * this.camera.aspect;
+    const viewUp = new THREE.Vector3().crossVectors(direction, side).normalize();
+    let distance = 0;
+    for (let k = 0; k < 8; k++) {
+      const corner = new THREE.Vector3(k & 1 ? box.max.x : box.min.x, k & 2 ? box.max.y : box.min.y,
+                                       k & 4 ? box.max.z : box.min.z).sub(center);
+      const depth = corner.dot(direction);  // towards the camera
+      distance = Math.max(distance, depth + Math.abs(corner.dot(side)) / tanH,
+                          depth + Math.abs(corner.dot(viewUp)) / tanV);
+    }
+    this.camera.position.copy(center).addScaledVector(direction, distance);
     this.camera.near = distance / 100; this.camera.far = distance * 100;
     this.camera.updateProjectionMatrix();
     this.controls.target.copy(center);

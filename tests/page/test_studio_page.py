@@ -115,6 +115,10 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     started = time.monotonic()
     page.wait_for_selector(f"#example option[value='{EXAMPLE}']", state="attached")
     page.select_option("#example", EXAMPLE)
+    # before any job: the example's preview picture, loaded
+    page.wait_for_function("document.getElementById('preview-img').complete && "
+                           "document.getElementById('preview-img').naturalWidth > 0")
+    assert page.is_visible("#preview") and page.get_attribute("#preview-img", "src").endswith(f"/{EXAMPLE}/preview.png")
     # The paper preset: 30 of its iterations keep the contacts (green) and leave penetrations (red) for the
     # highlights to show; the default preset resolves every penetration.
     page.select_option("#preset", "paper")
@@ -172,8 +176,15 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     page.focus("#snapshot-slider")
     page.keyboard.press("Home")
     page.wait_for_function("document.getElementById('result-label').textContent === 'Iteration 0'")
+    assert page.get_attribute("#snapshot-slider", "aria-valuetext") == f"Iteration 0 of {ITERATIONS}"
+    # the highlights are the final result's: none on an iteration, and a note says so
+    assert page.is_visible("#snapshot-note")
+    snapshot = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[2]
+    r, g, b = snapshot[..., 0], snapshot[..., 1], snapshot[..., 2]
+    assert ((r > g + 60) & (r > b + 60)).sum() == 0, "red (penetration) pixels on an iteration snapshot"
     page.keyboard.press("End")
     page.wait_for_function("document.getElementById('result-label').textContent === 'Result'")
+    assert page.is_hidden("#snapshot-note")
     page.evaluate("document.activeElement.blur()")  # no focus ring in the picture
     screenshot(page, "studio-finished.png")
 
@@ -182,10 +193,14 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
         page.click("#dl-glb")
     path = tmp_path / "result.glb"
     download.value.save_as(path)
+    assert download.value.suggested_filename == f"{EXAMPLE}-{job_id}.glb"  # the API's name
     report = gltf_report(path)
     assert report["issues"]["numErrors"] == 0, report["issues"]
     csv_href = page.get_attribute("#dl-csv", "href")
     assert csv_href == f"/v1/jobs/{job_id}/energy?format=csv"
+    # the job list names it, with its preset and status
+    row = page.locator(f"#job-rows tr[data-job='{job_id}']")
+    assert [c.strip() for c in row.locator("td").all_inner_texts()[:3]] == [EXAMPLE, "paper", "finished"]
     assert time.monotonic() - started < 75
 
 
@@ -267,6 +282,73 @@ def test_finished_job_by_link_draws_all_three_meshes(browser, api_url, client, o
         assert page.evaluate("navigator.clipboard.readText()") == f"{api_url}/#job={job_id}"
 
 
+# the largest |x| or |y| of the meshes' vertices projected by the viewer's camera (normalised device coordinates:
+# within 1 is inside the view)
+PROJECTED = """() => {
+  const v = studio.viewer, p = v.camera.position.clone();
+  v.camera.updateMatrixWorld();
+  let most = 0;
+  for (const mesh of Object.values(v.meshes)) {
+    const a = mesh.geometry.attributes.position;
+    for (let i = 0; i < a.count; i += 5) {
+      p.fromBufferAttribute(a, i).applyMatrix4(mesh.matrixWorld).project(v.camera);
+      most = Math.max(most, Math.abs(p.x), Math.abs(p.y));
+    }
+  }
+  return most;
+}"""
+CAMERA = "studio.viewer.camera.position.toArray()"
+
+
+def test_viewer_tools_and_layout(browser, api_url, client, one_worker):
+    job_id = finished_job(client, BELLY)
+    with studio(browser, api_url, f"/#job={job_id}") as page:
+        page.set_viewport_size({"width": 1280, "height": 720})
+        assert_three_meshes(page, job_id)
+        # at 1280x720 the views are on screen without scrolling, every vertex inside its view
+        box = page.eval_on_selector("#viewer-canvas", "c => c.getBoundingClientRect().toJSON()")
+        assert page.evaluate("window.scrollY") == 0 and 0 < box["top"] and box["bottom"] <= 720, box
+        assert 0.5 < page.evaluate(PROJECTED) <= 1.0
+        # the ground grid at the solver's ground, in every view
+        assert all(v["grid"] for v in page.evaluate("studio.viewer.summary()").values())
+        assert page.evaluate("studio.viewer.grids.result.position.y") == client.get(f"/v1/jobs/{job_id}").json()["ground"]
+
+        # orbit by dragging, then f, Home and a double-click frame all again
+        framed = page.evaluate(CAMERA)
+        for key in ("f", "Home", None):
+            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            page.mouse.down()
+            page.mouse.move(box["x"] + box["width"] / 2 + 120, box["y"] + box["height"] / 2 + 40, steps=5)
+            page.mouse.up()
+            assert not np.allclose(page.evaluate(CAMERA), framed, atol=1e-3)
+            if key:
+                page.keyboard.press(key)
+            else:
+                page.mouse.dblclick(box["x"] + 20, box["y"] + 20)
+            assert np.allclose(page.evaluate(CAMERA), framed, atol=1e-6), key
+
+        page.check("#wire-toggle")
+        assert all(v["wireframe"] for v in page.evaluate("studio.viewer.summary()").values() if v["vertices"])
+        page.uncheck("#wire-toggle")
+        # solo/hide: without the target view the other two share the width, both drawn
+        page.uncheck("#show-target_rest")
+        summary = page.evaluate("studio.viewer.summary()")
+        assert not summary["target_rest"]["shown"] and summary["result"]["shown"], summary
+        assert page.is_hidden("#target-label")
+        for name, half in zip(("source", "result"), np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)):
+            assert half.std() > 8, f"the {name} view is blank with the target hidden"
+        assert page.evaluate(PROJECTED) <= 1.0
+        # overlay: the source pose drawn see-through (blue) over the result
+        plain = np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)[1]
+        page.check("#overlay-toggle")
+        assert page.evaluate("studio.viewer.summary()")["result"]["ghost"]
+        over = np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)[1]
+        bluer = (over[..., 2] - over[..., 0]) - (plain[..., 2] - plain[..., 0])
+        assert (bluer > 20).sum() > 200, "no blue overlay in the result view"
+        page.check("#show-target_rest")
+        screenshot(page, "studio-tools.png")
+
+
 def test_cancel_updates_the_text(page, client, one_worker):
     slow = json.dumps({"max_iterations": 400, "min_iterations": 400})
     running = client.post("/v1/jobs", data={"example": EXAMPLE, "options": slow}).json()["id"]
@@ -292,6 +374,11 @@ def test_cancel_updates_the_text(page, client, one_worker):
                            "document.getElementById('progress-text').textContent)")
     page.wait_for_function("document.getElementById('viewer-message').textContent === 'Cancelled: there is no result.'")
     assert "left" not in page.inner_text("#progress-text")
+
+    # the list's Delete removes a cancelled job and its files (DELETE ?purge=true)
+    page.click(f"#job-rows button[data-action='delete'][data-job='{waiting}']")
+    page.wait_for_selector(f"#job-rows tr[data-job='{waiting}']", state="detached")
+    assert client.get(f"/v1/jobs/{waiting}").status_code == 404
 
 
 def test_drop_a_contact_group_and_resolve(page, client, one_worker):
@@ -359,9 +446,14 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
         page.set_input_files(f"#{field}", str(tmp_path / name))
     page.fill("#max_iterations", "6")
     page.fill("#quality_every", "2")
+    # one column at 800 px: the page scrolls to the job once submitted
+    page.set_viewport_size({"width": 800, "height": 900})
     page.click("#submit-button")
     page.wait_for_function("location.hash.startsWith('#job=')")
     job_id = page.evaluate("location.hash.slice(5)")
+    page.wait_for_function("Math.abs(document.getElementById('job-view').getBoundingClientRect().top) < 50")
+    assert page.evaluate("window.scrollY") > 500
+    page.set_viewport_size({"width": 1440, "height": 1000})
 
     # the source frames play before the result exists; progress counts frames
     page.wait_for_selector("#timeline:not([hidden])", timeout=30000)
