@@ -26,6 +26,9 @@ from jobstore.records import MESH_FIELDS, JobRecord
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 # a from_job job's copy of the earlier job's result, in its inputs/: the vertices it starts from
 START_FILE = "start.ply"
+# a bundled case's naive transfer (the source pose's per-part motion applied to the target, tools/make_examples.py),
+# which a viewer can lay over the result
+NAIVE_FIELD = "target_pose_naive"
 # where each kind of bundled example lives under examples_dir, and the file that makes a folder one
 EXAMPLE_KINDS = {"pose": ("", "case.npz"), "sequence": ("sequences", "sequence.npz")}
 
@@ -125,7 +128,8 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
 
 def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str,
                    limits: InputLimits = DEFAULT_LIMITS) -> bytes:
-    """Input mesh ``field`` (source_rest, source_pose, target_rest) of a stored job, encoded as GLB for viewers."""
+    """Input mesh ``field`` (source_rest, source_pose, target_rest, or NAIVE_FIELD of a bundled case) of a stored
+    job, encoded as GLB for viewers."""
     if record.example is not None:
         V, F = _example_mesh(examples_dir, record, field)
     else:
@@ -135,7 +139,7 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
             from solver.io.skinning import read_skinned
             skinned = read_skinned((folder / "inputs" / animated).read_bytes(), animated, limits)
             return mesh_bytes(skinned.rest, skinned.faces, "glb")
-        if name is None:  # e.g. a sequence job has source_frames instead of source_pose
+        if name is None:  # e.g. a sequence job has source_frames instead of source_pose; only a case has a naive
             raise InputError(field, f"this job has no {field} input")
         V, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
     return mesh_bytes(V, F, "glb")

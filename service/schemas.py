@@ -92,7 +92,8 @@ class JobLinks(BaseModel):
     snapshots: str
     contacts: str | None = Field(None, description="One-pose jobs: the source pose's contact groups.")
     inputs: dict[str, str] = Field(description="Input meshes as GLB, by field: source_rest, source_pose (one-pose "
-                                                "jobs) or source_frames (sequence jobs: an animated GLB), target_rest.")
+                                                "jobs) or source_frames (sequence jobs: an animated GLB), target_rest, and for a "
+                                                "bundled case its naive transfer, target_pose_naive.")
 
 
 class ContactGroupSummary(BaseModel):

@@ -13,7 +13,7 @@ chunks (their overlap frames included) out of all the frames the chunks solve.
 from rq.exceptions import NoSuchJobError
 from rq.job import Job
 
-from jobstore.inputs import iteration_cap
+from jobstore.inputs import NAIVE_FIELD, iteration_cap
 from jobstore.queue import LOST
 from jobstore.records import MESH_FIELDS, TERMINAL, JobRecord, ProgressMeta
 from jobstore.storage import Storage, utcnow
@@ -24,12 +24,14 @@ _RQ_TO_STATUS = {"queued": "queued", "deferred": "queued", "scheduled": "queued"
 _WAITING = ("queued", "deferred", "scheduled")
 
 
-def job_links(job_id: str) -> JobLinks:
+def job_links(job_id: str, naive: bool = False) -> JobLinks:
+    """The links of a one-pose job; ``naive``: its inputs include the bundled case's naive transfer."""
     base = f"/v1/jobs/{job_id}"
+    names = (*MESH_FIELDS, NAIVE_FIELD) if naive else MESH_FIELDS
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
                     result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply", result_usdc=f"{base}/result.usdc",
                     highlights=f"{base}/highlights", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
-                    inputs={name: f"{base}/inputs/{name}.glb" for name in MESH_FIELDS})
+                    inputs={name: f"{base}/inputs/{name}.glb" for name in names})
 
 
 def _rq_error(job: Job) -> str:
@@ -95,7 +97,8 @@ def job_status(record: JobRecord, rq_job: Job | None, storage: Storage, cancel_r
                      progress=progress, energies=energies, error=error,
                      cancel_requested=cancel_requested and status not in TERMINAL,
                      iterations=record.iterations, converged=record.converged, quality=quality,
-                     options=record.options, links=job_links(record.id), from_job=record.from_job,
+                     options=record.options, links=job_links(record.id, naive=record.example is not None),
+                     from_job=record.from_job,
                      contact_groups=groups, ground=ground)
 
 

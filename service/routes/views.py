@@ -22,9 +22,11 @@ GLB = {200: {"content": {"model/gltf-binary": {}}}}
             description="`source_rest`, `source_pose` (one-pose jobs) or `target_rest`, uploaded or of the job's "
                         "example, converted to GLB (vertex order kept) for viewers; a sequence job's `source_frames` "
                         "as an animated GLB laid out as its result.glb (frame 0 the base, frame k morph target k-1, "
-                        "a weights animation at the job's fps).",
+                        "a weights animation at the job's fps); a bundled case's `target_pose_naive` (its naive "
+                        "transfer, to compare with the result).",
             response_class=FileResponse, responses={**GLB, **error_responses(401, 404)})
-async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "source_frames", "target_rest"],
+async def input_mesh(job_id: str, name: Literal["source_rest", "source_pose", "source_frames", "target_rest",
+                                                "target_pose_naive"],
                      owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Response:
     stored = await run_in_threadpool(jobs.input_glb, job_id, owner, name)
     return stored_response(stored, "model/gltf-binary", f"{job_id}-{name}.glb")

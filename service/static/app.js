@@ -580,7 +580,10 @@ async function loadViewer(status, withResult) {
       const inputs = status.links.inputs;
       if (!(await viewer.load({ source_pose: sequence ? inputs.source_frames : inputs.source_pose,
                                 target_rest: inputs.target_rest }, up, current))) return;
-      viewer.setOverlay($('overlay-toggle').checked);
+      const naive = $('overlay').querySelector('[value=naive]');
+      naive.disabled = !inputs.target_pose_naive;  // a bundled case's only
+      if ($('overlay').value === 'naive' && naive.disabled) $('overlay').value = '';
+      showOverlay();
       showGround(status);
       if (sequence) setupTimeline(status);
       $('viewer').dataset.loaded = 'inputs';
@@ -729,6 +732,21 @@ function play() {
     state.player.raf = requestAnimationFrame(tick);
   };
   state.player.raf = requestAnimationFrame(tick);
+}
+
+// Over the result: the source pose, or a bundled case's naive transfer (loaded the first time it is asked for).
+async function showOverlay() {
+  const choice = $('overlay').value || null, view = state.view;
+  if (choice === 'naive' && !state.viewer?.overlays.naive) {
+    try {
+      await state.viewer.loadOverlay('naive', state.job.links.inputs.target_pose_naive);
+    } catch (err) {
+      $('viewer-message').textContent = `Could not load the naive transfer: ${err.message}`;
+      return;
+    }
+    if (state.view !== view || $('overlay').value !== 'naive') return;
+  }
+  state.viewer?.setOverlay(choice);
 }
 
 // Solo/hide: the views ticked under Show, at least one.
@@ -891,7 +909,7 @@ function init() {
   $('frame-all').addEventListener('click', () => state.viewer?.frame());
   $('grid-toggle').addEventListener('change', () => state.job && state.viewer && showGround(state.job));
   $('wire-toggle').addEventListener('change', (e) => state.viewer?.setWireframe(e.target.checked));
-  $('overlay-toggle').addEventListener('change', (e) => state.viewer?.setOverlay(e.target.checked));
+  $('overlay').addEventListener('change', showOverlay);
   document.querySelectorAll('.view-toggles input').forEach((box) => box.addEventListener('change', showViews));
   // f or Home frames all (not while typing, nor Home on a slider: it goes to its start)
   document.addEventListener('keydown', (e) => {

@@ -40,7 +40,8 @@ export class Viewer {
     this.currentFrame = 0;  // of an animated (sequence) job: the frame its meshes show
     this.grids = {};
     this.wireframe = false;
-    this.ghost = null;  // the source pose drawn see-through in the result view (overlay)
+    this.ghost = null;  // the source pose or the naive transfer drawn see-through in the result view (overlay)
+    this.overlays = {};  // geometries that are no view's: {naive}
     canvas.addEventListener('dblclick', () => this.frame());
     new ResizeObserver(() => this.resize()).observe(canvas);
     this.resize();
@@ -49,7 +50,9 @@ export class Viewer {
   clear() {
     this.resultFlags = true;
     this.showGroup(null);
-    this.setOverlay(false);
+    this.setOverlay(null);
+    for (const geometry of Object.values(this.overlays)) geometry.dispose();
+    this.overlays = {};
     for (const name of VIEWS) this.setMesh(name, null);
     this.highlights = null;
     this.currentFrame = 0;
@@ -106,7 +109,7 @@ export class Viewer {
                       marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0,
                       shown: this.shown.includes(name), frame: mesh?.geometry.userData.frames ? this.currentFrame : null,
                       centroid, wireframe: !!mesh?.material.wireframe, grid: !!this.grids[name]?.visible,
-                      ghost: name === 'result' && !!this.ghost }];
+                      ghost: name === 'result' ? this.ghost?.name ?? null : null }];
     }));
   }
 
@@ -358,14 +361,22 @@ export class Viewer {
     this.render();
   }
 
-  // Overlay: the source pose drawn see-through (blue) over the result, sharing its geometry (so an animated
-  // source steps with the result).
-  setOverlay(on) {
+  // Load a mesh that is no view's own, to lay over the result (the case's naive transfer).
+  async loadOverlay(name, url) {
+    this.overlays[name]?.dispose();
+    this.overlays[name] = await this.loadGeometry(url);
+  }
+
+  // Overlay: the source pose (blue; sharing its geometry, so an animated source steps with the result) or the
+  // naive transfer (orange) drawn see-through over the result; null: nothing.
+  setOverlay(name) {
     if (this.ghost) { this.scenes.result.remove(this.ghost); this.ghost.material.dispose(); this.ghost = null; }
-    const source = this.meshes.source_pose;
-    if (on && source) {
-      this.ghost = new THREE.Mesh(source.geometry, new THREE.MeshBasicMaterial({
-        color: BLUE, transparent: true, opacity: 0.28, depthWrite: false, side: THREE.DoubleSide }));
+    const geometry = name === 'source_pose' ? this.meshes.source_pose?.geometry : this.overlays[name];
+    if (geometry) {
+      this.ghost = new THREE.Mesh(geometry, new THREE.MeshBasicMaterial({
+        color: name === 'source_pose' ? BLUE : AMBER, transparent: true, opacity: 0.3, depthWrite: false,
+        side: THREE.DoubleSide }));
+      this.ghost.name = name;
       this.ghost.renderOrder = 1;
       this.scenes.result.add(this.ghost);
     }

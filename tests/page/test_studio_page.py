@@ -338,13 +338,18 @@ def test_viewer_tools_and_layout(browser, api_url, client, one_worker):
         for name, half in zip(("source", "result"), np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)):
             assert half.std() > 8, f"the {name} view is blank with the target hidden"
         assert page.evaluate(PROJECTED) <= 1.0
-        # overlay: the source pose drawn see-through (blue) over the result
+        # overlay: the source pose (blue), then the case's naive transfer (orange), see-through over the result
         plain = np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)[1]
-        page.check("#overlay-toggle")
-        assert page.evaluate("studio.viewer.summary()")["result"]["ghost"]
+        page.select_option("#overlay", "source_pose")
+        assert page.evaluate("studio.viewer.summary()")["result"]["ghost"] == "source_pose"
         over = np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)[1]
         bluer = (over[..., 2] - over[..., 0]) - (plain[..., 2] - plain[..., 0])
         assert (bluer > 20).sum() > 200, "no blue overlay in the result view"
+        page.select_option("#overlay", "naive")
+        page.wait_for_function("studio.viewer.summary().result.ghost === 'naive'")
+        naive = np.array_split(pixels(page.locator("#viewer-canvas")), 2, axis=1)[1]
+        redder = (naive[..., 0] - naive[..., 2]) - (plain[..., 0] - plain[..., 2])
+        assert (redder > 20).sum() > 200, "no orange (naive transfer) overlay in the result view"
         page.check("#show-target_rest")
         screenshot(page, "studio-tools.png")
 

@@ -31,6 +31,9 @@ def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
     np.testing.assert_allclose(glb_vertices(r.content), case.meshes["source_pose"], atol=1e-6)
     assert client.get(f"/v1/jobs/{job['id']}/inputs/source_pose.glb").content == r.content  # cached, same bytes
     assert client.get(f"/v1/jobs/{job['id']}/inputs/result.glb").status_code == 422
+    # a bundled case's naive transfer, for a viewer to lay over the result
+    naive = client.get(links["inputs"]["target_pose_naive"])
+    np.testing.assert_allclose(glb_vertices(naive.content), case.meshes["target_pose_naive"], atol=1e-6)
     assert client.get(links["highlights"]).status_code in (409, 200)
 
     wait_status(client, job["id"], {"finished"}, 60)
