@@ -209,8 +209,8 @@ async function refreshJobs() {
     if (job.progress && !api.TERMINAL.has(job.status)) status.append(` ${Math.round(job.progress.fraction * 100)} %`);
     const created = new Date(job.created_at);
     const time = Object.assign(document.createElement('time'), {
-      dateTime: job.created_at, title: created.toLocaleString(),
-      textContent: `${created.toLocaleTimeString([], { hour: '2-digit', minute: '2-digit' })} (${age(job.created_at)} ago)` });
+      dateTime: job.created_at, title: `submitted ${created.toLocaleString()}, ${age(job.created_at)} ago`,
+      textContent: created.toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', hour12: false }) });
     const live = !api.TERMINAL.has(job.status);
     const action = Object.assign(document.createElement('button'), { type: 'button', className: 'secondary small',
                                                                      textContent: live ? 'Cancel' : 'Delete' });

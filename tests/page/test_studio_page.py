@@ -484,14 +484,18 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     shown = int(page.get_attribute("#timeline", "data-frame"))
     summary = page.evaluate("studio.viewer.summary()")
     assert summary["source_pose"]["frame"] == summary["result"]["frame"] == shown, summary
-    before = pixels(page.locator("#viewer-canvas"))
     page.focus("#frame-slider")
+    page.keyboard.press("End")
+    page.wait_for_function("document.getElementById('timeline').dataset.frame === '7'")
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == 7, summary
+    before = pixels(page.locator("#viewer-canvas"))
     page.keyboard.press("Home")
     page.wait_for_function("document.getElementById('timeline').dataset.frame === '0'")
     assert page.get_attribute("#frame-slider", "aria-valuetext") == "Frame 1 of 8"
     first = page.evaluate("studio.viewer.summary()")
     moved = np.linalg.norm(np.subtract(summary["result"]["centroid"], first["result"]["centroid"]))
-    assert moved > 0.01, f"the result moved {moved:.4f} m from frame 0 to frame {shown}"
+    assert moved > 0.01, f"the result moved {moved:.4f} m from frame 0 to frame 7"
     after = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)
     assert np.abs(np.array_split(before, 3, axis=1)[2] - after[2]).mean() > 0.5, "the result view did not change"
     page.evaluate("document.activeElement.blur()")
