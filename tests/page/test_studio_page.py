@@ -444,6 +444,9 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
         (tmp_path / name).write_bytes(data)
     # the bundled animations are listed too, under their own group
     page.wait_for_selector("#example optgroup[label='Animations'] option[value='walk_thin_to_big']", state="attached")
+    page.select_option("#example", "walk_thin_to_big")
+    assert page.is_visible("#sequence-options") and page.is_hidden("#snapshot_every")
+    assert "36 frames at 30" in page.inner_text("#example-description")
     page.check("#source-files")
     page.check("#motion-frames")
     assert page.is_hidden("#source_pose") and page.is_visible("#source_frames") and page.is_hidden("#snapshot_every")
