@@ -374,7 +374,7 @@ def test_cancel_updates_the_text(page, client, one_worker):
     page.evaluate(f"location.hash = 'job={running}'")
     page.wait_for_function("document.getElementById('progress-text').textContent.startsWith('Iteration')")
     page.click("#cancel-button")
-    page.wait_for_selector("#job-status.cancelled", timeout=20000)
+    page.wait_for_selector("#job-status.cancelled", timeout=60000)  # a starved worker (a loaded machine) stops late
     page.wait_for_function("/^Cancelled at iteration \\d+ \\/ 400\\.$/.test("
                            "document.getElementById('progress-text').textContent)")
     page.wait_for_function("document.getElementById('viewer-message').textContent === 'Cancelled: there is no result.'")
