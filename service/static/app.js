@@ -727,7 +727,9 @@ function play() {
   const tick = (now) => {
     if (!state.player.playing) return;
     const fps = Math.max(1, Number($('play-fps').value) || 30);
-    const k = (state.player.from + Math.floor(((now - state.player.started) / 1000) * fps)) % state.player.frames;
+    // a frame's timestamp may precede the click's performance.now(): never a negative time
+    const elapsed = Math.max(0, now - state.player.started) / 1000;
+    const k = (state.player.from + Math.floor(elapsed * fps)) % state.player.frames;
     if (k !== state.player.frame) showFrame(k);
     state.player.raf = requestAnimationFrame(tick);
   };

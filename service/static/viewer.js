@@ -84,7 +84,7 @@ export class Viewer {
       const frames = mesh.geometry.userData.frames;
       if (!frames) continue;
       const position = mesh.geometry.attributes.position;
-      const j = Math.min(k, frames.deltas.length);
+      const j = Math.max(0, Math.min(k, frames.deltas.length));
       if (j === 0) position.array.set(frames.base);
       else {
         const delta = frames.deltas[j - 1], out = position.array, base = frames.base;

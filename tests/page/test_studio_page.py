@@ -65,7 +65,7 @@ def studio(browser, api_url, path="/", strict=True):
         return route.continue_()
 
     page.route("**/*", guard)
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.on("pageerror", lambda exc: errors.append(f"{exc}\n{exc.stack}"))  # with where it was thrown
     # the browser logs every 4xx answer; those the page expects (422 of a bad file, 409 before the first
     # energies) are the API speaking, not page errors
     expected = "Failed to load resource: the server responded with a status of 4"
