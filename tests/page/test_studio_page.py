@@ -503,3 +503,33 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     assert np.abs(np.array_split(before, 3, axis=1)[2] - after[2]).mean() > 0.5, "the result view did not change"
     page.evaluate("document.activeElement.blur()")
     screenshot(page, "studio-sequence.png")
+
+
+def test_bundled_sequence_plays(page, client, one_worker):
+    """A bundled animation picked from the list: its source frames play while the job runs (the displayed frame
+    advances, the mesh moves), then the job is cancelled."""
+    page.wait_for_selector("#example optgroup[label='Animations'] option[value='walk_thin_to_big']", state="attached")
+    page.select_option("#example", "walk_thin_to_big")
+    page.fill("#max_iterations", "3")
+    page.click("#submit-button")
+    page.wait_for_function("location.hash.startsWith('#job=')")
+    job_id = page.evaluate("location.hash.slice(5)")
+    try:
+        page.wait_for_selector("#timeline:not([hidden])", timeout=30000)
+        assert page.get_attribute("#frame-slider", "max") == "35"
+        first = page.evaluate("studio.viewer.summary()")["source_pose"]
+        before = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[0]
+        page.fill("#play-fps", "10")
+        page.click("#play-button")
+        page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 5", timeout=20000)
+        page.click("#play-button")  # pause
+        shown = int(page.get_attribute("#timeline", "data-frame"))
+        now = page.evaluate("studio.viewer.summary()")["source_pose"]
+        assert first["frame"] == 0 and now["frame"] == shown >= 5, (first, now)
+        assert page.get_attribute("#frame-slider", "aria-valuetext") == f"Frame {shown + 1} of 36"
+        moved = np.linalg.norm(np.subtract(now["centroid"], first["centroid"]))
+        assert moved > 0.005, f"the walk's source moved {moved:.4f} m from frame 0 to frame {shown}"
+        after = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[0]
+        assert np.abs(before - after).mean() > 0.5, "the source view did not change"
+    finally:
+        client.delete(f"/v1/jobs/{job_id}")
