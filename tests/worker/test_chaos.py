@@ -156,12 +156,15 @@ def one_worker(chaos) -> str:
     return name
 
 
-def running(client, job_id: str, iteration: int = 2) -> dict:
+def running(client, job_id: str, iteration: int = 2, attempt: int = 1) -> dict:
+    """The job's status once attempt ``attempt`` runs (job.json says so: the work horse writes it as it starts)
+    and the progress has reached ``iteration`` (a retry's progress can be the earlier attempt's for a while)."""
     def check():
         body = client.get(f"/v1/jobs/{job_id}").json()
         p = body["progress"]
-        return body if body["status"] == "running" and p and p["iteration"] >= iteration else None
-    return wait_for(check, 60, 0.05, what=f"job {job_id} to reach iteration {iteration}")
+        started = body["status"] == "running" and body["attempts"] >= attempt
+        return body if started and p and p["iteration"] >= iteration else None
+    return wait_for(check, 60, 0.05, what=f"attempt {attempt} of job {job_id} to reach iteration {iteration}")
 
 
 def seconds_until(predicate, timeout: float) -> float:
@@ -260,7 +263,7 @@ def test_killed_work_horse_is_retried_then_failed_in_job_json(chaos, case_files)
     assert storage.read_record(job["id"]).status == "retrying"
 
     second = one_worker(chaos)
-    running(client, job["id"])
+    running(client, job["id"], attempt=2)
     os.kill(children(pool.procs[second].pid)[0], signal.SIGKILL)
     assert assert_never_reversed(log.statuses()) == "failed", log.seen
     record = storage.read_record(job["id"])
