@@ -111,8 +111,9 @@ class JobQueue:
 
     def alive_workers(self) -> int:
         """Workers on this queue whose last heartbeat is recent enough to be alive: within two heartbeat
-        intervals and a second (a dead one drops out within 5 s by default)."""
-        horizon = 2 * self.settings.worker_heartbeat_interval_s + 1
+        intervals and half a second (a dead one drops out within 4.5 s by default, inside the 5 s /readyz
+        promises, with room for the probe's own answer)."""
+        horizon = 2 * self.settings.worker_heartbeat_interval_s + 0.5
         now = datetime.now(timezone.utc)
         alive = 0
         for worker in Worker.all(queue=self.queue):

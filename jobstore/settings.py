@@ -88,7 +88,7 @@ class Settings(BaseSettings):
         "default is 600."))
     worker_heartbeat_interval_s: int = Field(2, ge=1, description=(
         "Seconds between a worker's heartbeats, idle or busy (RQ's job monitoring interval). /readyz counts a "
-        "worker alive for two of them plus a second, so it notices a dead worker within that (5 s)."))
+        "worker alive for two of them plus half a second, so it notices a dead worker within that (4.5 s)."))
     worker_redis_retry_s: float = Field(60, ge=0, description=(
         "How long each Redis command of a worker retries through an outage (a Redis restart) before it gives "
         "up; past it the worker waits for Redis and starts its work loop again, never exits."))
