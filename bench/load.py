@@ -7,13 +7,15 @@ job's status,
 wait ``--interval`` seconds (default 1 s, the studio page's polling interval) and read again, for
 ``--seconds`` (default 20, after a ``--warmup`` of 3 s that is not counted). It reports the p50, p90, p99 and
 max of the status reads, the achieved request rate and any error, then cancels the job and stops everything.
+``--streams`` (default 0) more clients hold the job's progress stream (GET /v1/jobs/{id}/events, SSE) open
+meanwhile, as the studio page does, and count the events they get.
 The pollers run in this process, on the same machine, so their own CPU time is part of what they measure.
 
 Latency depends on what else the machine runs (the load average is reported with it); the API's CPU time per
 status read does much less, so it is measured too: over the polling, and over ``--sequential`` (1000) reads
 one after another.
 
-    python -m bench.load [--pollers 200] [--interval 1] [--seconds 20] [--out bench/out]
+    python -m bench.load [--pollers 200] [--streams 0] [--interval 1] [--seconds 20] [--out bench/out]
 
 Writes bench/out/load.json and load.md; exits 1 when p99 is over ``--target-ms`` (default 500) or any read
 failed.
@@ -87,6 +89,30 @@ async def poll(url: str, path: str, interval: float, warm: float, stop: float, l
         await connection.close()
 
 
+async def follow(url: str, path: str, stop: float, events: list[int], errors: list[str]) -> None:
+    """One progress stream held open on its own connection until ``stop``; the events it got go to ``events``,
+    a stream that ends or fails before ``stop`` to ``errors``."""
+    address = httpx.URL(url)
+    reader, writer = await asyncio.open_connection(address.host, address.port)
+    writer.write(f"GET {path} HTTP/1.1\r\nHost: {address.host}\r\nAccept: text/event-stream\r\n\r\n".encode())
+    got = 0
+    try:
+        while (left := stop - time.perf_counter()) > 0:
+            try:
+                chunk = await asyncio.wait_for(reader.read(65536), timeout=left)
+            except asyncio.TimeoutError:
+                break
+            if not chunk:
+                errors.append("stream ended before the run did")
+                break
+            got += chunk.count(b"event:")
+    except OSError as exc:
+        errors.append(f"stream {type(exc).__name__}: {exc}")
+    finally:
+        events.append(got)
+        writer.close()
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of process ``pid`` so far (/proc/<pid>/stat)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -101,20 +127,23 @@ def sequential_cpu_ms(client: httpx.Client, path: str, pid: int, n: int) -> floa
     return round((cpu_seconds(pid) - before) / n * 1000, 2)
 
 
-async def measure(url: str, job_id: str, pollers: int, interval: float, seconds: float, warmup: float,
-                  api_pid: int) -> dict:
-    latencies, errors = [], []
+async def measure(url: str, job_id: str, pollers: int, streams: int, interval: float, seconds: float,
+                  warmup: float, api_pid: int) -> dict:
+    latencies, errors, events = [], [], []
     start = time.perf_counter()
     warm, stop = start + warmup, start + warmup + seconds
     tasks = [asyncio.create_task(poll(url, f"/v1/jobs/{job_id}", interval, warm, stop, latencies, errors))
              for _ in range(pollers)]
+    tasks += [asyncio.create_task(follow(url, f"/v1/jobs/{job_id}/events", stop, events, errors))
+              for _ in range(streams)]
     await asyncio.sleep(max(0.0, warm - time.perf_counter()))
     cpu_before, mine_before, counted_before = cpu_seconds(api_pid), cpu_seconds(os.getpid()), len(latencies)
     await asyncio.gather(*tasks)
     cpu_used, counted = cpu_seconds(api_pid) - cpu_before, max(len(latencies) - counted_before, 1)
     mine_used = cpu_seconds(os.getpid()) - mine_before
     ms = np.asarray(latencies) * 1000
-    return {"pollers": pollers, "interval_s": interval, "seconds": seconds, "reads": len(ms),
+    return {"pollers": pollers, "streams": streams, "stream_events_min": min(events) if events else None,
+            "interval_s": interval, "seconds": seconds, "reads": len(ms),
             "api_cpu_ms_per_read": round(cpu_used / counted * 1000, 2),
             "poller_cpu_ms_per_read": round(mine_used / counted * 1000, 2),
             "rate_per_s": round(len(ms) / seconds, 1), "errors": len(errors), "error_examples": errors[:5],
@@ -137,8 +166,8 @@ def run(args) -> dict:
                 time.sleep(0.2)
             api_pid = d.procs[0].pid
             load_before = os.getloadavg()[0]
-            result = asyncio.run(measure(d.url, job_id, args.pollers, args.interval, args.seconds, args.warmup,
-                                         api_pid))
+            result = asyncio.run(measure(d.url, job_id, args.pollers, args.streams, args.interval, args.seconds,
+                                         args.warmup, api_pid))
             result["load_average"] = [round(load_before, 1), round(os.getloadavg()[0], 1)]
             result["sequential_api_cpu_ms"] = {
                 "status": sequential_cpu_ms(client, f"/v1/jobs/{job_id}", api_pid, args.sequential),
@@ -155,6 +184,7 @@ def markdown(result: dict, meta: dict, target_ms: float) -> str:
     return "\n".join([
         "# Load: status reads while a job runs", "",
         f"{meta['machine']}, {meta['date']}; `python -m bench.load --pollers {result['pollers']} "
+        f"--streams {result['streams']} "
         f"--interval {result['interval_s']:g} --seconds {result['seconds']:g}`; load average "
         f"{result['load_average'][0]} before, {result['load_average'][1]} after.", "",
         "| pollers | interval s | reads | reads/s | p50 ms | p90 ms | p99 ms | max ms | errors | API CPU ms/read |",
@@ -164,6 +194,9 @@ def markdown(result: dict, meta: dict, target_ms: float) -> str:
         f"{result['api_cpu_ms_per_read']} |",
         "", f"Sequential reads: the API spends {seq['status']} ms of CPU per status read, {seq['healthz']} ms per "
             "/healthz (the framework's own cost).",
+        "", (f"{result['streams']} progress streams held open meanwhile; each got at least "
+             f"{result['stream_events_min']} events (the API CPU per read above includes serving them)."
+             if result["streams"] else "No progress stream open."),
         "", f"p99 {verdict} the {target_ms:g} ms target. One job running on one worker throughout "
             f"(iteration {result['job_iteration_at_end']} at the end).", ""])
 
@@ -171,6 +204,7 @@ def markdown(result: dict, meta: dict, target_ms: float) -> str:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--pollers", type=int, default=200)
+    parser.add_argument("--streams", type=int, default=0, help="progress streams (SSE) held open meanwhile")
     parser.add_argument("--interval", type=float, default=1.0, help="seconds between a poller's reads (0: none)")
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--warmup", type=float, default=3.0)
