@@ -9,8 +9,9 @@ import numpy as np
 from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.io.meshes import WRITE_FORMATS, read_mesh, write_bytes_atomic, write_mesh
+from solver.io.meshes import WRITE_FORMATS, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, TransferOptions, preset_options
+from solver.fit.target import fit_target, output_mesh
 from solver.fit.transfer import TransferInputs, load_inputs, transfer
 from solver.io.validate import check_mesh, check_same_template
 
@@ -21,7 +22,8 @@ def register(sub) -> None:
                                                 "folder, examples/sequences/<name>, runs the whole sequence)")
     run.add_argument("--source-rest", type=Path)
     run.add_argument("--source-pose", type=Path)
-    run.add_argument("--target-rest", type=Path)
+    run.add_argument("--target-rest", type=Path, help="the target's rest mesh: the source's template or a mesh of "
+                                                       "its own (fitted first; with --case, instead of the case's)")
     run.add_argument("--segmentation", type=Path)
     run.add_argument("--out", type=Path, required=True,
                      help="result mesh (.ply, .obj, .glb or .usdc); for a sequence .glb, .npz, .zip or .usdc")
@@ -43,6 +45,10 @@ def inputs_from_args(args, target: bool = True) -> TransferInputs:
     """TransferInputs from --case or the input files. Without ``target`` (listing the source pose's contacts
     needs no target) there is no --target-rest: source_rest stands in for it."""
     if args.case is not None:
+        if target and args.target_rest is not None:  # the case's source on a target of one's own
+            if not args.target_rest.exists():
+                raise InputError(str(args.target_rest), "no such file")
+            return case_inputs(load_case(args.case), read_trimesh(args.target_rest))
         return case_inputs(load_case(args.case))
     needed = ("source_rest", "source_pose", "target_rest", "segmentation") if target else \
         ("source_rest", "source_pose", "segmentation")
@@ -101,6 +107,10 @@ def cmd_run(args) -> int:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     options = options_from_args(args)
     inputs = inputs_from_args(args)
+    if inputs.other_topology and args.from_result is not None:
+        raise InputError("--from-result", "re-solves a target on the source's template; this target has a mesh "
+                                          "of its own (solve it again without --from-result)")
+    inputs, target_fit = fit_target(inputs, options)
     start = None if args.from_result is None else earlier_result(args.from_result, inputs)
     # a warm start runs under the solver's re-solve cap (solver.fit.transfer.transfer)
     bar, update = _progress_bar(options.max_iterations if start is None else options.restart_max_iterations,
@@ -110,10 +120,15 @@ def cmd_run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    write_mesh(args.out, result.vertices, result.faces)
+    write_mesh(args.out, *output_mesh(result.vertices, inputs, target_fit))
     if args.report is not None:
-        report = {**result.report(), "from_result": None if args.from_result is None else str(args.from_result)}
+        report = {**result.report(), "from_result": None if args.from_result is None else str(args.from_result),
+                  "target_fit": None if target_fit is None else target_fit.report()}
         write_bytes_atomic(args.report, json.dumps(report, indent=1).encode())
+    if target_fit is not None:
+        e = target_fit.fit.error
+        print(f"target fitted in {target_fit.fit.seconds:.1f} s: {e['target_vertices']} target vertices, mean "
+              f"{e['mean']:.4g}, max {e['max']:.4g}, {e['fraction_beyond_threshold']:.1%} beyond {e['threshold']:.4g}")
     print(f"{args.out}: {result.iterations} iterations, converged={result.converged}, "
           f"{result.seconds:.1f} s, contacts within t {result.contacts['pairs_within_t']}/{result.contacts['pairs']}, "
           f"vertices inside other parts {result.penetrations['vertices_inside_other_parts']}")

@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.io.meshes import mesh_bytes, read_mesh
+from solver.io.meshes import mesh_bytes, read_mesh, read_trimesh
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
@@ -29,6 +29,9 @@ START_FILE = "start.ply"
 # a bundled case's naive transfer (the source pose's per-part motion applied to the target, tools/make_examples.py),
 # which a viewer can lay over the result
 NAIVE_FIELD = "target_pose_naive"
+# a job whose target has a mesh of its own keeps its result on the source's template too: what a re-solve
+# starts from (its result.* are on the target's mesh)
+TEMPLATE_RESULT = "template_result.ply"
 # where each kind of bundled example lives under examples_dir, and the file that makes a folder one
 EXAMPLE_KINDS = {"pose": ("", "case.npz"), "sequence": ("sequences", "sequence.npz")}
 
@@ -115,15 +118,19 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
     the deployment's (Settings.input_limits), checked before each file is parsed."""
     if record.example is not None:
         return case_inputs(load_case(example_dir(examples_dir, record.example)))
-    meshes = {}
+    meshes, target = {}, None
     for field in MESH_FIELDS:
         name = record.files[field]
         try:
-            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
+            if field == "target_rest":  # with its visual: a textured target's result keeps its texture
+                target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
+                meshes[field] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+            else:
+                meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
         except InputError as exc:
             raise renamed(exc, field) from None
     segmentation = (folder / "inputs" / record.files["segmentation"]).read_bytes()
-    return validate_inputs(meshes, segmentation, "segmentation")
+    return validate_inputs(meshes, segmentation, "segmentation", target)
 
 
 def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str,

@@ -20,7 +20,7 @@ RESULT_FORMATS = ("glb", "obj", "ply", "usdc")
 class ProgressMeta(BaseModel):
     """What a running job writes to its RQ job.meta, at most every progress_interval_s."""
     attempt: int = 1
-    phase: Literal["loading", "solving", "writing", "measuring"] = "loading"
+    phase: Literal["loading", "fitting", "solving", "writing", "measuring"] = "loading"
     iteration: int = 0
     max_iterations: int = 0
     elapsed_s: float = 0.0

@@ -18,8 +18,8 @@ from solver.options import TransferOptions
 from solver.fit.transfer import TransferInputs, list_contact_groups
 
 from jobstore.index import JobIndex
-from jobstore.inputs import (START_FILE, example_defaults, find_example, input_mesh_glb, load_job_inputs,
-                             rerun_defaults, resolve_options)
+from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find_example, input_mesh_glb,
+                             load_job_inputs, rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
 from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
@@ -117,7 +117,9 @@ class Jobs:
                                 "it has finished", field="from_job")
         for name in earlier.files.values():
             self.storage.copy_input(from_job, f"inputs/{name}", staging / "inputs" / name)
-        self.storage.copy_input(from_job, "result.ply", staging / "inputs" / START_FILE)
+        # a target of another topology: the result on the template, which the re-solve starts from
+        start = TEMPLATE_RESULT if self.storage.exists(from_job, TEMPLATE_RESULT) else "result.ply"
+        self.storage.copy_input(from_job, start, staging / "inputs" / START_FILE)
         try:
             text = form.text.get("options")
             options = resolve_options(text, rerun_defaults(earlier.options, text))

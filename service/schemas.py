@@ -66,7 +66,7 @@ class JobSubmitForm(BaseModel):
 
 
 class Progress(BaseModel):
-    phase: str = Field(description="loading, solving or writing.")
+    phase: str = Field(description="loading, fitting (the template to a target of another topology), solving or writing.")
     iteration: int
     max_iterations: int
     fraction: float = Field(description="iteration / max_iterations (the solver may converge earlier).")
@@ -149,7 +149,10 @@ class JobStatus(BaseModel):
     cancel_requested: bool = False
     iterations: int | None = None
     converged: bool | None = None
-    quality: dict | None = Field(None, description="Quality report of the result (finished jobs).")
+    quality: dict | None = Field(None, description="Quality report of the result (finished jobs); for a target "
+                                                   "of another topology than the source's, target_fit: the fit "
+                                                   "error of the template (mean, max, fraction_beyond_threshold, "
+                                                   "input units).")
     options: dict = Field(default_factory=dict)
     links: JobLinks
     kind: JobKind = "pose"

@@ -153,6 +153,14 @@ class TransferOptions(BaseModel):
                           "pose_prior holds it to the source's orientation, without which it can lean the body.")
     root_translation: bool = Field(
         True, description="Let the whole body translate so the feet can stay on the ground when heights differ.")
+    fit_threshold_ratio: float = Field(
+        0.01, gt=0, le=0.2,
+        description="A target of another topology than the source's (solver.fit.registration): the distance, in "
+                    "target heights, beyond which a target vertex counts as not fitted by the template.")
+    fit_max_fraction: float = Field(
+        0.01, ge=0, le=1,
+        description="The most of such a target's vertices that may lie beyond fit_threshold_ratio; more fails the "
+                    "transfer with the fit error (the target is not a roughly human A-pose like the source's).")
     up: UpAxis = Field("y", description="Up axis; the ground is orthogonal to it.")
     ground: Union[Literal["auto", "none"], float] = Field(
         "auto", description="'auto': lowest point of source_pose; 'none': no ground; a number: the height.")

@@ -17,7 +17,7 @@ from rq.exceptions import AbandonedJobError
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
-from jobstore.inputs import iteration_cap, load_job_inputs, load_job_start
+from jobstore.inputs import TEMPLATE_RESULT, iteration_cap, load_job_inputs, load_job_start
 from jobstore.queue import LOST
 from jobstore.records import RESULT_FORMATS, TERMINAL
 from jobstore.settings import get_settings
@@ -26,6 +26,7 @@ from solver.io.meshes import mesh_bytes
 from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup
 from solver.options import TransferOptions
+from solver.fit.target import TargetFit, carried_ids, fit_target, output_mesh
 from solver.fit.transfer import TransferInputs, TransferResult, transfer
 from worker.progress import JobCancelled, JobLost, ProgressReporter
 
@@ -57,9 +58,12 @@ def run_transfer(job_id: str) -> dict:
             inputs = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
             start = load_job_start(folder, record, settings.input_limits)
         options = TransferOptions(**record.options)
+        if inputs.other_topology:
+            reporter.phase("fitting", iteration_cap(record))
+        inputs, target_fit = fit_target(inputs, options)
         result = transfer(inputs, options, progress=reporter, start=start)
         reporter.phase("writing")
-        write_results(storage, job_id, inputs, result, options, record.from_job)
+        write_results(storage, job_id, inputs, result, options, record.from_job, target_fit)
     except JobCancelled:
         storage.update_record(job_id, status="cancelled", finished_at=utcnow())
         log.info("job %s cancelled", job_id)
@@ -80,14 +84,20 @@ def run_transfer(job_id: str) -> dict:
 
 
 def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,
-                  options: TransferOptions, from_job: str | None = None) -> None:
-    """The result meshes, snapshots, the complete energy curves, the report (its contact groups included, and
-    ``from_job``: the job whose result it started from) and the highlights, each atomic."""
+                  options: TransferOptions, from_job: str | None = None, target_fit: TargetFit | None = None) -> None:
+    """The result meshes (on the target's own mesh for a fitted target, ``target_fit``, with the template's
+    result kept as TEMPLATE_RESULT for a re-solve), snapshots, the complete energy curves, the report (its
+    contact groups included, ``from_job``: the job whose result it started from, and the fit error) and the
+    highlights, each atomic."""
+    V, F, visual = output_mesh(result.vertices, inputs, target_fit)
     for fmt in RESULT_FORMATS:
-        storage.write_file(job_id, f"result.{fmt}", mesh_bytes(result.vertices, result.faces, fmt))
+        storage.write_file(job_id, f"result.{fmt}", mesh_bytes(V, F, fmt, visual))
+    if target_fit is not None:
+        storage.write_file(job_id, TEMPLATE_RESULT, mesh_bytes(result.vertices, result.faces, "ply"))
     # GLB only: the studio page scrubs through them in its viewer (paper Fig. 5d)
     for iteration, vertices in sorted(result.snapshots.items()):
-        storage.write_file(job_id, f"snapshots/{iteration}.glb", mesh_bytes(vertices, result.faces, "glb"))
+        V, F, visual = output_mesh(vertices, inputs, target_fit)
+        storage.write_file(job_id, f"snapshots/{iteration}.glb", mesh_bytes(V, F, "glb", visual))
     n = len(result.energy["total"])
     storage.write_json(job_id, "energy.json", {"iterations": list(range(n)), "terms": result.energy,
                                                "complete": True})
@@ -100,7 +110,14 @@ def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result:
     vertices = result.vertices.astype("float64")
     report["quality"] = measure(vertices, setup)
     report["ground"] = setup.ground  # height along the up axis, input units (None: no ground); a viewer's floor
-    storage.write_json(job_id, "highlights.json", highlights(vertices, setup))
+    if target_fit is not None:  # the job's status shows the quality: the fit error with it
+        report["quality"]["target_fit"] = target_fit.report()
+    flags = highlights(vertices, setup)
+    if target_fit is not None:  # the viewer shows the result on the target's own mesh
+        flags = {key: carried_ids(ids, target_fit, inputs.faces) if isinstance(ids, list) else ids
+                 for key, ids in flags.items()}
+        flags["vertex_count"] = int(len(target_fit.where.face))
+    storage.write_json(job_id, "highlights.json", flags)
     storage.write_json(job_id, "report.json", report)
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import trimesh
 
 from solver.terms.arap import arap_shape
 from solver.terms.components import component_bridges
@@ -18,7 +19,7 @@ from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, ch
 from solver.terms.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
-from solver.io.meshes import read_mesh
+from solver.io.meshes import read_mesh, read_trimesh
 from solver.options import TransferOptions
 from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
                          pose_step, prior_metric)
@@ -40,12 +41,24 @@ RESOLVE_CLEARANCE, RESOLVE_RADIUS = 0.05, 2.0
 
 @dataclass
 class TransferInputs:
-    """Validated inputs: three (n, 3) meshes sharing faces (m, 3), and a segmentation."""
+    """Validated inputs: three (n, 3) meshes sharing faces (m, 3), and a segmentation.
+
+    target: the target's own mesh as read (trimesh.Trimesh, its visual kept) when the result goes onto it: a
+    target of another topology than the source's, whose target_rest is None until solver.fit.target.fit_target
+    puts the template fitted to it there, or a target with a texture or colours to carry on; else None.
+    """
     source_rest: np.ndarray
     source_pose: np.ndarray
-    target_rest: np.ndarray
+    target_rest: np.ndarray | None
     faces: np.ndarray
     segmentation: Segmentation
+    target: trimesh.Trimesh | None = None
+
+    @property
+    def other_topology(self) -> bool:
+        """Whether the target has a mesh of its own (not the source's vertices and faces)."""
+        return self.target is not None and not shares_template(self.target.vertices, self.target.faces,
+                                                               self.source_rest, self.faces)
 
 
 @dataclass
@@ -83,28 +96,48 @@ class TransferResult:
                 "snapshot_iterations": sorted(self.snapshots)}
 
 
+def shares_template(V: np.ndarray, F: np.ndarray, V_ref: np.ndarray, F_ref: np.ndarray) -> bool:
+    """Whether (V, F) has the vertex count and the very faces of (V_ref, F_ref)."""
+    return len(V) == len(V_ref) and F.shape == F_ref.shape and bool(np.all(F == F_ref))
+
+
 def validate_inputs(meshes: dict[str, tuple[np.ndarray, np.ndarray]], segmentation,
-                    segmentation_name: str = "segmentation.json") -> TransferInputs:
-    """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation."""
+                    segmentation_name: str = "segmentation.json", target: trimesh.Trimesh | None = None) -> TransferInputs:
+    """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation.
+
+    source_rest and source_pose share one template; target_rest may have a mesh of its own (any vertex count
+    and faces: solver.fit.target fits the template to it). ``target``: target_rest as read with its visual
+    (read_trimesh), kept for the output when it has one.
+    """
     for name, (V, F) in meshes.items():
         check_mesh(name, V, F)
-    check_same_template(meshes)
-    (V_sr, F), (V_sp, _), (V_tr, _) = meshes.values()
+    (sr_name, (V_sr, F)), (sp_name, (V_sp, F_sp)), (_, (V_tr, F_tr)) = meshes.items()
+    check_same_template({sr_name: (V_sr, F), sp_name: (V_sp, F_sp)})
     seg = load_segmentation(segmentation, len(V_sr), F, source=segmentation_name)
-    return TransferInputs(V_sr, V_sp, V_tr, F, seg)
+    same = shares_template(V_tr, F_tr, V_sr, F)
+    textured = target is not None and target.visual is not None and target.visual.defined
+    if same and not textured:
+        return TransferInputs(V_sr, V_sp, V_tr, F, seg)
+    own = target if textured else trimesh.Trimesh(V_tr, F_tr, process=False)
+    return TransferInputs(V_sr, V_sp, V_tr if same else None, F, seg, own)
 
 
 def load_inputs(source_rest, source_pose, target_rest, segmentation) -> TransferInputs:
-    """Read and validate the three mesh files and the segmentation JSON file."""
-    meshes = {}
+    """Read and validate the three mesh files and the segmentation JSON file (target_rest with its visual)."""
+    meshes, target = {}, None
     for key, path in zip(INPUT_NAMES, (source_rest, source_pose, target_rest)):
         if not Path(path).exists():
             raise InputError(str(path), "no such file")
-        meshes[Path(path).name if Path(path).name not in meshes else key] = read_mesh(path)
+        name = Path(path).name if Path(path).name not in meshes else key
+        if key == "target_rest":
+            target = read_trimesh(path, name)
+            meshes[name] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+        else:
+            meshes[name] = read_mesh(path)
     seg_path = Path(segmentation)
     if not seg_path.exists():
         raise InputError(str(segmentation), "no such file")
-    return validate_inputs(meshes, seg_path.read_bytes(), seg_path.name)
+    return validate_inputs(meshes, seg_path.read_bytes(), seg_path.name, target)
 
 
 def up_vector(axis: str) -> np.ndarray:
@@ -212,6 +245,9 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     the options (the contacts held), warm.
     """
     o = options or TransferOptions()
+    if inputs.target_rest is None:
+        raise InputError("target_rest", "has a mesh of its own: fit the template to it first "
+                                        "(solver.fit.target.fit_target)")
     if start is not None:
         check_same_template({"source_pose": (inputs.source_pose, inputs.faces),
                              "start": (np.asarray(start, float), inputs.faces)})

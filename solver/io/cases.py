@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from solver.errors import InputError
 from solver.options import TransferOptions, preset_options
@@ -56,10 +57,13 @@ def list_cases(root) -> list[Path]:
     return sorted(p.parent for p in Path(root).glob("*/case.npz"))
 
 
-def case_inputs(case: Case) -> TransferInputs:
-    """The case's three input meshes and segmentation as validated TransferInputs."""
+def case_inputs(case: Case, target: trimesh.Trimesh | None = None) -> TransferInputs:
+    """The case's three input meshes and segmentation as validated TransferInputs; ``target``: a target mesh
+    of one's own (read_trimesh) instead of the case's target_rest."""
     meshes = {k: (case.meshes[k], case.faces) for k in ("source_rest", "source_pose", "target_rest")}
-    return validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json")
+    if target is not None:
+        meshes["target_rest"] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+    return validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
 
 
 def case_options(case: Case, preset: str = "default", **overrides) -> TransferOptions:

@@ -219,6 +219,21 @@ def read_mesh(path, name: str | None = None,
     vertices, faces and bytes it may declare (checked before it is parsed).
     Returns V (n, 3) float64 and F (m, 3) int64, in file order.
     """
+    mesh = read_trimesh(path, name, limits, materials=False)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def _load(data: bytes, ext: str, materials: bool):
+    """trimesh's reading of ``data`` in file order, a glTF's materials only with ``materials``."""
+    kwargs = {"skip_materials": not materials} if ext in ("glb", "gltf") else {}
+    return trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=True, **kwargs)
+
+
+def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LIMITS,
+                 materials: bool = True) -> trimesh.Trimesh:
+    """The first triangle mesh of a file as read_mesh reads it, as a trimesh.Trimesh in file order; with
+    ``materials`` it keeps the file's visual (a glTF's UVs, material and texture, a PLY's colours), which a
+    result written with mesh_bytes(..., visual=) carries on."""
     if isinstance(path, (bytes, bytearray)):
         data = bytes(path)
         name = name or "mesh"
@@ -232,11 +247,16 @@ def read_mesh(path, name: str | None = None,
     if not data:
         raise InputError(name, "file is empty")
     check_mesh_header(data, ext, name, limits)
-    kwargs = {"skip_materials": True} if ext in ("glb", "gltf") else {}
     try:
-        loaded = trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=True, **kwargs)
+        loaded = _load(data, ext, materials)
     except Exception as exc:  # trimesh raises many types on corrupt files
-        raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: {str(exc)[:300]})") from None
+        try:  # a glTF whose material or image cannot be read (an external image) is read as geometry
+            loaded = _load(data, ext, False) if materials and ext in ("glb", "gltf") else None
+        except Exception:
+            loaded = None
+        if loaded is None:
+            raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: "
+                                   f"{str(exc)[:300]})") from None
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
         if not meshes:
@@ -247,32 +267,36 @@ def read_mesh(path, name: str | None = None,
         raise InputError(name, "contains no triangle faces")
     check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")
     check_limit(name, "has faces:", len(loaded.faces), limits, "max_faces")
-    V = np.asarray(loaded.vertices, dtype=np.float64)
-    F = np.asarray(loaded.faces, dtype=np.int64)
     if ext == "obj":
         in_file = _obj_vertex_count(data)
-        if in_file != len(V):
-            raise InputError(name, f"{in_file} vertices in the file but {len(V)} after loading "
+        if in_file != len(loaded.vertices):
+            raise InputError(name, f"{in_file} vertices in the file but {len(loaded.vertices)} after loading "
                                    "(per-corner UVs or normals split them); export without UVs/normals")
-    return V, F
+    return loaded
 
 
-def write_mesh(path, V: np.ndarray, F: np.ndarray) -> None:
-    """Write (V, F) to ``path`` (.obj, .ply, .glb or .usdc) atomically: temp file then rename."""
+def write_mesh(path, V: np.ndarray, F: np.ndarray, visual=None) -> None:
+    """Write (V, F) to ``path`` (.obj, .ply, .glb or .usdc; a GLB with ``visual``, see mesh_bytes) atomically:
+    temp file then rename."""
     path = Path(path)
     ext = path.suffix.lower().lstrip(".")
     if ext not in WRITE_FORMATS:
         raise InputError(path.name, f"unsupported output format '.{ext}' (use one of {', '.join(WRITE_FORMATS)})")
-    write_bytes_atomic(path, mesh_bytes(V, F, ext))
+    write_bytes_atomic(path, mesh_bytes(V, F, ext, visual))
 
 
-def mesh_bytes(V: np.ndarray, F: np.ndarray, ext: str) -> bytes:
-    """Encode (V, F) as an OBJ, PLY, GLB or USD (solver.io.usd) file, vertex order kept."""
+def mesh_bytes(V: np.ndarray, F: np.ndarray, ext: str, visual=None) -> bytes:
+    """Encode (V, F) as an OBJ, PLY, GLB or USD (solver.io.usd) file, vertex order kept. ``visual``: a trimesh
+    visual of a mesh with F's faces (read_trimesh's: UVs, material, texture) that a GLB carries on, with V's own
+    vertex normals (the other formats stay geometry only: an OBJ's material and texture would be files of their
+    own)."""
     if ext == "usdc":
         from solver.io.usd import usd_bytes
         return usd_bytes(V, F)
-    mesh = trimesh.Trimesh(vertices=np.asarray(V, dtype=np.float64), faces=np.asarray(F), process=False)
-    data = mesh.export(file_type=ext)
+    textured = visual is not None and ext == "glb"
+    mesh = trimesh.Trimesh(vertices=np.asarray(V, dtype=np.float64), faces=np.asarray(F), process=False,
+                           visual=visual.copy() if textured else None)
+    data = mesh.export(file_type=ext, **({"include_normals": True} if textured else {}))
     return data.encode() if isinstance(data, str) else data
 
 

@@ -120,8 +120,9 @@ def test_missing_and_unknown_fields(client, case_files, nothing_queued):
 
 
 def test_faces_of_another_template(client, case_files, nothing_queued):
+    # source_pose must share source_rest's template (target_rest may have a mesh of its own: fitted first)
     from solver.io.meshes import mesh_bytes, read_mesh
-    V, F = read_mesh(case_files["target_rest"])
+    V, F = read_mesh(case_files["source_pose"])
     F = np.roll(F, 1, axis=0)
-    d = refused(client, case_files, {"target_rest": ("target.glb", mesh_bytes(V, F, "glb"))})
-    assert d["field"] == "target_rest" and "share one template" in d["reason"]
+    d = refused(client, case_files, {"source_pose": ("pose.glb", mesh_bytes(V, F, "glb"))})
+    assert d["field"] == "source_pose" and "share one template" in d["reason"]

@@ -105,8 +105,11 @@ def test_nan_and_face_errors(body):
         validate_inputs(_meshes(V, F, source_pose=(V, F2)), seg)
     F3 = F.copy()
     F3[10] = F3[11]
-    with pytest.raises(InputError, match="^target_rest: face 10 differs from source_rest"):
-        validate_inputs(_meshes(V, F, target_rest=(V, F3)), seg)
+    with pytest.raises(InputError, match="^source_pose: face 10 differs from source_rest"):
+        validate_inputs(_meshes(V, F, source_pose=(V, F3)), seg)
+    # target_rest may have faces of its own: it is fitted first (solver.fit.target), so it waits as its own mesh
+    other = validate_inputs(_meshes(V, F, target_rest=(V, F3)), seg)
+    assert other.other_topology and other.target_rest is None and np.array_equal(other.target.faces, F3)
 
 
 @pytest.mark.parametrize("edit,words", [

@@ -1,0 +1,155 @@
+"""Non-rigid registration of the source template onto a target of another topology.
+
+The solver needs the target in the source's topology (point-to-point
+correspondence). A target with its own mesh is first fitted by the template:
+the source's rest mesh is moved onto the target's surface by a similarity
+(height, feet, horizontal centre), an affine ICP, then a non-rigid ICP whose
+regularisation is a graph Laplacian of the displacement, relaxed in steps
+(Amberg et al. 2007 style stiffness schedule). Every ICP step matches both ways:
+each template vertex to its closest point on the target (normals within
+MATCH_NORMAL_DEG, within MATCH_DISTANCE of the height) and each target vertex to
+its closest point on the template, so that a bigger target's belly is filled
+as well as the template's own vertices are pulled.
+
+All lengths here are divided by the template's height: the figures do not
+depend on the units. The fit needs what any template fit needs: both rest
+shapes in the same up axis and roughly the same rest pose (A-pose to A-pose),
+and a roughly human target; ``fit_error`` measures how far the target stays
+from the fitted template so a failed fit is refused, not solved.
+"""
+import time
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+
+from solver.sparse_solve import factor_spd
+from solver.terms.contact import heights
+from solver.terms.shape import vertex_adjacency, vertex_normals
+
+# Stiffness schedule of the non-rigid ICP (weight of the displacement Laplacian against unit-weight matches,
+# the Laplacian's rows scaled to the mean edge length) and ICP steps per stiffness. Measured on a thin source
+# fitted to a heavy target decimated to 60 %: stopping at 0.5 leaves 8 % of the target beyond 1 cm of the
+# fit (mean 5.1 mm), at 0.03 none (mean 0.9 mm) in 8.7 s, where trimesh's nricp_amberg with its defaults
+# leaves a mean of 11 mm in 55 s.
+STIFFNESS = (30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03)
+STEPS_PER_STIFFNESS = 2
+AFFINE_STEPS = 8
+MATCH_NORMAL_DEG = 60.0   # a template-to-target match whose normals differ more is dropped
+MATCH_DISTANCE = 0.1      # a match farther than this (in heights) is dropped
+
+
+@dataclass
+class TemplateFit:
+    """The source template fitted onto a target of another topology.
+
+    vertices (n, 3): the template's vertices on the target's surface (input
+    units, the template's faces); error: fit_error's figures; seconds: the
+    fit's wall time.
+    """
+    vertices: np.ndarray
+    error: dict
+    seconds: float
+
+
+def similarity_start(template: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """(n, 3) template scaled to the target's height, its lowest point on the target's and its bounding-box
+    centre across the up axis on the target's."""
+    ht, hs = heights(target, up), heights(template, up)
+    scale = (ht.max() - ht.min()) / (hs.max() - hs.min())
+    V = template * scale
+    centre = lambda X: 0.5 * (X.min(0) + X.max(0))
+    shift = centre(target) - centre(V)
+    shift -= up * (shift @ up)
+    return V + shift + up * (ht.min() - heights(V + shift, up).min())
+
+
+def closest_matches(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray):
+    """Both-way closest-point matches between the template (V, F) and the target (Vt, Ft), height units:
+    (template vertex ids (a,), their points on the target (a, 3), target vertex ids (b,), the template faces
+    (b,) and barycentric coordinates (b, 3) of their closest points on the template)."""
+    sq, faces_t, C = igl.point_mesh_squared_distance(V, Vt, Ft)
+    Nt = vertex_normals(Vt, Ft)
+    N = vertex_normals(V, F)
+    # the normal at the matched point: the target face's vertex normals, barycentric
+    B = igl.barycentric_coordinates(C, *(Vt[Ft[faces_t, k]] for k in range(3)))
+    Nc = np.einsum("ij,ijk->ik", B, Nt[Ft[faces_t]])
+    Nc /= np.linalg.norm(Nc, axis=1, keepdims=True) + 1e-12
+    keep = (np.einsum("ij,ij->i", N, Nc) >= np.cos(np.radians(MATCH_NORMAL_DEG))) & (sq <= MATCH_DISTANCE ** 2)
+    sq_t, faces_s, Cs = igl.point_mesh_squared_distance(Vt, V, F)
+    Bs = igl.barycentric_coordinates(Cs, *(V[F[faces_s, k]] for k in range(3)))
+    Ns = np.einsum("ij,ijk->ik", Bs, N[F[faces_s]])
+    keep_t = (np.einsum("ij,ij->i", Nt, Ns) >= np.cos(np.radians(MATCH_NORMAL_DEG)) * np.linalg.norm(Ns, axis=1)) \
+        & (sq_t <= MATCH_DISTANCE ** 2)
+    ids = np.flatnonzero(keep)
+    ids_t = np.flatnonzero(keep_t)
+    return ids, C[ids], ids_t, faces_s[ids_t], Bs[ids_t]
+
+
+def match_operator(n: int, F: np.ndarray, ids: np.ndarray, faces: np.ndarray, bary: np.ndarray) -> sp.csr_matrix:
+    """(a + b, n) rows picking the matched template vertices ``ids`` (a,) and the barycentric points
+    (faces (b,), bary (b, 3)) of the target's matches."""
+    a, b = len(ids), len(faces)
+    rows = np.concatenate([np.arange(a), a + np.repeat(np.arange(b), 3)])
+    cols = np.concatenate([ids, F[faces].ravel()])
+    vals = np.concatenate([np.ones(a), bary.ravel()])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(a + b, n))
+
+
+def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, steps: int = AFFINE_STEPS) -> np.ndarray:
+    """(n, 3) V moved by the affine map that best fits its both-way matches on the target, ``steps`` times."""
+    for _ in range(steps):
+        ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
+        M = match_operator(len(V), F, ids, faces, bary)
+        src = M @ V
+        dst = np.concatenate([C, Vt[ids_t]])
+        X = np.hstack([src, np.ones((len(src), 1))])
+        A, *_ = np.linalg.lstsq(X, dst, rcond=None)
+        V = np.hstack([V, np.ones((len(V), 1))]) @ A
+    return V
+
+
+def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
+                 stiffness: tuple[float, ...] = STIFFNESS, steps: int = STEPS_PER_STIFFNESS) -> np.ndarray:
+    """(n, 3) V0 deformed onto the target: per stiffness s, ``steps`` times, the V minimising
+    s² |L (V − V0)|² + |M V − matches|² (L: the graph Laplacian over the mean edge length, M: match_operator)."""
+    n = len(V0)
+    A = vertex_adjacency(F, n).astype(float)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    L = (sp.diags(deg) - A) / np.maximum(deg, 1)[:, None]
+    edges = igl.edges(F)
+    L = sp.csr_matrix(L / np.linalg.norm(V0[edges[:, 0]] - V0[edges[:, 1]], axis=1).mean())
+    LtL = (L.T @ L).tocsr()
+    V = V0.copy()
+    for s in stiffness:
+        for _ in range(steps):
+            ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
+            M = match_operator(n, F, ids, faces, bary)
+            dst = np.concatenate([C, Vt[ids_t]])
+            solve = factor_spd((s * s * LtL + M.T @ M + 1e-8 * sp.eye(n)).tocsc())
+            V = V0 + solve(M.T @ (dst - M @ V0))
+    return V
+
+
+def fit_error(fitted: np.ndarray, F: np.ndarray, Vt: np.ndarray, threshold: float) -> dict:
+    """How far the target's vertices Vt (k, 3) are from the fitted template (fitted, F), input units: mean, max,
+    and the fraction farther than ``threshold`` (input units)."""
+    d = np.sqrt(igl.point_mesh_squared_distance(Vt, fitted, F)[0])
+    return {"mean": float(d.mean()), "max": float(d.max()), "threshold": float(threshold),
+            "fraction_beyond_threshold": float(np.mean(d > threshold)), "target_vertices": int(len(Vt))}
+
+
+def fit_template(template: np.ndarray, F: np.ndarray, target: np.ndarray, target_faces: np.ndarray,
+                 up: np.ndarray, threshold_ratio: float) -> TemplateFit:
+    """Fit the template (template (n, 3), F (m, 3)) onto the target mesh (target (k, 3), target_faces (l, 3)),
+    both in input units with up axis ``up``; ``threshold_ratio``: the fit-error threshold in target heights."""
+    tic = time.perf_counter()
+    ht = heights(target, up)
+    height = float(ht.max() - ht.min())
+    V = similarity_start(template, target, up) / height
+    Vt = target / height
+    V = affine_icp(V, F, Vt, target_faces)
+    V = nonrigid_icp(V, F, Vt, target_faces)
+    fitted = V * height
+    return TemplateFit(fitted, fit_error(fitted, F, target, threshold_ratio * height), time.perf_counter() - tic)

@@ -1,0 +1,79 @@
+"""A target of another topology than the source's: fit the template to it, refuse a failed fit, carry the
+result back onto the target's own mesh.
+
+The solver runs on the source's template fitted to the target
+(solver.fit.registration), exactly as for a same-topology target; the result
+then goes onto the target's own vertices (solver.fit.carry), so it comes back
+with the target's vertex count, faces and visual (UVs, material, texture).
+"""
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from solver.errors import InputError
+from solver.fit.carry import CarryMap, carried, carry_map
+from solver.fit.registration import TemplateFit, fit_template
+from solver.fit.transfer import TransferInputs, up_vector
+from solver.options import TransferOptions
+
+
+class FitError(InputError):
+    """The template could not be fitted to the target: ``error`` holds the fit's figures (fit_error)."""
+
+    def __init__(self, reason: str, error: dict):
+        self.error = error
+        super().__init__("target_rest", reason)
+
+
+@dataclass
+class TargetFit:
+    """The template fitted to a target of its own topology and where the target's vertices sit on it."""
+    fit: TemplateFit
+    where: CarryMap
+    faces: np.ndarray  # (l, 3) the target's own faces
+
+    def report(self) -> dict:
+        """JSON-ready: the fit error (input units), its time, and both vertex counts."""
+        return {**self.fit.error, "seconds": self.fit.seconds, "template_vertices": int(len(self.fit.vertices))}
+
+
+def fit_failure(error: dict, options: TransferOptions) -> str | None:
+    """Why a fit with ``error`` (fit_error's figures) is refused under ``options``, or None."""
+    if error["fraction_beyond_threshold"] > options.fit_max_fraction:
+        return (f"the source's template does not fit this target: {error['fraction_beyond_threshold']:.1%} of its "
+                f"vertices are farther than {error['threshold']:.4g} ({options.fit_threshold_ratio:g} of its "
+                f"height) from the fitted template, over fit_max_fraction {options.fit_max_fraction:g} (mean "
+                f"{error['mean']:.4g}, max {error['max']:.4g}; the fit needs a roughly human target in the "
+                f"source's rest pose and up axis)")
+    return None
+
+
+def fit_target(inputs: TransferInputs, options: TransferOptions) -> tuple[TransferInputs, TargetFit | None]:
+    """(inputs on the template, the fit or None): for a target of another topology, the template fitted to it
+    as target_rest (FitError if it does not fit); other inputs come back as they are."""
+    if not inputs.other_topology:
+        return inputs, None
+    V_t = np.asarray(inputs.target.vertices, np.float64)
+    F_t = np.asarray(inputs.target.faces, np.int64)
+    fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio)
+    reason = fit_failure(fit.error, options)
+    if reason is not None:
+        raise FitError(reason, fit.error)
+    where = carry_map(fit.vertices, inputs.faces, V_t)
+    return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t)
+
+
+def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):
+    """(V, F, visual) of the result to write: a result ``vertices`` (n, 3) on the template carried onto the
+    target's own mesh for a fitted target, with the target's visual (None if it has none)."""
+    visual = None if inputs.target is None else inputs.target.visual
+    if target_fit is None:
+        return vertices, inputs.faces, visual
+    return carried(vertices, inputs.faces, target_fit.where), target_fit.faces, visual
+
+
+def carried_ids(ids, target_fit: TargetFit, faces: np.ndarray) -> list[int]:
+    """The target vertices whose place on the template (the corner of its face it is nearest) is one of the
+    template vertices ``ids``: a per-vertex flag of the result carried onto the target's mesh."""
+    nearest = faces[target_fit.where.face, np.argmax(target_fit.where.bary, axis=1)]
+    return [int(i) for i in np.flatnonzero(np.isin(nearest, np.asarray(ids, np.int64)))]

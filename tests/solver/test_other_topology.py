@@ -1,0 +1,107 @@
+"""A target of another topology: fitted by the template, solved, carried back onto its own mesh; a textured
+target's GLB comes back textured; a target the template cannot fit fails with the fit error."""
+import json
+from functools import lru_cache
+
+import numpy as np
+import pytest
+import trimesh
+
+from service_helpers import gltf_report
+from solver.evaluation.metrics import evaluate_case, metric_setup
+from solver.fit.carry import carried, carry_map
+from solver.fit.target import FitError, fit_target, output_mesh
+from solver.fit.transfer import transfer
+from solver.io.cases import case_inputs, case_options
+from solver.io.meshes import read_trimesh
+from solver_cases import EXAMPLES, case, inputs, run, solved
+
+REMESHED, TEXTURED = "step_contact_free", "shoulder_rub_medium"
+TARGETS = EXAMPLES / "targets"
+
+
+@lru_cache(maxsize=None)
+def remeshed():
+    """(target mesh, inputs on the fitted template, the fit, the result) of the remeshed example."""
+    target = read_trimesh(TARGETS / f"{REMESHED}_remeshed.glb")
+    options = case_options(case(REMESHED))
+    fitted, target_fit = fit_target(case_inputs(case(REMESHED), target), options)
+    return target, fitted, target_fit, transfer(fitted, options)
+
+
+def pulled_back() -> np.ndarray:
+    """(n, 3) the remeshed example's result on its own mesh, evaluated at each vertex of the unremeshed
+    target (its place on the remeshed one at rest): comparable vertex for vertex with the same-topology result."""
+    target, fitted, target_fit, result = remeshed()
+    V, F, _ = output_mesh(result.vertices, fitted, target_fit)
+    return carried(V, F, carry_map(np.asarray(target.vertices), F, case(REMESHED).meshes["target_rest"]))
+
+
+def test_the_remeshed_target_comes_back_on_its_own_mesh_and_near_the_same_topology_result():
+    target, fitted, target_fit, result = remeshed()
+    V, F, _ = output_mesh(result.vertices, fitted, target_fit)
+    assert len(V) == len(target.vertices) == 8234 and np.array_equal(F, target.faces)
+    assert target_fit.fit.error["fraction_beyond_threshold"] == 0.0 and target_fit.fit.error["mean"] < 2e-3
+    # at rest the carry gives the target back exactly
+    rest, _, _ = output_mesh(fitted.target_rest, fitted, target_fit)
+    assert np.abs(rest - target.vertices).max() < 1e-9
+    d = np.linalg.norm(pulled_back() - solved(REMESHED).vertices, axis=1)
+    assert d.mean() < 5e-3, d.mean()
+
+
+def test_the_remeshed_target_meets_the_same_bars_as_the_same_topology_transfer():
+    _, fitted, _, result = remeshed()
+    c, options = case(REMESHED), case_options(case(REMESHED))
+    ours = evaluate_case(c, result.vertices, options, metric_setup(fitted, options))
+    same = evaluate_case(c, solved(REMESHED).vertices, options, metric_setup(inputs(REMESHED), options))
+    for report in (ours, same):
+        assert report["penetration"]["non_adjacent"]["vertices"] == 0
+        assert report["penetration"]["below_ground"]["vertices"] == 0
+        assert report["contacts"]["ground_kept_fraction"] >= 0.9
+    assert ours["shape"]["edge_error_mean_pct"] <= 1.5 * same["shape"]["edge_error_mean_pct"]
+    assert ours["shape"]["volume_error_mean_pct"] < 2.0
+    # part turns against the naive transfer need the template's own correspondence: on the pulled-back result
+    back = evaluate_case(c, pulled_back(), options, metric_setup(inputs(REMESHED), options))
+    assert back["naturalness"]["off_chain_max_deg"] <= same["naturalness"]["off_chain_max_deg"] + 1.0
+
+
+def test_a_same_topology_target_is_not_fitted():
+    plain = inputs(REMESHED)
+    assert plain.target is None and not plain.other_topology
+    same, target_fit = fit_target(plain, case_options(case(REMESHED)))
+    assert same is plain and target_fit is None
+
+
+def test_a_textured_target_gives_a_textured_glb_that_validates(tmp_path):
+    out, report = tmp_path / "textured.glb", tmp_path / "report.json"
+    given = TARGETS / f"{TEXTURED}_textured.glb"
+    done = run("run", "--case", EXAMPLES / TEXTURED, "--target-rest", given, "--out", out, "--report", report,
+               "--max-iters", 8)
+    assert done.returncode == 0, done.stderr
+    source, result = read_trimesh(given), read_trimesh(out)
+    assert np.array_equal(result.faces, source.faces) and len(result.vertices) == len(source.vertices)
+    assert np.allclose(result.visual.uv, source.visual.uv, atol=1e-6)
+    image, image_in = result.visual.material.baseColorTexture, source.visual.material.baseColorTexture
+    assert image.size == image_in.size and np.array_equal(np.asarray(image), np.asarray(image_in))
+    assert not np.allclose(result.vertices, source.vertices, atol=1e-2)  # posed, not the rest shape
+    checked = gltf_report(out)
+    assert checked["issues"]["numErrors"] == 0, checked["issues"]["messages"]
+    assert checked["info"]["hasTextures"] and checked["info"]["materialCount"] == 1
+    doc = json.loads(out.read_bytes()[20:20 + int.from_bytes(out.read_bytes()[12:16], "little")])
+    assert {"POSITION", "NORMAL", "TEXCOORD_0"} <= set(doc["meshes"][0]["primitives"][0]["attributes"])
+    fit = json.loads(report.read_text())["target_fit"]
+    assert fit["target_vertices"] == len(source.vertices) and fit["fraction_beyond_threshold"] <= 0.01
+
+
+def test_a_sphere_target_fails_with_the_fit_error(tmp_path):
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)
+    sphere.apply_translation([0.0, 0.5, 0.0])
+    with pytest.raises(FitError, match="does not fit this target") as err:
+        fit_target(case_inputs(case(REMESHED), sphere), case_options(case(REMESHED)))
+    assert err.value.source == "target_rest" and err.value.error["fraction_beyond_threshold"] > 0.5
+    path = tmp_path / "sphere.ply"
+    sphere.export(path)
+    done = run("run", "--case", EXAMPLES / REMESHED, "--target-rest", path, "--out", tmp_path / "r.glb")
+    assert done.returncode == 2 and done.stderr.strip().count("\n") == 0
+    assert "target_rest: the source's template does not fit this target" in done.stderr and "mean" in done.stderr
+    assert not (tmp_path / "r.glb").exists()
