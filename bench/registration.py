@@ -61,12 +61,13 @@ def measure_target(name: str, case_name: str, repeats: int) -> dict:
     # (by the root part's vertex centroid) depends on how the fitted template's vertices are spread
     up = np.eye(3)["xyz".index(options.up[-1])]
     offset = (back - baseline.vertices).mean(axis=0)
-    placed = np.linalg.norm(back - baseline.vertices - (offset - up * (offset @ up)), axis=1) * MM
+    along_ground = offset - up * (offset @ up)
+    placed = np.linalg.norm(back - baseline.vertices - along_ground, axis=1) * MM
     quality = measure(result.vertices, metric_setup(inputs, options))
     return {"target": name, "case": case_name, "target_vertices": len(V), "same_s": statistics.median(same),
             "fit_s": statistics.median(fit), "total_s": statistics.median(total), "fit": target_fit.report(),
             "pulled_back_mean_mm": float(d.mean()), "pulled_back_max_mm": float(d.max()),
-            "placed_mean_mm": float(placed.mean()), "ground_offset_mm": float(np.linalg.norm(offset - up * (offset @ up)) * MM),
+            "placed_mean_mm": float(placed.mean()), "ground_offset_mm": float(np.linalg.norm(along_ground) * MM),
             "inside": quality["penetration"]["non_adjacent"]["vertices"],
             "pairs_kept": quality["contacts"]["pairs_kept_fraction"], "mesh": (V, F, target.visual),
             "baseline": baseline.vertices, "template_faces": case.faces}

@@ -102,7 +102,8 @@ def shares_template(V: np.ndarray, F: np.ndarray, V_ref: np.ndarray, F_ref: np.n
 
 
 def validate_inputs(meshes: dict[str, tuple[np.ndarray, np.ndarray]], segmentation,
-                    segmentation_name: str = "segmentation.json", target: trimesh.Trimesh | None = None) -> TransferInputs:
+                    segmentation_name: str = "segmentation.json",
+                    target: trimesh.Trimesh | None = None) -> TransferInputs:
     """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation.
 
     source_rest and source_pose share one template; target_rest may have a mesh of its own (any vertex count
