@@ -131,7 +131,7 @@ def load_inputs(source_rest, source_pose, target_rest, segmentation) -> Transfer
             raise InputError(str(path), "no such file")
         name = Path(path).name if Path(path).name not in meshes else key
         if key == "target_rest":
-            target = read_trimesh(path, name)
+            target = read_trimesh(path)
             meshes[name] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
         else:
             meshes[name] = read_mesh(path)
