@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT / "tools"))
 
 import make_examples as mx  # noqa: E402  (imported, not edited)
 import make_sequences as ms  # noqa: E402
+from solver.io.glb_buffer import GlbBuffer  # noqa: E402
 from solver.io.meshes import mesh_bytes, write_bytes_atomic  # noqa: E402
 
 OUT_DIR = ROOT / "examples" / "skinned"
@@ -72,23 +73,7 @@ def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offs
     parents = list(model.bone_parents)
     names = list(model.bone_labels)
     J = len(names)
-    blob = bytearray()
-    views, accessors = [], []
-
-    def add(array, acc_type, component, target=None, minmax=False):
-        nonlocal blob
-        while len(blob) % 4:
-            blob += b"\0"
-        data = np.ascontiguousarray(array).tobytes()
-        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
-        blob += data
-        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[acc_type]
-        flat = np.asarray(array).reshape(-1, width)
-        acc = g.Accessor(bufferView=len(views) - 1, componentType=component, count=len(flat), type=acc_type)
-        if minmax:
-            acc.min, acc.max = [float(x) for x in flat.min(0)], [float(x) for x in flat.max(0)]
-        accessors.append(acc)
-        return len(accessors) - 1
+    buf = GlbBuffer()
 
     # skin weights: anny's (n, 9) influences padded to three sets of four
     idx = model.vertex_bone_indices.long().numpy()
@@ -101,16 +86,16 @@ def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offs
     w = np.pad(w, ((0, 0), (0, pad)))
     idx[w == 0] = 0  # glTF: unused slots are joint 0 with weight 0
     w = (w / w.sum(1, keepdims=True)).astype(np.float32)
-    attributes = g.Attributes(POSITION=add(body.rest.numpy().astype(np.float32), g.VEC3, g.FLOAT, g.ARRAY_BUFFER,
+    attributes = g.Attributes(POSITION=buf.add(body.rest.numpy().astype(np.float32), g.VEC3, g.FLOAT, g.ARRAY_BUFFER,
                                            minmax=True))
     for k in range(sets):
-        setattr(attributes, f"JOINTS_{k}", add(idx[:, 4 * k:4 * k + 4].astype(np.uint8), g.VEC4, g.UNSIGNED_BYTE,
+        setattr(attributes, f"JOINTS_{k}", buf.add(idx[:, 4 * k:4 * k + 4].astype(np.uint8), g.VEC4, g.UNSIGNED_BYTE,
                                                g.ARRAY_BUFFER))
-        setattr(attributes, f"WEIGHTS_{k}", add(w[:, 4 * k:4 * k + 4], g.VEC4, g.FLOAT, g.ARRAY_BUFFER))
-    indices = add(faces.astype(np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER)
+        setattr(attributes, f"WEIGHTS_{k}", buf.add(w[:, 4 * k:4 * k + 4], g.VEC4, g.FLOAT, g.ARRAY_BUFFER))
+    indices = buf.add(faces.astype(np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER)
     ibm = np.tile(np.eye(4, dtype=np.float32), (J, 1, 1))
     ibm[:, :3, 3] = -heads
-    inverse_bind = add(ibm.transpose(0, 2, 1).reshape(J, 16), g.MAT4, g.FLOAT)  # column-major
+    inverse_bind = buf.add(ibm.transpose(0, 2, 1).reshape(J, 16), g.MAT4, g.FLOAT)  # column-major
 
     nodes = []
     for b in range(J):
@@ -120,18 +105,18 @@ def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offs
                             children=[c for c in range(J) if parents[c] == b] or None))
     nodes.append(g.Node(name="body", mesh=0, skin=0))
 
-    times = add((np.arange(len(poses)) / fps).astype(np.float32), g.SCALAR, g.FLOAT, minmax=True)
+    times = buf.add((np.arange(len(poses)) / fps).astype(np.float32), g.SCALAR, g.FLOAT, minmax=True)
     samplers, channels = [], []
     moving = sorted({b for pose in poses for b in pose}, key=names.index)
     for bone in moving:
         rotvecs = np.array([pose.get(bone, [0.0, 0.0, 0.0]) for pose in poses], float)
         quats = Rotation.from_rotvec(np.deg2rad(rotvecs)).as_quat().astype(np.float32)  # x, y, z, w
-        samplers.append(g.AnimationSampler(input=times, output=add(quats, g.VEC4, g.FLOAT), interpolation="LINEAR"))
+        samplers.append(g.AnimationSampler(input=times, output=buf.add(quats, g.VEC4, g.FLOAT), interpolation="LINEAR"))
         channels.append(g.AnimationChannel(sampler=len(samplers) - 1,
                                            target=g.AnimationChannelTarget(node=names.index(bone), path="rotation")))
     root = parents.index(-1)
     root_t = (heads[root] + offsets).astype(np.float32)
-    samplers.append(g.AnimationSampler(input=times, output=add(root_t, g.VEC3, g.FLOAT), interpolation="LINEAR"))
+    samplers.append(g.AnimationSampler(input=times, output=buf.add(root_t, g.VEC3, g.FLOAT), interpolation="LINEAR"))
     channels.append(g.AnimationChannel(sampler=len(samplers) - 1,
                                        target=g.AnimationChannelTarget(node=root, path="translation")))
 
@@ -140,9 +125,8 @@ def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offs
                    meshes=[g.Mesh(name="body", primitives=[g.Primitive(attributes=attributes, indices=indices,
                                                                       mode=g.TRIANGLES)])],
                    skins=[g.Skin(joints=list(range(J)), inverseBindMatrices=inverse_bind, skeleton=root)],
-                   animations=[g.Animation(name="walk", samplers=samplers, channels=channels)],
-                   accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))])
-    gltf.set_binary_blob(bytes(blob))
+                   animations=[g.Animation(name="walk", samplers=samplers, channels=channels)])
+    buf.attach(gltf)
     return b"".join(gltf.save_to_bytes())
 
 

@@ -34,6 +34,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from solver.errors import InputError
+from solver.io.glb_buffer import ACCESSOR_WIDTH, GlbBuffer
 from solver.io.meshes import READ_FORMATS, check_gltf, read_mesh, write_bytes_atomic
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
 
@@ -270,7 +271,6 @@ def encode_frame_deltas(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- glTF -----------------------------------------------------------------------------------
 
 _COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
 def _buffer_bytes(gltf, index: int, name: str) -> bytes:
@@ -289,7 +289,7 @@ def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
     """The accessor's data as a (count, width) float64 array (normalized integers mapped to [0, 1] / [-1, 1])."""
     acc = gltf.accessors[index]
     dtype = np.dtype(_COMPONENTS[acc.componentType])
-    width = _WIDTH[acc.type]
+    width = ACCESSOR_WIDTH[acc.type]
 
     def view_array(view_index, offset, count, dt, w):
         view = gltf.bufferViews[view_index]
@@ -414,38 +414,21 @@ def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: boo
     frames = np.asarray(frames, dtype=np.float32)
     F_ = np.asarray(faces, dtype=np.uint32).reshape(-1)
     n_frames, n = frames.shape[:2]
-    blob = bytearray()
-    views, accessors = [], []
-
-    def add(array: np.ndarray, acc_type: str, component: int, target: int | None, minmax: bool = False) -> int:
-        nonlocal blob
-        while len(blob) % 4:
-            blob += b"\0"
-        data = np.ascontiguousarray(array).tobytes()
-        views.append(g.BufferView(buffer=0, byteOffset=len(blob), byteLength=len(data), target=target))
-        blob += data
-        width = _WIDTH[acc_type]
-        flat = np.asarray(array).reshape(-1, width)
-        acc = g.Accessor(bufferView=len(views) - 1, componentType=component, count=len(flat), type=acc_type)
-        if minmax:
-            acc.min = [float(x) for x in flat.min(0)]
-            acc.max = [float(x) for x in flat.max(0)]
-        accessors.append(acc)
-        return len(accessors) - 1
+    buf = GlbBuffer()
 
     base = frames[0]
-    indices = add(F_, g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER, minmax=False)
-    attributes = g.Attributes(POSITION=add(base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True))
+    indices = buf.add(F_, g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER, minmax=False)
+    attributes = g.Attributes(POSITION=buf.add(base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True))
     faces64 = np.asarray(faces, dtype=np.int64)
     if normals:
         base_normals = _vertex_normals(base.astype(np.float64), faces64).astype(np.float32)
-        attributes.NORMAL = add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+        attributes.NORMAL = buf.add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
     targets = []
     for k in range(1, n_frames):
-        target = {"POSITION": add(frames[k] - base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)}
+        target = {"POSITION": buf.add(frames[k] - base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)}
         if normals:
             nk = _vertex_normals(frames[k].astype(np.float64), faces64).astype(np.float32)
-            target["NORMAL"] = add(nk - base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+            target["NORMAL"] = buf.add(nk - base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
         targets.append(target)
     primitive = g.Primitive(attributes=attributes, indices=indices, mode=g.TRIANGLES, targets=targets or None)
     mesh = g.Mesh(name=name, primitives=[primitive], weights=[0.0] * len(targets) or None,
@@ -455,17 +438,16 @@ def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: boo
         times = (np.arange(n_frames, dtype=np.float32) / np.float32(fps)).astype(np.float32)
         weights = np.zeros((n_frames, len(targets)), np.float32)
         weights[np.arange(1, n_frames), np.arange(len(targets))] = 1.0
-        t_in = add(times, g.SCALAR, g.FLOAT, None, minmax=True)
-        w_out = add(weights.reshape(-1), g.SCALAR, g.FLOAT, None)
+        t_in = buf.add(times, g.SCALAR, g.FLOAT, None, minmax=True)
+        w_out = buf.add(weights.reshape(-1), g.SCALAR, g.FLOAT, None)
         animations.append(g.Animation(name="retargeted", samplers=[g.AnimationSampler(
             input=t_in, output=w_out, interpolation="LINEAR")], channels=[g.AnimationChannel(
                 sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))]))
     gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="shape-transfer"), scene=0,
                    scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name=name)], meshes=[mesh],
-                   accessors=accessors, bufferViews=views, buffers=[g.Buffer(byteLength=len(blob))],
                    animations=animations or None,
                    extras={"fps": float(fps), "frames": int(n_frames)})
-    gltf.set_binary_blob(bytes(blob))
+    buf.attach(gltf)
     return b"".join(gltf.save_to_bytes())
 
 
