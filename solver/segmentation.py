@@ -13,9 +13,11 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
+from scipy.spatial import cKDTree
 
 from solver.errors import InputError
 from solver.io.limits import loads_json
+from solver.terms.shape import vertex_adjacency
 
 
 @dataclass(frozen=True)
@@ -91,6 +93,44 @@ def part_adjacency(F: np.ndarray, labels: np.ndarray, n_parts: int) -> np.ndarra
     adj = np.zeros((n_parts, n_parts), dtype=bool)
     adj[a[cross], b[cross]] = True
     return adj | adj.T
+
+
+def connected_labels(labels: np.ndarray, V: np.ndarray, faces: np.ndarray, max_rounds: int = 10) -> np.ndarray:
+    """(n,) int part labels, a copy of ``labels`` (n,) with every part one edge-connected region of the largest
+    mesh component of ``faces`` (m, 3): a part's islands other than its largest go to the neighbouring part they
+    share most edges with (repeated, at most ``max_rounds`` times, as moved islands can join others); other mesh
+    components (eyes, teeth) take the part of the vertex of the largest nearest their centroid, ``V`` (n, 3)."""
+    labels, n = labels.copy(), len(labels)
+    adj = vertex_adjacency(faces, n)
+    _, mesh_comp = connected_components(adj, directed=False)
+    body = mesh_comp == np.bincount(mesh_comp).argmax()
+    for _ in range(max_rounds):  # islands moved can merge with other islands: repeat
+        changed = False
+        for p in np.unique(labels[body]):
+            idx = np.flatnonzero(body & (labels == p))
+            count, comp = connected_components(adj[idx][:, idx], directed=False)
+            if count <= 1:
+                continue
+            keep = np.bincount(comp).argmax()
+            for c in range(count):
+                if c == keep:
+                    continue
+                island = idx[comp == c]
+                nb = adj[island].indices
+                nb_labels = labels[nb][labels[nb] != p]
+                if len(nb_labels):
+                    labels[island] = np.bincount(nb_labels).argmax()
+                    changed = True
+        if not changed:
+            break
+    others = np.flatnonzero(~body)
+    if len(others):
+        skin = np.flatnonzero(body)
+        tree = cKDTree(V[skin])
+        for c in np.unique(mesh_comp[others]):
+            members = np.flatnonzero(mesh_comp == c)
+            labels[members] = labels[skin[tree.query(V[members].mean(0))[1]]]
+    return labels
 
 
 def _parse_labels(raw, parts: list[str], n_vertices: int, source: str) -> np.ndarray:

@@ -54,7 +54,9 @@ import torch
 from scipy.sparse.csgraph import connected_components
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # for bench.render when run as a script
+sys.path.insert(0, str(ROOT))  # for bench.render and solver when run as a script
+
+from solver.segmentation import connected_labels  # noqa: E402
 
 OUT_DIR = ROOT / "examples"
 DTYPE = torch.float64
@@ -129,7 +131,8 @@ def segment(model, rest_vertices: np.ndarray, faces: np.ndarray) -> dict:
     weights (argmax over bones, then grouping, leaves the hips a thin belt: the crotch
     and buttocks are argmax-weighted to ``upperleg01``; summing per part puts them in
     the hips, the way the paper's segmentation has it). Then every part is made one
-    edge-connected region: small islands of a part go to the neighbouring part they
+    edge-connected region (solver.segmentation.connected_labels, as a skinned upload's
+    weight segmentation is): small islands of a part go to the neighbouring part they
     share most edges with. Separate mesh components (eyes, teeth, tongue) take the part
     of the nearest body-surface vertex (the head).
 
@@ -145,42 +148,11 @@ def segment(model, rest_vertices: np.ndarray, faces: np.ndarray) -> dict:
     grouping = np.zeros((len(model.bone_labels), len(PARTS)))
     for b, bone in enumerate(model.bone_labels):
         grouping[b, PARTS.index(bone_part(bone))] = 1.0
-    labels = np.argmax(weights @ grouping, axis=1)
+    labels = connected_labels(np.argmax(weights @ grouping, axis=1), rest_vertices, faces, max_rounds=10)
 
     adj = vertex_adjacency(faces, n)
     _, mesh_comp = connected_components(adj, directed=False)
     body = mesh_comp == np.bincount(mesh_comp).argmax()  # the skin; others are eyes etc.
-
-    for _ in range(10):  # islands reassigned can merge into others' islands: repeat
-        changed = False
-        for p in range(len(PARTS)):
-            count, comp = part_components(adj, labels, p, body)
-            if count <= 1:
-                continue
-            keep = np.bincount(comp[comp >= 0]).argmax()
-            for c in range(count):
-                if c == keep:
-                    continue
-                island = np.flatnonzero(comp == c)
-                # Neighbours across the island's boundary edges, by the part they have.
-                nb = adj[island].indices
-                nb_labels = labels[nb][labels[nb] != p]
-                if len(nb_labels):
-                    labels[island] = np.bincount(nb_labels, minlength=len(PARTS)).argmax()
-                    changed = True
-        if not changed:
-            break
-
-    # Separate mesh components (eyes, teeth): part of the nearest skin vertex.
-    others = np.flatnonzero(~body)
-    if len(others):
-        from scipy.spatial import cKDTree
-        skin = np.flatnonzero(body)
-        for c in np.unique(mesh_comp[others]):
-            members = np.flatnonzero(mesh_comp == c)
-            _, nearest = cKDTree(rest_vertices[skin]).query(rest_vertices[members].mean(0))
-            labels[members] = labels[skin[nearest]]
-
     for p, name in enumerate(PARTS):
         count, _ = part_components(adj, labels, p, body)
         assert count == 1, f"part {name} has {count} skin regions"

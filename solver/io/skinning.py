@@ -21,15 +21,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation, Slerp
 
 from solver.errors import InputError
 from solver.io.limits import DEFAULT_LIMITS, InputLimits
 from solver.io.sequences import FrameSequence, _accessor, check_frame_count, load_gltf
-from solver.segmentation import part_adjacency
-from solver.terms.shape import vertex_adjacency
+from solver.segmentation import connected_labels, part_adjacency
 
 # the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
 # parts, each within one of the bundled 17 for 99.5 % of its vertices (2 %: 23 parts, 96.5 %; 3 %: 16, 90 %)
@@ -316,43 +313,6 @@ def hierarchy_groups(parents: np.ndarray, mass: np.ndarray, min_share: float = M
         top.pop(g)
     order = {g: k for k, g in enumerate(sorted(top, key=lambda x: top[x]))}
     return np.array([order[g] for g in group])
-
-
-def connected_labels(labels: np.ndarray, V: np.ndarray, faces: np.ndarray, max_rounds: int = 10) -> np.ndarray:
-    """(n,) labels with every part one edge-connected region of the largest mesh component: the smaller islands
-    of a part go to the neighbouring part they share most edges with; other mesh components (eyes, teeth) take
-    the part of the nearest vertex of the largest."""
-    labels, n = labels.copy(), len(labels)
-    adj = vertex_adjacency(faces, n)
-    _, mesh_comp = connected_components(adj, directed=False)
-    body = mesh_comp == np.bincount(mesh_comp).argmax()
-    for _ in range(max_rounds):  # islands moved can merge with other islands: repeat
-        changed = False
-        for p in np.unique(labels[body]):
-            idx = np.flatnonzero(body & (labels == p))
-            count, comp = connected_components(adj[idx][:, idx], directed=False)
-            if count <= 1:
-                continue
-            keep = np.bincount(comp).argmax()
-            for c in range(count):
-                if c == keep:
-                    continue
-                island = idx[comp == c]
-                nb = adj[island].indices
-                nb_labels = labels[nb][labels[nb] != p]
-                if len(nb_labels):
-                    labels[island] = np.bincount(nb_labels).argmax()
-                    changed = True
-        if not changed:
-            break
-    others = np.flatnonzero(~body)
-    if len(others):
-        skin = np.flatnonzero(body)
-        tree = cKDTree(V[skin])
-        for c in np.unique(mesh_comp[others]):
-            members = np.flatnonzero(mesh_comp == c)
-            labels[members] = labels[skin[tree.query(V[members].mean(0))[1]]]
-    return labels
 
 
 def joint_part_map(skinned: SkinnedMesh, joint_parts: dict, source: str) -> tuple[np.ndarray, list[str]]:
