@@ -103,9 +103,13 @@ def test_quality_report_does_not_depend_on_units(thin_to_big):
 
 
 def test_quality_report_is_fast_on_a_full_body(thin_to_big):
+    # CPU time of this process, not wall time: other processes on a loaded machine stretch the wall clock but
+    # not the CPU seconds quality_report itself spends (~0.25 s on the 13,718-vertex body, with the default BLAS
+    # threads or one: its extra threads add CPU seconds, never hide them). 1 s leaves room for a slower machine
+    # and still fails a quality_report that got 5x slower.
     case, options, _ = thin_to_big
     inputs = case_inputs(case)
-    start = time.perf_counter()
+    start = time.process_time()
     quality_report(inputs, case.meshes["target_pose_naive"], options)
     assert len(inputs.source_rest) > 13000
-    assert time.perf_counter() - start < 1.0
+    assert time.process_time() - start < 1.0
