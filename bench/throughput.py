@@ -1,0 +1,232 @@
+"""The throughput benchmark: a queue of single-pose jobs on 1 worker, then on 2, through the real service.
+
+    python -m bench.throughput [--jobs 20] [--example hand_on_belly] [--max-iterations 8] [--repeats 3]
+                               [--out bench/out]
+
+One Redis (the embedded redis-server, a free port), one API process (uvicorn) on a local storage folder and
+worker processes (``python -m worker``, one BLAS thread each), all on this machine. Per repeat and per worker
+count (1 and 2, alternating which goes first): the jobs are submitted with no worker running (the queue fills;
+the submit latency is the API's own, with no solve running), then the workers are started, and the makespan runs
+from the first job's start to the last job's end (their records' started_at and finished_at). Reported: the median makespan
+of each count, the ratio (1 worker / 2 workers; 2.0 is perfect), each job's time in its worker (from its
+record's started_at to finished_at), and what the shared parts cost per job: the API's submit latency, the
+Redis commands (INFO commandstats, the whole run's) and the stored files (count and bytes, which with
+storage=s3 are the PUTs to the object store). Those figures give the model in docs/service.md of how far
+throughput grows with machines before Redis, the object store or the API saturate.
+Writes <out>/throughput.md and <out>/throughput.json.
+"""
+import argparse
+import json
+import os
+import platform
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import datetime
+from pathlib import Path
+
+import httpx
+from redis import Redis
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Deployment:
+    """Redis, one API and a set of worker processes on this machine, with their own storage folder."""
+
+    def __init__(self, tmp: Path):
+        from service import embedded_redis
+        self.tmp, self.procs, self.workers, self.started = tmp, [], [], 0
+        self.redis_url = f"redis://127.0.0.1:{free_port()}/0"
+        assert embedded_redis.ensure(self.redis_url, tmp / "redis", persist=False)
+        self.redis = Redis.from_url(self.redis_url)
+        self.storage = tmp / "storage"
+        self.env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPE_TRANSFER_")}
+        self.env.update({"SHAPE_TRANSFER_REDIS_URL": self.redis_url, "SHAPE_TRANSFER_QUEUE_NAME": "bench-throughput",
+                         "SHAPE_TRANSFER_STORAGE_DIR": str(self.storage),
+                         "SHAPE_TRANSFER_WORKER_MAINTENANCE_INTERVAL_S": "1"})
+        port = free_port()
+        self._start([sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--host", "127.0.0.1",
+                     "--port", str(port), "--log-level", "warning"], "api")
+        self.client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120)
+        self._wait(lambda: self._get("/healthz") is not None, "the API")
+
+    def _start(self, cmd, name) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}.log", "ab")
+        proc = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        self.procs.append(proc)
+        return proc
+
+    def _get(self, path):
+        try:
+            return self.client.get(path).json()
+        except httpx.HTTPError:
+            return None
+
+    @staticmethod
+    def _wait(predicate, what: str, timeout: float = 120) -> None:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"timed out waiting for {what}")
+            time.sleep(0.2)
+
+    def scale(self, n: int) -> None:
+        """Exactly ``n`` live workers: new ones started, extra ones stopped (SIGTERM: after their job)."""
+        while len(self.workers) > n:
+            proc = self.workers.pop()
+            os.killpg(proc.pid, 15)
+            proc.wait(60)
+        while len(self.workers) < n:
+            self.started += 1
+            self.workers.append(self._start([sys.executable, "-m", "worker", "--name", f"bench-w{self.started}"],
+                                            f"worker{self.started}"))
+
+    def close(self) -> None:
+        from service import embedded_redis
+        for proc in reversed(self.procs):
+            if proc.poll() is None:
+                os.killpg(proc.pid, 15)
+        for proc in self.procs:
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, 9)
+        embedded_redis.stop(self.redis_url, self.tmp / "redis")
+
+
+def redis_commands(redis: Redis) -> int:
+    return sum(v["calls"] for k, v in redis.info("commandstats").items() if k.startswith("cmdstat_"))
+
+
+def run_queue(dep: Deployment, n_workers: int, n_jobs: int, example: str, options: dict) -> dict:
+    """One queue of ``n_jobs`` on ``n_workers``: submitted with no worker running (the submit latency is the
+    API's own), then the workers started. The makespan runs from the first job's started_at to the last
+    one's finished_at (the records' own clock), so the workers' start-up is not in it."""
+    dep.scale(0)
+    submit_s, ids = [], []
+    for _ in range(n_jobs):
+        tic = time.perf_counter()
+        r = dep.client.post("/v1/jobs", data={"example": example, "options": json.dumps(options)})
+        submit_s.append(time.perf_counter() - tic)
+        r.raise_for_status()
+        ids.append(r.json()["id"])
+    commands = redis_commands(dep.redis)
+    dep.scale(n_workers)
+
+    def records() -> list[dict]:
+        return [json.loads((dep.storage / "jobs" / job / "job.json").read_text()) for job in ids]
+    while True:  # read from the folder, not the API, so that waiting adds no Redis commands
+        current = records()
+        if all(r["status"] in ("finished", "failed", "cancelled") for r in current):
+            break
+        time.sleep(0.2)
+    commands = redis_commands(dep.redis) - commands - 1  # the workers' for the whole queue, the first INFO off
+    bad = [r for r in current if r["status"] != "finished"]
+    if bad:
+        raise RuntimeError(f"job {bad[0]['id']}: {bad[0]['status']} {bad[0].get('error')}")
+    started = [datetime.fromisoformat(r["started_at"]) for r in current]
+    finished = [datetime.fromisoformat(r["finished_at"]) for r in current]
+    makespan = (max(finished) - min(started)).total_seconds()
+    in_worker = [(f - b).total_seconds() for b, f in zip(started, finished)]
+    files = stored = 0
+    for job in ids:
+        sizes = [p.stat().st_size for p in (dep.storage / "jobs" / job).rglob("*") if p.is_file()]
+        files, stored = files + len(sizes), stored + sum(sizes)
+    return {"workers": n_workers, "makespan_s": makespan, "jobs_per_s": n_jobs / makespan,
+            "job_in_worker_s_median": statistics.median(in_worker),
+            "submit_s_median": statistics.median(submit_s), "submit_s_max": max(submit_s),
+            "redis_commands_per_job": commands / n_jobs, "files_per_job": files / n_jobs,
+            "stored_bytes_per_job": stored / n_jobs}
+
+
+def summarise(runs: list[dict]) -> dict:
+    by = {n: [r for r in runs if r["workers"] == n] for n in (1, 2)}
+    med = {n: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "workers"} for n, rs in by.items()}
+    return {"median": med, "ratio": med[1]["makespan_s"] / med[2]["makespan_s"],
+            "ratios": [a["makespan_s"] / b["makespan_s"] for a, b in zip(by[1], by[2])]}
+
+
+def model(summary: dict, n_jobs: int) -> dict:
+    """How many single-pose workers each shared part carries before it saturates, from this run's per-job
+    figures: a worker finishes a job every t_job seconds (1-worker makespan / jobs, queue overheads included).
+    One API process spends submit_s of its core per job; Redis does ~100,000 simple commands/s on one core
+    (redis-benchmark's usual order; the commands here are small HSET/GET/ZADD); a single SeaweedFS or MinIO
+    node takes ~1,000 small PUTs/s on a plain disk (an order of magnitude, not measured here)."""
+    one = summary["median"][1]
+    t_job = one["makespan_s"] / n_jobs
+    return {"t_job_s": t_job,
+            "workers_per_api_process": t_job / one["submit_s_median"],
+            "workers_per_redis": t_job * 100_000 / one["redis_commands_per_job"],
+            "workers_per_object_store_node": t_job * 1_000 / one["files_per_job"],
+            "object_store_mb_per_s_per_worker": one["stored_bytes_per_job"] / t_job / 1e6}
+
+
+def markdown(out: dict) -> str:
+    s, m = out["summary"], out["model"]
+    lines = [f"# Throughput: {out['jobs']} single-pose jobs (`{out['example']}`, max_iterations "
+             f"{out['options']['max_iterations']}), 1 vs 2 workers",
+             "", f"{out['machine']}; {out['repeats']} repeats, medians; load average at start "
+             f"{out['load_before']}, at end {out['load_after']} (the machine is shared with other sessions).", "",
+             "| workers | makespan (s) | jobs/s | job in its worker (s) | submit (s) | Redis commands/job | files/job | KB/job |",
+             "|---|---|---|---|---|---|---|---|"]
+    for n in (1, 2):
+        r = s["median"][n]
+        lines.append(f"| {n} | {r['makespan_s']:.1f} | {r['jobs_per_s']:.2f} | {r['job_in_worker_s_median']:.2f} | "
+                     f"{r['submit_s_median']:.3f} | {r['redis_commands_per_job']:.0f} | {r['files_per_job']:.0f} | "
+                     f"{r['stored_bytes_per_job'] / 1e3:.0f} |")
+    lines += ["", f"Ratio 1 worker / 2 workers: **{s['ratio']:.2f}x** (per repeat: "
+              f"{', '.join(f'{x:.2f}' for x in s['ratios'])}).", "",
+              f"Model (bench/throughput.py `model`): a worker finishes a job every {m['t_job_s']:.2f} s; one API "
+              f"process saturates at ~{m['workers_per_api_process']:.0f} busy workers (submit validation), Redis at "
+              f"~{m['workers_per_redis']:.0f}, one object-store node at ~{m['workers_per_object_store_node']:.0f} "
+              f"({m['object_store_mb_per_s_per_worker']:.2f} MB/s written per worker).", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench.throughput", description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=20)
+    parser.add_argument("--example", default="hand_on_belly")
+    parser.add_argument("--max-iterations", type=int, default=8)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
+    args = parser.parse_args(argv)
+    options = {"max_iterations": args.max_iterations}
+    tmp = Path(tempfile.mkdtemp(prefix="bench-throughput-"))
+    load_before = os.getloadavg()
+    dep = Deployment(tmp)
+    runs = []
+    try:
+        for repeat in range(args.repeats):
+            for n in ((1, 2) if repeat % 2 == 0 else (2, 1)):  # alternate, so a drift in load hits both
+                runs.append(run_queue(dep, n, args.jobs, args.example, options))
+                print(json.dumps(runs[-1]), flush=True)
+    finally:
+        dep.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+    summary = summarise(runs)
+    out = {"jobs": args.jobs, "example": args.example, "options": options, "repeats": args.repeats,
+           "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+           "load_before": " ".join(f"{x:.1f}" for x in load_before),
+           "load_after": " ".join(f"{x:.1f}" for x in os.getloadavg()),
+           "runs": runs, "summary": summary, "model": model(summary, args.jobs)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "throughput.json").write_text(json.dumps(out, indent=1))
+    (args.out / "throughput.md").write_text(markdown(out))
+    print(markdown(out))
+
+
+if __name__ == "__main__":
+    main()
