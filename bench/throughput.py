@@ -5,9 +5,9 @@
 
 One Redis (the embedded redis-server, a free port), one API process (uvicorn) on a local storage folder and
 worker processes (``python -m worker``, one BLAS thread each), all on this machine. Per repeat and per worker
-count (1 and 2, alternating which goes first): the jobs are submitted with no worker running (the queue fills;
-the submit latency is the API's own, with no solve running), then the workers are started, and the makespan runs
-from the first job's start to the last job's end (their records' started_at and finished_at). Reported: the median makespan
+count (1 and 2, alternating which goes first): RQ is suspended, the jobs are submitted with no worker running (the
+queue fills; the submit latency is the API's own, with no solve running), the workers are started and registered
+(they wait, suspended), RQ is resumed, and the makespan runs from the resume to the last job's finished_at. Reported: the median makespan
 of each count, the ratio (1 worker / 2 workers; 2.0 is perfect), each job's time in its worker (from its
 record's started_at to finished_at), and what the shared parts cost per job: the API's submit latency, the
 Redis commands (INFO commandstats, the whole run's) and the stored files (count and bytes, which with
@@ -26,11 +26,12 @@ import subprocess
 import sys
 import tempfile
 import time
-from datetime import datetime
+from datetime import datetime, timezone
 from pathlib import Path
 
 import httpx
 from redis import Redis
+from rq.suspension import resume, suspend
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,15 +84,19 @@ class Deployment:
             time.sleep(0.2)
 
     def scale(self, n: int) -> None:
-        """Exactly ``n`` live workers: new ones started, extra ones stopped (SIGTERM: after their job)."""
+        """Exactly ``n`` live workers: new ones started (and registered), extra ones stopped (SIGTERM: after
+        their job)."""
         while len(self.workers) > n:
             proc = self.workers.pop()
             os.killpg(proc.pid, 15)
             proc.wait(60)
+        new = n - len(self.workers)
         while len(self.workers) < n:
             self.started += 1
             self.workers.append(self._start([sys.executable, "-m", "worker", "--name", f"bench-w{self.started}"],
                                             f"worker{self.started}"))
+        if new > 0:
+            self._wait(lambda: (self._get("/readyz") or {}).get("workers") == n, f"{n} workers to register")
 
     def close(self) -> None:
         from service import embedded_redis
@@ -111,10 +116,9 @@ def redis_commands(redis: Redis) -> int:
 
 
 def run_queue(dep: Deployment, n_workers: int, n_jobs: int, example: str, options: dict) -> dict:
-    """One queue of ``n_jobs`` on ``n_workers``: submitted with no worker running (the submit latency is the
-    API's own), then the workers started. The makespan runs from the first job's started_at to the last
-    one's finished_at (the records' own clock), so the workers' start-up is not in it."""
+    """One queue of ``n_jobs`` on ``n_workers``, timed from the resume of registered, waiting workers."""
     dep.scale(0)
+    suspend(dep.redis)  # an idle worker blocked in its dequeue would take a job at once, suspended or not
     submit_s, ids = [], []
     for _ in range(n_jobs):
         tic = time.perf_counter()
@@ -122,8 +126,10 @@ def run_queue(dep: Deployment, n_workers: int, n_jobs: int, example: str, option
         submit_s.append(time.perf_counter() - tic)
         r.raise_for_status()
         ids.append(r.json()["id"])
+    dep.scale(n_workers)  # they start, see the suspension before their first dequeue, and wait
     commands = redis_commands(dep.redis)
-    dep.scale(n_workers)
+    resume(dep.redis)
+    resumed = datetime.now(timezone.utc)
 
     def records() -> list[dict]:
         return [json.loads((dep.storage / "jobs" / job / "job.json").read_text()) for job in ids]
@@ -138,7 +144,7 @@ def run_queue(dep: Deployment, n_workers: int, n_jobs: int, example: str, option
         raise RuntimeError(f"job {bad[0]['id']}: {bad[0]['status']} {bad[0].get('error')}")
     started = [datetime.fromisoformat(r["started_at"]) for r in current]
     finished = [datetime.fromisoformat(r["finished_at"]) for r in current]
-    makespan = (max(finished) - min(started)).total_seconds()
+    makespan = (max(finished) - resumed).total_seconds()
     in_worker = [(f - b).total_seconds() for b, f in zip(started, finished)]
     files = stored = 0
     for job in ids:
@@ -163,13 +169,15 @@ def model(summary: dict, n_jobs: int) -> dict:
     figures: a worker finishes a job every t_job seconds (1-worker makespan / jobs, queue overheads included).
     One API process spends submit_s of its core per job; Redis does ~100,000 simple commands/s on one core
     (redis-benchmark's usual order; the commands here are small HSET/GET/ZADD); a single SeaweedFS or MinIO
-    node takes ~1,000 small PUTs/s on a plain disk (an order of magnitude, not measured here)."""
+    node takes ~1,000 small PUTs/s on a plain disk and its 1 GbE link carries ~110 MB/s (orders of magnitude,
+    stated, not measured here)."""
     one = summary["median"][1]
     t_job = one["makespan_s"] / n_jobs
     return {"t_job_s": t_job,
             "workers_per_api_process": t_job / one["submit_s_median"],
             "workers_per_redis": t_job * 100_000 / one["redis_commands_per_job"],
             "workers_per_object_store_node": t_job * 1_000 / one["files_per_job"],
+            "workers_per_object_store_link": t_job * 110e6 / one["stored_bytes_per_job"],
             "object_store_mb_per_s_per_worker": one["stored_bytes_per_job"] / t_job / 1e6}
 
 
@@ -190,7 +198,8 @@ def markdown(out: dict) -> str:
               f"{', '.join(f'{x:.2f}' for x in s['ratios'])}).", "",
               f"Model (bench/throughput.py `model`): a worker finishes a job every {m['t_job_s']:.2f} s; one API "
               f"process saturates at ~{m['workers_per_api_process']:.0f} busy workers (submit validation), Redis at "
-              f"~{m['workers_per_redis']:.0f}, one object-store node at ~{m['workers_per_object_store_node']:.0f} "
+              f"~{m['workers_per_redis']:.0f}, one object-store node at ~{m['workers_per_object_store_node']:.0f} by PUTs "
+              f"and ~{m['workers_per_object_store_link']:.0f} by its 1 GbE link "
               f"({m['object_store_mb_per_s_per_worker']:.2f} MB/s written per worker).", ""]
     return "\n".join(lines)
 
