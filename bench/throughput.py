@@ -19,12 +19,8 @@ import argparse
 import json
 import os
 import platform
-import shutil
-import socket
 import statistics
 import subprocess
-import sys
-import tempfile
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -33,89 +29,47 @@ import httpx
 from redis import Redis
 from rq.suspension import resume, suspend
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench.deployment import ROOT, LocalDeployment
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+class QueueDeployment(LocalDeployment):
+    """bench.deployment's loopback deployment, plus stopping workers (a queue is timed on 1, then on 2)."""
 
-
-class Deployment:
-    """Redis, one API and a set of worker processes on this machine, with their own storage folder."""
-
-    def __init__(self, tmp: Path):
-        from service import embedded_redis
-        self.tmp, self.procs, self.workers, self.started = tmp, [], [], 0
-        self.redis_url = f"redis://127.0.0.1:{free_port()}/0"
-        assert embedded_redis.ensure(self.redis_url, tmp / "redis", persist=False)
+    def __enter__(self) -> "QueueDeployment":
+        super().__enter__()
         self.redis = Redis.from_url(self.redis_url)
-        self.storage = tmp / "storage"
-        self.env = {k: v for k, v in os.environ.items() if not k.startswith("SHAPE_TRANSFER_")}
-        self.env.update({"SHAPE_TRANSFER_REDIS_URL": self.redis_url, "SHAPE_TRANSFER_QUEUE_NAME": "bench-throughput",
-                         "SHAPE_TRANSFER_STORAGE_DIR": str(self.storage),
-                         "SHAPE_TRANSFER_WORKER_MAINTENANCE_INTERVAL_S": "1"})
-        port = free_port()
-        self._start([sys.executable, "-m", "uvicorn", "--factory", "service.app:create_app", "--host", "127.0.0.1",
-                     "--port", str(port), "--log-level", "warning"], "api")
-        self.client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120)
-        self._wait(lambda: self._get("/healthz") is not None, "the API")
-
-    def _start(self, cmd, name) -> subprocess.Popen:
-        log = open(self.tmp / f"{name}.log", "ab")
-        proc = subprocess.Popen(cmd, cwd=ROOT, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                start_new_session=True)
-        self.procs.append(proc)
-        return proc
-
-    def _get(self, path):
-        try:
-            return self.client.get(path).json()
-        except httpx.HTTPError:
-            return None
-
-    @staticmethod
-    def _wait(predicate, what: str, timeout: float = 120) -> None:
-        deadline = time.monotonic() + timeout
-        while not predicate():
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"timed out waiting for {what}")
-            time.sleep(0.2)
+        self.storage = self.tmp / "storage"
+        self.client = httpx.Client(base_url=self.url, timeout=120)
+        self.live: list[subprocess.Popen] = []
+        deadline = time.monotonic() + 60
+        while True:  # the API answers (ready() needs a worker, and none runs while the queue fills)
+            try:
+                self.client.get("/healthz").raise_for_status()
+                return self
+            except httpx.HTTPError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
 
     def scale(self, n: int) -> None:
         """Exactly ``n`` live workers: new ones started (and registered), extra ones stopped (SIGTERM: after
         their job)."""
-        while len(self.workers) > n:
-            proc = self.workers.pop()
+        while len(self.live) > n:
+            proc = self.live.pop()
             os.killpg(proc.pid, 15)
             proc.wait(60)
-        new = n - len(self.workers)
-        while len(self.workers) < n:
-            self.started += 1
-            self.workers.append(self._start([sys.executable, "-m", "worker", "--name", f"bench-w{self.started}"],
-                                            f"worker{self.started}"))
-        if new > 0:
-            self._wait(lambda: (self._get("/readyz") or {}).get("workers") == n, f"{n} workers to register")
-
-    def close(self) -> None:
-        from service import embedded_redis
-        for proc in reversed(self.procs):
-            if proc.poll() is None:
-                os.killpg(proc.pid, 15)
-        for proc in self.procs:
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, 9)
-        embedded_redis.stop(self.redis_url, self.tmp / "redis")
+        if len(self.live) < n:
+            while len(self.live) < n:
+                self.start_worker()
+                self.live.append(self.procs[-1])
+            self.ready(n)
 
 
 def redis_commands(redis: Redis) -> int:
     return sum(v["calls"] for k, v in redis.info("commandstats").items() if k.startswith("cmdstat_"))
 
 
-def run_queue(dep: Deployment, n_workers: int, n_jobs: int, example: str, options: dict) -> dict:
+def run_queue(dep: QueueDeployment, n_workers: int, n_jobs: int, example: str, options: dict) -> dict:
     """One queue of ``n_jobs`` on ``n_workers``, timed from the resume of registered, waiting workers."""
     dep.scale(0)
     suspend(dep.redis)  # an idle worker blocked in its dequeue would take a job at once, suspended or not
@@ -213,18 +167,13 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
     args = parser.parse_args(argv)
     options = {"max_iterations": args.max_iterations}
-    tmp = Path(tempfile.mkdtemp(prefix="bench-throughput-"))
     load_before = os.getloadavg()
-    dep = Deployment(tmp)
     runs = []
-    try:
+    with QueueDeployment("throughput", args.out / "logs") as dep:
         for repeat in range(args.repeats):
             for n in ((1, 2) if repeat % 2 == 0 else (2, 1)):  # alternate, so a drift in load hits both
                 runs.append(run_queue(dep, n, args.jobs, args.example, options))
                 print(json.dumps(runs[-1]), flush=True)
-    finally:
-        dep.close()
-        shutil.rmtree(tmp, ignore_errors=True)
     summary = summarise(runs)
     out = {"jobs": args.jobs, "example": args.example, "options": options, "repeats": args.repeats,
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
