@@ -11,8 +11,8 @@ from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.io.meshes import WRITE_FORMATS, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, TransferOptions, preset_options
-from solver.fit.target import fit_target, output_mesh
-from solver.fit.transfer import TransferInputs, load_inputs, transfer
+from solver.fit.target import fit_target, output_frames, output_mesh
+from solver.fit.transfer import TransferInputs, load_inputs, transfer, validate_inputs
 from solver.io.validate import check_mesh, check_same_template
 
 
@@ -89,6 +89,14 @@ def _progress_bar(total: int, quiet: bool):
     return bar, update
 
 
+def print_fit(target_fit) -> None:
+    """One line of the fit error of a target of another topology (nothing for None)."""
+    if target_fit is not None:
+        e = target_fit.fit.error
+        print(f"target fitted in {target_fit.fit.seconds:.1f} s: {e['target_vertices']} target vertices, mean "
+              f"{e['mean']:.4g}, max {e['max']:.4g}, {e['fraction_beyond_threshold']:.1%} beyond {e['threshold']:.4g}")
+
+
 def is_sequence_case(path: Path | None) -> bool:
     return path is not None and (path / "sequence.npz").exists()
 
@@ -125,10 +133,7 @@ def cmd_run(args) -> int:
         report = {**result.report(), "from_result": None if args.from_result is None else str(args.from_result),
                   "target_fit": None if target_fit is None else target_fit.report()}
         write_bytes_atomic(args.report, json.dumps(report, indent=1).encode())
-    if target_fit is not None:
-        e = target_fit.fit.error
-        print(f"target fitted in {target_fit.fit.seconds:.1f} s: {e['target_vertices']} target vertices, mean "
-              f"{e['mean']:.4g}, max {e['max']:.4g}, {e['fraction_beyond_threshold']:.1%} beyond {e['threshold']:.4g}")
+    print_fit(target_fit)
     print(f"{args.out}: {result.iterations} iterations, converged={result.converged}, "
           f"{result.seconds:.1f} s, contacts within t {result.contacts['pairs_within_t']}/{result.contacts['pairs']}, "
           f"vertices inside other parts {result.penetrations['vertices_inside_other_parts']}")
@@ -136,11 +141,10 @@ def cmd_run(args) -> int:
 
 
 def cmd_run_sequence(args) -> int:
-    """``run --source-frames`` (or ``--case`` of a bundled sequence): retarget a pose sequence
-    (solver.sequence.solve) and write it animated."""
-    from solver.segmentation import load_segmentation
+    """``run --source-frames`` (or ``--source-animated``, or ``--case`` of a bundled sequence): retarget a pose
+    sequence (solver.sequence.solve) and write it animated; a target of another topology is fitted once
+    (solver.fit.target) and every frame carried onto its own mesh."""
     from solver.io.sequences import WRITE_SEQUENCE_FORMATS, FrameSequence, load_sequence_case
-    from solver.fit.transfer import prepare_template
 
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
@@ -158,54 +162,62 @@ def cmd_run_sequence(args) -> int:
     up = args.up or (None if case is None else case.info.get("up"))
     options = preset_options(args.preset, **{**json_file(args.options), "up": up, "ground": args.ground,
                                              "max_iterations": args.max_iters})
-    if case is not None:
-        seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="segmentation.json")
-        template = prepare_template(case.source_rest, case.target_rest, case.faces, seg, options)
+    if case is not None:  # the case's target, or --target-rest instead of it
         frames = FrameSequence(case.frames, case.fps, case.faces)
+        target = None if args.target_rest is None else sequence_target(args.target_rest)
+        meshes = {"source_rest": (case.source_rest, case.faces), "source_frames": (case.frames[0], case.faces),
+                  "target_rest": (case.target_rest, case.faces) if target is None else trimesh_arrays(target)}
+        inputs = validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
     elif args.source_animated is not None:
-        template, frames = animated_files(args, options)
+        inputs, frames = animated_files(args)
     else:
-        template, frames = sequence_files(args, options)
-    run_sequence(args, template, frames, options, seq)
+        inputs, frames = sequence_files(args)
+    inputs, target_fit = fit_target(inputs, options)
+    print_fit(target_fit)
+    run_sequence(args, inputs, target_fit, frames, options, seq)
     return 0
 
 
-def sequence_files(args, options):
-    """The template and the frames of ``run --source-frames`` from the input files."""
-    from solver.segmentation import load_segmentation
+def sequence_target(path: Path):
+    """--target-rest of a sequence, read with its visual (read_trimesh)."""
+    if not path.exists():
+        raise InputError(str(path), "no such file")
+    return read_trimesh(path)
+
+
+def trimesh_arrays(mesh) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+
+
+def sequence_files(args) -> tuple[TransferInputs, object]:
+    """The inputs (frame 0 as source_pose; the target with its visual, of any topology) and the frames of
+    ``run --source-frames`` from the input files."""
     from solver.io.sequences import check_sequence_template, read_sequence
-    from solver.fit.transfer import prepare_template
-    from solver.io.validate import check_mesh, check_same_template
 
     missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "target_rest", "segmentation")
                if getattr(args, k) is None]
     if missing:
         raise InputError("command line", f"missing {', '.join(missing)} (or give --case)")
-    meshes = {}
-    for key in ("source_rest", "target_rest"):
-        path = getattr(args, key)
+    for path in (args.source_rest, args.segmentation):
         if not path.exists():
             raise InputError(str(path), "no such file")
-        meshes[path.name if path.name not in meshes else key] = read_mesh(path)
-    for name, (V, F) in meshes.items():
-        check_mesh(name, V, F)
-    check_same_template(meshes)
-    (V_sr, F), (V_tr, _) = meshes.values()
-    if not args.segmentation.exists():
-        raise InputError(str(args.segmentation), "no such file")
-    seg = load_segmentation(args.segmentation.read_bytes(), len(V_sr), F, source=args.segmentation.name)
+    target = sequence_target(args.target_rest)
+    V_sr, F = read_mesh(args.source_rest)
+    check_mesh(args.source_rest.name, V_sr, F)
     frames = read_sequence(args.source_frames)
     check_sequence_template(frames, len(V_sr), F, args.source_frames.name)
-    return prepare_template(V_sr, V_tr, F, seg, options), frames
+    names = [args.source_rest.name, args.source_frames.name, args.target_rest.name]
+    names = [name if name not in names[:k] else key
+             for k, (name, key) in enumerate(zip(names, ("source_rest", "source_frames", "target_rest")))]
+    meshes = dict(zip(names, ((V_sr, F), (frames.frames[0], F), trimesh_arrays(target))))
+    return validate_inputs(meshes, args.segmentation.read_bytes(), args.segmentation.name, target), frames
 
 
-def animated_files(args, options):
-    """The template and the frames of ``run --source-animated``: the skinned file's bind pose and skinned
+def animated_files(args) -> tuple[TransferInputs, object]:
+    """The inputs and the frames of ``run --source-animated``: the skinned file's bind pose and skinned
     animation (solver.io.skinning), its segmentation (--segmentation, --joint-parts or the skin weights'), the
-    target from --target-rest."""
+    target from --target-rest (with its visual, of any topology)."""
     from solver.io.skinning import animated_source
-    from solver.fit.transfer import prepare_template
-    from solver.io.validate import check_mesh, check_same_template
 
     if args.source_rest is not None:
         raise InputError("--source-rest", "not with --source-animated: its bind pose is the source's rest")
@@ -221,18 +233,20 @@ def animated_files(args, options):
         None if args.joint_parts is None else args.joint_parts.read_bytes(),
         segmentation_source=args.segmentation.name if args.segmentation else "segmentation",
         joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts")
-    V_tr, F_tr = read_mesh(args.target_rest)
-    meshes = {name: (V_sr, F), args.target_rest.name if args.target_rest.name != name else "target_rest": (V_tr, F_tr)}
-    for key, (V, faces) in meshes.items():
-        check_mesh(key, V, faces)
-    check_same_template(meshes)
-    return prepare_template(V_sr, V_tr, F, seg, options), frames
+    target = sequence_target(args.target_rest)
+    meshes = {name: (V_sr, F), f"{name} frame 0": (frames.frames[0], F),
+              args.target_rest.name if args.target_rest.name != name else "target_rest": trimesh_arrays(target)}
+    return validate_inputs(meshes, seg.to_json(), "segmentation", target), frames
 
 
-def run_sequence(args, template, frames, options, seq) -> None:
-    """Retarget ``frames`` (solver.io.sequences's frames, fps) on ``template``; write --out and --report."""
+def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq) -> None:
+    """Retarget ``frames`` (solver.io.sequences's frames, fps) onto ``inputs``' target (the template fitted to it
+    for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report."""
+    from solver.fit.transfer import prepare_template
     from solver.sequence.solve import retarget_sequence
     from solver.io.sequences import write_sequence
+
+    template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
 
     bar = None
     if not args.quiet and sys.stderr.isatty():
@@ -249,8 +263,9 @@ def run_sequence(args, template, frames, options, seq) -> None:
     finally:
         if bar is not None:
             bar.close()
-    write_sequence(args.out, result.frames, result.faces, result.fps)
-    report = result.report()
+    out_frames, out_faces, visual = output_frames(result.frames, inputs, target_fit)
+    write_sequence(args.out, out_frames, out_faces, result.fps, visual)
+    report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report()}
     if args.report is not None:
         from solver.sequence.metrics import temporal_quality
         report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)

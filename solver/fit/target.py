@@ -77,3 +77,12 @@ def carried_ids(ids, target_fit: TargetFit, faces: np.ndarray) -> list[int]:
     template vertices ``ids``: a per-vertex flag of the result carried onto the target's mesh."""
     nearest = faces[target_fit.where.face, np.argmax(target_fit.where.bary, axis=1)]
     return [int(i) for i in np.flatnonzero(np.isin(nearest, np.asarray(ids, np.int64)))]
+
+
+def output_frames(frames: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):
+    """(frames, F, visual) of a sequence result to write: result ``frames`` (f, n, 3) on the template, each
+    carried onto the target's own mesh for a fitted target (output_mesh per frame), and the target's visual."""
+    if target_fit is None:
+        return frames, *output_mesh(frames[0], inputs, None)[1:]
+    carried_frames = np.stack([output_mesh(V, inputs, target_fit)[0] for V in frames])
+    return carried_frames, target_fit.faces, output_mesh(frames[0], inputs, target_fit)[2]

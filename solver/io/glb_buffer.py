@@ -14,6 +14,17 @@ class GlbBuffer:
         self.views: list = []
         self.accessors: list = []
 
+    @classmethod
+    def extending(cls, gltf) -> "GlbBuffer":
+        """The buffer of a loaded one-buffer GLB (pygltflib GLTF2 ``gltf``), its views and accessors kept, to add
+        more arrays to (attach puts them all back)."""
+        if len(gltf.buffers) != 1:
+            raise ValueError(f"a GLB with {len(gltf.buffers)} buffers (one expected)")
+        buf = cls()
+        buf.blob = bytearray(gltf.binary_blob() or b"")
+        buf.views, buf.accessors = list(gltf.bufferViews), list(gltf.accessors)
+        return buf
+
     def add(self, array: np.ndarray, acc_type: str, component: int, target: int | None = None,
             minmax: bool = False) -> int:
         """Index of a new accessor of ``array`` (any shape, its bytes as they are in C order) read as ``acc_type``

@@ -408,31 +408,56 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 
 def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: bool = True,
-                 name: str = "shape-transfer") -> bytes:
-    """GLB of one mesh whose frames are morph targets, with a LINEAR one-hot weights animation at ``fps``."""
+                 name: str = "shape-transfer", visual=None) -> bytes:
+    """GLB of one mesh whose frames are morph targets, with a LINEAR one-hot weights animation at ``fps``.
+
+    ``visual``: a trimesh visual of a mesh with ``faces`` (read_trimesh's: UVs, material, texture): the base
+    is then frame 0 as mesh_bytes writes it textured (its normals trimesh's), the frames morph targets of it."""
     import pygltflib as g
     frames = np.asarray(frames, dtype=np.float32)
-    F_ = np.asarray(faces, dtype=np.uint32).reshape(-1)
-    n_frames, n = frames.shape[:2]
-    buf = GlbBuffer()
-
-    base = frames[0]
-    indices = buf.add(F_, g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER, minmax=False)
-    attributes = g.Attributes(POSITION=buf.add(base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True))
+    n_frames = len(frames)
     faces64 = np.asarray(faces, dtype=np.int64)
-    if normals:
-        base_normals = _vertex_normals(base.astype(np.float64), faces64).astype(np.float32)
-        attributes.NORMAL = buf.add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+    base = frames[0]
+    if visual is None:
+        buf = GlbBuffer()
+        indices = buf.add(np.asarray(faces, dtype=np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT,
+                          g.ELEMENT_ARRAY_BUFFER, minmax=False)
+        primitive = g.Primitive(attributes=g.Attributes(POSITION=buf.add(base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER,
+                                                                         minmax=True)),
+                                indices=indices, mode=g.TRIANGLES)
+        gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="shape-transfer"), scene=0,
+                       scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name=name)],
+                       meshes=[g.Mesh(name=name, primitives=[primitive])])
+
+        def normals_of(V):
+            return _vertex_normals(V.astype(np.float64), faces64).astype(np.float32)
+        if normals:
+            base_normals = normals_of(base)
+            primitive.attributes.NORMAL = buf.add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+    else:
+        import trimesh
+        from solver.io.meshes import mesh_bytes
+        gltf = g.GLTF2.load_from_bytes(mesh_bytes(base, faces64, "glb", visual))
+        buf = GlbBuffer.extending(gltf)
+        primitive = gltf.meshes[0].primitives[0]
+
+        def normals_of(V):  # as mesh_bytes wrote the base's, so frame 0 of the morph is the base exactly
+            return np.asarray(trimesh.Trimesh(V.astype(np.float64), faces64, process=False).vertex_normals,
+                              np.float32)
+        normals = primitive.attributes.NORMAL is not None
+        if normals:
+            base_normals = normals_of(base)
     targets = []
     for k in range(1, n_frames):
         target = {"POSITION": buf.add(frames[k] - base, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)}
         if normals:
-            nk = _vertex_normals(frames[k].astype(np.float64), faces64).astype(np.float32)
-            target["NORMAL"] = buf.add(nk - base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
+            target["NORMAL"] = buf.add(normals_of(frames[k]) - base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
         targets.append(target)
-    primitive = g.Primitive(attributes=attributes, indices=indices, mode=g.TRIANGLES, targets=targets or None)
-    mesh = g.Mesh(name=name, primitives=[primitive], weights=[0.0] * len(targets) or None,
-                  extras={"targetNames": [f"frame_{k:04d}" for k in range(1, n_frames)]} if targets else None)
+    primitive.targets = targets or None
+    mesh = gltf.meshes[0]
+    mesh.weights = [0.0] * len(targets) or None
+    mesh.extras = {"targetNames": [f"frame_{k:04d}" for k in range(1, n_frames)]} if targets else None
+    node = next(i for i, n in enumerate(gltf.nodes) if n.mesh == 0)
     animations = []
     if targets:
         times = (np.arange(n_frames, dtype=np.float32) / np.float32(fps)).astype(np.float32)
@@ -442,13 +467,17 @@ def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: boo
         w_out = buf.add(weights.reshape(-1), g.SCALAR, g.FLOAT, None)
         animations.append(g.Animation(name="retargeted", samplers=[g.AnimationSampler(
             input=t_in, output=w_out, interpolation="LINEAR")], channels=[g.AnimationChannel(
-                sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))]))
-    gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="shape-transfer"), scene=0,
-                   scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name=name)], meshes=[mesh],
-                   animations=animations or None,
-                   extras={"fps": float(fps), "frames": int(n_frames)})
+                sampler=0, target=g.AnimationChannelTarget(node=node, path="weights"))]))
+    gltf.animations = animations or None
+    gltf.extras = {"fps": float(fps), "frames": int(n_frames)}
     buf.attach(gltf)
     return b"".join(gltf.save_to_bytes())
+
+
+def visual_uvs(visual) -> np.ndarray | None:
+    """(n, 2) per-vertex UVs of a trimesh visual (read_trimesh's), or None if it has none."""
+    uv = getattr(visual, "uv", None)
+    return None if uv is None else np.asarray(uv, np.float64)
 
 
 def npz_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, **extra) -> bytes:
@@ -470,28 +499,32 @@ def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: s
     return buf.getvalue()
 
 
-def sequence_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, fmt: str) -> bytes:
-    """The sequence encoded as an animated GLB, an .npz, a zip of PLY frames or a time-sampled .usdc."""
+def sequence_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, fmt: str, visual=None) -> bytes:
+    """The sequence encoded as an animated GLB, an .npz, a zip of PLY frames or a time-sampled .usdc. ``visual``
+    (a trimesh visual of a mesh with ``faces``): the GLB keeps its UVs, material and texture, the .npz and the
+    .usdc its UVs (``uv``, ``primvars:st``); the PLY frames stay geometry only."""
+    uvs = visual_uvs(visual)
     if fmt == "usdc":
         from solver.io.usd import usd_bytes
-        return usd_bytes(frames, faces, fps)
+        return usd_bytes(frames, faces, fps, uvs)
     if fmt == "glb":
-        return animated_glb(frames, faces, fps)
+        return animated_glb(frames, faces, fps, visual=visual)
     if fmt == "npz":
-        return npz_bytes(frames, faces, fps)
+        return npz_bytes(frames, faces, fps, **({} if uvs is None else {"uv": uvs.astype(np.float32)}))
     if fmt == "zip":
         return zip_bytes(frames, faces)
     raise InputError(f"result.{fmt}", f"unsupported sequence output (use one of {', '.join(WRITE_SEQUENCE_FORMATS)})")
 
 
-def write_sequence(path, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
-    """Write the sequence to ``path`` (.glb, .npz, .zip or .usdc, by its extension) atomically."""
+def write_sequence(path, frames: np.ndarray, faces: np.ndarray, fps: float, visual=None) -> None:
+    """Write the sequence to ``path`` (.glb, .npz, .zip or .usdc, by its extension; ``visual`` as in
+    sequence_bytes) atomically."""
     path = Path(path)
     fmt = path.suffix.lower().lstrip(".")
     if fmt not in WRITE_SEQUENCE_FORMATS:
         raise InputError(path.name, f"unsupported sequence output '.{fmt}' "
                                     f"(use one of {', '.join('.' + f for f in WRITE_SEQUENCE_FORMATS)})")
-    write_bytes_atomic(path, sequence_bytes(frames, faces, fps, fmt))
+    write_bytes_atomic(path, sequence_bytes(frames, faces, fps, fmt, visual))
 
 
 @dataclass
