@@ -59,10 +59,12 @@ def inputs_from_args(args, target: bool = True) -> TransferInputs:
                        args.segmentation)
 
 
-def options_from_args(args) -> TransferOptions:
-    """Options of --preset, then the --options JSON file, then the flags over it (--up, --ground, --max-iters)."""
-    return preset_options(args.preset, **{**json_file(args.options), "up": args.up, "ground": args.ground,
-                                          "max_iterations": getattr(args, "max_iters", None)})
+def options_from_args(args, up: str | None = None) -> TransferOptions:
+    """Options of --preset, then ``up`` (a bundled case's), the --options JSON file over them, then the flags
+    given over it (--up, --ground, --max-iters; a flag not given leaves the file's value)."""
+    flags = {"up": args.up, "ground": args.ground, "max_iterations": getattr(args, "max_iters", None)}
+    return preset_options(args.preset, **{"up": up, **json_file(args.options),
+                                          **{k: v for k, v in flags.items() if v is not None}})
 
 
 def earlier_result(path: Path, inputs: TransferInputs) -> np.ndarray:
@@ -159,9 +161,7 @@ def cmd_run_sequence(args) -> int:
         raise InputError("--joint-parts", "only with --source-animated (it groups a skin's joints into parts)")
     seq = sequence_options(args)
     case = None if args.case is None else load_sequence_case(args.case)
-    up = args.up or (None if case is None else case.info.get("up"))
-    options = preset_options(args.preset, **{**json_file(args.options), "up": up, "ground": args.ground,
-                                             "max_iterations": args.max_iters})
+    options = options_from_args(args, None if case is None else case.info.get("up"))
     if case is not None:  # the case's target, or --target-rest instead of it
         frames = FrameSequence(case.frames, case.fps, case.faces)
         target = None if args.target_rest is None else sequence_target(args.target_rest)

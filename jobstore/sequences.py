@@ -7,6 +7,10 @@ optional), or ``example=<name>`` of a bundled sequence
 (examples/sequences/<name>/), is a sequence job. It is validated whole before anything is queued (every frame's
 vertex count, the template, the options), then
 
+- for a target of another topology than the source's, one job ``<id>_fit``
+  (worker.sequence_jobs.fit_sequence_target) fits the template to it once
+  and stores the fit in the job's inputs (TARGET_FIT_FILE); every chunk
+  depends on it (RQ ``depends_on``) and reads it (stored_fit);
 - the chunks of solver.sequence.solve.chunk_plan (a function of the frame count and
   the sequence options only, so the result never depends on how many workers
   happen to run) are enqueued as RQ jobs ``<id>_chunk<k>``
@@ -14,13 +18,18 @@ vertex count, the template, the options), then
 - one job with the service's id (worker.sequence_jobs.assemble) depends on
   all of them (RQ ``depends_on``): it blends the chunks' overlaps, filters
   the trajectories, locks the pinned feet, measures every frame and writes
-  result.glb (animated), result.npz, result.zip and result.usdc (time-sampled points).
+  result.glb (animated), result.npz, result.zip and result.usdc (time-sampled points), on the target's own
+  mesh for a fitted target (its UVs, material and texture kept in the GLB).
 
 Where a sequence job stands (its progress summed over the chunks) is
 service.status.sequence_status.
 """
+import io
 import json
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 from pydantic import ValidationError
 from rq import Callback, Retry
@@ -28,12 +37,15 @@ from rq.job import Dependency, Job
 from rq.exceptions import NoSuchJobError
 
 from solver.errors import InputError
-from solver.io.meshes import read_mesh
-from solver.segmentation import load_segmentation
+from solver.fit.carry import CarryMap
+from solver.fit.registration import TemplateFit
+from solver.fit.target import TargetFit
+from solver.fit.transfer import TransferInputs, validate_inputs
+from solver.io.meshes import read_mesh, read_trimesh
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
 from solver.io.sequences import (FrameSequence, animated_glb, check_sequence_template, load_sequence_case,
                                  read_sequence)
-from solver.io.validate import check_mesh, check_same_template
+from solver.io.validate import check_mesh
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
 from jobstore.inputs import example_dir
@@ -46,6 +58,10 @@ SEQUENCE_TEXT = "sequence"
 SEQUENCE_FILE_FIELDS = ("source_rest", "target_rest", "segmentation", FRAMES_FIELD)
 ANIMATED_FILE_FIELDS = ("target_rest", ANIMATED_FIELD)  # segmentation, joint_parts optional
 CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
+FIT_FUNCTION = "worker.sequence_jobs.fit_sequence_target"
+FIT_SUFFIX = "_fit"
+# the fit of the template to a target of another topology, stored by the fit job for the chunks and the assembly
+TARGET_FIT_FILE = "inputs/target_fit.npz"
 ASSEMBLE_FUNCTION = "worker.sequence_jobs.assemble"
 CHUNK_FAILURE_CALLBACK = "worker.sequence_jobs.chunk_abandoned"
 ASSEMBLE_FAILURE_CALLBACK = "worker.jobs.record_abandoned"
@@ -54,6 +70,19 @@ SEQUENCE_RESULT_FORMATS = ("glb", "npz", "zip", "usdc")
 
 def chunk_job_id(job_id: str, index: int) -> str:
     return f"{job_id}_chunk{index}"
+
+
+def fit_job_id(job_id: str) -> str:
+    return f"{job_id}{FIT_SUFFIX}"
+
+
+def sequence_part(rq_id: str) -> tuple[str, bool]:
+    """(the sequence job's id, whether ``rq_id`` is one of its parts: a chunk or the fit) of an RQ job id."""
+    for suffix in ("_chunk", FIT_SUFFIX):
+        job_id, found, _ = rq_id.partition(suffix)
+        if found:
+            return job_id, True
+    return rq_id, False
 
 
 def resolve_sequence_options(text: str | None) -> SequenceOptions:
@@ -72,71 +101,89 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
 
 
 def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS,
-                         fps: float | None = None):
-    """(source_rest, target_rest, faces, segmentation, FrameSequence) of a stored sequence job: its inputs/,
-    validated, or its bundled sequence example (examples/sequences/<name>/, made consistent by
-    tools/make_sequences.py). ``limits``: the deployment's (Settings.input_limits), checked before each file
-    is decoded. ``fps``: the rate a source_animated file is sampled at (default: the record's sequence
-    options' fps, else its keyframes)."""
+                         fps: float | None = None) -> tuple[TransferInputs, FrameSequence]:
+    """(inputs, frames) of a stored sequence job: its inputs/, validated (TransferInputs with frame 0 as
+    source_pose; a target of another topology has target_rest None and its own mesh in ``target``: fit it with
+    solver.fit.target.fit_target, or read the job's stored fit, stored_fit), or its bundled sequence example
+    (examples/sequences/<name>/, made consistent by tools/make_sequences.py). ``limits``: the deployment's
+    (Settings.input_limits), checked before each file is decoded. ``fps``: the rate a source_animated file is
+    sampled at (default: the record's sequence options' fps, else its keyframes)."""
     if record.example is not None:
         case = load_sequence_case(example_dir(examples_dir, record.example))
-        seg = load_segmentation(case.segmentation, len(case.source_rest), case.faces, source="example")
-        return case.source_rest, case.target_rest, case.faces, seg, FrameSequence(case.frames, case.fps, case.faces)
+        meshes = {"source_rest": (case.source_rest, case.faces), "source_frames": (case.frames[0], case.faces),
+                  "target_rest": (case.target_rest, case.faces)}
+        return (validate_inputs(meshes, case.segmentation, "example"),
+                FrameSequence(case.frames, case.fps, case.faces))
     if ANIMATED_FIELD in record.files:
-        return _animated_inputs(folder, record, limits, fps if fps is not None else
-                                ((record.sequence or {}).get("options") or {}).get("fps"))
-    meshes = {}
-    for field in ("source_rest", "target_rest"):
-        name = record.files[field]
+        V_sr, F, seg, frames = _animated_source(folder, record, limits, fps if fps is not None else
+                                                ((record.sequence or {}).get("options") or {}).get("fps"))
+        segmentation, source = seg.to_json(), ANIMATED_FIELD
+    else:
+        name = record.files["source_rest"]
         try:
-            meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
+            V_sr, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
         except InputError as exc:
-            raise renamed(exc, field) from None
-    for field, (V, F) in meshes.items():
-        check_mesh(field, V, F)
-    check_same_template(meshes)
-    (V_sr, F), (V_tr, _) = meshes.values()
-    seg = load_segmentation((folder / "inputs" / record.files["segmentation"]).read_bytes(), len(V_sr), F,
-                            source="segmentation")
-    name = record.files[FRAMES_FIELD]
-    try:
-        frames = read_sequence((folder / "inputs" / name).read_bytes(), name, limits)
-        check_sequence_template(frames, len(V_sr), F, name)
+            raise renamed(exc, "source_rest") from None
+        check_mesh("source_rest", V_sr, F)
+        name = record.files[FRAMES_FIELD]
+        try:
+            frames = read_sequence((folder / "inputs" / name).read_bytes(), name, limits)
+            check_sequence_template(frames, len(V_sr), F, name)
+        except InputError as exc:
+            raise renamed(exc, FRAMES_FIELD) from None
+        segmentation, source = (folder / "inputs" / record.files["segmentation"]).read_bytes(), "source_rest"
+    name = record.files["target_rest"]
+    try:  # with its visual: a textured target's result keeps its texture
+        target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
     except InputError as exc:
-        raise renamed(exc, FRAMES_FIELD) from None
-    return V_sr, V_tr, F, seg, frames
+        raise renamed(exc, "target_rest") from None
+    meshes = {source: (V_sr, F), f"{FRAMES_FIELD} frame 0": (frames.frames[0], F),
+              "target_rest": (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))}
+    return validate_inputs(meshes, segmentation, "segmentation", target), frames
 
 
-def _animated_inputs(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
-    """The inputs of a source_animated job: the skinned file's bind pose, frames and segmentation
-    (solver.io.skinning.animated_source), the target checked against its template."""
+def _animated_source(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
+    """The bind pose, faces, segmentation and frames of a source_animated job's skinned file
+    (solver.io.skinning.animated_source)."""
     from solver.io.skinning import animated_source
     inputs = folder / "inputs"
     name = record.files[ANIMATED_FIELD]
     optional = {f: (inputs / record.files[f]).read_bytes() if f in record.files else None
                 for f in ("segmentation", JOINT_PARTS_FIELD)}
     try:
-        V_sr, F, seg, frames = animated_source((inputs / name).read_bytes(), name, fps, optional["segmentation"],
-                                               optional[JOINT_PARTS_FIELD], limits)
+        return animated_source((inputs / name).read_bytes(), name, fps, optional["segmentation"],
+                               optional[JOINT_PARTS_FIELD], limits)
     except InputError as exc:
         raise (renamed(exc, ANIMATED_FIELD) if exc.source == name else exc) from None
-    target = record.files["target_rest"]
-    try:
-        V_tr, F_tr = read_mesh((inputs / target).read_bytes(), target, limits)
-    except InputError as exc:
-        raise renamed(exc, "target_rest") from None
-    meshes = {ANIMATED_FIELD: (V_sr, F), "target_rest": (V_tr, F_tr)}
-    for field, (V, faces) in meshes.items():
-        check_mesh(field, V, faces)
-    check_same_template(meshes)
-    return V_sr, V_tr, F, seg, frames
+
+
+def target_fit_bytes(target_fit: TargetFit) -> bytes:
+    """TARGET_FIT_FILE's content: a sequence job's fit of the template to its target (solver.fit.target), for
+    every chunk and the assembly to read (stored_fit) instead of fitting again."""
+    buf = io.BytesIO()
+    w = target_fit.where
+    np.savez(buf, vertices=target_fit.fit.vertices, seconds=np.float64(target_fit.fit.seconds),
+             error=np.frombuffer(json.dumps(target_fit.fit.error).encode(), np.uint8), face=w.face, bary=w.bary,
+             offset=w.offset, faces=target_fit.faces)
+    return buf.getvalue()
+
+
+def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, TargetFit | None]:
+    """fit_target's answer for a stored sequence job's ``inputs`` (load_sequence_inputs) from the fit its fit
+    job stored in ``folder`` (TARGET_FIT_FILE); inputs of a target on the template come back as they are."""
+    if not inputs.other_topology:
+        return inputs, None
+    with np.load(folder / TARGET_FIT_FILE, allow_pickle=False) as data:
+        fit = TemplateFit(data["vertices"], json.loads(data["error"].tobytes().decode()), float(data["seconds"]))
+        target_fit = TargetFit(fit, CarryMap(data["face"], data["bary"], data["offset"]), data["faces"])
+    return replace(inputs, target_rest=fit.vertices), target_fit
 
 
 def source_frames_glb(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS) -> bytes:
     """The source frames of a stored sequence job as an animated GLB (frame 0 the base, frame k morph target k-1,
     at the job's fps: what result.glb is for the result), for a viewer to play the two in step."""
-    _, _, F, _, frames = load_sequence_inputs(folder, record, examples_dir, limits)
-    return animated_glb(frames.frames, F, record.sequence["fps"])
+    inputs, frames = load_sequence_inputs(folder, record, examples_dir, limits)
+    return animated_glb(frames.frames, inputs.faces, record.sequence["fps"])
 
 
 def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,
@@ -161,7 +208,7 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence")
-    V_sr, V_tr, F, seg, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
+    inputs, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
     plan = chunk_plan(len(frames.frames), seq)
@@ -169,6 +216,8 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
                        "options": seq.model_dump(mode="json"),
                        "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop,
                                    "rq_id": chunk_job_id(job_id, c.index)} for c in plan]}
+    if inputs.other_topology:  # fitted once, by its own job, before any chunk (enqueue_sequence)
+        record.sequence["fit"] = {"rq_id": fit_job_id(job_id)}
     return record
 
 
@@ -181,20 +230,26 @@ def enqueue_sequence(queue, record: JobRecord) -> Job:
     s, q = queue.settings, queue.queue
     common = dict(result_ttl=s.result_ttl_s, failure_ttl=s.failure_ttl_s,
                   retry=Retry(max=s.retries) if s.retries else None)
+    fit = None
+    if record.sequence.get("fit"):  # the chunks wait for the one fit of the template to the target
+        fit = q.enqueue(FIT_FUNCTION, record.id, job_id=record.sequence["fit"]["rq_id"],
+                        description=f"shape transfer {record.id} target fit", job_timeout=s.job_timeout_s,
+                        on_failure=Callback(CHUNK_FAILURE_CALLBACK), **common)
     chunks = []
     for c in record.sequence["chunks"]:
         chunks.append(q.enqueue(CHUNK_FUNCTION, record.id, c["index"], job_id=c["rq_id"],
                                 description=f"shape transfer {record.id} chunk {c['index']}",
                                 job_timeout=s.job_timeout_s, on_failure=Callback(CHUNK_FAILURE_CALLBACK),
-                                **common))
+                                depends_on=fit, **common))
     return q.enqueue(ASSEMBLE_FUNCTION, record.id, job_id=record.id, description=f"shape transfer {record.id} assembly",
                      job_timeout=s.job_timeout_s, depends_on=Dependency(jobs=chunks, enqueue_at_front=True),
                      on_failure=Callback(ASSEMBLE_FAILURE_CALLBACK), **common)
 
 
 def cancel_chunks(queue, record: JobRecord) -> None:
-    """Drop the still-queued chunk jobs of a cancelled sequence (running ones stop on the cancel flag)."""
-    for c in record.sequence["chunks"]:
+    """Drop the still-queued chunk jobs (and fit job) of a cancelled sequence (running ones stop on the cancel
+    flag)."""
+    for c in [*record.sequence["chunks"], *([record.sequence["fit"]] if record.sequence.get("fit") else [])]:
         try:
             job = Job.fetch(c["rq_id"], connection=queue.redis)
         except NoSuchJobError:

@@ -134,7 +134,10 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                 if meta.get("energies"):
                     energies = meta["energies"]
             a_state = assembly.get_status(refresh=False)
-            if a_state == "started":
+            fit = _fetch(queue.redis, record.sequence["fit"]["rq_id"]) if record.sequence.get("fit") else None
+            if fit is not None and fit.get_status(refresh=False) == "started":  # before any chunk can start
+                phase, status = "fitting", "running"
+            elif a_state == "started":
                 phase = (assembly.meta.get("progress") or {}).get("phase", "writing")
                 status = "running"
             elif started:

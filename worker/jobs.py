@@ -20,6 +20,7 @@ from rq.timeouts import JobTimeoutException
 from jobstore.inputs import TEMPLATE_RESULT, iteration_cap, load_job_inputs, load_job_start
 from jobstore.queue import LOST
 from jobstore.records import RESULT_FORMATS, TERMINAL
+from jobstore.sequences import sequence_part
 from jobstore.settings import get_settings
 from jobstore.storage import Storage, open_storage, utcnow
 from solver.io.meshes import mesh_bytes
@@ -138,15 +139,15 @@ def record_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> No
 
 def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
     """job.json after RQ failed an attempt of RQ job ``job`` for ``cause`` (its worker or its work horse died):
-    ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A chunk job fails its sequence job
-    once out of retries (a retried chunk leaves it running)."""
+    ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A chunk or fit job fails its sequence
+    job once out of retries (a retried one leaves it running)."""
     storage = open_storage(get_settings())
-    job_id, _, chunk = job.id.partition("_chunk")
+    job_id, part = sequence_part(job.id)
     record = storage.read_record(job_id)
     if record is None:
         return
     attempt = f"attempt {record.attempts}" + (f" of {record.max_attempts}" if record.max_attempts else "")
-    if chunk:
+    if part:
         if not retried:
             storage.update_record(job_id, status="failed", finished_at=utcnow(),
                                   error=f"{job.id}: {cause}; no retries left")

@@ -1,4 +1,9 @@
-"""The jobs of a sequence (jobstore.sequences): one per chunk, then the assembly.
+"""The jobs of a sequence (jobstore.sequences): the fit of a target of another topology, one per chunk, then the
+assembly.
+
+``fit_sequence_target(job_id)`` fits the template to the target once and
+stores the fit in the job's inputs (jobstore.sequences.TARGET_FIT_FILE); a
+target the template does not fit fails the job with the fit error.
 
 ``run_chunk(job_id, index)`` solves the frames of one chunk (its overlap
 included) and writes chunks/<index>.npz: the raw result vertices (float64),
@@ -24,13 +29,15 @@ from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
 from jobstore.records import TERMINAL
-from jobstore.sequences import SEQUENCE_RESULT_FORMATS, load_sequence_inputs, record_chunks
+from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, load_sequence_inputs, record_chunks,
+                                stored_fit, target_fit_bytes)
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
 from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
                              finish_frames, sequence_template, solve_chunk)
 from solver.io.sequences import sequence_bytes
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+from solver.fit.target import fit_target, output_frames
 from solver.fit.transfer import prepare_template
 from worker.jobs import open_job, record_abandoned
 from worker.progress import JobCancelled, JobLost, publish
@@ -58,12 +65,36 @@ class ChunkProgress:
         publish(self.job, dict(self.meta), self.parent_id)
 
 
-def _fail(storage: Storage, job, job_id: str, reason: str) -> None:
+def _fail(storage: Storage, job, job_id: str, reason: str, waiting: tuple[str, ...] = ()) -> None:
+    """Fail sequence job ``job_id`` for ``reason``; cancel its assembly (it would wait forever) and the RQ jobs
+    ``waiting`` on the failed one."""
     storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
+    for rq_id in (*waiting, job_id):
+        try:
+            Job.fetch(rq_id, connection=job.connection).cancel()
+        except NoSuchJobError:
+            pass
+
+
+def fit_sequence_target(job_id: str) -> dict:
+    """Fit the template to the target of another topology of sequence job ``job_id``, once for all its chunks:
+    jobstore.sequences.TARGET_FIT_FILE. The record stays queued (its first chunk starts it, as without a fit);
+    the job's status shows the ``fitting`` phase while this runs (service.status.sequence_status)."""
+    settings, storage, job, record = open_job(job_id)
+    if record.status in TERMINAL:
+        return {"status": record.status}
     try:
-        Job.fetch(job_id, connection=job.connection).cancel()  # the assembly would wait forever
-    except NoSuchJobError:
-        pass
+        with storage.inputs_folder(job_id) as folder:
+            inputs, _ = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        _, target_fit = fit_target(inputs, TransferOptions(**record.options))
+        storage.write_file(job_id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
+    except Exception as exc:  # a FitError's message carries the fit error
+        job.retries_left = 0
+        reason = (f"target fit timed out after {settings.job_timeout_s} s (job_timeout_s)"
+                  if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
+        _fail(storage, job, job_id, reason, tuple(c["rq_id"] for c in record.sequence["chunks"]))
+        raise
+    return {"status": "fitted", **target_fit.fit.error}
 
 
 def run_chunk(job_id: str, index: int) -> dict:
@@ -79,11 +110,12 @@ def run_chunk(job_id: str, index: int) -> dict:
     try:
         reporter.flush()
         with storage.inputs_folder(job_id) as folder:
-            V_sr, V_tr, F, seg, frames = load_sequence_inputs(folder, record, settings.examples_dir,
-                                                          settings.input_limits)
+            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+            inputs, _ = stored_fit(folder, inputs)
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
-        template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
+        template = sequence_template(prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces,
+                                                      inputs.segmentation, options), record.sequence["ground"])
         solved = solve_chunk(template, frames.frames, chunk, seq, reporter)
         reporter.meta["frames_done"] = chunk.frames
         buf = io.BytesIO()
@@ -130,8 +162,9 @@ def assemble(job_id: str) -> dict:
         tic = time.perf_counter()
         phase("writing")
         with storage.inputs_folder(job_id) as folder:
-            V_sr, V_tr, F, seg, frames = load_sequence_inputs(folder, record, settings.examples_dir,
-                                                          settings.input_limits)
+            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+            inputs, target_fit = stored_fit(folder, inputs)
+        V_sr, V_tr, F, seg = inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation
         options = TransferOptions(**record.options)
         seq = SequenceOptions(**record.sequence["options"])
         plan = record_chunks(record)
@@ -141,8 +174,9 @@ def assemble(job_id: str) -> dict:
         template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
         fps = record.sequence["fps"]
         result = finish_frames(raw, frames.frames, pinned, fps, seq, template)
+        out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
         for fmt in SEQUENCE_RESULT_FORMATS:
-            storage.write_file(job_id, f"result.{fmt}", sequence_bytes(result, F, fps, fmt))
+            storage.write_file(job_id, f"result.{fmt}", sequence_bytes(out_frames, out_faces, fps, fmt, visual))
         phase("measuring")
         seq_options = options.model_copy(update={"ground": "none" if record.sequence["ground"] is None
                                                  else record.sequence["ground"]})
@@ -161,7 +195,10 @@ def assemble(job_id: str) -> dict:
             "per_frame": reports,
             "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
                         "temporal": temporal_quality(frames.frames, result, pinned, options.up, raw)},
-            "options": record.options, "sequence_options": record.sequence["options"]}
+            "options": record.options, "sequence_options": record.sequence["options"],
+            "target_fit": None if target_fit is None else target_fit.report()}
+        if target_fit is not None:  # the job's status shows the quality: the fit error with it
+            report["quality"]["target_fit"] = target_fit.report()
         storage.write_json(job_id, "report.json", report)
         owned = [r for c, s in zip(plan, solved) for r in s.reports if r.frame >= c.start]  # one per frame
         storage.write_json(job_id, "energy.json", {"iterations": [r.frame for r in owned],
