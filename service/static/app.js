@@ -7,6 +7,10 @@ const $ = (id) => document.getElementById(id);
 const FILE_FIELDS = ['source_rest', 'source_pose', 'target_rest', 'segmentation'];
 // an animation's upload: the frames (zip / npz / GLB morph targets, solver/io/sequences.py) instead of the pose
 const FRAME_FILE_FIELDS = ['source_rest', 'source_frames', 'target_rest', 'segmentation'];
+// a skinned, animated character (solver/io/skinning.py): its bind pose is the rest, its animation the frames,
+// its skin weights the segmentation unless one (or a joint_parts map) is given
+const ANIMATED_FILE_FIELDS = ['source_animated', 'target_rest'];
+const ANIMATED_OPTIONAL_FIELDS = ['segmentation', 'joint_parts'];
 const SEQUENCE_FIELDS = ['fps', 'quality_every'];  // the sequence options the form sets
 const ENERGY_REFRESH_MS = 700;  // at most this often while a job runs: the curves file is rewritten as it goes
 
@@ -19,10 +23,14 @@ function selectedSource() {
   return document.querySelector('input[name="source"]:checked').value;
 }
 
-// 'sequence' for a bundled animation or an uploaded frames file, else 'pose'.
+// The uploaded source's motion: 'pose', 'frames' or 'animated'.
+function selectedMotion() {
+  return document.querySelector('input[name="motion"]:checked').value;
+}
+
+// 'sequence' for a bundled animation, an uploaded frames file or an animated character, else 'pose'.
 function selectedKind() {
-  if (selectedSource() === 'files') return document.querySelector('input[name="motion"]:checked').value === 'frames'
-    ? 'sequence' : 'pose';
+  if (selectedSource() === 'files') return selectedMotion() === 'pose' ? 'pose' : 'sequence';
   return state.examples.find((x) => x.name === $('example').value)?.kind || 'pose';
 }
 
@@ -31,8 +39,13 @@ function showSource() {
   $('file-inputs').hidden = !files;
   $('example-inputs').hidden = files;
   const sequence = selectedKind() === 'sequence';
-  $('pose-drop').hidden = sequence;
-  $('frames-drop').hidden = !sequence;
+  const motion = selectedMotion();
+  $('rest-drop').hidden = motion === 'animated';
+  $('pose-drop').hidden = motion !== 'pose';
+  $('frames-drop').hidden = motion !== 'frames';
+  $('animated-drop').hidden = motion !== 'animated';
+  $('joint-parts-drop').hidden = motion !== 'animated';
+  $('segmentation-hint').hidden = motion !== 'animated';
   $('sequence-options').hidden = !sequence;
   $('snapshot-field').hidden = sequence;  // a sequence keeps no iteration snapshots
 }
@@ -116,11 +129,11 @@ function showFieldError(detail) {
   const input = $(name);
   if (input && slot.id !== 'err-form') {
     input.setAttribute('aria-invalid', 'true');
-    if (name === 'example' || FRAME_FILE_FIELDS.includes(name) || name === 'source_pose') {
+    const motions = { source_pose: 'pose', source_frames: 'frames', source_animated: 'animated',
+                      joint_parts: 'animated' };
+    if (name === 'example' || FRAME_FILE_FIELDS.includes(name) || name in motions) {
       document.querySelector(`input[name="source"][value="${name === 'example' ? 'example' : 'files'}"]`).checked = true;
-      if (name === 'source_frames' || name === 'source_pose') {
-        $(name === 'source_frames' ? 'motion-frames' : 'motion-pose').checked = true;
-      }
+      if (name in motions) $(`motion-${motions[name]}`).checked = true;
       showSource();
     }
     input.focus();
@@ -134,10 +147,16 @@ async function submit(event) {
   if (selectedSource() === 'example') {
     form.append('example', $('example').value);
   } else {
-    for (const field of selectedKind() === 'sequence' ? FRAME_FILE_FIELDS : FILE_FIELDS) {
+    const motion = selectedMotion();
+    const fields = { pose: FILE_FIELDS, frames: FRAME_FILE_FIELDS, animated: ANIMATED_FILE_FIELDS }[motion];
+    for (const field of fields) {
       const file = $(field).files[0];
       if (!file) { showFieldError({ field, reason: 'choose or drop a file' }); return; }
       form.append(field, file, file.name);
+    }
+    for (const field of motion === 'animated' ? ANIMATED_OPTIONAL_FIELDS : []) {
+      const file = $(field).files[0];
+      if (file) form.append(field, file, file.name);
     }
   }
   form.append('options', JSON.stringify(options()));
@@ -180,11 +199,11 @@ function age(iso) {
 
 const JOBS_PAGE = 10;
 
-// What a job is: its example, or the names of the files uploaded (posed source or frames → target).
+// What a job is: its example, or the names of the files uploaded (posed source, frames or animated → target).
 function jobName(job) {
   if (job.example) return job.example;
   const n = job.uploaded_names || {};
-  const source = n.source_frames || n.source_pose;
+  const source = n.source_frames || n.source_animated || n.source_pose;
   return source && n.target_rest ? `${source} → ${n.target_rest}` : job.id.slice(-10);
 }
 
@@ -908,6 +927,7 @@ function init() {
   });
   $('motion-pose').addEventListener('change', showSource);
   $('motion-frames').addEventListener('change', showSource);
+  $('motion-animated').addEventListener('change', showSource);
   $('frame-all').addEventListener('click', () => state.viewer?.frame());
   $('grid-toggle').addEventListener('change', () => state.job && state.viewer && showGround(state.job));
   $('wire-toggle').addEventListener('change', (e) => state.viewer?.setWireframe(e.target.checked));

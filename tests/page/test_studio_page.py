@@ -533,3 +533,50 @@ def test_bundled_sequence_plays(page, client, one_worker):
         assert np.abs(before - after).mean() > 0.5, "the source view did not change"
     finally:
         client.delete(f"/v1/jobs/{job_id}")
+
+
+def test_animated_character_upload_plays_on_a_target_of_its_own_mesh(page, one_worker, client):
+    """A skinned, animated character (the bundled skinned anny) uploaded through *Animated character* with its
+    joint_parts map, onto a textured target of another topology: no source rest asked for, the job plays its
+    skinned frames, then the result on the target's own 14,898 vertices, in step."""
+    from service_helpers import REPO
+    skinned = REPO / "examples" / "skinned" / "walk_thin_to_big"
+    target = REPO / "examples" / "targets" / "shoulder_rub_medium_textured.glb"
+    page.check("#source-files")
+    page.check("#motion-animated")
+    assert page.is_hidden("#source_rest") and page.is_hidden("#source_pose") and page.is_hidden("#source_frames")
+    assert page.is_visible("#source_animated") and page.is_visible("#joint_parts")
+    assert page.is_visible("#segmentation-hint")  # optional: the skin's weights
+    page.set_input_files("#source_animated", str(skinned / "character.glb"))
+    page.set_input_files("#joint_parts", str(skinned / "joint_parts.json"))
+    page.set_input_files("#target_rest", str(target))
+    page.fill("#max_iterations", "3")
+    page.fill("#fps", "4")  # the 1.17 s walk sampled at 4 fps
+    page.click("#submit-button")
+    page.wait_for_function("location.hash.startsWith('#job=')")
+    job_id = page.evaluate("location.hash.slice(5)")
+    frames = client.get(f"/v1/jobs/{job_id}").json()["frames"]
+    assert frames == 5
+    page.wait_for_selector("#timeline:not([hidden])", timeout=30000)
+    assert page.get_attribute("#frame-slider", "max") == str(frames - 1)
+    page.wait_for_selector("#job-status.finished", timeout=120000)
+    page.wait_for_function(f"document.getElementById('viewer').dataset.loaded === 'result' && "
+                           f"document.getElementById('viewer').dataset.job === '{job_id}'", timeout=30000)
+    assert "character.glb → shoulder_rub_medium_textured.glb" in page.inner_text("#job-rows")
+    first = page.evaluate("studio.viewer.summary()")
+    assert first["source_pose"]["vertices"] == 13718 and first["result"]["vertices"] == 14898, first
+    assert first["source_pose"]["frame"] == first["result"]["frame"] == 0, first
+    page.fill("#play-fps", "2")  # slow: 5 frames loop in 2.5 s
+    page.click("#play-button")
+    page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 1", timeout=20000)
+    page.click("#play-button")  # pause
+    shown = int(page.get_attribute("#timeline", "data-frame"))
+    now = page.evaluate("studio.viewer.summary()")
+    assert now["source_pose"]["frame"] == now["result"]["frame"] == shown, now
+    page.focus("#frame-slider")
+    page.keyboard.press("End")
+    page.wait_for_function(f"document.getElementById('timeline').dataset.frame === '{frames - 1}'")
+    last = page.evaluate("studio.viewer.summary()")
+    assert last["source_pose"]["frame"] == last["result"]["frame"] == frames - 1, last
+    moved = np.linalg.norm(np.subtract(last["result"]["centroid"], first["result"]["centroid"]))
+    assert moved > 0.005, f"the result moved {moved:.4f} m from frame 0 to frame {frames - 1}"
