@@ -2,7 +2,11 @@
 
 Point-to-point correspondence is the whole contract of the method, so nothing
 here merges, splits or reorders vertices; a file whose loader would do so is
-refused instead.
+refused instead. One exception, for a target read with its visual
+(read_trimesh, ``materials``): an OBJ whose texture coordinates are per face
+corner (a vertex with two UVs along a seam) is split into one vertex per
+position and UV corner, as a glTF stores it, so the seams keep both UVs; such
+a target is a mesh of its own (solver.fit.target fits the template to it).
 """
 import io
 import os
@@ -223,10 +227,23 @@ def read_mesh(path, name: str | None = None,
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
-def _load(data: bytes, ext: str, materials: bool):
-    """trimesh's reading of ``data`` in file order, a glTF's materials only with ``materials``."""
+def _load(data: bytes, ext: str, materials: bool, resolver=None, maintain_order: bool = True):
+    """trimesh's reading of ``data`` in file order, a glTF's materials only with ``materials``; ``resolver``: where
+    an OBJ's material library and texture are found (trimesh.resolvers; None: not read)."""
     kwargs = {"skip_materials": not materials} if ext in ("glb", "gltf") else {}
-    return trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=True, **kwargs)
+    return trimesh.load(io.BytesIO(data), file_type=ext, process=False, maintain_order=maintain_order,
+                        resolver=resolver, **kwargs)
+
+
+def _obj_uv_seams(data: bytes) -> bool:
+    """Whether an OBJ's faces give some vertex two texture coordinates (``f v/vt`` with a vertex on a seam)."""
+    corners = re.findall(rb"(?m)(?<=\s)(-?\d+)/(-?\d+)", b"\n".join(
+        line for line in data.splitlines() if line.lstrip().startswith(b"f ")))
+    uv_of = {}
+    for v, vt in corners:
+        if uv_of.setdefault(v, vt) != vt:
+            return True
+    return False
 
 
 def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LIMITS,
@@ -247,8 +264,12 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
     if not data:
         raise InputError(name, "file is empty")
     check_mesh_header(data, ext, name, limits)
+    # a path's OBJ finds its .mtl and texture next to it
+    resolver = None if isinstance(path, (bytes, bytearray)) else trimesh.resolvers.FilePathResolver(Path(path))
     try:
-        loaded = _load(data, ext, materials)
+        # file order keeps one UV per vertex: a textured OBJ target with seams is split instead (see above)
+        split = materials and ext == "obj" and _obj_uv_seams(data)
+        loaded = _load(data, ext, materials, resolver, maintain_order=not split)
     except Exception as exc:  # trimesh raises many types on corrupt files
         try:  # a glTF whose material or image cannot be read (an external image) is read as geometry
             loaded = _load(data, ext, False) if materials and ext in ("glb", "gltf") else None
@@ -267,7 +288,7 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         raise InputError(name, "contains no triangle faces")
     check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")
     check_limit(name, "has faces:", len(loaded.faces), limits, "max_faces")
-    if ext == "obj":
+    if ext == "obj" and not split:
         in_file = _obj_vertex_count(data)
         if in_file != len(loaded.vertices):
             raise InputError(name, f"{in_file} vertices in the file but {len(loaded.vertices)} after loading "

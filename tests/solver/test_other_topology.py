@@ -105,3 +105,35 @@ def test_a_sphere_target_fails_with_the_fit_error(tmp_path):
     assert done.returncode == 2 and done.stderr.strip().count("\n") == 0
     assert "target_rest: the source's template does not fit this target" in done.stderr and "mean" in done.stderr
     assert not (tmp_path / "r.glb").exists()
+
+
+def test_a_textured_obj_target_with_uv_seams_comes_back_with_its_uvs(tmp_path):
+    """An OBJ as modelling tools write it: one ``v`` per position, its UVs per face corner (``f v/vt``, a
+    vertex on a seam with two), with its .mtl and texture: the result GLB has one vertex per position and UV
+    corner with the UVs and texture of the same target as GLB, not one UV per vertex smeared across the seams."""
+    given = read_trimesh(TARGETS / f"{TEXTURED}_textured.glb")
+    V, uv, F = np.asarray(given.vertices), np.asarray(given.visual.uv), np.asarray(given.faces)
+    positions, at = np.unique(V, axis=0, return_inverse=True)
+    at = at.reshape(-1)
+    assert len(positions) < len(V)  # the GLB splits its seams: the OBJ shares those positions
+    image = given.visual.material.baseColorTexture
+    image.save(tmp_path / "skin.png")
+    (tmp_path / "target.mtl").write_text("newmtl skin\nKd 1 1 1\nmap_Kd skin.png\n")
+    lines = ["mtllib target.mtl", "usemtl skin", *("v " + " ".join(map(repr, map(float, p))) for p in positions),
+             *("vt " + " ".join(map(repr, map(float, t))) for t in uv),
+             *(" ".join(["f", *(f"{at[k] + 1}/{k + 1}" for k in face)]) for face in F)]
+    (tmp_path / "target.obj").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "result.glb"
+    done = run("run", "--case", EXAMPLES / TEXTURED, "--target-rest", tmp_path / "target.obj", "--out", out,
+               "--max-iters", 2)
+    assert done.returncode == 0, done.stderr
+    result, read = read_trimesh(out), read_trimesh(tmp_path / "target.obj")
+    assert len(result.vertices) == len(read.vertices) == len(V) and np.array_equal(result.faces, read.faces)
+    assert np.allclose(result.visual.uv, read.visual.uv, atol=1e-6)
+    # each vertex read is one of the GLB's (position and UV): the seams keep both UVs
+    from scipy.spatial import cKDTree
+    d, nearest = cKDTree(np.c_[V, uv]).query(np.c_[read.vertices, read.visual.uv])
+    assert d.max() < 1e-6 and len(set(nearest)) == len(V)
+    assert np.array_equal(np.asarray(result.visual.material.baseColorTexture), np.asarray(image))
+    checked = gltf_report(out)
+    assert checked["issues"]["numErrors"] == 0 and checked["info"]["hasTextures"], checked["issues"]
