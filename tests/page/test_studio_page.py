@@ -429,6 +429,24 @@ def test_drop_a_contact_group_and_resolve(page, client, one_worker):
     screenshot(page, "studio-resolved.png")
 
 
+def plays_in_step(page, fps: int, frames: int, reach: int) -> dict:
+    """Play the open sequence job at ``fps`` until frame ``reach``, pause, then go to its last frame by keyboard:
+    source and result show the same frame each time; the viewer's summary at the last frame."""
+    page.fill("#play-fps", str(fps))
+    page.click("#play-button")
+    page.wait_for_function(f"Number(document.getElementById('timeline').dataset.frame) >= {reach}", timeout=20000)
+    page.click("#play-button")  # pause
+    shown = int(page.get_attribute("#timeline", "data-frame"))
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == shown, summary
+    page.focus("#frame-slider")
+    page.keyboard.press("End")
+    page.wait_for_function(f"document.getElementById('timeline').dataset.frame === '{frames - 1}'")
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == frames - 1, summary
+    return summary
+
+
 def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     """An animation through the page: frames uploaded (8 frames of the bundled walk, as .npz), per-frame
     progress, then the source frames and the animated result play in step with the per-frame quality chart."""
@@ -480,18 +498,7 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     assert int(page.get_attribute("#frame-chart", "data-rows")) >= 2  # penetrations, ground contacts, foot slide
 
     # play: the displayed frame advances, source and result together, and the meshes move
-    page.fill("#play-fps", "10")
-    page.click("#play-button")
-    page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 3", timeout=20000)
-    page.click("#play-button")  # pause
-    shown = int(page.get_attribute("#timeline", "data-frame"))
-    summary = page.evaluate("studio.viewer.summary()")
-    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == shown, summary
-    page.focus("#frame-slider")
-    page.keyboard.press("End")
-    page.wait_for_function("document.getElementById('timeline').dataset.frame === '7'")
-    summary = page.evaluate("studio.viewer.summary()")
-    assert summary["source_pose"]["frame"] == summary["result"]["frame"] == 7, summary
+    summary = plays_in_step(page, fps=10, frames=8, reach=3)
     before = pixels(page.locator("#viewer-canvas"))
     page.keyboard.press("Home")
     page.wait_for_function("document.getElementById('timeline').dataset.frame === '0'")
@@ -566,17 +573,6 @@ def test_animated_character_upload_plays_on_a_target_of_its_own_mesh(page, one_w
     first = page.evaluate("studio.viewer.summary()")
     assert first["source_pose"]["vertices"] == 13718 and first["result"]["vertices"] == 14898, first
     assert first["source_pose"]["frame"] == first["result"]["frame"] == 0, first
-    page.fill("#play-fps", "2")  # slow: 5 frames loop in 2.5 s
-    page.click("#play-button")
-    page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 1", timeout=20000)
-    page.click("#play-button")  # pause
-    shown = int(page.get_attribute("#timeline", "data-frame"))
-    now = page.evaluate("studio.viewer.summary()")
-    assert now["source_pose"]["frame"] == now["result"]["frame"] == shown, now
-    page.focus("#frame-slider")
-    page.keyboard.press("End")
-    page.wait_for_function(f"document.getElementById('timeline').dataset.frame === '{frames - 1}'")
-    last = page.evaluate("studio.viewer.summary()")
-    assert last["source_pose"]["frame"] == last["result"]["frame"] == frames - 1, last
+    last = plays_in_step(page, fps=2, frames=frames, reach=1)  # slow: 5 frames loop in 2.5 s
     moved = np.linalg.norm(np.subtract(last["result"]["centroid"], first["result"]["centroid"]))
     assert moved > 0.005, f"the result moved {moved:.4f} m from frame 0 to frame {frames - 1}"
