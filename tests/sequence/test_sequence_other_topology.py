@@ -143,3 +143,21 @@ def test_a_chunked_sequence_job_fits_once_and_carries_every_frame(client, one_wo
     assert np.abs(frames - expected).max() < 1e-5
     npz = np.load(io.BytesIO(client.get(status["links"]["result_npz"]).content))
     assert np.abs(npz["frames"] - expected).max() < 1e-5 and npz["uv"].shape == (14898, 2)
+
+
+def test_a_target_the_template_cannot_fit_fails_the_sequence_job_before_any_chunk(client, one_worker, files,
+                                                                                   settings):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    sphere.apply_translation([0.0, 0.5, 0.0])
+    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
+                                                                              "source_frames")}
+    upload["target_rest"] = ("sphere.ply", sphere.export(file_type="ply"))
+    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
+    assert r.status_code == 202, r.text
+    status = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=120)
+    assert status["status"] == "failed" and "the source's template does not fit this target" in status["error"]
+    from jobstore.queue import JobQueue
+    redis = JobQueue(settings).redis
+    record = json.loads((settings.storage_dir / "jobs" / status["id"] / "job.json").read_text())
+    for chunk in record["sequence"]["chunks"]:  # never run: cancelled with the job
+        assert Job.fetch(chunk["rq_id"], connection=redis).get_status() == "canceled"
