@@ -24,6 +24,7 @@ from solver.options import TransferOptions
 from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
                          pose_step, prior_metric)
 from solver.fit.resolve import resolve_penetrations
+from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.terms.shape import laplacian_shape, vertex_normals
 from solver.io.validate import check_mesh, check_same_template
@@ -270,7 +271,7 @@ def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarr
 
 def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
     """The largest distance a vertex moved from ``before`` to V (both (n, 3))."""
-    return float(np.sqrt(np.max(np.sum((V - before) ** 2, axis=1))))
+    return float(np.sqrt(np.max(squared_norms(V - before))))
 
 
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):

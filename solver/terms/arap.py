@@ -20,6 +20,7 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
+from solver.rows import squared_norms
 from solver.sparse_solve import factor_spd
 
 VOLUME_REFRESH = 5  # steps between recomputations of Z = (L + αI)⁻¹ G
@@ -133,7 +134,7 @@ def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndar
     i, j = step.edges[:, 0], step.edges[:, 1]
     d = V[i] - V[j]
     ri, rj = spokes
-    return float(np.sum(step.weights * (np.sum((d - ri) ** 2, 1) + np.sum((d - rj) ** 2, 1))) / 2)
+    return float(np.sum(step.weights * (squared_norms(d - ri) + squared_norms(d - rj))) / 2)
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray) -> np.ndarray:

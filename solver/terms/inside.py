@@ -11,6 +11,7 @@ import numpy as np
 import trimesh
 from trimesh.ray import ray_pyembree
 
+from solver.rows import squared_norms
 from solver.segmentation import PartGeometry
 
 
@@ -164,7 +165,7 @@ class NearPairs:
         vertex and a surface is their motion relative to each other, which a translation of both leaves as
         it is (the pose step moves the whole body by the root's translation)."""
         d = V - self.at
-        return np.sqrt(np.sum((d - 0.5 * (d.min(0) + d.max(0))) ** 2, axis=1))
+        return np.sqrt(squared_norms(d - 0.5 * (d.min(0) + d.max(0))))
 
     def penetrations(self, V: np.ndarray, geo: PartGeometry, method: str,
                      allowed: np.ndarray | None = None) -> Penetrations:
