@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import igl
 import numpy as np
 import trimesh
 
@@ -269,6 +270,23 @@ def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarr
                                                template.target_rest * s, template.faces, template.segmentation))
 
 
+def surface_centroid(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(3,) the centroid of the surface (V (n, 3), F (m, 3)): the area-weighted mean of its face centroids, the
+    same for any tessellation of one surface (a vertex mean is not: it follows where the vertices are dense)."""
+    area = igl.doublearea(V, F)
+    return (area[:, None] * V[F].mean(axis=1)).sum(axis=0) / area.sum()
+
+
+def placement_shift(V: np.ndarray, F: np.ndarray, source_pose: np.ndarray, source_rest: np.ndarray,
+                    target_rest: np.ndarray, up: np.ndarray, on_ground: bool) -> np.ndarray:
+    """(3,) the translation that puts the result V (n, 3) where source_pose puts the source: its surface
+    centroid (surface_centroid) off the source pose's by the target's rest offset from the source's rest,
+    along the ground only when ``on_ground`` (the ground holds the heights). All (n, 3), faces F, one unit."""
+    shift = (surface_centroid(source_pose, F) + surface_centroid(target_rest, F) - surface_centroid(source_rest, F)
+             - surface_centroid(V, F))
+    return shift - up * (shift @ up) if on_ground else shift
+
+
 def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
     """The largest distance a vertex moved from ``before`` to V (both (n, 3))."""
     return float(np.sqrt(np.max(squared_norms(V - before))))
@@ -457,6 +475,13 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                                     o.pose_damping, bounds, o.pose_max_shift, *prior(V, c, pens),
                                     o.pose_translation_damping), c, model)
     tic = clock.add("pose_step", tic)
+    if pins is None and previous is None:
+        # Nothing in the energy holds the body along the ground (the contacts between parts, the shape and
+        # the volume move with it, the ground holds heights only), and the pose steps let it drift there: on
+        # hands_on_hips_thin_to_big the hips went 27 mm back in 30 iterations, 44 mm in 120, and a target
+        # of another topology drifted at another rate. The result is placed instead, by its surface: the
+        # same for any mesh of the same body. A sequence's warm frames follow their pins and the frame before.
+        V = V + placement_shift(V, F, pose, tp.source_rest, tp.target_rest, up, ground is not None)
     if o.resolve_penetrations:
         V, final_pens = resolve_pose(tp, V, testable, ground)
         tic = clock.add("resolve", tic)
