@@ -11,58 +11,89 @@ from service_helpers import gltf_report
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.fit.carry import carried, carry_map
 from solver.fit.target import FitError, fit_target, output_mesh
-from solver.fit.transfer import transfer
+from solver.fit.transfer import transfer, up_vector
 from solver.io.cases import case_inputs, case_options
 from solver.io.meshes import read_trimesh
 from solver_cases import EXAMPLES, case, inputs, run, solved
 
-REMESHED, TEXTURED = "step_contact_free", "shoulder_rub_medium"
+REMESHED, CONTACT, TEXTURED = "step_contact_free", "hands_on_hips_thin_to_big", "shoulder_rub_medium"
 TARGETS = EXAMPLES / "targets"
 
 
 @lru_cache(maxsize=None)
-def remeshed():
-    """(target mesh, inputs on the fitted template, the fit, the result) of the remeshed example."""
-    target = read_trimesh(TARGETS / f"{REMESHED}_remeshed.glb")
-    options = case_options(case(REMESHED))
-    fitted, target_fit = fit_target(case_inputs(case(REMESHED), target), options)
+def remeshed(name: str = REMESHED):
+    """(target mesh, inputs on the fitted template, the fit, the result) of a remeshed example."""
+    target = read_trimesh(TARGETS / f"{name}_remeshed.glb")
+    options = case_options(case(name))
+    fitted, target_fit = fit_target(case_inputs(case(name), target), options)
     return target, fitted, target_fit, transfer(fitted, options)
 
 
-def pulled_back() -> np.ndarray:
-    """(n, 3) the remeshed example's result on its own mesh, evaluated at each vertex of the unremeshed
+def pulled_back(name: str = REMESHED) -> np.ndarray:
+    """(n, 3) a remeshed example's result on its own mesh, evaluated at each vertex of the unremeshed
     target (its place on the remeshed one at rest): comparable vertex for vertex with the same-topology result."""
-    target, fitted, target_fit, result = remeshed()
+    target, fitted, target_fit, result = remeshed(name)
     V, F, _ = output_mesh(result.vertices, fitted, target_fit)
-    return carried(V, F, carry_map(np.asarray(target.vertices), F, case(REMESHED).meshes["target_rest"]))
+    return carried(V, F, carry_map(np.asarray(target.vertices), F, case(name).meshes["target_rest"]))
 
 
-def test_the_remeshed_target_comes_back_on_its_own_mesh_and_near_the_same_topology_result():
-    target, fitted, target_fit, result = remeshed()
+def along_ground(d: np.ndarray, name: str) -> np.ndarray:
+    """(3,) the mean of the differences d (n, 3) along the ground of case ``name``."""
+    up = up_vector(case_options(case(name)).up)
+    mean = d.mean(axis=0)
+    return mean - up * (mean @ up)
+
+
+@pytest.mark.parametrize("name", [REMESHED, CONTACT])
+def test_the_remeshed_target_comes_back_on_its_own_mesh_and_near_the_same_topology_result(name):
+    target, fitted, target_fit, result = remeshed(name)
     V, F, _ = output_mesh(result.vertices, fitted, target_fit)
     assert len(V) == len(target.vertices) == 8234 and np.array_equal(F, target.faces)
     assert target_fit.fit.error["fraction_beyond_threshold"] == 0.0 and target_fit.fit.error["mean"] < 2e-3
     # at rest the carry gives the target back exactly
     rest, _, _ = output_mesh(fitted.target_rest, fitted, target_fit)
     assert np.abs(rest - target.vertices).max() < 1e-9
-    d = np.linalg.norm(pulled_back() - solved(REMESHED).vertices, axis=1)
-    assert d.mean() < 5e-3, d.mean()
+    d = pulled_back(name) - solved(name).vertices
+    # placed by its surface, the same surface on both meshes: the body stands where the same-topology result
+    # stands (the pose steps' drift along the ground put them 20 mm apart on CONTACT before)
+    assert np.linalg.norm(along_ground(d, name)) < 5e-3, along_ground(d, name)
+    if name == REMESHED:
+        assert np.linalg.norm(d, axis=1).mean() < 5e-3, np.linalg.norm(d, axis=1).mean()
 
 
-def test_the_remeshed_target_meets_the_same_bars_as_the_same_topology_transfer():
-    _, fitted, _, result = remeshed()
-    c, options = case(REMESHED), case_options(case(REMESHED))
+@pytest.mark.parametrize("name", [REMESHED, CONTACT])
+def test_the_remeshed_target_meets_the_same_bars_as_the_same_topology_transfer(name):
+    _, fitted, _, result = remeshed(name)
+    c, options = case(name), case_options(case(name))
     ours = evaluate_case(c, result.vertices, options, metric_setup(fitted, options))
-    same = evaluate_case(c, solved(REMESHED).vertices, options, metric_setup(inputs(REMESHED), options))
+    same = evaluate_case(c, solved(name).vertices, options, metric_setup(inputs(name), options))
     for report in (ours, same):
         assert report["penetration"]["non_adjacent"]["vertices"] == 0
         assert report["penetration"]["below_ground"]["vertices"] == 0
         assert report["contacts"]["ground_kept_fraction"] >= 0.9
+    if same["contacts"]["pairs_kept_fraction"] is not None:
+        assert ours["contacts"]["pairs_kept_fraction"] >= same["contacts"]["pairs_kept_fraction"] - 0.05
     assert ours["shape"]["edge_error_mean_pct"] <= 1.5 * same["shape"]["edge_error_mean_pct"]
     assert ours["shape"]["volume_error_mean_pct"] < 2.0
     # part turns against the naive transfer need the template's own correspondence: on the pulled-back result
-    back = evaluate_case(c, pulled_back(), options, metric_setup(inputs(REMESHED), options))
+    back = evaluate_case(c, pulled_back(name), options, metric_setup(inputs(name), options))
     assert back["naturalness"]["off_chain_max_deg"] <= same["naturalness"]["off_chain_max_deg"] + 1.0
+
+
+def test_a_t_pose_target_fails_naming_the_pose_and_the_fit_error():
+    """Arms level against the source's A-pose: the fit covers the target, but the template had to turn its
+    arms to do it, and the transfer would keep that turn (the arms raised 45 degrees in the result)."""
+    options = case_options(case(REMESHED))
+    tpose = read_trimesh(TARGETS / f"{REMESHED}_tpose.glb")
+    with pytest.raises(FitError, match="rest pose is not the source's") as err:
+        fit_target(case_inputs(case(REMESHED), tpose), options)
+    error = err.value.error
+    assert error["fraction_beyond_threshold"] <= options.fit_max_fraction  # the surface alone would pass
+    assert error["turned_part"].startswith("upper_arm") and error["largest_turn_deg"] > options.fit_max_turn_deg
+    assert "fit error mean" in str(err.value)
+    # the bodies in the source's rest pose turn no part by as much
+    for name in (REMESHED, CONTACT):
+        assert remeshed(name)[2].fit.error["largest_turn_deg"] < options.fit_max_turn_deg / 2
 
 
 def test_a_same_topology_target_is_not_fitted():
