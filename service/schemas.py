@@ -152,7 +152,8 @@ class JobStatus(BaseModel):
     quality: dict | None = Field(None, description="Quality report of the result (finished jobs); for a target "
                                                    "of another topology than the source's, target_fit: the fit "
                                                    "error of the template (mean, max, fraction_beyond_threshold, "
-                                                   "input units).")
+                                                   "input units; largest_turn_deg, turned_part: its part turned "
+                                                   "most from the source's rest pose).")
     options: dict = Field(default_factory=dict)
     links: JobLinks
     kind: JobKind = "pose"

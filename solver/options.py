@@ -161,6 +161,11 @@ class TransferOptions(BaseModel):
         0.01, ge=0, le=1,
         description="The most of such a target's vertices that may lie beyond fit_threshold_ratio; more fails the "
                     "transfer with the fit error (the target is not a roughly human A-pose like the source's).")
+    fit_max_turn_deg: float = Field(
+        15.0, gt=0, le=180,
+        description="The most any part of the template fitted to such a target may turn from the source's rest "
+                    "pose, relative to its parent, in degrees; more fails the transfer: the target's rest pose is "
+                    "not the source's (a T-pose against an A-pose), and the result would keep that turn.")
     up: UpAxis = Field("y", description="Up axis; the ground is orthogonal to it.")
     ground: Union[Literal["auto", "none"], float] = Field(
         "auto", description="'auto': lowest point of source_pose; 'none': no ground; a number: the height.")

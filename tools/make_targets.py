@@ -9,6 +9,9 @@ Usage (the textured target needs the optional ``fixtures`` dependencies for anny
 * ``<case>_remeshed.glb`` (REMESHED): the target body of the case (anny, A-pose, metres, Y up) decimated by
   libigl's edge-collapse decimation (``igl.decimate``) to 60 % of its faces: 8,234 of its 13,718 vertices,
   none of its faces kept as they were.
+* ``<case>_tpose.glb`` (TPOSED): the target body of the case with each arm (upper arm, forearm, hand) turned
+  rigidly about its shoulder joint (the seam's centroid, solver.segmentation.joints) until the line from the
+  joint to the hand's centroid is level: a T-pose against the source's A-pose, decimated like the remeshed ones.
 * ``<case>_textured.glb`` (TEXTURED): the target body of the case with anny's own UV map and a small
   generated texture (256 x 256 PNG inside the GLB: a checker in a colour per quarter of the UV square), as a
   glTF viewer needs it: one vertex per distinct (position, UV) corner, so its UV seams give it more vertices
@@ -26,16 +29,21 @@ import igl
 import numpy as np
 import trimesh
 from PIL import Image
+from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver.io.cases import load_case  # noqa: E402
+from solver.fit.transfer import up_vector  # noqa: E402
+from solver.io.cases import case_inputs, case_options, load_case  # noqa: E402
+from solver.segmentation import joints, part_geometry  # noqa: E402
 
 OUT_DIR = ROOT / "examples" / "targets"
 # the cases whose target bodies are remeshed / textured
 REMESHED = ("step_contact_free", "hands_on_hips_thin_to_big")
 TEXTURED = ("shoulder_rub_medium",)
+TPOSED = ("step_contact_free",)
+ARM_CHAINS = (("upper_arm_l", "forearm_l", "hand_l"), ("upper_arm_r", "forearm_r", "hand_r"))
 REMESH_FRACTION = 0.6
 TEXTURE_SIZE = 256
 
@@ -60,6 +68,24 @@ def remeshed(V: np.ndarray, F: np.ndarray, fraction: float = REMESH_FRACTION) ->
     """(V (n, 3), F (m, 3)) decimated by edge collapses to ``fraction`` of its faces."""
     U, G, _, _ = igl.decimate(V, F, int(len(F) * fraction))
     return trimesh.Trimesh(U, G, process=False)
+
+
+def t_posed(V: np.ndarray, F: np.ndarray, seg, up: np.ndarray) -> np.ndarray:
+    """(n, 3) V with each arm of ARM_CHAINS turned rigidly about its first part's joint until the line from
+    the joint to the hand's vertex centroid is level (perpendicular to ``up``), segmentation ``seg``."""
+    centres = joints(V, seg, part_geometry(F, seg, len(V)))
+    out = V.copy()
+    for chain in ARM_CHAINS:
+        parts = [seg.parts.index(name) for name in chain]
+        joint = centres[parts[0]]
+        arm = V[seg.labels == parts[-1]].mean(axis=0) - joint
+        level = arm - up * (arm @ up)
+        axis = np.cross(arm, level)
+        angle = np.arctan2(np.linalg.norm(axis), arm @ level)
+        turn = Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+        moved = np.isin(seg.labels, parts)
+        out[moved] = (V[moved] - joint) @ turn.T + joint
+    return out
 
 
 def texture_image(size: int = TEXTURE_SIZE) -> Image.Image:
@@ -102,6 +128,15 @@ def main(argv=None) -> int:
         mesh.export(written[-1])
         rows.append(f"- `{written[-1].name}`: decimated to 60 % of its faces ({len(mesh.vertices):,} vertices, "
                     f"{len(mesh.faces):,} triangles; the template has 13,718 and 27,420).")
+    for name in TPOSED:
+        case = load_case(ROOT / "examples" / name)
+        arms_level = t_posed(case.meshes["target_rest"], case.faces, case_inputs(case).segmentation,
+                             up_vector(case_options(case).up))
+        mesh = remeshed(arms_level, case.faces)
+        written.append(args.out / f"{name}_tpose.glb")
+        mesh.export(written[-1])
+        rows.append(f"- `{written[-1].name}`: its arms turned level about the shoulders (a T-pose; the source is in "
+                    f"an A-pose), decimated to 60 % ({len(mesh.vertices):,} vertices).")
     uv, face_uv = anny_uv()
     for name in TEXTURED:
         case = load_case(ROOT / "examples" / name)

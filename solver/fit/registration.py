@@ -23,7 +23,9 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial.transform import Rotation
 
+from solver.fit.pose import part_motions
 from solver.sparse_solve import factor_spd
 from solver.terms.contact import heights
 from solver.terms.shape import vertex_adjacency, vertex_normals
@@ -138,6 +140,17 @@ def fit_error(fitted: np.ndarray, F: np.ndarray, Vt: np.ndarray, threshold: floa
     d = np.sqrt(igl.point_mesh_squared_distance(Vt, fitted, F)[0])
     return {"mean": float(d.mean()), "max": float(d.max()), "threshold": float(threshold),
             "fraction_beyond_threshold": float(np.mean(d > threshold)), "target_vertices": int(len(Vt))}
+
+
+def part_turns(template: np.ndarray, fitted: np.ndarray, labels: np.ndarray, parent: np.ndarray) -> np.ndarray:
+    """(k,) degrees each part turned from the template (n, 3) to the fitted template (n, 3), relative to its
+    parent part (``parent`` (k,), -1 for the root, whose own turn is 0): best-fit part rotations
+    (solver.fit.pose.part_motions), so a body fitted in the template's rest pose turns a few degrees, an arm
+    raised from an A-pose to a T-pose tens."""
+    R, _ = part_motions(template, fitted, labels, len(parent))
+    relative = np.swapaxes(R[np.maximum(parent, 0)], 1, 2) @ R
+    relative[parent < 0] = np.eye(3)
+    return np.degrees(np.linalg.norm(Rotation.from_matrix(relative).as_rotvec(), axis=1))
 
 
 def fit_template(template: np.ndarray, F: np.ndarray, target: np.ndarray, target_faces: np.ndarray,

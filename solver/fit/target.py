@@ -12,13 +12,14 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.fit.carry import CarryMap, carried, carry_map
-from solver.fit.registration import TemplateFit, fit_template
+from solver.fit.registration import TemplateFit, fit_template, part_turns
 from solver.fit.transfer import TransferInputs, up_vector
 from solver.options import TransferOptions
 
 
 class FitError(InputError):
-    """The template could not be fitted to the target: ``error`` holds the fit's figures (fit_error)."""
+    """The template could not be fitted to the target: ``error`` holds the fit's figures (fit_error, and the
+    largest part turn: largest_turn_deg, turned_part)."""
 
     def __init__(self, reason: str, error: dict):
         self.error = error
@@ -33,18 +34,28 @@ class TargetFit:
     faces: np.ndarray  # (l, 3) the target's own faces
 
     def report(self) -> dict:
-        """JSON-ready: the fit error (input units), its time, and both vertex counts."""
+        """JSON-ready: the fit error (input units), the largest part turn (degrees, and which part), the fit's
+        time, and both vertex counts."""
         return {**self.fit.error, "seconds": self.fit.seconds, "template_vertices": int(len(self.fit.vertices))}
 
 
 def fit_failure(error: dict, options: TransferOptions) -> str | None:
-    """Why a fit with ``error`` (fit_error's figures) is refused under ``options``, or None."""
+    """Why a fit with ``error`` (fit_error's figures and the largest part turn) is refused under ``options``,
+    or None."""
+    figures = (f"mean {error['mean']:.4g}, max {error['max']:.4g}, {error['fraction_beyond_threshold']:.1%} "
+               f"farther than {error['threshold']:.4g}")
     if error["fraction_beyond_threshold"] > options.fit_max_fraction:
         return (f"the source's template does not fit this target: {error['fraction_beyond_threshold']:.1%} of its "
                 f"vertices are farther than {error['threshold']:.4g} ({options.fit_threshold_ratio:g} of its "
                 f"height) from the fitted template, over fit_max_fraction {options.fit_max_fraction:g} (mean "
                 f"{error['mean']:.4g}, max {error['max']:.4g}; the fit needs a roughly human target in the "
                 f"source's rest pose and up axis)")
+    if error["largest_turn_deg"] > options.fit_max_turn_deg:
+        return (f"the target's rest pose is not the source's: the template fitted to it turns its "
+                f"{error['turned_part']} {error['largest_turn_deg']:.0f} degrees from the source's rest pose "
+                f"(relative to its parent), over fit_max_turn_deg {options.fit_max_turn_deg:g}; the transfer "
+                f"would keep that turn in the result (a T-pose target against an A-pose source: give the target "
+                f"in the source's rest pose; fit error {figures})")
     return None
 
 
@@ -56,6 +67,10 @@ def fit_target(inputs: TransferInputs, options: TransferOptions) -> tuple[Transf
     V_t = np.asarray(inputs.target.vertices, np.float64)
     F_t = np.asarray(inputs.target.faces, np.int64)
     fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio)
+    seg = inputs.segmentation
+    turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, np.asarray(seg.parent))
+    fit = replace(fit, error={**fit.error, "largest_turn_deg": float(turns.max()),
+                              "turned_part": seg.parts[int(np.argmax(turns))]})
     reason = fit_failure(fit.error, options)
     if reason is not None:
         raise FitError(reason, fit.error)
