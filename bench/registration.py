@@ -9,7 +9,8 @@ from: the same-topology transfer of the case (the baseline, in the same run), th
 Times are medians of ``--repeats`` runs (the machine has 2 cores shared with other work: noisy). *pulled
 back*: the result on the target's mesh evaluated at the unremeshed target's vertices (each at its closest
 place on the remeshed target at rest, solver.fit.carry) against the same-topology result, mm; *ground
-offset*: the mean of that difference along the ground; *placed*: the distance with it removed.
+offset*: the mean of that difference along the ground; *placed*: the distance with it removed. Then each
+target the fit must refuse (REFUSED: a T-pose) with the fit's time and the FitError's reason.
 """
 import argparse
 import statistics
@@ -20,7 +21,7 @@ import numpy as np
 
 from solver.evaluation.metrics import measure, metric_setup
 from solver.fit.carry import carried, carry_map
-from solver.fit.target import fit_target, output_mesh
+from solver.fit.target import FitError, fit_target, output_mesh
 from solver.fit.transfer import transfer
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.io.meshes import read_trimesh
@@ -30,6 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 TARGETS = {f"{case}_{kind}.glb": case for case, kind in (("step_contact_free", "remeshed"),
                                                            ("hands_on_hips_thin_to_big", "remeshed"),
                                                            ("shoulder_rub_medium", "textured"))}
+# targets the fit must refuse, and the case each was made from: a T-pose against the A-pose source
+REFUSED = {"step_contact_free_tpose.glb": "step_contact_free"}
 MM = 1000.0
 
 
@@ -57,8 +60,7 @@ def measure_target(name: str, case_name: str, repeats: int) -> dict:
         total.append(time.perf_counter() - tic)
     back = pulled_back(V, F, np.asarray(target.vertices, np.float64), case.meshes["target_rest"])
     d = np.linalg.norm(back - baseline.vertices, axis=1) * MM
-    # the same with the mean offset along the ground removed: where on the ground the solver places the body
-    # (by the root part's vertex centroid) depends on how the fitted template's vertices are spread
+    # the same with the mean offset along the ground removed: what is left is the result's own shape and pose
     up = np.eye(3)["xyz".index(options.up[-1])]
     offset = (back - baseline.vertices).mean(axis=0)
     along_ground = offset - up * (offset @ up)
@@ -71,6 +73,19 @@ def measure_target(name: str, case_name: str, repeats: int) -> dict:
             "inside": quality["penetration"]["non_adjacent"]["vertices"],
             "pairs_kept": quality["contacts"]["pairs_kept_fraction"], "mesh": (V, F, target.visual),
             "baseline": baseline.vertices, "template_faces": case.faces}
+
+
+def refusal(name: str, case_name: str) -> dict:
+    """The fit of a target it must refuse: its time and the FitError's reason and figures."""
+    case = load_case(ROOT / "examples" / case_name)
+    target = read_trimesh(ROOT / "examples" / "targets" / name)
+    tic = time.perf_counter()
+    try:
+        fit_target(case_inputs(case, target), case_options(case))
+    except FitError as err:
+        return {"target": name, "case": case_name, "fit_s": time.perf_counter() - tic, "reason": str(err),
+                "fit": err.error}
+    raise SystemExit(f"{name}: the fit was not refused")
 
 
 def render(rows: list[dict], path: Path) -> None:
@@ -105,6 +120,10 @@ def main(argv=None) -> int:
               f"{r['total_s'] / r['same_s']:.2f} | {r['pulled_back_mean_mm']:.1f} / {r['pulled_back_max_mm']:.1f} | "
               f"{r['ground_offset_mm']:.1f} | {r['placed_mean_mm']:.1f} | "
               f"{r['inside']} | {'–' if r['pairs_kept'] is None else format(r['pairs_kept'], '.0%')} |")
+    for name, case in REFUSED.items():
+        r = refusal(name, case)
+        print(f"\n{r['target']} ({r['case']}), fit {r['fit_s']:.1f} s, largest part turn "
+              f"{r['fit']['largest_turn_deg']:.1f} deg ({r['fit']['turned_part']}): {r['reason']}")
     if args.render is not None:
         render(rows, args.render)
     return 0
