@@ -492,7 +492,9 @@ def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: s
     """A zip of one mesh per frame, frame_0000.<fmt> ..., in frame order."""
     from solver.io.meshes import mesh_bytes
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+    # deflate level 1: a third of the default's CPU time on PLY frames, and no bigger (60 walk frames of 13.7k
+    # vertices: 0.62 s and 16.8 MB against 1.87 s and 17.2 MB), in the sequence assembly no worker shares
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
         width = max(4, len(str(len(frames) - 1)))
         for k, V in enumerate(frames):
             archive.writestr(f"{prefix}_{k:0{width}d}.{fmt}", mesh_bytes(V, faces, fmt))
