@@ -399,12 +399,12 @@ def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
 
 
 def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    vn = np.zeros_like(V)
-    for c in range(3):
-        np.add.at(vn, F[:, c], fn)
-    norm = np.linalg.norm(vn, axis=1, keepdims=True)
-    return np.where(norm > 0, vn / np.maximum(norm, 1e-300), np.array([0.0, 1.0, 0.0]))
+    """solver.terms.shape.vertex_normals (libigl's, a fifth of the CPU time of summing face normals with
+    np.add.at: most of an animated GLB's writing), +Y where a vertex has none (in no face, or only degenerate
+    ones), so that every glTF normal is a unit vector."""
+    from solver.terms.shape import vertex_normals
+    vn = vertex_normals(V, F)
+    return np.where(np.isfinite(vn).all(axis=1, keepdims=True), vn, np.array([0.0, 1.0, 0.0]))
 
 
 def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: bool = True,
