@@ -1,19 +1,26 @@
-"""The throughput benchmark: a queue of single-pose jobs on 1 worker, then on 2, through the real service.
+"""The throughput benchmark: a queue of jobs on 1 worker, then on 2, through the real service.
 
     python -m bench.throughput [--jobs 20] [--example hand_on_belly] [--max-iterations 8] [--repeats 3]
-                               [--out bench/out]
+                               [--sequence-frames 60 [--quality-every 10]] [--out bench/out]
 
 One Redis (the embedded redis-server, a free port), one API process (uvicorn) on a local storage folder and
 worker processes (``python -m worker``, one BLAS thread each), all on this machine. Per repeat and per worker
 count (1 and 2, alternating which goes first): RQ is suspended, the jobs are submitted with no worker running (the
 queue fills; the submit latency is the API's own, with no solve running), the workers are started and registered
-(they wait, suspended), RQ is resumed, and the makespan runs from the resume to the last job's finished_at. Reported: the median makespan
-of each count, the ratio (1 worker / 2 workers; 2.0 is perfect), each job's time in its worker (from its
-record's started_at to finished_at), and what the shared parts cost per job: the API's submit latency, the
-Redis commands (INFO commandstats, the whole run's) and the stored files (count and bytes, which with
-storage=s3 are the PUTs to the object store). Those figures give the model in docs/service.md of how far
-throughput grows with machines before Redis, the object store or the API saturate.
-Writes <out>/throughput.md and <out>/throughput.json.
+(they wait, suspended), RQ is resumed, and the makespan runs from the resume to the last job's finished_at.
+``--sequence-frames N``: the queue is ``--jobs`` sequence jobs instead (default 1), the bundled walk resampled to
+N frames (bench.sequences), each split into chunks that the workers share (jobstore.sequences).
+
+Reported: the median makespan of each count, the ratio (1 worker / 2 workers; 2.0 is perfect), each job's time in
+its worker (from its record's started_at to finished_at), the CPU seconds per job of every process (the work
+horses, the worker processes around them, Redis, the API: /proc, so the figures hold on a loaded machine where the
+wall clock does not), and what the shared parts cost per job: the API's submit latency, the Redis commands (INFO
+commandstats, the whole run's) and the stored files (count and bytes, which with storage=s3 are the PUTs to the
+object store). For a sequence, the CPU seconds of each of its parts (report.json ``stages``) and the ratio they
+predict on 2 workers, each part scheduled on the first free worker in queue order: what the wall clock gives on a
+quiet machine. Those figures give the model in docs/service.md of how far throughput grows with machines before
+Redis, the object store or the API saturate. Writes <out>/throughput.md and <out>/throughput.json
+(throughput-sequence.* for a sequence).
 """
 import argparse
 import json
@@ -69,19 +76,73 @@ def redis_commands(redis: Redis) -> int:
     return sum(v["calls"] for k, v in redis.info("commandstats").items() if k.startswith("cmdstat_"))
 
 
-def run_queue(dep: QueueDeployment, n_workers: int, n_jobs: int, example: str, options: dict) -> dict:
-    """One queue of ``n_jobs`` on ``n_workers``, timed from the resume of registered, waiting workers."""
+def process_cpu(pid: int) -> tuple[float, float]:
+    """(CPU seconds of process ``pid`` itself, of its children it has waited for: RQ's work horses), /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    ticks = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / ticks, (int(fields[13]) + int(fields[14])) / ticks
+
+
+def cpu_snapshot(dep: "QueueDeployment") -> dict:
+    """CPU seconds so far of the work horses (all workers'), the worker processes, Redis and the API."""
+    workers = [process_cpu(p.pid) for p in dep.live]
+    return {"horses": sum(c for _, c in workers), "workers": sum(w for w, _ in workers),
+            "redis": process_cpu(int(dep.redis.info("server")["process_id"]))[0],
+            "api": process_cpu(dep.procs[0].pid)[0]}
+
+
+def example_submission(example: str, options: dict) -> dict:
+    """The form of a single-pose job of bundled case ``example``."""
+    return {"data": {"example": example, "options": json.dumps(options)}}
+
+
+def sequence_submission(frames: int, options: dict, quality_every: int) -> dict:
+    """The form of a sequence job: the bundled walk resampled to ``frames`` frames (bench.sequences), uploaded."""
+    from bench.sequences import SEQUENCES, resampled
+    from solver.io.meshes import mesh_bytes
+    from solver.io.sequences import load_sequence_case, npz_bytes
+    case = load_sequence_case(SEQUENCES / "walk_thin_to_big")
+    walk, fps = resampled(case.frames, case.fps, frames)
+    return {"files": {"source_rest": ("rest.ply", mesh_bytes(case.source_rest, case.faces, "ply")),
+                      "target_rest": ("target.ply", mesh_bytes(case.target_rest, case.faces, "ply")),
+                      "segmentation": ("seg.json", json.dumps(case.segmentation).encode()),
+                      "source_frames": (f"walk{frames}.npz", npz_bytes(walk, case.faces, fps))},
+            "data": {"options": json.dumps(options), "sequence": json.dumps({"quality_every": quality_every})}}
+
+
+def sequence_stages(report: dict) -> dict:
+    """CPU seconds of each part of a finished sequence job (its report.json ``stages``), in queue order."""
+    st = report["stages"]
+    return {"chunks": [p["cpu_seconds"] for p in st["chunks"]], "smoothing": st["smoothing"]["cpu_seconds"],
+            "finish": [p["cpu_seconds"] for p in st["finish"]], "assembly": st["assembly"]["cpu_seconds"]}
+
+
+def stage_makespan(stages: dict, workers: int) -> float:
+    """Seconds a sequence takes on ``workers`` free workers if every part takes its CPU seconds: the chunks, then
+    the smoothing, then the finish jobs, then the assembly, each part on the first free worker in queue order."""
+    def spread(parts: list[float]) -> float:
+        free = [0.0] * workers
+        for p in parts:
+            free[free.index(min(free))] += p
+        return max(free)
+    return spread(stages["chunks"]) + stages["smoothing"] + spread(stages["finish"]) + stages["assembly"]
+
+
+def run_queue(dep: QueueDeployment, n_workers: int, n_jobs: int, submission: dict) -> dict:
+    """One queue of ``n_jobs`` (each the form ``submission``) on ``n_workers``, timed from the resume of
+    registered, waiting workers."""
     dep.scale(0)
     suspend(dep.redis)  # an idle worker blocked in its dequeue would take a job at once, suspended or not
     submit_s, ids = [], []
     for _ in range(n_jobs):
         tic = time.perf_counter()
-        r = dep.client.post("/v1/jobs", data={"example": example, "options": json.dumps(options)})
+        r = dep.client.post("/v1/jobs", **submission)
         submit_s.append(time.perf_counter() - tic)
         r.raise_for_status()
         ids.append(r.json()["id"])
     dep.scale(n_workers)  # they start, see the suspension before their first dequeue, and wait
     commands = redis_commands(dep.redis)
+    cpu = cpu_snapshot(dep)
     resume(dep.redis)
     resumed = datetime.now(timezone.utc)
 
@@ -92,7 +153,9 @@ def run_queue(dep: QueueDeployment, n_workers: int, n_jobs: int, example: str, o
         if all(r["status"] in ("finished", "failed", "cancelled") for r in current):
             break
         time.sleep(0.2)
-    commands = redis_commands(dep.redis) - commands - 1  # the workers' for the whole queue, the first INFO off
+    time.sleep(0.5)  # the last horse reaped by its worker, so that its CPU time is its parent's children's
+    used = {k: (v - cpu[k]) / n_jobs for k, v in cpu_snapshot(dep).items()}
+    commands = redis_commands(dep.redis) - commands - 2  # the workers' for the whole queue, the two INFOs off
     bad = [r for r in current if r["status"] != "finished"]
     if bad:
         raise RuntimeError(f"job {bad[0]['id']}: {bad[0]['status']} {bad[0].get('error')}")
@@ -104,16 +167,25 @@ def run_queue(dep: QueueDeployment, n_workers: int, n_jobs: int, example: str, o
     for job in ids:
         sizes = [p.stat().st_size for p in (dep.storage / "jobs" / job).rglob("*") if p.is_file()]
         files, stored = files + len(sizes), stored + sum(sizes)
-    return {"workers": n_workers, "makespan_s": makespan, "jobs_per_s": n_jobs / makespan,
-            "job_in_worker_s_median": statistics.median(in_worker),
-            "submit_s_median": statistics.median(submit_s), "submit_s_max": max(submit_s),
-            "redis_commands_per_job": commands / n_jobs, "files_per_job": files / n_jobs,
-            "stored_bytes_per_job": stored / n_jobs}
+    out = {"workers": n_workers, "makespan_s": makespan, "jobs_per_s": n_jobs / makespan,
+           "job_in_worker_s_median": statistics.median(in_worker),
+           "submit_s_median": statistics.median(submit_s), "submit_s_max": max(submit_s),
+           "redis_commands_per_job": commands / n_jobs, "files_per_job": files / n_jobs,
+           "stored_bytes_per_job": stored / n_jobs, **{f"cpu_{k}_s_per_job": v for k, v in used.items()}}
+    reports = [json.loads((dep.storage / "jobs" / job / "report.json").read_text()) for job in ids]
+    if "stages" in reports[0]:
+        stages = [sequence_stages(r) for r in reports]
+        out["stages"] = stages[0]
+        out["predicted_ratio"] = statistics.median(stage_makespan(st, 1) / stage_makespan(st, 2) for st in stages)
+        out["serial_cpu_fraction"] = statistics.median((st["smoothing"] + st["assembly"]) / stage_makespan(st, 1)
+                                                       for st in stages)
+    return out
 
 
 def summarise(runs: list[dict]) -> dict:
     by = {n: [r for r in runs if r["workers"] == n] for n in (1, 2)}
-    med = {n: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k != "workers"} for n, rs in by.items()}
+    med = {n: {k: statistics.median(r[k] for r in rs) for k in rs[0] if k not in ("workers", "stages")}
+           for n, rs in by.items()}
     return {"median": med, "ratio": med[1]["makespan_s"] / med[2]["makespan_s"],
             "ratios": [a["makespan_s"] / b["makespan_s"] for a, b in zip(by[1], by[2])]}
 
@@ -137,52 +209,78 @@ def model(summary: dict, n_jobs: int) -> dict:
 
 def markdown(out: dict) -> str:
     s, m = out["summary"], out["model"]
-    lines = [f"# Throughput: {out['jobs']} single-pose jobs (`{out['example']}`, max_iterations "
-             f"{out['options']['max_iterations']}), 1 vs 2 workers",
+    what = (f"{out['jobs']} sequence job(s) of {out['sequence_frames']} frames (the walk resampled, quality of every "
+            f"{out['quality_every']}th frame)" if out["sequence_frames"] else
+            f"{out['jobs']} single-pose jobs (`{out['example']}`)")
+    lines = [f"# Throughput: {what}, options {json.dumps(out['options'])}, 1 vs 2 workers",
              "", f"{out['machine']}; {out['repeats']} repeats, medians; load average at start "
              f"{out['load_before']}, at end {out['load_after']} (the machine is shared with other sessions).", "",
-             "| workers | makespan (s) | jobs/s | job in its worker (s) | submit (s) | Redis commands/job | files/job | KB/job |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| workers | makespan (s) | jobs/s | job in its worker (s) | submit (s) | Redis commands/job | "
+             "files/job | KB/job | CPU s/job: horses | workers | Redis | API |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in (1, 2):
         r = s["median"][n]
         lines.append(f"| {n} | {r['makespan_s']:.1f} | {r['jobs_per_s']:.2f} | {r['job_in_worker_s_median']:.2f} | "
                      f"{r['submit_s_median']:.3f} | {r['redis_commands_per_job']:.0f} | {r['files_per_job']:.0f} | "
-                     f"{r['stored_bytes_per_job'] / 1e3:.0f} |")
+                     f"{r['stored_bytes_per_job'] / 1e3:.0f} | {r['cpu_horses_s_per_job']:.2f} | "
+                     f"{r['cpu_workers_s_per_job']:.3f} | {r['cpu_redis_s_per_job']:.3f} | "
+                     f"{r['cpu_api_s_per_job']:.3f} |")
     lines += ["", f"Ratio 1 worker / 2 workers: **{s['ratio']:.2f}x** (per repeat: "
-              f"{', '.join(f'{x:.2f}' for x in s['ratios'])}).", "",
-              f"Model (bench/throughput.py `model`): a worker finishes a job every {m['t_job_s']:.2f} s; one API "
+              f"{', '.join(f'{x:.2f}' for x in s['ratios'])}).", ""]
+    if "predicted_ratio" in s["median"][1]:
+        st = out["runs"][0]["stages"]
+        lines += [f"The sequence's parts, CPU seconds (first run): chunks "
+                  f"{', '.join(f'{x:.2f}' for x in st['chunks'])}; "
+                  f"smoothing {st['smoothing']:.2f}; finish {', '.join(f'{x:.2f}' for x in st['finish'])}; assembly "
+                  f"{st['assembly']:.2f}. On one worker only the smoothing and the assembly run: "
+                  f"{s['median'][1]['serial_cpu_fraction']:.0%} of the CPU time; scheduled on 2 workers in queue "
+                  f"order, the parts' CPU times predict **{s['median'][1]['predicted_ratio']:.2f}x** (1-worker runs; "
+                  f"{s['median'][2]['predicted_ratio']:.2f}x from the 2-worker runs' CPU times).", ""]
+    lines += [f"Model (bench/throughput.py `model`): a worker finishes a job every {m['t_job_s']:.2f} s; one API "
               f"process saturates at ~{m['workers_per_api_process']:.0f} busy workers (submit validation), Redis at "
-              f"~{m['workers_per_redis']:.0f}, one object-store node at ~{m['workers_per_object_store_node']:.0f} by PUTs "
-              f"and ~{m['workers_per_object_store_link']:.0f} by its 1 GbE link "
+              f"~{m['workers_per_redis']:.0f}, one object-store node at ~{m['workers_per_object_store_node']:.0f} by "
+              f"PUTs and ~{m['workers_per_object_store_link']:.0f} by its 1 GbE link "
               f"({m['object_store_mb_per_s_per_worker']:.2f} MB/s written per worker).", ""]
     return "\n".join(lines)
 
 
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench.throughput", description=__doc__.splitlines()[0])
-    parser.add_argument("--jobs", type=int, default=20)
+    parser.add_argument("--jobs", type=int, help="jobs in the queue (default: 20 single-pose, 1 sequence)")
     parser.add_argument("--example", default="hand_on_belly")
-    parser.add_argument("--max-iterations", type=int, default=8)
+    parser.add_argument("--max-iterations", type=int,
+                        help="options.max_iterations (default: 8 for single-pose jobs, the service's for a sequence)")
+    parser.add_argument("--sequence-frames", type=int, default=0, help="queue sequence jobs of this many frames")
+    parser.add_argument("--quality-every", type=int, default=10, help="a sequence's quality_every")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
     args = parser.parse_args(argv)
-    options = {"max_iterations": args.max_iterations}
+    frames = args.sequence_frames
+    jobs = args.jobs or (1 if frames else 20)
+    iterations = args.max_iterations or (None if frames else 8)
+    options = {"max_iterations": iterations} if iterations else {}
+    submission = (sequence_submission(frames, options, args.quality_every) if frames
+                  else example_submission(args.example, options))
     load_before = os.getloadavg()
     runs = []
-    with QueueDeployment("throughput", args.out / "logs") as dep:
+    # a sequence's frames are uploaded: room for a long one
+    with QueueDeployment("throughput", args.out / "logs", {"max_upload_bytes": 1 << 28,
+                                                           "max_request_bytes": 1 << 29}) as dep:
         for repeat in range(args.repeats):
             for n in ((1, 2) if repeat % 2 == 0 else (2, 1)):  # alternate, so a drift in load hits both
-                runs.append(run_queue(dep, n, args.jobs, args.example, options))
+                runs.append(run_queue(dep, n, jobs, submission))
                 print(json.dumps(runs[-1]), flush=True)
     summary = summarise(runs)
-    out = {"jobs": args.jobs, "example": args.example, "options": options, "repeats": args.repeats,
+    out = {"jobs": jobs, "example": None if frames else args.example, "sequence_frames": frames,
+           "quality_every": args.quality_every if frames else None, "options": options, "repeats": args.repeats,
            "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
            "load_before": " ".join(f"{x:.1f}" for x in load_before),
            "load_after": " ".join(f"{x:.1f}" for x in os.getloadavg()),
-           "runs": runs, "summary": summary, "model": model(summary, args.jobs)}
+           "runs": runs, "summary": summary, "model": model(summary, jobs)}
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "throughput.json").write_text(json.dumps(out, indent=1))
-    (args.out / "throughput.md").write_text(markdown(out))
+    name = "throughput-sequence" if frames else "throughput"
+    (args.out / f"{name}.json").write_text(json.dumps(out, indent=1))
+    (args.out / f"{name}.md").write_text(markdown(out))
     print(markdown(out))
 
 

@@ -15,11 +15,17 @@ vertex count, the template, the options), then
   the sequence options only, so the result never depends on how many workers
   happen to run) are enqueued as RQ jobs ``<id>_chunk<k>``
   (worker.sequence_jobs.run_chunk); any idle worker takes one;
+- one job ``<id>_smooth`` (worker.sequence_jobs.smooth) depends on all of
+  them (RQ ``depends_on``): it blends the chunks' overlaps, filters the
+  trajectories and locks the pinned feet (the filter needs every frame);
+- then one job per chunk, ``<id>_finish<k>`` (worker.sequence_jobs.finish),
+  depending on it: the frames chunk k owns pushed out of whatever the filter
+  moved inside, and measured. They are the per-frame part of the finishing,
+  so it runs on every idle worker, not on one;
 - one job with the service's id (worker.sequence_jobs.assemble) depends on
-  all of them (RQ ``depends_on``): it blends the chunks' overlaps, filters
-  the trajectories, locks the pinned feet, measures every frame and writes
-  result.glb (animated), result.npz, result.zip and result.usdc (time-sampled points), on the target's own
-  mesh for a fitted target (its UVs, material and texture kept in the GLB).
+  the finish jobs: it writes result.glb (animated), result.npz, result.zip
+  and result.usdc (time-sampled points), on the target's own mesh for a
+  fitted target (its UVs, material and texture kept in the GLB), and the report.
 
 Where a sequence job stands (its progress summed over the chunks) is
 service.status.sequence_status.
@@ -58,6 +64,8 @@ SEQUENCE_TEXT = "sequence"
 SEQUENCE_FILE_FIELDS = ("source_rest", "target_rest", "segmentation", FRAMES_FIELD)
 ANIMATED_FILE_FIELDS = ("target_rest", ANIMATED_FIELD)  # segmentation, joint_parts optional
 CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
+SMOOTH_FUNCTION = "worker.sequence_jobs.smooth"
+FINISH_FUNCTION = "worker.sequence_jobs.finish"
 FIT_FUNCTION = "worker.sequence_jobs.fit_sequence_target"
 FIT_SUFFIX = "_fit"
 # the fit of the template to a target of another topology, stored by the fit job for the chunks and the assembly
@@ -76,9 +84,26 @@ def fit_job_id(job_id: str) -> str:
     return f"{job_id}{FIT_SUFFIX}"
 
 
+def smooth_job_id(job_id: str) -> str:
+    return f"{job_id}_smooth"
+
+
+def finish_job_id(job_id: str, index: int) -> str:
+    return f"{job_id}_finish{index}"
+
+
+def part_job_ids(record: JobRecord) -> list[str]:
+    """The RQ ids of every job of a sequence but its assembly, in queue order: the fit (if any), the chunks, the
+    smoothing, the finish jobs."""
+    chunks, fit = record.sequence["chunks"], record.sequence.get("fit")
+    return ([fit["rq_id"]] if fit else []) + [c["rq_id"] for c in chunks] + [smooth_job_id(record.id)] + [
+        finish_job_id(record.id, c["index"]) for c in chunks]
+
+
 def sequence_part(rq_id: str) -> tuple[str, bool]:
-    """(the sequence job's id, whether ``rq_id`` is one of its parts: a chunk or the fit) of an RQ job id."""
-    for suffix in ("_chunk", FIT_SUFFIX):
+    """(the sequence job's id, whether ``rq_id`` is one of its parts: the fit, a chunk, the smoothing, a finish
+    job) of an RQ job id."""
+    for suffix in ("_chunk", FIT_SUFFIX, "_smooth", "_finish"):
         job_id, found, _ = rq_id.partition(suffix)
         if found:
             return job_id, True
@@ -226,32 +251,41 @@ def record_chunks(record: JobRecord) -> list[Chunk]:
 
 
 def enqueue_sequence(queue, record: JobRecord) -> Job:
-    """Enqueue every chunk job and the assembly job that depends on them all; returns the assembly job."""
+    """Enqueue the fit of the template to a target of another topology (if any), the chunk jobs that depend on
+    it, the smoothing that depends on them all, the finish jobs that depend on it and the assembly that depends
+    on them (each stage after the chunks at the queue's front once the one before has finished, so a started
+    sequence ends before the next in the queue starts); returns the assembly job."""
     s, q = queue.settings, queue.queue
-    common = dict(result_ttl=s.result_ttl_s, failure_ttl=s.failure_ttl_s,
+    common = dict(result_ttl=s.result_ttl_s, failure_ttl=s.failure_ttl_s, job_timeout=s.job_timeout_s,
                   retry=Retry(max=s.retries) if s.retries else None)
+    part = dict(on_failure=Callback(CHUNK_FAILURE_CALLBACK), **common)
     fit = None
     if record.sequence.get("fit"):  # the chunks wait for the one fit of the template to the target
         fit = q.enqueue(FIT_FUNCTION, record.id, job_id=record.sequence["fit"]["rq_id"],
-                        description=f"shape transfer {record.id} target fit", job_timeout=s.job_timeout_s,
-                        on_failure=Callback(CHUNK_FAILURE_CALLBACK), **common)
-    chunks = []
-    for c in record.sequence["chunks"]:
-        chunks.append(q.enqueue(CHUNK_FUNCTION, record.id, c["index"], job_id=c["rq_id"],
-                                description=f"shape transfer {record.id} chunk {c['index']}",
-                                job_timeout=s.job_timeout_s, on_failure=Callback(CHUNK_FAILURE_CALLBACK),
-                                depends_on=fit, **common))
+                        description=f"shape transfer {record.id} target fit", **part)
+    chunks, finishes = record.sequence["chunks"], []
+    solved = [q.enqueue(CHUNK_FUNCTION, record.id, c["index"], job_id=c["rq_id"],
+                        description=f"shape transfer {record.id} chunk {c['index']}", depends_on=fit, **part)
+              for c in chunks]
+    smoothed = q.enqueue(SMOOTH_FUNCTION, record.id, job_id=smooth_job_id(record.id),
+                         description=f"shape transfer {record.id} smoothing",
+                         depends_on=Dependency(jobs=solved, enqueue_at_front=True), **part)
+    for c in chunks:
+        finishes.append(q.enqueue(FINISH_FUNCTION, record.id, c["index"],
+                                  job_id=finish_job_id(record.id, c["index"]),
+                                  description=f"shape transfer {record.id} finish {c['index']}",
+                                  depends_on=Dependency(jobs=[smoothed], enqueue_at_front=True), **part))
     return q.enqueue(ASSEMBLE_FUNCTION, record.id, job_id=record.id, description=f"shape transfer {record.id} assembly",
-                     job_timeout=s.job_timeout_s, depends_on=Dependency(jobs=chunks, enqueue_at_front=True),
+                     depends_on=Dependency(jobs=finishes, enqueue_at_front=True),
                      on_failure=Callback(ASSEMBLE_FAILURE_CALLBACK), **common)
 
 
-def cancel_chunks(queue, record: JobRecord) -> None:
-    """Drop the still-queued chunk jobs (and fit job) of a cancelled sequence (running ones stop on the cancel
-    flag)."""
-    for c in [*record.sequence["chunks"], *([record.sequence["fit"]] if record.sequence.get("fit") else [])]:
+def cancel_parts(redis, record: JobRecord) -> None:
+    """Drop the jobs of a cancelled or failed sequence that have not started (running ones stop on the cancel
+    flag or finish), the assembly included: a failed part leaves the stages after it waiting for ever."""
+    for rq_id in part_job_ids(record) + [record.id]:
         try:
-            job = Job.fetch(c["rq_id"], connection=queue.redis)
+            job = Job.fetch(rq_id, connection=redis)
         except NoSuchJobError:
             continue
         if job.get_status() in ("queued", "deferred", "scheduled"):

@@ -22,7 +22,7 @@ from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find
                              load_job_inputs, rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
-from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_chunks, enqueue_sequence,
+from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_parts, enqueue_sequence,
                                 sequence_record, source_frames_glb)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
@@ -217,7 +217,7 @@ class Jobs:
         try:
             self.queue.request_cancel(job_id)
             if current.kind == "sequence":
-                cancel_chunks(self.queue, self.record(job_id, owner))
+                cancel_parts(self.queue.redis, self.record(job_id, owner))
             rq_job = self.queue.fetch(job_id)
         except RedisError as exc:
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None

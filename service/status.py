@@ -16,6 +16,7 @@ from rq.job import Job
 from jobstore.inputs import NAIVE_FIELD, iteration_cap
 from jobstore.queue import LOST
 from jobstore.records import MESH_FIELDS, TERMINAL, JobRecord, ProgressMeta
+from jobstore.sequences import smooth_job_id
 from jobstore.storage import Storage, utcnow
 from service.schemas import JobLinks, JobStatus, Progress
 
@@ -119,7 +120,7 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
         if assembly is None:
             return sequence_status(settle(storage, record, "failed", LOST), queue, storage)
         else:
-            done, elapsed, phase, started = 0, 0.0, "loading", False
+            done, elapsed, phase, started, solved = 0, 0.0, "loading", False, True
             for c in chunks:
                 job = _fetch(queue.redis, c["rq_id"])
                 state = job.get_status(refresh=False) if job is not None else None
@@ -128,6 +129,7 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                     done += c["stop"] - c["first"]
                 else:
                     done += meta.get("frames_done", 0)
+                    solved = False
                 if state in ("started", "finished"):
                     started = True
                 elapsed = max(elapsed, meta.get("elapsed_s", 0.0))
@@ -141,7 +143,7 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                 phase = (assembly.meta.get("progress") or {}).get("phase", "writing")
                 status = "running"
             elif started:
-                phase, status = "solving", "running"
+                phase, status = (finishing_phase(queue.redis, record.id) if solved else "solving"), "running"
             else:
                 status = live_status(record, a_state)
                 if status in TERMINAL:
@@ -166,6 +168,13 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                      converged=record.converged, quality=quality, options=record.options,
                      links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
                      fps=record.sequence["fps"], ground=record.sequence.get("ground"))
+
+
+def finishing_phase(redis, job_id: str) -> str:
+    """The phase of sequence job ``job_id`` once its chunks are solved: ``writing`` while they are smoothed,
+    ``measuring`` while its finish jobs run (jobstore.sequences)."""
+    smoothing = _fetch(redis, smooth_job_id(job_id))
+    return "measuring" if smoothing is not None and smoothing.get_status(refresh=False) == "finished" else "writing"
 
 
 def sequence_links(job_id: str):

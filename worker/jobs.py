@@ -139,8 +139,9 @@ def record_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> No
 
 def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
     """job.json after RQ failed an attempt of RQ job ``job`` for ``cause`` (its worker or its work horse died):
-    ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A chunk or fit job fails its sequence
-    job once out of retries (a retried one leaves it running)."""
+    ``retrying`` (attempt n of m) when RQ runs it again, else ``failed``. A part of a sequence job (the fit, a
+    chunk, the smoothing, a finish job: jobstore.sequences.sequence_part) fails it once out of retries (a
+    retried one leaves it running)."""
     storage = open_storage(get_settings())
     job_id, part = sequence_part(job.id)
     record = storage.read_record(job_id)

@@ -1,5 +1,5 @@
-"""The jobs of a sequence (jobstore.sequences): the fit of a target of another topology, one per chunk, then the
-assembly.
+"""The jobs of a sequence (jobstore.sequences): the fit of a target of another topology, one per chunk, the
+smoothing, one finish job per chunk, the assembly.
 
 ``fit_sequence_target(job_id)`` fits the template to the target once and
 stores the fit in the job's inputs (jobstore.sequences.TARGET_FIT_FILE); a
@@ -7,38 +7,46 @@ target the template does not fit fails the job with the fit error.
 
 ``run_chunk(job_id, index)`` solves the frames of one chunk (its overlap
 included) and writes chunks/<index>.npz: the raw result vertices (float64),
-the pinned flags and the per-frame reports. ``assemble(job_id)`` runs once
-every chunk has finished (RQ depends_on): it blends the overlaps, filters,
-locks the pinned feet exactly as solver.sequence.solve.retarget_sequence does, so a
-sequence job gives what ``shape-transfer run --source-frames`` gives, then
-measures every frame and writes result.glb (animated), result.npz,
-result.zip, result.usdc, report.json and energy.json, and job.json last.
+the pinned flags and the per-frame reports. ``smooth(job_id)`` runs once
+every chunk has finished (RQ depends_on): it blends the overlaps, filters and
+locks the pinned feet exactly as solver.sequence.solve.retarget_sequence does,
+and writes each chunk's own frames to chunks/smoothed<index>.npy.
+``finish(job_id, index)`` pushes those frames out of whatever the filter
+moved inside (solver.sequence.solve.resolve_frames, frame by frame, as the
+local run) and measures them: chunks/finished<index>.npy and
+chunks/finished<index>.json. ``assemble(job_id)`` writes result.glb
+(animated), result.npz, result.zip, result.usdc (on the target's own mesh
+for a fitted target), report.json and energy.json, and job.json last. So a sequence job gives what
+``shape-transfer run --source-frames`` gives, and only the filter and the
+writing run on one worker; the solve, the last step and the measures of the
+frames run on every idle one.
 
-A chunk's own error fails the whole job at once (job.json ``failed``, the
-assembly cancelled); a chunk whose worker died is retried by RQ like any job.
+A part's own error fails the whole job at once (job.json ``failed``, the
+stages after it cancelled); a part whose worker died is retried by RQ like any job.
 """
 import io
 import json
 import logging
 import time
+from typing import Callable
 
 import numpy as np
-from rq.exceptions import NoSuchJobError
-from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
-from jobstore.records import TERMINAL
-from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, load_sequence_inputs, record_chunks,
-                                stored_fit, target_fit_bytes)
+from jobstore.records import TERMINAL, JobRecord
+from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, cancel_parts, load_sequence_inputs,
+                                record_chunks, stored_fit, target_fit_bytes)
+from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
-from solver.sequence.solve import (FrameReport, SequenceOptions, SequenceProgress, SolvedFrames, assemble_chunks,
-                             finish_frames, sequence_template, solve_chunk)
+from solver.sequence.solve import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptions, SequenceProgress, SolvedFrames,
+                                   assemble_chunks, resolve_frames, sequence_template, smooth_frames, solve_chunk,
+                                   with_sequence_ground)
 from solver.io.sequences import sequence_bytes
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
 from solver.fit.target import fit_target, output_frames
-from solver.fit.transfer import prepare_template
+from solver.fit.transfer import character_height, prepare_template, up_vector
 from worker.jobs import open_job, record_abandoned
 from worker.progress import JobCancelled, JobLost, publish
 
@@ -48,7 +56,7 @@ log = logging.getLogger(__name__)
 class ChunkProgress:
     """Progress callback of a chunk: frames done in job.meta at most every progress_interval_s; cancel checks."""
 
-    def __init__(self, job: Job, parent_id: str, chunk_first: int, interval_s: float):
+    def __init__(self, job, parent_id: str, chunk_first: int, interval_s: float):
         self.job, self.parent_id, self.first, self.interval_s = job, parent_id, chunk_first, interval_s
         self._last = 0.0
         self.meta = {"frames_done": 0, "frame": chunk_first, "iteration": 0, "max_iterations": 0, "elapsed_s": 0.0}
@@ -65,15 +73,54 @@ class ChunkProgress:
         publish(self.job, dict(self.meta), self.parent_id)
 
 
-def _fail(storage: Storage, job, job_id: str, reason: str, waiting: tuple[str, ...] = ()) -> None:
-    """Fail sequence job ``job_id`` for ``reason``; cancel its assembly (it would wait forever) and the RQ jobs
-    ``waiting`` on the failed one."""
-    storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
-    for rq_id in (*waiting, job_id):
-        try:
-            Job.fetch(rq_id, connection=job.connection).cancel()
-        except NoSuchJobError:
-            pass
+def npy_bytes(array: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, array)
+    return buf.getvalue()
+
+
+def read_npy(storage: Storage, job_id: str, name: str) -> np.ndarray:
+    return np.load(io.BytesIO(storage.read_bytes(job_id, name)))
+
+
+def run_part(job_id: str, label: str, work: Callable[[Settings, Storage, object, JobRecord], dict]) -> dict:
+    """Run ``work(settings, storage, rq_job, record)``, one part of sequence job ``job_id`` (``label``: "chunk 2",
+    "smoothing", "finish 2"), timed: its result dict gets ``seconds`` and ``cpu_seconds``. A record already
+    final (failed or cancelled by another part) skips it; the part's own error fails the whole job at once."""
+    settings, storage, job, record = open_job(job_id)
+    if record.status == "queued":
+        record = storage.update_record(job_id, status="running", started_at=utcnow(), attempts=1,
+                                       worker=job.worker_name, error=None)
+    if record.status in TERMINAL:  # failed or cancelled by another part meanwhile
+        return {"status": record.status}
+    tic, cpu = time.perf_counter(), time.process_time()
+    try:
+        out = work(settings, storage, job, record)
+    except JobCancelled:
+        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        return {"status": "cancelled"}
+    except JobLost:
+        _fail(storage, job, record, f"{label}: {LOST}")
+        return {"status": "failed"}
+    except Exception as exc:
+        job.retries_left = 0
+        reason = (f"{label} timed out after {settings.job_timeout_s} s (job_timeout_s)"
+                  if isinstance(exc, JobTimeoutException) else f"{label}: {type(exc).__name__}: {exc}")
+        _fail(storage, job, record, reason)
+        raise
+    log.info("job %s %s: %.2f s, %.2f s of CPU", job_id, label, time.perf_counter() - tic, time.process_time() - cpu)
+    return {"status": "finished", **out}
+
+
+def _fail(storage: Storage, job, record: JobRecord, reason: str) -> None:
+    storage.update_record(record.id, status="failed", finished_at=utcnow(), error=reason)
+    cancel_parts(job.connection, record)  # the stages after this one would wait for ever
+
+
+def _timed(tic: float, cpu: float, job) -> dict:
+    """What a part records of itself for the report: wall and CPU seconds since (tic, cpu), its worker."""
+    return {"seconds": time.perf_counter() - tic, "cpu_seconds": time.process_time() - cpu,
+            "worker": job.worker_name or ""}
 
 
 def fit_sequence_target(job_id: str) -> dict:
@@ -92,66 +139,118 @@ def fit_sequence_target(job_id: str) -> dict:
         job.retries_left = 0
         reason = (f"target fit timed out after {settings.job_timeout_s} s (job_timeout_s)"
                   if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
-        _fail(storage, job, job_id, reason, tuple(c["rq_id"] for c in record.sequence["chunks"]))
+        _fail(storage, job, record, reason)
         raise
     return {"status": "fitted", **target_fit.fit.error}
 
 
+def sequence_inputs(settings: Settings, storage: Storage, record: JobRecord):
+    """(inputs, frames, target_fit) of a stored sequence job: load_sequence_inputs with the fit its fit job
+    stored (stored_fit; target_fit None for a target on the template)."""
+    with storage.inputs_folder(record.id) as folder:
+        inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        inputs, target_fit = stored_fit(folder, inputs)
+    return inputs, frames, target_fit
+
+
+def job_template(inputs, options: TransferOptions, record: JobRecord):
+    """The solver's template of a sequence job's inputs, with the sequence's one ground."""
+    return sequence_template(prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces,
+                                              inputs.segmentation, options), record.sequence["ground"])
+
+
 def run_chunk(job_id: str, index: int) -> dict:
     """Solve chunk ``index`` of sequence job ``job_id``."""
-    settings, storage, job, record = open_job(job_id)
-    if record.status == "queued":
-        record = storage.update_record(job_id, status="running", started_at=utcnow(), attempts=1,
-                                       worker=job.worker_name, error=None)
-    if record.status in TERMINAL:  # failed or cancelled by another chunk meanwhile
-        return {"status": record.status}
-    chunk = record_chunks(record)[index]
-    reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
-    try:
+    def work(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+        tic, cpu = time.perf_counter(), time.process_time()
+        chunk = record_chunks(record)[index]
+        reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
         reporter.flush()
-        with storage.inputs_folder(job_id) as folder:
-            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
-            inputs, _ = stored_fit(folder, inputs)
-        options = TransferOptions(**record.options)
+        inputs, frames, _ = sequence_inputs(settings, storage, record)
         seq = SequenceOptions(**record.sequence["options"])
-        template = sequence_template(prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces,
-                                                      inputs.segmentation, options), record.sequence["ground"])
+        template = job_template(inputs, TransferOptions(**record.options), record)
         solved = solve_chunk(template, frames.frames, chunk, seq, reporter)
         reporter.meta["frames_done"] = chunk.frames
         buf = io.BytesIO()
         np.savez(buf, vertices=solved.vertices, pinned=np.packbits(solved.pinned, axis=1),
                  n_vertices=np.int64(solved.pinned.shape[1]), seconds=np.float64(solved.seconds),
                  reports=np.frombuffer(json.dumps([r.__dict__ for r in solved.reports]).encode(), np.uint8),
-                 worker=np.frombuffer((job.worker_name or "").encode(), np.uint8))
+                 part=np.frombuffer(json.dumps(_timed(tic, cpu, job)).encode(), np.uint8))
         storage.write_file(job_id, f"chunks/{index}.npz", buf.getvalue())
         reporter.flush()
-    except JobCancelled:
-        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
-        return {"status": "cancelled"}
-    except JobLost:
-        _fail(storage, job, job_id, f"chunk {index}: {LOST}")
-        return {"status": "failed"}
-    except Exception as exc:
-        job.retries_left = 0
-        reason = (f"chunk {index} timed out after {settings.job_timeout_s} s (job_timeout_s)"
-                  if isinstance(exc, JobTimeoutException) else f"chunk {index}: {type(exc).__name__}: {exc}")
-        _fail(storage, job, job_id, reason)
-        raise
-    return {"status": "finished", "chunk": index, "frames": chunk.frames}
+        return {"chunk": index, "frames": chunk.frames}
+    return run_part(job_id, f"chunk {index}", work)
 
 
-def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames, str]:
+def _load_chunk(storage: Storage, job_id: str, index: int) -> tuple[SolvedFrames, dict]:
     with np.load(io.BytesIO(storage.read_bytes(job_id, f"chunks/{index}.npz"))) as data:
         n = int(data["n_vertices"])
         pinned = np.unpackbits(data["pinned"], axis=1, count=n).astype(bool)
         reports = [FrameReport(**r) for r in json.loads(data["reports"].tobytes().decode())]
         solved = SolvedFrames(vertices=data["vertices"], pinned=pinned, reports=reports,
                               seconds=float(data["seconds"]))
-        return solved, data["worker"].tobytes().decode()
+        return solved, json.loads(data["part"].tobytes().decode())
+
+
+def _raw_frames(storage: Storage, record: JobRecord) -> tuple[np.ndarray, np.ndarray, list]:
+    """(raw frames (F, n, 3), pinned (F, n), [(SolvedFrames, part timing) per chunk]) of the chunks' results."""
+    seq = SequenceOptions(**record.sequence["options"])
+    plan = record_chunks(record)
+    loaded = [_load_chunk(storage, record.id, c.index) for c in plan]
+    raw, pinned = assemble_chunks(plan, [s for s, _ in loaded], seq)
+    return raw, pinned, loaded
+
+
+def smooth(job_id: str) -> dict:
+    """Blend, filter and lock the chunks of sequence job ``job_id`` (they have all finished): each chunk's own
+    frames to chunks/smoothed<index>.npy."""
+    def work(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+        tic, cpu = time.perf_counter(), time.process_time()
+        publish(job, {"phase": "writing"}, job_id)
+        with storage.inputs_folder(job_id) as folder:  # no fit needed: the source's frames and height
+            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        options = TransferOptions(**record.options)
+        raw, pinned, _ = _raw_frames(storage, record)
+        # the lock radius of solver.sequence.solve.finish_frames: a fraction of the template's scale
+        radius = LOCK_RADIUS_RATIO * character_height(inputs.source_rest, up_vector(options.up))
+        out = smooth_frames(raw, frames.frames, pinned, record.sequence["fps"],
+                            SequenceOptions(**record.sequence["options"]), radius)
+        for c in record_chunks(record):
+            storage.write_file(job_id, f"chunks/smoothed{c.index}.npy", npy_bytes(out[c.start:c.stop]))
+        storage.write_json(job_id, "chunks/smoothed.json", _timed(tic, cpu, job))
+        return {}
+    return run_part(job_id, "smoothing", work)
+
+
+def finish(job_id: str, index: int) -> dict:
+    """The frames chunk ``index`` owns, smoothed, pushed out of what they went inside (if the options resolve
+    penetrations) and measured (every quality_every-th frame of the sequence): chunks/finished<index>.npy and
+    .json."""
+    def work(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+        tic, cpu = time.perf_counter(), time.process_time()
+        publish(job, {"phase": "measuring"}, job_id)
+        chunk = record_chunks(record)[index]
+        inputs, frames, _ = sequence_inputs(settings, storage, record)
+        options = TransferOptions(**record.options)
+        every = SequenceOptions(**record.sequence["options"]).quality_every
+        source = frames.frames[chunk.start:chunk.stop]
+        part = read_npy(storage, job_id, f"chunks/smoothed{index}.npy")
+        template = job_template(inputs, options, record)
+        if template.options.resolve_penetrations:
+            part = resolve_frames(template, source, part)
+        measured = [k - chunk.start for k in range(chunk.start, chunk.stop) if every and k % every == 0]
+        quality = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation.to_json(),
+                                source, part, with_sequence_ground(options, record.sequence["ground"]), measured)
+        for q in quality:
+            q["frame"] += chunk.start  # in the sequence, not the chunk
+        storage.write_file(job_id, f"chunks/finished{index}.npy", npy_bytes(part))
+        storage.write_json(job_id, f"chunks/finished{index}.json", {"quality": quality, **_timed(tic, cpu, job)})
+        return {"chunk": index}
+    return run_part(job_id, f"finish {index}", work)
 
 
 def assemble(job_id: str) -> dict:
-    """Blend, filter, lock and write the result of sequence job ``job_id`` (its chunks have all finished)."""
+    """Write the result of sequence job ``job_id`` (its finish jobs have all finished), then its record."""
     settings, storage, job, record = open_job(job_id)
     if record.status in ("cancelled", "failed", "finished"):  # finished: a retry after the chunks were removed
         return {"status": record.status}
@@ -159,37 +258,36 @@ def assemble(job_id: str) -> dict:
     def phase(name: str) -> None:
         publish(job, {"phase": name}, job_id)
     try:
-        tic = time.perf_counter()
+        tic, cpu = time.perf_counter(), time.process_time()
         phase("writing")
-        with storage.inputs_folder(job_id) as folder:
-            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
-            inputs, target_fit = stored_fit(folder, inputs)
-        V_sr, V_tr, F, seg = inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation
+        inputs, frames, target_fit = sequence_inputs(settings, storage, record)
         options = TransferOptions(**record.options)
-        seq = SequenceOptions(**record.sequence["options"])
         plan = record_chunks(record)
-        loaded = [_load_chunk(storage, job_id, c.index) for c in plan]
+        raw, pinned, loaded = _raw_frames(storage, record)
         solved = [s for s, _ in loaded]
-        raw, pinned = assemble_chunks(plan, solved, seq)
-        template = sequence_template(prepare_template(V_sr, V_tr, F, seg, options), record.sequence["ground"])
+        result = np.concatenate([read_npy(storage, job_id, f"chunks/finished{c.index}.npy") for c in plan])
+        finished = [storage.read_json(job_id, f"chunks/finished{c.index}.json") for c in plan]
         fps = record.sequence["fps"]
-        result = finish_frames(raw, frames.frames, pinned, fps, seq, template)
         out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
         for fmt in SEQUENCE_RESULT_FORMATS:
             storage.write_file(job_id, f"result.{fmt}", sequence_bytes(out_frames, out_faces, fps, fmt, visual))
-        phase("measuring")
-        seq_options = options.model_copy(update={"ground": "none" if record.sequence["ground"] is None
-                                                 else record.sequence["ground"]})
-        measured = list(range(0, len(result), seq.quality_every)) if seq.quality_every else []
-        per_frame = frame_quality(V_sr, V_tr, F, seg.to_json(), frames.frames, result, seq_options, measured)
+        per_frame = [q for f in finished for q in f["quality"]]
         reports = [r.__dict__ for s in solved for r in s.reports]
         warm = [r for r in reports if r["warm"]]
         cold = [r for r in reports if not r["warm"]]
+        smoothing = storage.read_json(job_id, "chunks/smoothed.json")
+        parts = ([p for _, p in loaded] + [smoothing] + finished)
+        assembly = _timed(tic, cpu, job)
         report = {
             "frames": len(result), "fps": fps, "ground": record.sequence["ground"],
-            "seconds": sum(s.seconds for s in solved) + time.perf_counter() - tic,
-            "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop, "worker": w,
-                        "seconds": s.seconds} for c, (s, w) in zip(plan, loaded)],
+            "seconds": sum(p["seconds"] for p in parts) + assembly["seconds"],
+            "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop, "worker": p["worker"],
+                        "seconds": s.seconds} for c, (s, p) in zip(plan, loaded)],
+            # every part's wall and CPU seconds and worker: what runs on one worker (smoothing, assembly) and
+            # what on all (chunks, finish)
+            "stages": {"chunks": [p for _, p in loaded], "smoothing": smoothing,
+                       "finish": [{k: v for k, v in f.items() if k != "quality"} for f in finished],
+                       "assembly": assembly},
             "seconds_per_frame": {"cold_mean": float(np.mean([r["seconds"] for r in cold])) if cold else None,
                                   "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
             "per_frame": reports,
@@ -222,7 +320,7 @@ def assemble(job_id: str) -> dict:
     return {"status": record.status, "frames": len(result)}
 
 
-def chunk_abandoned(job: Job, connection, exc_type, exc_value, traceback) -> None:
-    """RQ failure callback of a chunk job: its worker died; once out of retries, the sequence job fails
-    (worker.jobs.record_failed_attempt)."""
+def chunk_abandoned(job, connection, exc_type, exc_value, traceback) -> None:
+    """RQ failure callback of a part job (the fit, a chunk, the smoothing, a finish job): its worker died; once out
+    of retries, the sequence job fails (worker.jobs.record_failed_attempt)."""
     record_abandoned(job, connection, exc_type, exc_value, traceback)

@@ -71,6 +71,11 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
     assert np.allclose(npz.frames, served.frames, atol=1e-5) and np.allclose(zipped.frames, npz.frames, atol=1e-5)
     assert client.get(f"/v1/jobs/{job_id}/result.obj").status_code == 404
     assert not (settings.storage_dir / "jobs" / job_id / "chunks").exists()  # removed once assembled
+    # the filter on one worker, the last step and the measures of each chunk's frames in a job of their own
+    stages = json.loads((settings.storage_dir / "jobs" / job_id / "report.json").read_text())["stages"]
+    assert len(stages["chunks"]) == len(stages["finish"]) == 2
+    parts = stages["chunks"] + stages["finish"] + [stages["smoothing"], stages["assembly"]]
+    assert all(0 < p["cpu_seconds"] and p["worker"] for p in parts), parts
     assert done["quality"]["summary"]["penetrating_vertices"]["worst_frame"] in range(6)
     assert done["quality"]["temporal"]["foot_sliding_mm"]["max"] < 5.0
 
@@ -82,3 +87,34 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
     local = retarget_sequence(prepare_template(V_sr, V_tr, F, seg, preset_options("default", **FAST)),
                               frames.frames, SequenceOptions(**SEQ), fps=frames.fps)
     assert np.abs(local.frames - npz.frames).max() < 1e-3  # within 1 mm
+
+
+def test_a_sequences_parts_wait_on_each_other_and_a_cancel_drops_them_all(settings):
+    """Chunks, then the smoothing, then one finish job per chunk, then the assembly (RQ dependencies), on a
+    queue no worker serves; cancel_parts drops every job not started."""
+    from rq.job import Job
+
+    from jobstore.queue import JobQueue
+    from jobstore.records import JobRecord
+    from jobstore.sequences import cancel_parts, enqueue_sequence, finish_job_id, part_job_ids, smooth_job_id
+    from jobstore.storage import new_job_id, utcnow
+    from solver.sequence.solve import chunk_plan
+    queue = JobQueue(settings.model_copy(update={"queue_name": f"{settings.queue_name}-parts"}))
+    job_id = new_job_id()
+    plan = chunk_plan(40, SequenceOptions())
+    record = JobRecord(id=job_id, created_at=utcnow(), kind="sequence",
+                       sequence={"frames": 40, "fps": 30.0, "chunks": [
+                           {"index": c.index, "first": c.first, "start": c.start, "stop": c.stop,
+                            "rq_id": f"{job_id}_chunk{c.index}"} for c in plan]})
+    assembly = enqueue_sequence(queue, record)
+    chunks = [f"{job_id}_chunk{c.index}" for c in plan]
+    finishes = [finish_job_id(job_id, c.index) for c in plan]
+    assert len(plan) == 3 and part_job_ids(record) == chunks + [smooth_job_id(job_id)] + finishes
+    jobs = {j: Job.fetch(j, connection=queue.redis) for j in part_job_ids(record) + [job_id]}
+    assert queue.queue.job_ids == chunks  # only the chunks can start
+    assert sorted(jobs[smooth_job_id(job_id)].dependency_ids) == sorted(chunks)
+    assert all(jobs[f].dependency_ids == [smooth_job_id(job_id)] for f in finishes)
+    assert sorted(assembly.dependency_ids) == sorted(finishes)
+    assert {jobs[j].get_status() for j in jobs if j not in chunks} == {"deferred"}
+    cancel_parts(queue.redis, record)
+    assert {j.get_status() for j in jobs.values()} == {"canceled"} and queue.queue.job_ids == []
