@@ -280,13 +280,19 @@ def enqueue_sequence(queue, record: JobRecord) -> Job:
                      on_failure=Callback(ASSEMBLE_FAILURE_CALLBACK), **common)
 
 
+def cancel_queued(redis, rq_id: str) -> None:
+    """Cancel RQ job ``rq_id`` if it has not started (queued, deferred on its dependencies, scheduled)."""
+    try:
+        job = Job.fetch(rq_id, connection=redis)
+    except NoSuchJobError:
+        return
+    if job.get_status() in ("queued", "deferred", "scheduled"):
+        job.cancel()
+
+
 def cancel_parts(redis, record: JobRecord) -> None:
-    """Drop the jobs of a cancelled or failed sequence that have not started (running ones stop on the cancel
-    flag or finish), the assembly included: a failed part leaves the stages after it waiting for ever."""
-    for rq_id in part_job_ids(record) + [record.id]:
-        try:
-            job = Job.fetch(rq_id, connection=redis)
-        except NoSuchJobError:
-            continue
-        if job.get_status() in ("queued", "deferred", "scheduled"):
-            job.cancel()
+    """Drop the parts of a cancelled or failed sequence that have not started (running ones stop on the cancel
+    flag or finish): a failed part leaves the stages after it waiting for ever. Not the assembly: a reader that
+    sees it cancelled settles the job as cancelled, so a failure records its reason first (cancel_queued after)."""
+    for rq_id in part_job_ids(record):
+        cancel_queued(redis, rq_id)

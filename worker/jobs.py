@@ -20,7 +20,7 @@ from rq.timeouts import JobTimeoutException
 from jobstore.inputs import TEMPLATE_RESULT, iteration_cap, load_job_inputs, load_job_start
 from jobstore.queue import LOST
 from jobstore.records import RESULT_FORMATS, TERMINAL
-from jobstore.sequences import cancel_parts, sequence_part
+from jobstore.sequences import cancel_parts, cancel_queued, sequence_part
 from jobstore.settings import get_settings
 from jobstore.storage import Storage, open_storage, utcnow
 from solver.io.meshes import mesh_bytes
@@ -150,9 +150,10 @@ def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
     attempt = f"attempt {record.attempts}" + (f" of {record.max_attempts}" if record.max_attempts else "")
     if part:
         if not retried:
+            cancel_parts(job.connection, record)  # the stages after it would wait for ever
             storage.update_record(job_id, status="failed", finished_at=utcnow(),
                                   error=f"{job.id}: {cause}; no retries left")
-            cancel_parts(job.connection, record)  # the stages after it would wait for ever
+            cancel_queued(job.connection, job_id)
     elif retried:
         storage.update_record(job_id, status="retrying", error=f"{attempt} stopped: {cause}; retrying")
     else:

@@ -35,8 +35,8 @@ from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
 from jobstore.records import TERMINAL, JobRecord
-from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, cancel_parts, load_sequence_inputs,
-                                record_chunks, stored_fit, target_fit_bytes)
+from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, cancel_parts, cancel_queued,
+                                load_sequence_inputs, record_chunks, stored_fit, target_fit_bytes)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
@@ -113,8 +113,11 @@ def run_part(job_id: str, label: str, work: Callable[[Settings, Storage, object,
 
 
 def _fail(storage: Storage, job, record: JobRecord, reason: str) -> None:
+    """Fail sequence job ``record`` for ``reason``: the parts not started dropped first (whoever reads the job
+    failed finds them so), then the record, then the assembly (it would wait for ever)."""
+    cancel_parts(job.connection, record)
     storage.update_record(record.id, status="failed", finished_at=utcnow(), error=reason)
-    cancel_parts(job.connection, record)  # the stages after this one would wait for ever
+    cancel_queued(job.connection, record.id)
 
 
 def _timed(tic: float, cpu: float, job) -> dict:

@@ -91,12 +91,13 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
 
 def test_a_sequences_parts_wait_on_each_other_and_a_cancel_drops_them_all(settings):
     """Chunks, then the smoothing, then one finish job per chunk, then the assembly (RQ dependencies), on a
-    queue no worker serves; cancel_parts drops every job not started."""
+    queue no worker serves; cancel_parts drops every part not started, cancel_queued the assembly."""
     from rq.job import Job
 
     from jobstore.queue import JobQueue
     from jobstore.records import JobRecord
-    from jobstore.sequences import cancel_parts, enqueue_sequence, finish_job_id, part_job_ids, smooth_job_id
+    from jobstore.sequences import (cancel_parts, cancel_queued, enqueue_sequence, finish_job_id, part_job_ids,
+                                    smooth_job_id)
     from jobstore.storage import new_job_id, utcnow
     from solver.sequence.solve import chunk_plan
     queue = JobQueue(settings.model_copy(update={"queue_name": f"{settings.queue_name}-parts"}))
@@ -117,4 +118,7 @@ def test_a_sequences_parts_wait_on_each_other_and_a_cancel_drops_them_all(settin
     assert sorted(assembly.dependency_ids) == sorted(finishes)
     assert {jobs[j].get_status() for j in jobs if j not in chunks} == {"deferred"}
     cancel_parts(queue.redis, record)
-    assert {j.get_status() for j in jobs.values()} == {"canceled"} and queue.queue.job_ids == []
+    assert {jobs[j].get_status() for j in part_job_ids(record)} == {"canceled"} and queue.queue.job_ids == []
+    assert assembly.get_status() == "deferred"  # dropped once a failure's reason is recorded: cancel_queued
+    cancel_queued(queue.redis, job_id)
+    assert assembly.get_status() == "canceled"
