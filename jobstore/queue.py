@@ -96,7 +96,10 @@ class JobQueue:
         if not data:
             return None
         job = Job(job_id, connection=self.redis)
-        job.restore(data)
+        try:
+            job.restore(data)
+        except NoSuchJobError:  # a stray field only, e.g. a worker's last heartbeat written after the job was deleted
+            return None
         return job
 
     def request_cancel(self, job_id: str) -> None:

@@ -120,11 +120,16 @@ def test_probes(client, one_worker):
 
 def test_finished_jobs_outlive_their_redis_records(client, one_worker, settings):
     """Once finished, status, quality and results come from storage: Redis forgetting the job changes nothing."""
+    from rq.job import Job
+
     from jobstore.queue import JobQueue
     from jobstore.storage import Storage
     r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": '{"max_iterations": 2}'})
     done = wait_status(client, r.json()["id"], {"finished"})
-    JobQueue(settings).fetch(done["id"]).delete()  # as after a Redis reset or once result_ttl_s has passed
+    queue = JobQueue(settings)
+    queue.fetch(done["id"]).delete()  # as after a Redis reset or once result_ttl_s has passed
+    # the worker's heartbeat can land just after the delete and leave a hash of that one field: no job either
+    queue.redis.hset(Job.key_for(done["id"]), "last_heartbeat", "2026-12-20T10:00:00.000000Z")
     again = client.get(done["links"]["self"]).json()
     assert again["status"] == "finished" and again["quality"] == done["quality"] and again["iterations"] == 2
     assert client.get(done["links"]["result_glb"]).status_code == 200
