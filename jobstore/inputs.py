@@ -136,7 +136,7 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
 def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str,
                    limits: InputLimits = DEFAULT_LIMITS) -> bytes:
     """Input mesh ``field`` (source_rest, source_pose, target_rest, or NAIVE_FIELD of a bundled case) of a stored
-    job, encoded as GLB for viewers."""
+    job, encoded as GLB for viewers (an uploaded target_rest with its UVs, material and texture)."""
     if record.example is not None:
         V, F = _example_mesh(examples_dir, record, field)
     else:
@@ -148,6 +148,9 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
             return mesh_bytes(skinned.rest, skinned.faces, "glb")
         if name is None:  # e.g. a sequence job has source_frames instead of source_pose; only a case has a naive
             raise InputError(field, f"this job has no {field} input")
+        if field == "target_rest":  # as the job read it, with its visual: the page draws a textured target's texture
+            target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
+            return mesh_bytes(target.vertices, target.faces, "glb", target.visual)
         V, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
     return mesh_bytes(V, F, "glb")
 

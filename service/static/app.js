@@ -332,6 +332,7 @@ async function openJob(id) {
   $('timeline').hidden = true;
   $('source-label').textContent = sequence ? 'Source frames' : 'Source pose';
   $('grid-toggle').disabled = true;
+  $('texture-toggle').disabled = true;
   $('preview').hidden = true;
   showFromJob(status);
   setDownloads(null);
@@ -570,6 +571,7 @@ function ensureViewer() {
       state.viewer = new Viewer($('viewer-canvas'), { headers: api.authHeaders() });
       state.viewerClass = Viewer;
       state.viewer.setWireframe($('wire-toggle').checked);
+      state.viewer.setTexture($('texture-toggle').checked);
       showViews();
     } catch (err) {
       $('viewer-message').textContent = `3D viewer unavailable: ${err.message}`;
@@ -599,6 +601,7 @@ async function loadViewer(status, withResult) {
       const inputs = status.links.inputs;
       if (!(await viewer.load({ source_pose: sequence ? inputs.source_frames : inputs.source_pose,
                                 target_rest: inputs.target_rest }, up, current))) return;
+      showTextureToggle();
       const naive = $('overlay').querySelector('[value=naive]');
       naive.disabled = !inputs.target_pose_naive;  // a bundled case's only
       if ($('overlay').value === 'naive' && naive.disabled) $('overlay').value = '';
@@ -615,6 +618,7 @@ async function loadViewer(status, withResult) {
     }
     view.result ??= (async () => {
       if (!(await viewer.load({ result: status.links.result_glb }, up, current))) return;
+      showTextureToggle();
       $('viewer-message').textContent = '';
       showGround(status);
       if (sequence) setupTimeline(status);  // the result's frames join the source's, in step
@@ -667,6 +671,11 @@ async function scrub() {
   state.viewer.setResultFlags(last);
   $('snapshot-note').hidden = last;
   await state.viewer.showResultPositions(last ? state.job.links.result_glb : state.snapshots.links[String(it)]);
+}
+
+// The Texture toggle: offered when a mesh shown has a texture of its own (a textured target and its result).
+function showTextureToggle() {
+  $('texture-toggle').disabled = !state.viewer?.hasTexture();
 }
 
 // The ground grid at the height the solver used (status.ground: a sequence's from the submit, a pose job's
@@ -931,6 +940,7 @@ function init() {
   $('frame-all').addEventListener('click', () => state.viewer?.frame());
   $('grid-toggle').addEventListener('change', () => state.job && state.viewer && showGround(state.job));
   $('wire-toggle').addEventListener('change', (e) => state.viewer?.setWireframe(e.target.checked));
+  $('texture-toggle').addEventListener('change', (e) => state.viewer?.setTexture(e.target.checked));
   $('overlay').addEventListener('change', showOverlay);
   document.querySelectorAll('.view-toggles input').forEach((box) => box.addEventListener('change', showViews));
   // f or Home frames all (not while typing, nor Home on a slider: it goes to its start)

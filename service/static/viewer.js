@@ -40,6 +40,7 @@ export class Viewer {
     this.currentFrame = 0;  // of an animated (sequence) job: the frame its meshes show
     this.grids = {};
     this.wireframe = false;
+    this.texture = true;  // draw a GLB's own material (its texture) where it has one (see setTexture)
     this.ghost = null;  // the source pose or the naive transfer drawn see-through in the result view (overlay)
     this.overlays = {};  // geometries that are no view's: {naive}
     canvas.addEventListener('dblclick', () => this.frame());
@@ -51,7 +52,7 @@ export class Viewer {
     this.resultFlags = true;
     this.showGroup(null);
     this.setOverlay(null);
-    for (const geometry of Object.values(this.overlays)) geometry.dispose();
+    for (const geometry of Object.values(this.overlays)) disposeGeometry(geometry);
     this.overlays = {};
     for (const name of VIEWS) this.setMesh(name, null);
     this.highlights = null;
@@ -64,7 +65,7 @@ export class Viewer {
   // caller still wants them once downloaded (another job opened meanwhile: they are dropped, nothing changes).
   async load(urls, up = 'y', current = () => true) {
     const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name, await this.loadGeometry(url)]));
-    if (!current()) { for (const [, geometry] of entries) geometry.dispose(); return false; }
+    if (!current()) { for (const [, geometry] of entries) disposeGeometry(geometry); return false; }
     for (const [name, geometry] of entries) this.setMesh(name, geometry);
     if (this.frameCount()) this.showFrame(this.currentFrame);
     this.frame(up);
@@ -109,6 +110,8 @@ export class Viewer {
                       marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0,
                       shown: this.shown.includes(name), frame: mesh?.geometry.userData.frames ? this.currentFrame : null,
                       centroid, wireframe: !!mesh?.material.wireframe, grid: !!this.grids[name]?.visible,
+                      texture: drawn && mesh.material.map?.image
+                        ? [mesh.material.map.image.width, mesh.material.map.image.height] : null,
                       ghost: name === 'result' ? this.ghost?.name ?? null : null }];
     }));
   }
@@ -159,11 +162,19 @@ export class Viewer {
     }
   }
 
+  // The first mesh of a GLB's geometry; its material, when it has a texture (a textured target's result keeps
+  // the target's UVs, material and texture), as geometry.userData.material (setMesh draws it; dispose with
+  // disposeGeometry).
   async loadGeometry(url) {
     const gltf = await this.loader.loadAsync(url);
-    let geometry = null;
-    gltf.scene.traverse((o) => { if (!geometry && o.isMesh) geometry = o.geometry; });
+    let geometry = null, material = null;
+    gltf.scene.traverse((o) => { if (!geometry && o.isMesh) ({ geometry, material } = o); });
     if (!geometry) throw new Error(`${url}: no mesh`);
+    if (material?.map && geometry.attributes.uv) {
+      material.side = THREE.DoubleSide;  // as the plain material: a view inside the body shows its back faces
+      material.vertexColors = false;  // the colour attribute is the plain material's (paint)
+      geometry.userData.material = material;
+    } else material?.dispose();
     const targets = geometry.morphAttributes.position;
     if (targets?.length) {
       // an animated GLB (solver/io/sequences.py animated_glb): frame 0 the base, frame k morph target k-1, as
@@ -178,20 +189,50 @@ export class Viewer {
 
   setMesh(name, geometry) {
     const scene = this.scenes[name];
-    if (this.meshes[name]) {
-      scene.remove(this.meshes[name]);
-      this.meshes[name].userData.dots?.geometry.dispose();
-      this.meshes[name].geometry.dispose();
+    const old = this.meshes[name];
+    if (old) {
+      scene.remove(old);
+      old.userData.dots?.geometry.dispose();
+      old.userData.plain.dispose();
+      disposeGeometry(old.geometry);
     }
     delete this.meshes[name];
     if (!geometry) return;
     const n = geometry.attributes.position.count;
     geometry.setAttribute('color', new THREE.BufferAttribute(new Float32Array(n * 3), 3));
-    const material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0.0,
-                                                      side: THREE.DoubleSide, wireframe: this.wireframe });
-    this.meshes[name] = new THREE.Mesh(geometry, material);
-    scene.add(this.meshes[name]);
+    const plain = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0.0,
+                                                   side: THREE.DoubleSide });
+    const mesh = new THREE.Mesh(geometry, plain);
+    mesh.userData.plain = plain;
+    this.meshes[name] = mesh;
+    scene.add(mesh);
+    this.useMaterial(name);
     this.paint(name);
+  }
+
+  // Whether any mesh shown has a texture of its own (the page's Texture toggle is offered then).
+  hasTexture() {
+    return Object.values(this.meshes).some((m) => m.geometry.userData.material);
+  }
+
+  // Texture on: the meshes with a texture draw it; off, every mesh is drawn in the page's colours. A view whose
+  // highlights are shown (source pose, final result) draws the page's colours either way: the highlights are
+  // the plain material's vertex colours (and a texture's own reds and greens would read as flags). The dots and
+  // the group markers are drawn over either.
+  setTexture(on) {
+    this.texture = on;
+    for (const name of VIEWS) this.useMaterial(name);
+    this.render();
+  }
+
+  // Give the mesh of view ``name`` its textured or plain material, as setTexture says.
+  useMaterial(name) {
+    const mesh = this.meshes[name];
+    if (!mesh) return;
+    const textured = mesh.geometry.userData.material;
+    const flagged = this.highlightOn && (name === 'source_pose' || (name === 'result' && this.resultFlags));
+    mesh.material = textured && this.texture && !flagged ? textured : mesh.userData.plain;
+    mesh.material.wireframe = this.wireframe;
   }
 
   // Swap the result's vertex positions for those of a snapshot (same template: same count and order).
@@ -203,13 +244,14 @@ export class Viewer {
     mesh.geometry.attributes.position.needsUpdate = true;
     mesh.geometry.computeVertexNormals();
     mesh.geometry.computeBoundingSphere();
-    geometry.dispose();
+    disposeGeometry(geometry);
     this.placeMarkers();
     this.render();
   }
 
   setResultFlags(on) {
     this.resultFlags = on;
+    this.useMaterial('result');
     this.paint('result');
     this.render();
   }
@@ -223,7 +265,7 @@ export class Viewer {
 
   showHighlights(on) {
     this.highlightOn = on;
-    for (const name of VIEWS) this.paint(name);
+    for (const name of VIEWS) { this.useMaterial(name); this.paint(name); }
     this.render();
   }
 
@@ -357,13 +399,13 @@ export class Viewer {
 
   setWireframe(on) {
     this.wireframe = on;
-    for (const mesh of Object.values(this.meshes)) mesh.material.wireframe = on;
+    for (const name of VIEWS) this.useMaterial(name);
     this.render();
   }
 
   // Load a mesh that is no view's own, to lay over the result (the case's naive transfer).
   async loadOverlay(name, url) {
-    this.overlays[name]?.dispose();
+    if (this.overlays[name]) disposeGeometry(this.overlays[name]);
     this.overlays[name] = await this.loadGeometry(url);
   }
 
@@ -395,6 +437,14 @@ export class Viewer {
       this.renderer.render(this.scenes[name], this.camera);
     });
   }
+}
+
+// A geometry of loadGeometry's and the GLB material (and texture) it carries.
+function disposeGeometry(geometry) {
+  const material = geometry.userData.material;
+  material?.map?.dispose();
+  material?.dispose();
+  geometry.dispose();
 }
 
 function meanOf(mesh, ids) {

@@ -429,6 +429,48 @@ def test_drop_a_contact_group_and_resolve(page, client, one_worker):
     screenshot(page, "studio-resolved.png")
 
 
+TEXTURED = "shoulder_rub_medium_textured.glb"  # examples/targets/: anny's UV map and a texture, 14,898 vertices
+
+
+def texture_size(path) -> list[int]:
+    """[width, height] of the base colour texture of a textured GLB, as the file has it."""
+    from solver.io.meshes import read_trimesh
+    return list(read_trimesh(path).visual.material.baseColorTexture.size)
+
+
+def test_textured_target_result_draws_its_texture(browser, api_url, client, one_worker, case_files):
+    """A job onto the textured target of another mesh (3 iterations): the target and the result views draw the
+    target's texture, Texture off draws them in the page's colours (other pixels), and with the highlights
+    coloured the result is plain again while the target keeps its texture."""
+    from service_helpers import REPO, submit, wait_status
+    target = REPO / "examples" / "targets" / TEXTURED
+    job_id = submit(client, {**case_files, "target_rest": target}, max_iterations=3)["id"]
+    wait_status(client, job_id, ("finished",), timeout=90)
+    size = texture_size(target)
+    with studio(browser, api_url, f"/#job={job_id}") as page:
+        assert_three_meshes(page, job_id)
+        summary = page.evaluate("studio.viewer.summary()")
+        assert summary["result"]["texture"] == summary["target_rest"]["texture"] == size, summary
+        assert summary["source_pose"]["texture"] is None, summary
+        assert page.is_enabled("#texture-toggle") and page.is_checked("#texture-toggle")
+        textured = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)
+        screenshot(page, "studio-textured.png")
+        page.uncheck("#texture-toggle")
+        summary = page.evaluate("studio.viewer.summary()")
+        assert summary["result"]["texture"] is None and summary["target_rest"]["texture"] is None, summary
+        plain = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)
+        for k, name in ((1, "target"), (2, "result")):
+            changed = (np.abs(textured[k] - plain[k]).max(axis=2) > 40).mean()
+            assert changed > 0.01, f"the {name} view looks the same with Texture on and off ({changed:.4f})"
+        assert np.abs(textured[0] - plain[0]).max() < 10, "the untextured source view changed"
+        page.check("#texture-toggle")
+        page.check("#highlight-toggle")
+        summary = page.evaluate("studio.viewer.summary()")
+        assert summary["result"]["texture"] is None and summary["target_rest"]["texture"] == size, summary
+        page.uncheck("#highlight-toggle")
+        assert page.evaluate("studio.viewer.summary()")["result"]["texture"] == size
+
+
 def plays_in_step(page, fps: int, frames: int, reach: int) -> dict:
     """Play the open sequence job at ``fps`` until frame ``reach``, pause, then go to its last frame by keyboard:
     source and result show the same frame each time; the viewer's summary at the last frame."""
@@ -548,7 +590,7 @@ def test_animated_character_upload_plays_on_a_target_of_its_own_mesh(page, one_w
     skinned frames, then the result on the target's own 14,898 vertices, in step."""
     from service_helpers import REPO
     skinned = REPO / "examples" / "skinned" / "walk_thin_to_big"
-    target = REPO / "examples" / "targets" / "shoulder_rub_medium_textured.glb"
+    target = REPO / "examples" / "targets" / TEXTURED
     page.check("#source-files")
     page.check("#motion-animated")
     assert page.is_hidden("#source_rest") and page.is_hidden("#source_pose") and page.is_hidden("#source_frames")
@@ -573,6 +615,8 @@ def test_animated_character_upload_plays_on_a_target_of_its_own_mesh(page, one_w
     first = page.evaluate("studio.viewer.summary()")
     assert first["source_pose"]["vertices"] == 13718 and first["result"]["vertices"] == 14898, first
     assert first["source_pose"]["frame"] == first["result"]["frame"] == 0, first
+    assert first["result"]["texture"] == first["target_rest"]["texture"] == texture_size(target), first
     last = plays_in_step(page, fps=2, frames=frames, reach=1)  # slow: 5 frames loop in 2.5 s
+    assert last["result"]["texture"] == texture_size(target), last  # the texture plays with the frames
     moved = np.linalg.norm(np.subtract(last["result"]["centroid"], first["result"]["centroid"]))
     assert moved > 0.005, f"the result moved {moved:.4f} m from frame 0 to frame {frames - 1}"
