@@ -35,6 +35,11 @@ class TransferOptions(BaseModel):
                     "steps; 'arap': as-rigid-as-possible to target_rest, a local-global step factorised once.")
     arap_proximal: float = Field(
         0.001, gt=0, description="Proximal weight α of the 'arap' step (smaller: bigger steps).")
+    shape_contacts: bool = Field(
+        True,
+        description="The 'arap' global solve also holds the contact pairs (their attraction, as in the total "
+                    "energy), so the shape step does not carry a touching hand off what it touches; the rigid pose "
+                    "step alone keeps them otherwise (the paper; the 'laplacian' term always).")
     vertex_substeps: int = Field(
         1, ge=1, le=20, description="Shape+volume steps per pose step (the paper: 1); each recomputes the frames.")
     start: Literal["auto", "source_pose", "deformation_transfer"] = Field(
@@ -194,7 +199,7 @@ PRESETS: dict[str, dict] = {
                   pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0, resolve_penetrations=False, morphology_contacts="keep",
                   min_contact_vertices=1,
-                  pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0),
+                  pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0, shape_contacts=False),
 }
 
 

@@ -13,7 +13,7 @@ import igl
 import numpy as np
 import trimesh
 
-from solver.terms.arap import arap_shape
+from solver.terms.arap import arap_shape, pair_springs
 from solver.terms.components import component_bridges
 from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
                             record_contacts, seam_free_pairs)
@@ -354,12 +354,19 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     t = o.contact_threshold_ratio
 
     tic = time.perf_counter()
-    shape = tp.shape.for_pose(pose, None if previous is None else previous.shape_term)
     testable, recorded, groups = pose_contacts(tp.source_rest, pose, F, seg, geo, tp.seam_free, o, ground)
     contacts = held_contacts(recorded, groups)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale, o.pin_slack * t)
     model, weights = tp.model, tp.weights
+    earlier = None if previous is None else previous.shape_term
+    if o.shape_term == "arap" and o.shape_contacts and len(contacts.pairs):
+        # The pairs' attraction, weighted as in the total energy against the shape's.
+        springs = pair_springs(len(pose), contacts.pairs[:, 0], contacts.faces, contacts.bary,
+                               weights.attraction / max(o.gamma_shape, 1e-300), t)
+        shape = tp.shape.for_pose(pose, earlier, springs)
+    else:
+        shape = tp.shape.for_pose(pose, earlier)
     target_volumes = tp.target_volumes
     if o.volume_targets == "delta":
         # the pose's own volume change (skin compressed at a bent joint) carries over to the target

@@ -13,6 +13,14 @@ part's volume gap, as a linear constraint on the exact volume gradients
 (Lagrange multipliers through the factorisation: x = y + Z (GᵀZ)⁻¹ (gap − Gᵀy)
 with Z = (L + αI)⁻¹ G). Z costs 3k back-solves, so it is refreshed every
 few steps; the gap itself is exact at every step.
+
+Contacts: the contact pairs of the pose being solved also enter the global solve
+(``PairSprings``), so that the shape step lowers the attraction energy it shares
+with the pose step instead of carrying a touching hand off what it touches. Each
+pair (vertex i, surface point b of its partner) adds w |x_i − x_b − d|², d the
+current difference clamped to the contact threshold t: a majoriser of the
+attraction w max(|x_i − x_b| − t, 0)², tight at the current mesh. The pairs are
+fixed for a pose, so (L + αI + w CᵀC) is factorised once per pose.
 """
 from dataclasses import dataclass
 
@@ -33,7 +41,7 @@ class ArapStep:
     edges (e, 2); weights (e,) clamped cotangent weights (mean 1); target (e, 3)
     edge vectors v_i − v_j of target_rest; first, second (n, e) sparse
     incidences of each edge's first and second vertex; signed = first − second;
-    solve: the factorised (L + αI), taking (n,) or (n, c) right-hand sides.
+    matrix: (L + αI) (n, n); solve: it factorised, taking (n,) or (n, c) right-hand sides.
     """
     edges: np.ndarray
     weights: np.ndarray
@@ -42,6 +50,7 @@ class ArapStep:
     second: sp.csr_matrix
     signed: sp.csr_matrix
     alpha: float
+    matrix: sp.csc_matrix
     solve: object
 
 
@@ -68,7 +77,7 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray
     A = (L + alpha * sp.identity(n)).tocsc()
     return ArapStep(edges=np.column_stack([i, j]).astype(np.int64), weights=w,
                     target=reference_vertices[i] - reference_vertices[j],
-                    first=first, second=second, signed=signed, alpha=alpha, solve=factor_spd(A))
+                    first=first, second=second, signed=signed, alpha=alpha, matrix=A, solve=factor_spd(A))
 
 
 def _cofactors(x: np.ndarray) -> np.ndarray:
@@ -137,10 +146,45 @@ def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndar
     return float(np.sum(step.weights * (squared_norms(d - ri) + squared_norms(d - rj))) / 2)
 
 
-def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray) -> np.ndarray:
-    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes."""
+@dataclass(frozen=True)
+class PairSprings:
+    """Contact pairs held in the global step.
+
+    pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
+    barycentric point it touched); weight: w of every pair, relative to the ARAP
+    energy's; reach: the distance t within which a pair is free.
+    """
+    pairs: sp.csr_matrix
+    weight: float
+    reach: float
+
+    def targets(self, V: np.ndarray) -> np.ndarray:
+        """(c, 3) each pair's difference at V clamped to length ``reach``: what the step holds it to."""
+        d = self.pairs @ V
+        length = np.linalg.norm(d, axis=1, keepdims=True)
+        return d * np.minimum(1.0, self.reach / np.maximum(length, 1e-300))
+
+
+def pair_springs(n: int, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
+                 reach: float) -> PairSprings:
+    """The springs of c contact pairs: vertex (c,) touching the point of barycentric coordinates bary (c, 3)
+    on faces (c, 3) of an n-vertex mesh."""
+    c = len(vertex)
+    rows = np.repeat(np.arange(c), 4)
+    cols = np.column_stack([vertex, faces]).ravel()
+    vals = np.column_stack([np.ones(c), -bary]).ravel()
+    return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach)
+
+
+def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
+                    solve=None, springs: PairSprings | None = None) -> np.ndarray:
+    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes;
+    with ``springs`` (and ``solve``, the system with them factorised) + w Σ_pairs |C V − d|², d their targets
+    at ``proximal``."""
     b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * proximal
-    return step.solve(b)
+    if springs is None:
+        return step.solve(b)
+    return solve(b + springs.weight * (springs.pairs.T @ springs.targets(proximal)))
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -168,12 +212,13 @@ class VolumeConstraint:
     schur: np.ndarray
 
 
-def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
-    """Factor the constraint of the volume gradients G (n, 3, k): 3k back-solves."""
+def volume_constraint(solve, G: np.ndarray) -> VolumeConstraint:
+    """Factor the constraint of the volume gradients G (n, 3, k) through ``solve`` (the global step's
+    factorised system): 3k back-solves."""
     n, _, k = G.shape
-    # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one right-hand
+    # The system acts on each coordinate alike, so every (coordinate, part) column is one right-hand
     # side; SuperLU solves them together (half the time of one call per column).
-    Z = step.solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
+    Z = solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
     Gf = G.reshape(3 * n, k)
     return VolumeConstraint(gradients=Gf, solved=Z, schur=np.linalg.inv(Gf.T @ Z + 1e-18 * np.eye(k)))
 
@@ -194,7 +239,9 @@ class ArapShape:
 
     ref_first, ref_second (e, 3): the spoke references of the pose being solved
     (see ``for_pose``); constraint: the volume constraint's state, refreshed
-    every VOLUME_REFRESH steps from ``volume_gradients``.
+    every VOLUME_REFRESH steps from ``volume_gradients``; springs: the pose's
+    contact pairs held in the global step (None: none), solve: the global
+    step's system with them, factorised.
     """
     data: ArapStep
     weight: float
@@ -205,8 +252,11 @@ class ArapShape:
     ref_second: np.ndarray | None = None
     constraint: VolumeConstraint | None = None
     steps: int = 0
+    springs: PairSprings | None = None
+    solve: object = None
 
-    def for_pose(self, pose: np.ndarray, previous: "ArapShape | None" = None) -> "ArapShape":
+    def for_pose(self, pose: np.ndarray, previous: "ArapShape | None" = None,
+                 springs: PairSprings | None = None) -> "ArapShape":
         """A fresh term for solving ``pose`` (n, 3): the factorisation is shared, the rest is not.
 
         offsets 'target': every spoke's reference is the target's edge;
@@ -214,16 +264,20 @@ class ArapShape:
         previous: the term that solved the frame before (a warm start): its volume
         constraint serves until its next refresh is due, as it would have in a
         longer solve of that frame (a refresh is 3k back-solves, a tenth of a
-        warm animation frame).
+        warm animation frame; the constraint it gives holds the volumes exactly
+        whatever system it was solved with). springs: the pose's contact pairs
+        to hold in the global step, factorised with it here (55 ms on 13.7k vertices).
         """
         if self.offsets == "delta":
             first, second = pose_residual_references(self.data, self.source_rest, pose)
         else:
             first = second = self.data.target
         carried = {} if previous is None else {"constraint": previous.constraint, "steps": previous.steps}
+        solve = self.data.solve if springs is None else factor_spd(
+            self.data.matrix + springs.weight * (springs.pairs.T @ springs.pairs))
         return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients,
                          source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second,
-                         **carried)
+                         springs=springs, solve=solve, **carried)
 
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The spokes turned by the best local rotations at V (what the energy and the next step need)."""
@@ -237,9 +291,9 @@ class ArapShape:
     def step(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray], epsilon: float, volume) -> np.ndarray:
         """Global solve that also closes ε·γ_vol of every part's volume gap (γ_vol ≤ 1 per step)."""
         if self.steps % VOLUME_REFRESH == 0:
-            self.constraint = volume_constraint(self.data, self.volume_gradients(V))
+            self.constraint = volume_constraint(self.solve or self.data.solve, self.volume_gradients(V))
         self.steps += 1
-        y = apply_arap_step(self.data, spokes, V) - V
+        y = apply_arap_step(self.data, spokes, V, self.solve, self.springs) - V
         gap = min(epsilon * volume.weight, 1.0) * (volume.target - volume.current)
         return V + volume_constrained(y, self.constraint, gap)
 
