@@ -362,7 +362,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     earlier = None if previous is None else previous.shape_term
     if o.shape_term == "arap" and o.shape_contacts and len(contacts.pairs):
         # The pairs' attraction, weighted as in the total energy against the shape's.
-        springs = pair_springs(len(pose), contacts.pairs[:, 0], contacts.faces, contacts.bary,
+        springs = pair_springs(tp.shape.data, contacts.pairs[:, 0], contacts.faces, contacts.bary,
                                weights.attraction / max(o.gamma_shape, 1e-300), t)
         shape = tp.shape.for_pose(pose, earlier, springs)
     else:

@@ -16,11 +16,14 @@ few steps; the gap itself is exact at every step.
 
 Contacts: the contact pairs of the pose being solved also enter the global solve
 (``PairSprings``), so that the shape step lowers the attraction energy it shares
-with the pose step instead of carrying a touching hand off what it touches. Each
-pair (vertex i, surface point b of its partner) adds w |x_i − x_b − d|², d the
-current difference clamped to the contact threshold t: a majoriser of the
-attraction w max(|x_i − x_b| − t, 0)², tight at the current mesh. The pairs are
-fixed for a pose, so (L + αI + w CᵀC) is factorised once per pose.
+with the pose step instead of carrying a touching hand off what it touches: every
+pair further than t from the point it touched (vertex i, surface point b of its
+partner) adds w |x_i − x_b − d|², d its difference shortened to t, the attraction
+w (|x_i − x_b| − t)² linearised at the current mesh, as the pose step's residuals
+are. The pairs beyond t change from step to step, so they are not factorised:
+with M = (L + αI)⁻¹ Cᵀ (c back-solves once per pose) the system of the active
+pairs S is solved by the Woodbury identity, (A + w C_Sᵀ C_S)⁻¹ r =
+A⁻¹ r − M_S (I/w + C_S M_S)⁻¹ C_S A⁻¹ r, and so is its volume constraint.
 """
 from dataclasses import dataclass
 
@@ -41,7 +44,7 @@ class ArapStep:
     edges (e, 2); weights (e,) clamped cotangent weights (mean 1); target (e, 3)
     edge vectors v_i − v_j of target_rest; first, second (n, e) sparse
     incidences of each edge's first and second vertex; signed = first − second;
-    matrix: (L + αI) (n, n); solve: it factorised, taking (n,) or (n, c) right-hand sides.
+    solve: the factorised (L + αI), taking (n,) or (n, c) right-hand sides.
     """
     edges: np.ndarray
     weights: np.ndarray
@@ -50,7 +53,6 @@ class ArapStep:
     second: sp.csr_matrix
     signed: sp.csr_matrix
     alpha: float
-    matrix: sp.csc_matrix
     solve: object
 
 
@@ -77,7 +79,7 @@ def arap_step(reference_vertices: np.ndarray, F: np.ndarray, bridges: np.ndarray
     A = (L + alpha * sp.identity(n)).tocsc()
     return ArapStep(edges=np.column_stack([i, j]).astype(np.int64), weights=w,
                     target=reference_vertices[i] - reference_vertices[j],
-                    first=first, second=second, signed=signed, alpha=alpha, matrix=A, solve=factor_spd(A))
+                    first=first, second=second, signed=signed, alpha=alpha, solve=factor_spd(A))
 
 
 def _cofactors(x: np.ndarray) -> np.ndarray:
@@ -152,39 +154,62 @@ class PairSprings:
 
     pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
     barycentric point it touched); weight: w of every pair, relative to the ARAP
-    energy's; reach: the distance t within which a pair is free.
+    energy's; reach: the distance t within which a pair is free; solved (n, c):
+    M = (L + αI)⁻¹ Cᵀ; coupling (c, c): C M.
     """
     pairs: sp.csr_matrix
     weight: float
     reach: float
+    solved: np.ndarray
+    coupling: np.ndarray
 
-    def targets(self, V: np.ndarray) -> np.ndarray:
-        """(c, 3) each pair's difference at V clamped to length ``reach``: what the step holds it to."""
+    def active(self, V: np.ndarray) -> "ActiveSprings":
+        """The pairs further than ``reach`` at V, each held to its difference shortened to ``reach``."""
         d = self.pairs @ V
-        length = np.linalg.norm(d, axis=1, keepdims=True)
-        return d * np.minimum(1.0, self.reach / np.maximum(length, 1e-300))
+        length = np.linalg.norm(d, axis=1)
+        far = np.flatnonzero(length > self.reach)
+        K = np.eye(len(far)) / self.weight + self.coupling[np.ix_(far, far)]
+        return ActiveSprings(self, far, d[far] * (self.reach / length[far])[:, None], np.linalg.inv(K))
 
 
-def pair_springs(n: int, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
+@dataclass(frozen=True)
+class ActiveSprings:
+    """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), inverse (s, s) of
+    I/w + C_S M_S (the Woodbury capacitance)."""
+    springs: PairSprings
+    far: np.ndarray
+    targets: np.ndarray
+    inverse: np.ndarray
+
+    def correct(self, r: np.ndarray) -> np.ndarray:
+        """(n, m) (A + w C_Sᵀ C_S)⁻¹ b from r = A⁻¹ b (n, m), A = L + αI."""
+        M = self.springs.solved[:, self.far]
+        return r - M @ (self.inverse @ (self.springs.pairs[self.far] @ r))
+
+
+def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
                  reach: float) -> PairSprings:
-    """The springs of c contact pairs: vertex (c,) touching the point of barycentric coordinates bary (c, 3)
-    on faces (c, 3) of an n-vertex mesh."""
-    c = len(vertex)
+    """The springs of c contact pairs of the mesh of ``step``: vertex (c,) touching the point of barycentric
+    coordinates bary (c, 3) on faces (c, 3); c back-solves."""
+    c, n = len(vertex), step.first.shape[0]
     rows = np.repeat(np.arange(c), 4)
     cols = np.column_stack([vertex, faces]).ravel()
     vals = np.column_stack([np.ones(c), -bary]).ravel()
-    return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach)
+    C = sp.csr_matrix((vals, (rows, cols)), shape=(c, n))
+    M = step.solve(C.T.toarray()).reshape(n, c)
+    return PairSprings(C, weight, reach, M, np.asarray(C @ M))
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
-                    solve=None, springs: PairSprings | None = None) -> np.ndarray:
+                    active: ActiveSprings | None = None) -> np.ndarray:
     """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes;
-    with ``springs`` (and ``solve``, the system with them factorised) + w Σ_pairs |C V − d|², d their targets
-    at ``proximal``."""
+    with ``active`` springs + w Σ_S |C_k V − d_k|²."""
     b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * proximal
-    if springs is None:
-        return step.solve(b)
-    return solve(b + springs.weight * (springs.pairs.T @ springs.targets(proximal)))
+    x = step.solve(b)
+    if active is None or not len(active.far):
+        return x
+    M = active.springs.solved[:, active.far]
+    return active.correct(x + active.springs.weight * (M @ active.targets))
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -212,25 +237,49 @@ class VolumeConstraint:
     schur: np.ndarray
 
 
-def volume_constraint(solve, G: np.ndarray) -> VolumeConstraint:
-    """Factor the constraint of the volume gradients G (n, 3, k) through ``solve`` (the global step's
-    factorised system): 3k back-solves."""
+def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
+    """Factor the constraint of the volume gradients G (n, 3, k): 3k back-solves."""
     n, _, k = G.shape
-    # The system acts on each coordinate alike, so every (coordinate, part) column is one right-hand
+    # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one right-hand
     # side; SuperLU solves them together (half the time of one call per column).
-    Z = solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
+    Z = step.solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
     Gf = G.reshape(3 * n, k)
     return VolumeConstraint(gradients=Gf, solved=Z, schur=np.linalg.inv(Gf.T @ Z + 1e-18 * np.eye(k)))
 
 
-def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray) -> np.ndarray:
+def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray,
+                       active: ActiveSprings | None = None, coupled: "SpringVolume | None" = None) -> np.ndarray:
     """(n, 3) the displacement y corrected so that the linearised volumes change by ``gap`` (k,).
 
     The minimiser of the step's quadratic subject to Σ G_P·x = gap_P for every
-    part (Lagrange multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀy), x = y + Zλ).
+    part (Lagrange multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀy), x = y + Zλ); with ``active``
+    springs, Z of the system with them, Z_S = Z − M_S K⁻¹ C_S Z per coordinate, of which only
+    GᵀZ_S (from ``coupled``: the products of this constraint with the springs) and Z_S λ are formed.
     """
-    lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
-    return y + (c.solved @ lam).reshape(y.shape)
+    if active is None or not len(active.far):
+        lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
+        return y + (c.solved @ lam).reshape(y.shape)
+    n, k = len(y), c.solved.shape[1]
+    S = active.far
+    GZ = c.gradients.T @ c.solved - sum(coupled.gm[a][:, S] @ active.inverse @ coupled.cz[a][S] for a in range(3))
+    lam = np.linalg.solve(GZ + 1e-18 * np.eye(k), gap - c.gradients.T @ y.reshape(-1))
+    return y + active.correct((c.solved @ lam).reshape(n, 3))
+
+
+@dataclass(frozen=True)
+class SpringVolume:
+    """Products of a volume constraint with the springs, per coordinate a: gm (3, k, c) G_aᵀ M and
+    cz (3, c, k) C Z_a."""
+    gm: np.ndarray
+    cz: np.ndarray
+
+
+def spring_volume(c: VolumeConstraint, springs: PairSprings) -> SpringVolume:
+    """The products volume_constrained needs of the constraint ``c`` with ``springs``."""
+    n, k = springs.solved.shape[0], c.solved.shape[1]
+    G, Z = c.gradients.reshape(n, 3, k), c.solved.reshape(n, 3, k)
+    return SpringVolume(gm=np.stack([G[:, a].T @ springs.solved for a in range(3)]),
+                        cz=np.stack([springs.pairs @ Z[:, a] for a in range(3)]))
 
 
 @dataclass
@@ -240,8 +289,7 @@ class ArapShape:
     ref_first, ref_second (e, 3): the spoke references of the pose being solved
     (see ``for_pose``); constraint: the volume constraint's state, refreshed
     every VOLUME_REFRESH steps from ``volume_gradients``; springs: the pose's
-    contact pairs held in the global step (None: none), solve: the global
-    step's system with them, factorised.
+    contact pairs held in the global step (None: none).
     """
     data: ArapStep
     weight: float
@@ -253,7 +301,7 @@ class ArapShape:
     constraint: VolumeConstraint | None = None
     steps: int = 0
     springs: PairSprings | None = None
-    solve: object = None
+    coupled: SpringVolume | None = None
 
     def for_pose(self, pose: np.ndarray, previous: "ArapShape | None" = None,
                  springs: PairSprings | None = None) -> "ArapShape":
@@ -264,20 +312,17 @@ class ArapShape:
         previous: the term that solved the frame before (a warm start): its volume
         constraint serves until its next refresh is due, as it would have in a
         longer solve of that frame (a refresh is 3k back-solves, a tenth of a
-        warm animation frame; the constraint it gives holds the volumes exactly
-        whatever system it was solved with). springs: the pose's contact pairs
-        to hold in the global step, factorised with it here (55 ms on 13.7k vertices).
+        warm animation frame). springs: the pose's contact pairs to hold in the
+        global step (see pair_springs).
         """
         if self.offsets == "delta":
             first, second = pose_residual_references(self.data, self.source_rest, pose)
         else:
             first = second = self.data.target
         carried = {} if previous is None else {"constraint": previous.constraint, "steps": previous.steps}
-        solve = self.data.solve if springs is None else factor_spd(
-            self.data.matrix + springs.weight * (springs.pairs.T @ springs.pairs))
         return ArapShape(data=self.data, weight=self.weight, volume_gradients=self.volume_gradients,
                          source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second,
-                         springs=springs, solve=solve, **carried)
+                         springs=springs, **carried)
 
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The spokes turned by the best local rotations at V (what the energy and the next step need)."""
@@ -291,11 +336,15 @@ class ArapShape:
     def step(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray], epsilon: float, volume) -> np.ndarray:
         """Global solve that also closes ε·γ_vol of every part's volume gap (γ_vol ≤ 1 per step)."""
         if self.steps % VOLUME_REFRESH == 0:
-            self.constraint = volume_constraint(self.solve or self.data.solve, self.volume_gradients(V))
+            self.constraint = volume_constraint(self.data, self.volume_gradients(V))
+            self.coupled = None
+        if self.springs is not None and self.coupled is None:
+            self.coupled = spring_volume(self.constraint, self.springs)
         self.steps += 1
-        y = apply_arap_step(self.data, spokes, V, self.solve, self.springs) - V
+        active = None if self.springs is None else self.springs.active(V)
+        y = apply_arap_step(self.data, spokes, V, active) - V
         gap = min(epsilon * volume.weight, 1.0) * (volume.target - volume.current)
-        return V + volume_constrained(y, self.constraint, gap)
+        return V + volume_constrained(y, self.constraint, gap, active, self.coupled)
 
 
 def arap_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, bridges: np.ndarray,

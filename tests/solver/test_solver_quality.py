@@ -4,10 +4,12 @@ The thresholds are the project's acceptance figures: penetrations of the naive
 transfer gone, contacts kept, feet on the ground, the target's shape and
 volumes, and on the contact-free case the body model's own pose.
 """
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from solver.io.cases import case_options
+from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.segmentation import joints, part_geometry
 from solver.fit.transfer import TransferInputs, transfer
@@ -99,3 +101,19 @@ def test_identity_with_delta_offsets_is_exact(shape_term):
     result = transfer(same, preset_options("default", shape_term=shape_term, shape_offsets="delta",
                                            volume_targets="delta", max_iterations=15))
     assert np.abs(result.vertices - inp.source_pose).max() < 1e-6 * np.ptp(inp.source_rest[:, 1])
+
+
+HELDOUT = Path(__file__).resolve().parents[2] / "bench" / "heldout"
+
+
+@pytest.mark.parametrize("name", ["heldout_hand_on_belly_thin_to_big", "heldout_shoulder_rub_short_to_tall"])
+def test_a_touching_hand_stays_on_a_body_it_was_not_tuned_on(name):
+    """A thin man's hand on his belly onto a heavy woman, a short body's hand on its shoulder onto a tall one:
+    the shape steps grow the belly under the palm, lengthen the arm past the shoulder; with the pairs in the
+    global solve the hand follows what it touches (pose step alone: 68 % and 0 % kept, a hand volume 6 % off)."""
+    c = load_case(HELDOUT / name)
+    case_in, options = case_inputs(c), case_options(c)
+    report = evaluate_case(c, transfer(case_in, options).vertices, options, metric_setup(case_in, options))
+    assert report["contacts"]["pairs_kept_fraction"] >= 0.95
+    assert _inside(report) == 0
+    assert report["shape"]["volume_error_max_pct"] < 2.0
