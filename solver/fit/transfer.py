@@ -417,7 +417,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
 
     # Least change: every joint is pulled back to its turn in source_pose, as dear as the body it moves that
     # no contact asked to move (solver.fit.pose.prior_metric). The chains join the parts of the held contacts
-    # and, from the iteration they first do, any two parts that sink into each other.
+    # and, from the iteration they first do, any two parts not adjacent that sink into each other.
     turns, _ = part_motions(tp.source_rest, pose, seg.labels, seg.n_parts)
     chain_pairs = {tuple(p) for p in held_part_pairs(groups, recorded, seg.labels).tolist()}
 
@@ -425,7 +425,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         if o.pose_prior == 0 or o.pose_step != "gauss-newton":
             return None, None
         sunk, count = np.unique(np.column_stack([seg.labels[pens.vertex], pens.part]), axis=0, return_counts=True)
-        chain_pairs.update(tuple(p) for p in sunk[count >= SUNK_VERTICES].tolist())
+        # Not two adjacent parts: their chain would be the joint between them, freed by a fold of that joint
+        # or by skin crossing the fan that closes a part (the mouth's inside past the neck's cap as a short
+        # body's neck is grown, which turned the head 19° on heldout_shoulder_rub_short_to_tall).
+        deep = (count >= SUNK_VERTICES) & ~geo.adjacency[sunk[:, 0], sunk[:, 1]]
+        chain_pairs.update(tuple(p) for p in sunk[deep].tolist())
         chain = seg.chains(np.array(sorted(chain_pairs), np.int64).reshape(-1, 2))
         carried = ~chain & (seg.parent >= 0) & chain[np.maximum(seg.parent, 0)]
         return (pose_deviation(V, tp.target_rest, turns, seg.labels, model, carried),
