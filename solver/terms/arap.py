@@ -148,56 +148,67 @@ def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndar
     return float(np.sum(step.weights * (squared_norms(d - ri) + squared_norms(d - rj))) / 2)
 
 
-@dataclass(frozen=True)
+@dataclass
 class PairSprings:
     """Contact pairs held in the global step.
 
     pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
     barycentric point it touched); weight: w of every pair, relative to the ARAP
-    energy's; reach: the distance t within which a pair is free; solved (n, c):
-    M = (L + αI)⁻¹ Cᵀ; coupling (c, c): C M.
+    energy's; reach: the distance t within which a pair is free; solve: the
+    factorised L + αI; solved (n, c): the columns of M = (L + αI)⁻¹ Cᵀ found so
+    far, those of the pairs that have been beyond reach (``known``): a warm
+    animation frame needs few.
     """
     pairs: sp.csr_matrix
     weight: float
     reach: float
+    solve: object
     solved: np.ndarray
-    coupling: np.ndarray
+    known: np.ndarray
+
+    def columns(self, S: np.ndarray) -> np.ndarray:
+        """(n, s) the columns S (s,) of M, back-solving those not known yet (one call for all)."""
+        new = S[~self.known[S]]
+        if len(new):
+            self.solved[:, new] = self.solve(self.pairs[new].T.toarray()).reshape(len(self.solved), len(new))
+            self.known[new] = True
+        return self.solved[:, S]
 
     def active(self, V: np.ndarray) -> "ActiveSprings":
         """The pairs further than ``reach`` at V, each held to its difference shortened to ``reach``."""
         d = self.pairs @ V
         length = np.linalg.norm(d, axis=1)
         far = np.flatnonzero(length > self.reach)
-        K = np.eye(len(far)) / self.weight + self.coupling[np.ix_(far, far)]
-        return ActiveSprings(self, far, d[far] * (self.reach / length[far])[:, None], np.linalg.inv(K))
+        M = self.columns(far)
+        K = np.eye(len(far)) / self.weight + self.pairs[far] @ M
+        return ActiveSprings(self, far, d[far] * (self.reach / length[far])[:, None], M, np.linalg.inv(K))
 
 
 @dataclass(frozen=True)
 class ActiveSprings:
-    """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), inverse (s, s) of
-    I/w + C_S M_S (the Woodbury capacitance)."""
+    """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), solved (n, s) their
+    columns of M, inverse (s, s) of I/w + C_S M_S (the Woodbury capacitance)."""
     springs: PairSprings
     far: np.ndarray
     targets: np.ndarray
+    solved: np.ndarray
     inverse: np.ndarray
 
     def correct(self, r: np.ndarray) -> np.ndarray:
         """(n, m) (A + w C_Sᵀ C_S)⁻¹ b from r = A⁻¹ b (n, m), A = L + αI."""
-        M = self.springs.solved[:, self.far]
-        return r - M @ (self.inverse @ (self.springs.pairs[self.far] @ r))
+        return r - self.solved @ (self.inverse @ (self.springs.pairs[self.far] @ r))
 
 
 def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
                  reach: float) -> PairSprings:
     """The springs of c contact pairs of the mesh of ``step``: vertex (c,) touching the point of barycentric
-    coordinates bary (c, 3) on faces (c, 3); c back-solves."""
+    coordinates bary (c, 3) on faces (c, 3)."""
     c, n = len(vertex), step.first.shape[0]
     rows = np.repeat(np.arange(c), 4)
     cols = np.column_stack([vertex, faces]).ravel()
     vals = np.column_stack([np.ones(c), -bary]).ravel()
-    C = sp.csr_matrix((vals, (rows, cols)), shape=(c, n))
-    M = step.solve(C.T.toarray()).reshape(n, c)
-    return PairSprings(C, weight, reach, M, np.asarray(C @ M))
+    return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach, step.solve,
+                       np.zeros((n, c)), np.zeros(c, bool))
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
@@ -208,8 +219,7 @@ def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proxi
     x = step.solve(b)
     if active is None or not len(active.far):
         return x
-    M = active.springs.solved[:, active.far]
-    return active.correct(x + active.springs.weight * (M @ active.targets))
+    return active.correct(x + active.springs.weight * (active.solved @ active.targets))
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -248,38 +258,31 @@ def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
 
 
 def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray,
-                       active: ActiveSprings | None = None, coupled: "SpringVolume | None" = None) -> np.ndarray:
+                       active: ActiveSprings | None = None, coupled: np.ndarray | None = None) -> np.ndarray:
     """(n, 3) the displacement y corrected so that the linearised volumes change by ``gap`` (k,).
 
     The minimiser of the step's quadratic subject to Σ G_P·x = gap_P for every
     part (Lagrange multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀy), x = y + Zλ); with ``active``
     springs, Z of the system with them, Z_S = Z − M_S K⁻¹ C_S Z per coordinate, of which only
-    GᵀZ_S (from ``coupled``: the products of this constraint with the springs) and Z_S λ are formed.
+    GᵀZ_S and Z_S λ are formed (``coupled``: spring_volume of this constraint and these springs).
     """
     if active is None or not len(active.far):
         lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
         return y + (c.solved @ lam).reshape(y.shape)
     n, k = len(y), c.solved.shape[1]
-    S = active.far
-    GZ = c.gradients.T @ c.solved - sum(coupled.gm[a][:, S] @ active.inverse @ coupled.cz[a][S] for a in range(3))
+    GZ = c.gradients.T @ c.solved - sum(G_a.T @ active.solved @ active.inverse @ Z_a[active.far]
+                                        for G_a, Z_a in zip(c.gradients.reshape(n, 3, k).transpose(1, 0, 2),
+                                                            coupled))
     lam = np.linalg.solve(GZ + 1e-18 * np.eye(k), gap - c.gradients.T @ y.reshape(-1))
     return y + active.correct((c.solved @ lam).reshape(n, 3))
 
 
-@dataclass(frozen=True)
-class SpringVolume:
-    """Products of a volume constraint with the springs, per coordinate a: gm (3, k, c) G_aᵀ M and
-    cz (3, c, k) C Z_a."""
-    gm: np.ndarray
-    cz: np.ndarray
-
-
-def spring_volume(c: VolumeConstraint, springs: PairSprings) -> SpringVolume:
-    """The products volume_constrained needs of the constraint ``c`` with ``springs``."""
-    n, k = springs.solved.shape[0], c.solved.shape[1]
-    G, Z = c.gradients.reshape(n, 3, k), c.solved.reshape(n, 3, k)
-    return SpringVolume(gm=np.stack([G[:, a].T @ springs.solved for a in range(3)]),
-                        cz=np.stack([springs.pairs @ Z[:, a] for a in range(3)]))
+def spring_volume(c: VolumeConstraint, springs: PairSprings) -> np.ndarray:
+    """(3, c, k) C Z_a for every coordinate a: what volume_constrained needs of the constraint ``c`` with
+    ``springs`` besides their columns of M."""
+    n, k = springs.pairs.shape[1], c.solved.shape[1]
+    Z = c.solved.reshape(n, 3, k)
+    return np.stack([springs.pairs @ Z[:, a] for a in range(3)])
 
 
 @dataclass
@@ -301,7 +304,7 @@ class ArapShape:
     constraint: VolumeConstraint | None = None
     steps: int = 0
     springs: PairSprings | None = None
-    coupled: SpringVolume | None = None
+    coupled: np.ndarray | None = None
 
     def for_pose(self, pose: np.ndarray, previous: "ArapShape | None" = None,
                  springs: PairSprings | None = None) -> "ArapShape":
