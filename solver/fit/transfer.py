@@ -361,9 +361,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     model, weights = tp.model, tp.weights
     earlier = None if previous is None else previous.shape_term
     if o.shape_term == "arap" and o.shape_contacts and len(contacts.pairs):
-        # The pairs' attraction, weighted as in the total energy against the shape's.
+        # The pairs' attraction, weighted as in the total energy against the shape's, beyond what counts as
+        # kept (KEPT_FACTOR t) only: within it the rigid pose step alone places the hand, as in the paper (with
+        # the threshold t itself the hand bends onto what it touches: edge error +0.1-0.2 points on hands on hips).
         springs = pair_springs(tp.shape.data, contacts.pairs[:, 0], contacts.faces, contacts.bary,
-                               weights.attraction / max(o.gamma_shape, 1e-300), t)
+                               weights.attraction / max(o.gamma_shape, 1e-300), KEPT_FACTOR * t)
         shape = tp.shape.for_pose(pose, earlier, springs)
     else:
         shape = tp.shape.for_pose(pose, earlier)

@@ -15,12 +15,12 @@ with Z = (L + αI)⁻¹ G). Z costs 3k back-solves, so it is refreshed every
 few steps; the gap itself is exact at every step.
 
 Contacts: the contact pairs of the pose being solved also enter the global solve
-(``PairSprings``), so that the shape step lowers the attraction energy it shares
-with the pose step instead of carrying a touching hand off what it touches: every
-pair further than t from the point it touched (vertex i, surface point b of its
-partner) adds w |x_i − x_b − d|², d its difference shortened to t, the attraction
-w (|x_i − x_b| − t)² linearised at the current mesh, as the pose step's residuals
-are. The pairs beyond t change from step to step, so they are not factorised:
+(``PairSprings``), so that the shape step does not carry a touching hand off what
+it touches: every pair further than a reach r from the point it touched (vertex i,
+surface point b of its partner) adds w |x_i − x_b − d|², d its difference
+shortened to r, the attraction w (|x_i − x_b| − r)² linearised at the current
+mesh, as the pose step's residuals are. The pairs beyond r change from step to
+step, so they are not factorised:
 with M = (L + αI)⁻¹ Cᵀ (c back-solves once per pose) the system of the active
 pairs S is solved by the Woodbury identity, (A + w C_Sᵀ C_S)⁻¹ r =
 A⁻¹ r − M_S (I/w + C_S M_S)⁻¹ C_S A⁻¹ r, and so is its volume constraint.
@@ -154,7 +154,7 @@ class PairSprings:
 
     pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
     barycentric point it touched); weight: w of every pair, relative to the ARAP
-    energy's; reach: the distance t within which a pair is free; solve: the
+    energy's; reach: the distance within which a pair is free; solve: the
     factorised L + αI; solved (n, c): the columns of M = (L + αI)⁻¹ Cᵀ found so
     far, those of the pairs that have been beyond reach (``known``): a warm
     animation frame needs few.
