@@ -6,7 +6,8 @@ For each case with intended contacts: the transfer onto target_rest, and onto ta
 moved by ``--noise-mm`` in a seeded random direction (the size of a fit's or a scan's error). A pose the
 contacts do not determine should be held by the least-change prior (solver.fit.pose.prior_metric), so the two
 results should differ by about the noise; where they differ by much more, the solve follows the noise along a
-direction nothing holds. Printed per case: mean and max displacement between the two results (mm), the part
+direction nothing holds. Printed per case: mean and max displacement between the two results (mm), the
+length of their mean difference (the whole body shifted) and the mean displacement with it removed, the part
 that moved most (its mean, mm) and the largest off-chain part turn against the naive transfer in both
 (solver.evaluation.metrics.naturalness, degrees: the prior's own figure).
 """
@@ -49,8 +50,11 @@ def measure_case(path: Path, noise: float, seed: int, overrides: dict) -> dict:
     parts = part_displacements(a, b, clean.segmentation.labels, len(setup.parts)) * MM
     worst = int(np.argmax(parts))
     d = np.linalg.norm(a - b, axis=1) * MM
+    shift = (b - a).mean(axis=0)
+    posed = np.linalg.norm(a + shift - b, axis=1) * MM
     turns = [evaluate_case(case, V, options, setup)["naturalness"]["off_chain_max_deg"] for V in (a, b)]
     return {"case": case.name, "mean_mm": float(d.mean()), "max_mm": float(d.max()),
+            "shift_mm": float(np.linalg.norm(shift) * MM), "unshifted_mean_mm": float(posed.mean()),
             "worst_part": setup.parts[worst], "worst_part_mm": float(parts[worst]),
             "off_chain_deg": turns}
 
@@ -66,11 +70,13 @@ def main(argv=None) -> None:
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     paths = [p for p in list_cases(args.root) if load_case(p).info.get("intended_contacts")
              and (not args.case or p.name in args.case)]
-    print(f"| case | mean mm | max mm | worst part (mean mm) | off-chain max deg clean / noisy |")
-    print("|---|---|---|---|---|")
+    print(f"| case | mean mm | max mm | mean shift mm | mean mm, shift removed | worst part (mean mm) "
+          f"| off-chain max deg clean / noisy |")
+    print("|---|---|---|---|---|---|---|")
     for path in paths:
         r = measure_case(path, args.noise_mm / MM, args.seed, overrides)
-        print(f"| {r['case']} | {r['mean_mm']:.1f} | {r['max_mm']:.1f} | {r['worst_part']} ({r['worst_part_mm']:.1f}) "
+        print(f"| {r['case']} | {r['mean_mm']:.1f} | {r['max_mm']:.1f} | {r['shift_mm']:.1f} "
+              f"| {r['unshifted_mean_mm']:.1f} | {r['worst_part']} ({r['worst_part_mm']:.1f}) "
               f"| {r['off_chain_deg'][0]:.1f} / {r['off_chain_deg'][1]:.1f} |", flush=True)
 
 
