@@ -6,10 +6,13 @@ For each case with intended contacts: the transfer onto target_rest, and onto ta
 moved by ``--noise-mm`` in a seeded random direction (the size of a fit's or a scan's error). A pose the
 contacts do not determine should be held by the least-change prior (solver.fit.pose.prior_metric), so the two
 results should differ by about the noise; where they differ by much more, the solve follows the noise along a
-direction nothing holds. Printed per case: mean and max displacement between the two results (mm), the
-length of their mean difference (the whole body shifted) and the mean displacement with it removed, the part
-that moved most (its mean, mm) and the largest off-chain part turn against the naive transfer in both
-(solver.evaluation.metrics.naturalness, degrees: the prior's own figure).
+direction nothing holds. Printed per case: mean and max displacement between the two results (mm); the
+length of their mean difference (the whole body shifted, mm); the uniform scale that best takes the clean
+result onto the noisy one (%: per-vertex noise lengthens every edge, by 0.35-0.6 % at 0.5 mm on the bundled
+meshes, and the shape term, which holds edge lengths, grows the body by about as much: a true answer to the
+noisy target, not a free direction); the mean displacement with that scale and shift removed (the pose's
+share), the part that moved most then (its mean, mm), and the largest off-chain part turn against the naive
+transfer in both (solver.evaluation.metrics.naturalness, degrees: the prior's own figure).
 """
 import argparse
 import json
@@ -37,6 +40,13 @@ def part_displacements(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts
     return np.bincount(labels, d, n_parts) / np.maximum(np.bincount(labels, minlength=n_parts), 1)
 
 
+def similarity(a: np.ndarray, b: np.ndarray) -> tuple[float, np.ndarray]:
+    """Uniform scale s and shift t (3,) that best take a onto b (both (n, 3)), least squares: b ≈ s a + t."""
+    ca, cb = a - a.mean(axis=0), b - b.mean(axis=0)
+    s = float(np.sum(ca * cb) / np.sum(ca * ca))
+    return s, b.mean(axis=0) - s * a.mean(axis=0)
+
+
 def measure_case(path: Path, noise: float, seed: int, overrides: dict) -> dict:
     """The displacement between the transfer on target_rest and on its noisy copy, and both off-chain turns;
     ``overrides``: options over the case's default preset."""
@@ -47,14 +57,15 @@ def measure_case(path: Path, noise: float, seed: int, overrides: dict) -> dict:
     moved.target_rest = noisy(clean.target_rest, noise, seed)
     a, b = transfer(clean, options).vertices, transfer(moved, options).vertices
     setup = metric_setup(clean, options)
-    parts = part_displacements(a, b, clean.segmentation.labels, len(setup.parts)) * MM
-    worst = int(np.argmax(parts))
     d = np.linalg.norm(a - b, axis=1) * MM
-    shift = (b - a).mean(axis=0)
-    posed = np.linalg.norm(a + shift - b, axis=1) * MM
+    scale, shift = similarity(a, b)
+    posed = np.linalg.norm(scale * a + shift - b, axis=1)
+    parts = part_displacements(scale * a + shift, b, clean.segmentation.labels, len(setup.parts)) * MM
+    worst = int(np.argmax(parts))
     turns = [evaluate_case(case, V, options, setup)["naturalness"]["off_chain_max_deg"] for V in (a, b)]
     return {"case": case.name, "mean_mm": float(d.mean()), "max_mm": float(d.max()),
-            "shift_mm": float(np.linalg.norm(shift) * MM), "unshifted_mean_mm": float(posed.mean()),
+            "shift_mm": float(np.linalg.norm(b.mean(axis=0) - a.mean(axis=0)) * MM),
+            "scale_pct": float((scale - 1.0) * 100), "posed_mean_mm": float(posed.mean() * MM),
             "worst_part": setup.parts[worst], "worst_part_mm": float(parts[worst]),
             "off_chain_deg": turns}
 
@@ -70,13 +81,13 @@ def main(argv=None) -> None:
     overrides = {k: json.loads(v) for k, v in (s.split("=", 1) for s in args.set)}
     paths = [p for p in list_cases(args.root) if load_case(p).info.get("intended_contacts")
              and (not args.case or p.name in args.case)]
-    print(f"| case | mean mm | max mm | mean shift mm | mean mm, shift removed | worst part (mean mm) "
-          f"| off-chain max deg clean / noisy |")
-    print("|---|---|---|---|---|---|---|")
+    print(f"| case | mean mm | max mm | mean shift mm | scale % | mean mm, scale and shift removed "
+          f"| worst part then (mean mm) | off-chain max deg clean / noisy |")
+    print("|---|---|---|---|---|---|---|---|")
     for path in paths:
         r = measure_case(path, args.noise_mm / MM, args.seed, overrides)
         print(f"| {r['case']} | {r['mean_mm']:.1f} | {r['max_mm']:.1f} | {r['shift_mm']:.1f} "
-              f"| {r['unshifted_mean_mm']:.1f} | {r['worst_part']} ({r['worst_part_mm']:.1f}) "
+              f"| {r['scale_pct']:+.2f} | {r['posed_mean_mm']:.1f} | {r['worst_part']} ({r['worst_part_mm']:.1f}) "
               f"| {r['off_chain_deg'][0]:.1f} / {r['off_chain_deg'][1]:.1f} |", flush=True)
 
 
