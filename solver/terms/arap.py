@@ -207,8 +207,10 @@ def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np
     rows = np.repeat(np.arange(c), 4)
     cols = np.column_stack([vertex, faces]).ravel()
     vals = np.column_stack([np.ones(c), -bary]).ravel()
+    # column-major and zero-filled lazily: only the columns of pairs that go beyond reach take memory (10 of
+    # hands_on_hips_thin_to_big's 212, all 259 of big_to_thin's)
     return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach, step.solve,
-                       np.zeros((n, c)), np.zeros(c, bool))
+                       np.zeros((n, c), order="F"), np.zeros(c, bool))
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
