@@ -9,7 +9,7 @@ import numpy as np
 from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.io.meshes import WRITE_FORMATS, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
+from solver.io.meshes import WRITE_FORMATS, mesh_arrays, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, TransferOptions, preset_options
 from solver.fit.target import fit_target, output_frames, output_mesh
 from solver.fit.transfer import TransferInputs, load_inputs, transfer, validate_inputs
@@ -166,7 +166,7 @@ def cmd_run_sequence(args) -> int:
         frames = FrameSequence(case.frames, case.fps, case.faces)
         target = None if args.target_rest is None else sequence_target(args.target_rest)
         meshes = {"source_rest": (case.source_rest, case.faces), "source_frames": (case.frames[0], case.faces),
-                  "target_rest": (case.target_rest, case.faces) if target is None else trimesh_arrays(target)}
+                  "target_rest": (case.target_rest, case.faces) if target is None else mesh_arrays(target)}
         inputs = validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
     elif args.source_animated is not None:
         inputs, frames = animated_files(args)
@@ -183,10 +183,6 @@ def sequence_target(path: Path):
     if not path.exists():
         raise InputError(str(path), "no such file")
     return read_trimesh(path)
-
-
-def trimesh_arrays(mesh) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
 
 
 def sequence_files(args) -> tuple[TransferInputs, object]:
@@ -209,7 +205,7 @@ def sequence_files(args) -> tuple[TransferInputs, object]:
     names = [args.source_rest.name, args.source_frames.name, args.target_rest.name]
     names = [name if name not in names[:k] else key
              for k, (name, key) in enumerate(zip(names, ("source_rest", "source_frames", "target_rest")))]
-    meshes = dict(zip(names, ((V_sr, F), (frames.frames[0], F), trimesh_arrays(target))))
+    meshes = dict(zip(names, ((V_sr, F), (frames.frames[0], F), mesh_arrays(target))))
     return validate_inputs(meshes, args.segmentation.read_bytes(), args.segmentation.name, target), frames
 
 
@@ -235,7 +231,7 @@ def animated_files(args) -> tuple[TransferInputs, object]:
         joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts")
     target = sequence_target(args.target_rest)
     meshes = {name: (V_sr, F), f"{name} frame 0": (frames.frames[0], F),
-              args.target_rest.name if args.target_rest.name != name else "target_rest": trimesh_arrays(target)}
+              args.target_rest.name if args.target_rest.name != name else "target_rest": mesh_arrays(target)}
     return validate_inputs(meshes, seg.to_json(), "segmentation", target), frames
 
 

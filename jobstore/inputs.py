@@ -15,7 +15,7 @@ from pydantic import ValidationError
 
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
-from solver.io.meshes import mesh_bytes, read_mesh, read_trimesh
+from solver.io.meshes import mesh_arrays, mesh_bytes, read_mesh, read_trimesh
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
@@ -124,7 +124,7 @@ def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
         try:
             if field == "target_rest":  # with its visual: a textured target's result keeps its texture
                 target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
-                meshes[field] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+                meshes[field] = mesh_arrays(target)
             else:
                 meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
         except InputError as exc:

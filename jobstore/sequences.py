@@ -47,7 +47,7 @@ from solver.fit.carry import CarryMap
 from solver.fit.registration import TemplateFit
 from solver.fit.target import TargetFit
 from solver.fit.transfer import TransferInputs, validate_inputs
-from solver.io.meshes import read_mesh, read_trimesh
+from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
 from solver.io.sequences import (FrameSequence, animated_glb, check_sequence_template, load_sequence_case,
                                  read_sequence)
@@ -163,7 +163,7 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
     except InputError as exc:
         raise renamed(exc, "target_rest") from None
     meshes = {source: (V_sr, F), f"{FRAMES_FIELD} frame 0": (frames.frames[0], F),
-              "target_rest": (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))}
+              "target_rest": mesh_arrays(target)}
     return validate_inputs(meshes, segmentation, "segmentation", target), frames
 
 

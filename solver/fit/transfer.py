@@ -20,7 +20,7 @@ from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, ch
 from solver.terms.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
 from solver.errors import InputError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
-from solver.io.meshes import read_mesh, read_trimesh
+from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.options import TransferOptions
 from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
                          pose_step, prior_metric)
@@ -134,7 +134,7 @@ def load_inputs(source_rest, source_pose, target_rest, segmentation) -> Transfer
         name = Path(path).name if Path(path).name not in meshes else key
         if key == "target_rest":
             target = read_trimesh(path)
-            meshes[name] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+            meshes[name] = mesh_arrays(target)
         else:
             meshes[name] = read_mesh(path)
     seg_path = Path(segmentation)

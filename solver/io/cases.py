@@ -18,6 +18,7 @@ import trimesh
 from solver.errors import InputError
 from solver.options import TransferOptions, preset_options
 from solver.fit.transfer import TransferInputs, validate_inputs
+from solver.io.meshes import mesh_arrays
 
 MESH_KEYS = ("source_rest", "source_pose", "target_rest", "target_pose_naive")
 
@@ -62,7 +63,7 @@ def case_inputs(case: Case, target: trimesh.Trimesh | None = None) -> TransferIn
     of one's own (read_trimesh) instead of the case's target_rest."""
     meshes = {k: (case.meshes[k], case.faces) for k in ("source_rest", "source_pose", "target_rest")}
     if target is not None:
-        meshes["target_rest"] = (np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64))
+        meshes["target_rest"] = mesh_arrays(target)
     return validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
 
 

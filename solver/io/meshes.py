@@ -214,6 +214,11 @@ def check_mesh_header(data: bytes, ext: str, name: str, limits: InputLimits = DE
         check_gltf(data, name, limits)
 
 
+def mesh_arrays(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray]:
+    """(V (n, 3) float64, F (m, 3) int64) of a trimesh mesh (read_trimesh's)."""
+    return np.asarray(mesh.vertices, np.float64), np.asarray(mesh.faces, np.int64)
+
+
 def read_mesh(path, name: str | None = None,
               limits: InputLimits = DEFAULT_LIMITS) -> tuple[np.ndarray, np.ndarray]:
     """Read the first triangle mesh of an OBJ/PLY/OFF/glTF/GLB file.
