@@ -25,6 +25,9 @@ from service_helpers import WorkerPool, children, free_port, serve, submit, wait
 
 RANK = {"queued": 0, "running": 1, "retrying": 1, "finished": 2, "failed": 2, "cancelled": 2}
 READY_WITHIN_S = 5.0
+# a job that outlasts a 3 s outage begun at its second iteration (about 0.13 s an iteration here, more on a loaded
+# machine): one that finished during it would rightly be answered from job.json, and show no outage at all
+OUTLASTING_ITERATIONS = 40
 
 
 class OwnRedis:
@@ -97,7 +100,7 @@ class EventsLog(threading.Thread):
 
     def __init__(self, url: str, job_id: str):
         super().__init__(daemon=True)
-        self.url, self.job_id, self.events, self.broken = url, job_id, [], None
+        self.url, self.job_id, self.events, self.broken, self.times = url, job_id, [], None, []
         self.start()
 
     def run(self):
@@ -109,6 +112,7 @@ class EventsLog(threading.Thread):
                         event = line[7:]
                     elif line.startswith("data: "):
                         self.events.append((event, json.loads(line[6:])))
+                        self.times.append(time.monotonic())  # for a failure's timeline
         except httpx.HTTPError as exc:  # a body cut short: what a server traceback mid-stream gives
             self.broken = exc
 
@@ -180,7 +184,7 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
     and ready again within 5 s."""
     client, redis, pool = chaos["client"], chaos["redis"], chaos["pool"]
     name = one_worker(chaos)
-    job = submit(client, case_files, max_iterations=12, min_iterations=12)
+    job = submit(client, case_files, max_iterations=OUTLASTING_ITERATIONS, min_iterations=OUTLASTING_ITERATIONS)
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     events = EventsLog(chaos["url"], job["id"])
@@ -188,25 +192,31 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
     cli_thread = threading.Thread(target=lambda: followed.update(
         follow(httpx.Client(base_url=chaos["url"], timeout=30), job, quiet=True)), daemon=True)
     cli_thread.start()
-    time.sleep(0.3)  # the streams are open
+    # the stream has read the job once before Redis goes: one that connects late, after the worker finished the
+    # job during the outage, would rightly answer `done` from job.json (CI saw that once)
+    wait_for(lambda: events.events, 10, 0.02, what="the events stream's first event")
+    time.sleep(0.2)  # the command line's stream too
 
     def not_ready():
         r = client.get("/readyz")
         assert r.status_code == 503 and r.json()["redis"] is False, r.text
+    down = time.monotonic()
     redis.restart(persist=True, down_s=3, while_down=not_ready)
+    up = time.monotonic()
     assert seconds_until(lambda: ready(client), READY_WITHIN_S + 1) <= READY_WITHIN_S
 
     assert assert_never_reversed(log.statuses()) == "finished", log.seen
     assert log.unavailable > 0, "the outage was never seen"
     done = client.get(f"/v1/jobs/{job['id']}").json()
-    assert done["attempts"] == 1 and done["iterations"] == 12 and done["worker"] == name
+    assert done["attempts"] == 1 and done["iterations"] == OUTLASTING_ITERATIONS and done["worker"] == name
     assert Storage(chaos["settings"].storage_dir).read_record(job["id"]).status == "finished"
     assert client.get(done["links"]["result_glb"]).status_code == 200
     assert pool.alive() == [name], "the worker must survive the restart"
     events.join(30)
     assert events.broken is None and events.events, events.broken
     last, data = events.events[-1]
-    assert last == "error" and data["code"] == "not_ready", events.events[-1]
+    timeline = [(event, round(t - down, 2)) for (event, _), t in zip(events.events, events.times)]
+    assert last == "error" and data["code"] == "not_ready", (timeline, round(up - down, 2), data)
     cli_thread.join(30)
     assert followed.get("status") == "finished", followed
 
@@ -216,7 +226,7 @@ def test_redis_restart_without_persistence(chaos, case_files):
     on, registers again and /readyz says ready within 5 s, busy or idle; the next job runs."""
     client, redis, pool = chaos["client"], chaos["redis"], chaos["pool"]
     name = one_worker(chaos)
-    job = submit(client, case_files, max_iterations=12, min_iterations=12)
+    job = submit(client, case_files, max_iterations=OUTLASTING_ITERATIONS, min_iterations=OUTLASTING_ITERATIONS)
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     redis.restart(persist=False, down_s=0.5)
