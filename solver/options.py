@@ -137,6 +137,13 @@ class TransferOptions(BaseModel):
         description="Fraction of pose_prior that the displacement of the contact chains' own parts costs too; 0: a "
                     "chain turns freely to meet its contacts, and only what it carries along (the head on a "
                     "turning chest) holds it back.")
+    pose_free_turns: float = Field(
+        0.05, ge=0,
+        description="How little a contact chain joint's turn must move what holds the chain (its held pairs, its "
+                    "repulsions), against the mean squared displacement it causes to the body, for pose_prior to "
+                    "hold it to the source's turn: in full well below this ratio, half at it, fading above "
+                    "(solver.fit.pose.free_turn_prior: the elbow's swing about a held hand's line to the "
+                    "shoulder); 0: only the step's damping holds such turns.")
     pose_translation_damping: float = Field(
         0.0, ge=0,
         description="Levenberg damping of the root translation, relative to the rotations' (by the displacement "

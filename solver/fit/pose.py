@@ -7,6 +7,7 @@ A small rotation θ_P about joint c_P moves every vertex x of P's subtree by
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import eigh
 from scipy.spatial.transform import Rotation
 
 from solver.terms.contact import Residuals
@@ -182,6 +183,49 @@ def prior_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: P
     off = displacement_metric(V, labels, joints, model, ~chain)
     on = displacement_metric(V, labels, joints, model, chain)
     return weight * (off + chain_fraction * on) / len(V)
+
+
+def free_turn_prior(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel, chain: np.ndarray,
+                    held: Residuals, weight: float, tolerance: float) -> np.ndarray:
+    """(3r, 3r) the pose prior on the turns of the contact chains that move little of what holds them.
+
+    ``held``: rows whose displacement the contacts fix (the held pairs along three axes, the active
+    repulsions). For each chain joint on its own, the generalised eigenvectors of the rows' metric against
+    displacement_metric's give its turns and, as eigenvalues λ, the ratio of the rows' mean squared
+    displacement to the body's; each turn is held to the source's with ``weight`` × the body's mean squared
+    displacement (as prior_metric holds the rest of the body) × 1/√(1 + (λ/``tolerance``)²): in full where
+    it moves no contact (the elbow's swing about the line from the shoulder to a held hand), not at all
+    where it is what meets the contacts. Without it only the step's damping held those turns and the swing
+    went where the path took it; the weight falls off smoothly, since a cut-off made the result jump
+    wherever a small change of the target carried a turn across it.
+    """
+    k = 3 * len(model.rotating)
+    P = np.zeros((k, k))
+    on = np.flatnonzero(np.repeat(chain[model.rotating], 3))
+    if len(on) == 0 or len(held.a) == 0:
+        return P
+    J = residual_jacobian(held, V, labels, joints, model)[:, on]
+    rows = J.T @ J / max(int(np.sum(held.kind == 2)) // 3, 1)
+    body = displacement_metric(V, labels, joints, model)[np.ix_(on, on)] / len(V)
+    for j in range(0, len(on), 3):  # joint by joint: all together, free combinations mixed the root into an arm
+        b = slice(j, j + 3)
+        ratio, vectors = eigh(rows[b, b], body[b, b] + 1e-12 * np.trace(body[b, b]) * np.eye(3))
+        free = body[b, b] @ vectors * (1.0 + (np.maximum(ratio, 0.0) / tolerance) ** 2) ** -0.5
+        P[np.ix_(on[b], on[b])] = weight * free @ free.T
+    return P
+
+
+def held_rows(contacts, res: Residuals) -> Residuals:
+    """The Residuals whose displacement the contacts fix (see free_turn_prior): every held pair of
+    ``contacts`` (SourceContacts) along the three axes, and the repulsions among ``res``."""
+    m = len(contacts.pairs)
+    push = res.kind == 0
+    a = np.concatenate([np.repeat(contacts.pairs[:, 0], 3), res.a[push]])
+    u = np.concatenate([np.tile(np.eye(3), (m, 1)), res.u[push]])
+    return Residuals(a, np.concatenate([np.repeat(contacts.faces, 3, axis=0), res.b_faces[push]]),
+                     np.concatenate([np.repeat(contacts.bary, 3, axis=0), res.b_bary[push]]),
+                     np.concatenate([np.ones(3 * m, bool), res.has_b[push]]), u, np.zeros(len(a)),
+                     np.ones(len(a)), np.concatenate([np.full(3 * m, 2), np.zeros(push.sum(), np.int64)]))
 
 
 class RotationBounds:

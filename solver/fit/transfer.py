@@ -22,8 +22,8 @@ from solver.errors import InputError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.options import TransferOptions
-from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, part_motions, pose_deviation, pose_model,
-                         pose_step, prior_metric)
+from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, free_turn_prior, held_rows, part_motions,
+                             pose_deviation, pose_model, pose_step, prior_metric)
 from solver.fit.resolve import resolve_penetrations
 from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
@@ -418,12 +418,13 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
 
     # Least change: every joint is pulled back to its turn in source_pose, as dear as the body it moves that
-    # no contact asked to move (solver.fit.pose.prior_metric). The chains join the parts of the held contacts
+    # no contact asked to move (solver.fit.pose.prior_metric), and a chain's own turns as far as they move
+    # none of its contacts (free_turn_prior). The chains join the parts of the held contacts
     # and, from the iteration they first do, any two parts not adjacent that sink into each other.
     turns, _ = part_motions(tp.source_rest, pose, seg.labels, seg.n_parts)
     chain_pairs = {tuple(p) for p in held_part_pairs(groups, recorded, seg.labels).tolist()}
 
-    def prior(V, c, pens) -> tuple[np.ndarray | None, np.ndarray | None]:
+    def prior(V, c, pens, res) -> tuple[np.ndarray | None, np.ndarray | None]:
         if o.pose_prior == 0 or o.pose_step != "gauss-newton":
             return None, None
         sunk, count = np.unique(np.column_stack([seg.labels[pens.vertex], pens.part]), axis=0, return_counts=True)
@@ -434,8 +435,11 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         chain_pairs.update(tuple(p) for p in sunk[deep].tolist())
         chain = seg.chains(np.array(sorted(chain_pairs), np.int64).reshape(-1, 2))
         carried = ~chain & (seg.parent >= 0) & chain[np.maximum(seg.parent, 0)]
-        return (pose_deviation(V, tp.target_rest, turns, seg.labels, model, carried),
-                prior_metric(V, seg.labels, c, model, chain, o.pose_prior, o.pose_prior_contact_joints))
+        P = prior_metric(V, seg.labels, c, model, chain, o.pose_prior, o.pose_prior_contact_joints)
+        if o.pose_free_turns > 0:
+            P += free_turn_prior(V, seg.labels, c, model, chain, held_rows(contacts, res), o.pose_prior,
+                                 o.pose_free_turns)
+        return pose_deviation(V, tp.target_rest, turns, seg.labels, model, carried), P
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -456,7 +460,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          bounds, o.pose_max_shift, *prior(V, c, pens), o.pose_translation_damping)
+                          bounds, o.pose_max_shift, *prior(V, c, pens, res), o.pose_translation_damping)
         V = apply_pose(V, delta, c, model)
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
@@ -485,7 +489,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
         V = apply_pose(V, pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate,
-                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V, c, pens),
+                                    o.pose_damping, bounds, o.pose_max_shift, *prior(V, c, pens, res),
                                     o.pose_translation_damping), c, model)
     tic = clock.add("pose_step", tic)
     if pins is None and previous is None:

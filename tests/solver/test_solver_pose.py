@@ -1,12 +1,13 @@
 """The rigid pose step: exact analytic Jacobian, and contact energy going down."""
 import numpy as np
 import pytest
+from scipy.linalg import eigh
 
 from solver.terms.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
                             seam_free_pairs)
 from solver.terms.inside import empty_penetrations, find_penetrations
-from solver.fit.pose import (RotationBounds, apply_pose, displacement_metric, pose_deviation, pose_model, pose_step,
-                         prior_metric, residual_jacobian)
+from solver.fit.pose import (RotationBounds, apply_pose, displacement_metric, free_turn_prior, held_rows,
+                             pose_deviation, pose_model, pose_step, prior_metric, residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -141,3 +142,35 @@ def test_pinned_contact_is_free_within_its_slack():
     res = contact_residuals(V, empty_penetrations(), pinned, 0.005, UP, None, ContactWeights(1.0, 1.0, 1.0, 1.0))
     assert list(res.a) == [1] and list(res.kind) == [4]
     assert np.allclose(res.values(V), [0.002])  # 4 mm from its pin, 2 mm beyond the slack
+
+
+def test_the_free_turn_of_an_arm_whose_hand_is_held_is_its_swing_about_the_shoulder_to_hand_line():
+    """Both hands on the hips, at the source pose: of the upper arm's turns one moves the held pairs (almost)
+    not at all, the swing about the line from the shoulder to the hand's contact, and free_turn_prior holds
+    it (at 0.64 of the prior: its ratio is 0.06, the palm has a width), the two turns that carry the hand off
+    the hip hardly."""
+    inp = inputs(CASE)
+    h = np.ptp(inp.source_rest[:, 1])
+    rest, pose, seg, F = inp.source_rest / h, inp.source_pose / h, inp.segmentation, inp.faces
+    geo = part_geometry(F, seg, len(pose))
+    testable = checked_pairs(seam_free_pairs(rest, F, seg, geo, 0.03), pose, seg, geo, "winding")
+    contacts = record_contacts(pose, geo, testable, 0.005, UP, None, seg.labels)
+    res = contact_residuals(pose, find_penetrations(pose, geo, testable, "winding"), contacts, 0.005, UP, None,
+                            ContactWeights(1.0, 0.1, 1.0, 0.1))
+    model = pose_model(seg, root_rotation=True, root_translation=True)
+    c = joints(pose, seg, geo)
+    chain = seg.chains(np.column_stack([seg.labels[contacts.pairs[:, 0]], seg.labels[contacts.faces[:, 0]]]))
+    weight = 3.0
+    P = free_turn_prior(pose, seg.labels, c, model, chain, held_rows(contacts, res), weight, 0.05)
+    M = displacement_metric(pose, seg.labels, c, model) / len(pose)
+
+    def held(name):
+        """(3,) how much of weight × the body's displacement each turn of ``name`` costs, and the turns."""
+        j = 3 * int(np.flatnonzero(model.rotating == seg.parts.index(name))[0])
+        return eigh(P[j:j + 3, j:j + 3], M[j:j + 3, j:j + 3])
+    share, turns = held("upper_arm_l")
+    assert share[-1] > 0.5 * weight and share[-2] < 0.01 * weight, share
+    hand = contacts.pairs[seg.labels[contacts.pairs[:, 0]] == seg.parts.index("hand_l"), 0]
+    axis = pose[hand].mean(axis=0) - c[seg.parts.index("upper_arm_l")]
+    swing = turns[:, -1]
+    assert abs(swing @ axis) / np.linalg.norm(swing) / np.linalg.norm(axis) > np.cos(np.radians(2.0))

@@ -115,9 +115,10 @@ def _heldout_report(name):
 def test_a_hand_stays_on_a_shoulder_of_a_taller_body():
     """A 1.42 m body's hand on its shoulder onto a 2.10 m one (held out): the first shape steps lengthen the arm
     past the shoulder; with the pairs in the global solve the hand stays on it, and the mouth's inside crossing
-    the neck's cap no longer frees the head (main before: 0 of 94 pairs kept, the head turned 22.8°)."""
+    the neck's cap no longer frees the head (main before: 0 of 94 pairs kept, the head turned 22.8°), and the
+    elbow's swing about the held hand is held to the source's (pose_free_turns: 59 of 94 kept without it, 83)."""
     report = _heldout_report("heldout_shoulder_rub_short_to_tall")
-    assert report["contacts"]["pairs_kept_fraction"] >= 0.5
+    assert report["contacts"]["pairs_kept_fraction"] >= 0.8
     assert report["naturalness"]["off_chain_max_deg"] < 5.0
     assert _inside(report) == 0
 
