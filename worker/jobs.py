@@ -61,7 +61,7 @@ def run_transfer(job_id: str) -> dict:
         options = TransferOptions(**record.options)
         if inputs.other_topology:
             reporter.phase("fitting", iteration_cap(record))
-        inputs, target_fit = fit_target(inputs, options)
+        inputs, target_fit = fit_target(inputs, options, check=reporter.poll)  # a cancel stops the fit too
         result = transfer(inputs, options, progress=reporter, start=start)
         reporter.phase("writing")
         write_results(storage, job_id, inputs, result, options, record.from_job, target_fit)

@@ -79,6 +79,11 @@ class ProgressReporter:
             self.storage.write_json(self.job_id, "energy.json",
                                     {"iterations": self.iterations, "terms": self.curves, "complete": False})
 
+    def poll(self) -> None:
+        """flush() at most every interval_s: the target fit's check between its ICP steps."""
+        if time.monotonic() - self._last_flush >= self.interval_s:
+            self.flush()
+
     def flush(self) -> None:
         """Write the progress to job.meta and stop the solve if a cancel was requested (see publish)."""
         self._last_flush = time.monotonic()

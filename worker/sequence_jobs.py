@@ -68,6 +68,11 @@ class ChunkProgress:
         if time.monotonic() - self._last >= self.interval_s:
             self.flush()
 
+    def poll(self) -> None:
+        """flush() at most every interval_s: the target fit's check between its ICP steps."""
+        if time.monotonic() - self._last >= self.interval_s:
+            self.flush()
+
     def flush(self) -> None:
         self._last = time.monotonic()
         publish(self.job, dict(self.meta), self.parent_id)
@@ -136,8 +141,12 @@ def fit_sequence_target(job_id: str) -> dict:
     try:
         with storage.inputs_folder(job_id) as folder:
             inputs, _ = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
-        _, target_fit = fit_target(inputs, TransferOptions(**record.options))
+        check = ChunkProgress(job, record.id, 0, settings.progress_interval_s).poll  # a cancel stops the fit
+        _, target_fit = fit_target(inputs, TransferOptions(**record.options), check=check)
         storage.write_file(job_id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
+    except JobCancelled:  # the API has dropped the chunks waiting for it
+        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
+        return {"status": "cancelled"}
     except Exception as exc:  # a FitError's message carries the fit error
         job.retries_left = 0
         reason = (f"target fit timed out after {settings.job_timeout_s} s (job_timeout_s)"

@@ -18,6 +18,7 @@ and a roughly human target; ``fit_error`` measures how far the target stays
 from the fitted template so a failed fit is refused, not solved.
 """
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import igl
@@ -99,9 +100,13 @@ def match_operator(n: int, F: np.ndarray, ids: np.ndarray, faces: np.ndarray, ba
     return sp.csr_matrix((vals, (rows, cols)), shape=(a + b, n))
 
 
-def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, steps: int = AFFINE_STEPS) -> np.ndarray:
-    """(n, 3) V moved by the affine map that best fits its both-way matches on the target, ``steps`` times."""
+def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, steps: int = AFFINE_STEPS,
+               check: Callable[[], None] | None = None) -> np.ndarray:
+    """(n, 3) V moved by the affine map that best fits its both-way matches on the target, ``steps`` times;
+    ``check()`` before each step (see fit_template)."""
     for _ in range(steps):
+        if check is not None:
+            check()
         ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
         M = match_operator(len(V), F, ids, faces, bary)
         src = M @ V
@@ -113,9 +118,11 @@ def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, ste
 
 
 def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
-                 stiffness: tuple[float, ...] = STIFFNESS, steps: int = STEPS_PER_STIFFNESS) -> np.ndarray:
+                 stiffness: tuple[float, ...] = STIFFNESS, steps: int = STEPS_PER_STIFFNESS,
+                 check: Callable[[], None] | None = None) -> np.ndarray:
     """(n, 3) V0 deformed onto the target: per stiffness s, ``steps`` times, the V minimising
-    s² |L (V − V0)|² + |M V − matches|² (L: the graph Laplacian over the mean edge length, M: match_operator)."""
+    s² |L (V − V0)|² + |M V − matches|² (L: the graph Laplacian over the mean edge length, M: match_operator);
+    ``check()`` before each step (see fit_template)."""
     n = len(V0)
     A = vertex_adjacency(F, n).astype(float)
     deg = np.asarray(A.sum(axis=1)).ravel()
@@ -126,6 +133,8 @@ def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
     V = V0.copy()
     for s in stiffness:
         for _ in range(steps):
+            if check is not None:
+                check()
             ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
             M = match_operator(n, F, ids, faces, bary)
             dst = np.concatenate([C, Vt[ids_t]])
@@ -154,15 +163,17 @@ def part_turns(template: np.ndarray, fitted: np.ndarray, labels: np.ndarray, par
 
 
 def fit_template(template: np.ndarray, F: np.ndarray, target: np.ndarray, target_faces: np.ndarray,
-                 up: np.ndarray, threshold_ratio: float) -> TemplateFit:
+                 up: np.ndarray, threshold_ratio: float, check: Callable[[], None] | None = None) -> TemplateFit:
     """Fit the template (template (n, 3), F (m, 3)) onto the target mesh (target (k, 3), target_faces (l, 3)),
-    both in input units with up axis ``up``; ``threshold_ratio``: the fit-error threshold in target heights."""
+    both in input units with up axis ``up``; ``threshold_ratio``: the fit-error threshold in target heights.
+    ``check()`` is called before every ICP step (0.1–0.4 s apart on 13.7k vertices); what it raises stops
+    the fit (a job's cancel)."""
     tic = time.perf_counter()
     ht = heights(target, up)
     height = float(ht.max() - ht.min())
     V = similarity_start(template, target, up) / height
     Vt = target / height
-    V = affine_icp(V, F, Vt, target_faces)
-    V = nonrigid_icp(V, F, Vt, target_faces)
+    V = affine_icp(V, F, Vt, target_faces, check=check)
+    V = nonrigid_icp(V, F, Vt, target_faces, check=check)
     fitted = V * height
     return TemplateFit(fitted, fit_error(fitted, F, target, threshold_ratio * height), time.perf_counter() - tic)

@@ -6,6 +6,7 @@ The solver runs on the source's template fitted to the target
 then goes onto the target's own vertices (solver.fit.carry), so it comes back
 with the target's vertex count, faces and visual (UVs, material, texture).
 """
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -59,14 +60,17 @@ def fit_failure(error: dict, options: TransferOptions) -> str | None:
     return None
 
 
-def fit_target(inputs: TransferInputs, options: TransferOptions) -> tuple[TransferInputs, TargetFit | None]:
+def fit_target(inputs: TransferInputs, options: TransferOptions,
+               check: Callable[[], None] | None = None) -> tuple[TransferInputs, TargetFit | None]:
     """(inputs on the template, the fit or None): for a target of another topology, the template fitted to it
-    as target_rest (FitError if it does not fit); other inputs come back as they are."""
+    as target_rest (FitError if it does not fit); other inputs come back as they are. ``check``: see
+    solver.fit.registration.fit_template."""
     if not inputs.other_topology:
         return inputs, None
     V_t = np.asarray(inputs.target.vertices, np.float64)
     F_t = np.asarray(inputs.target.faces, np.int64)
-    fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio)
+    fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio,
+                       check)
     seg = inputs.segmentation
     turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, np.asarray(seg.parent))
     fit = replace(fit, error={**fit.error, "largest_turn_deg": float(turns.max()),

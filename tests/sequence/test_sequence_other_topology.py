@@ -5,6 +5,7 @@ service (one fit job the chunks wait for) give the carried frames of the sequenc
 template."""
 import io
 import json
+import time
 
 import numpy as np
 import pygltflib
@@ -14,7 +15,7 @@ from rq.job import Job
 
 import cli
 from sequence_helpers import FAST, walk
-from service_helpers import REPO, gltf_report, wait_status
+from service_helpers import REPO, gltf_report, wait_for, wait_status
 from solver.fit.target import fit_target, output_frames
 from solver.fit.transfer import TransferInputs, prepare_template
 from solver.io.meshes import mesh_bytes, read_mesh, read_trimesh
@@ -161,3 +162,28 @@ def test_a_target_the_template_cannot_fit_fails_the_sequence_job_before_any_chun
     record = json.loads((settings.storage_dir / "jobs" / status["id"] / "job.json").read_text())
     for chunk in record["sequence"]["chunks"]:  # never run: cancelled with the job
         assert Job.fetch(chunk["rq_id"], connection=redis).get_status() == "canceled"
+
+
+def test_a_sequence_cancelled_while_its_target_is_fitted_stops_the_fit(client, one_worker, files, settings):
+    """The fit job checks the cancel flag between its ICP steps: cancelled while it runs, it ends within about
+    the progress interval and stores no fit."""
+    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
+                                                                              "source_frames")}
+    upload["target_rest"] = (REMESHED.name, REMESHED.read_bytes())
+    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
+    assert r.status_code == 202, r.text
+    job_id = r.json()["id"]
+    from jobstore.queue import JobQueue
+    redis = JobQueue(settings).redis
+    record = json.loads((settings.storage_dir / "jobs" / job_id / "job.json").read_text())
+    fit = Job.fetch(record["sequence"]["fit"]["rq_id"], connection=redis)
+    wait_for(lambda: fit.get_status() == "started", 120, 0.05, what="the fit job to start")
+    time.sleep(0.3)  # into its ICP steps
+    start = time.monotonic()
+    assert client.delete(f"/v1/jobs/{job_id}").status_code in (200, 202)
+    wait_for(lambda: fit.get_status() in ("finished", "failed"), 30, 0.05, what="the fit job to end")
+    stopped_after = time.monotonic() - start
+    assert fit.return_value() == {"status": "cancelled"}
+    assert stopped_after < 1.5, f"the fit went on {stopped_after:.1f} s after the cancel"
+    assert client.get(f"/v1/jobs/{job_id}").json()["status"] == "cancelled"
+    assert not (settings.storage_dir / "jobs" / job_id / "inputs" / "target_fit.npz").exists()

@@ -1,10 +1,11 @@
 """A target of another topology over HTTP: the upload is accepted, the job's result is on the target's own
 mesh with the fit error in its report; a target the template cannot fit fails the job with that error."""
 import json
+import time
 
 import trimesh
 
-from service_helpers import EXAMPLE, REPO, upload, wait_status
+from service_helpers import EXAMPLE, REPO, upload, wait_for, wait_status
 from solver.io.meshes import read_mesh
 
 REMESHED = REPO / "examples" / "targets" / f"{EXAMPLE}_remeshed.glb"
@@ -44,3 +45,18 @@ def test_a_sphere_target_fails_the_job_with_the_fit_error(client, one_worker, ca
     status = wait_status(client, job["id"], ("finished", "failed"), timeout=240)
     assert status["status"] == "failed"
     assert "the source's template does not fit this target" in status["error"] and "mean" in status["error"]
+
+
+def test_a_job_cancelled_while_its_target_is_fitted_stops_within_a_second(client, one_worker, case_files):
+    """The fit of the template (3-8 s) checks the cancel flag between its ICP steps: a cancel during it ends the
+    job in about the progress interval, not after the whole fit and the solve's first iteration."""
+    job = _submit(client, case_files, ("remeshed.glb", REMESHED.read_bytes()), max_iterations=3)
+    fitting = lambda: (lambda b: b["progress"] and b["progress"]["phase"] == "fitting")(  # noqa: E731
+        client.get(f"/v1/jobs/{job['id']}").json())
+    wait_for(fitting, 120, 0.05, what="the fit to start")
+    start = time.monotonic()
+    assert client.delete(f"/v1/jobs/{job['id']}").status_code == 202
+    done = wait_status(client, job["id"], ("cancelled", "finished", "failed"), timeout=30)
+    stopped_after = time.monotonic() - start
+    assert done["status"] == "cancelled", done
+    assert stopped_after < 1.5, f"the fit went on {stopped_after:.1f} s after the cancel"
