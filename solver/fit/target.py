@@ -60,6 +60,36 @@ def fit_failure(error: dict, options: TransferOptions) -> str | None:
     return None
 
 
+def seam_split_template(V_t: np.ndarray, F_t: np.ndarray, F: np.ndarray, n: int) -> np.ndarray | None:
+    """(k,) the template vertex of each target vertex when the target (V_t (k, 3), F_t) is the template's mesh
+    (F (m, 3), n vertices) with vertices split along UV seams, as a textured OBJ or glTF stores it: the same
+    faces in the same order, every copy of a vertex where the others are (1e-9 of the size); else None."""
+    if F_t.shape != F.shape or len(V_t) < n:
+        return None
+    of = np.full(len(V_t), -1, np.int64)
+    of[F_t.ravel()] = F.ravel()
+    if (of < 0).any() or not np.array_equal(of[F_t], F) or len(np.unique(of)) != n:
+        return None
+    first = np.zeros(n, np.int64)
+    first[of[::-1]] = np.arange(len(V_t))[::-1]
+    size = float(np.ptp(V_t, axis=0).max())
+    return of if np.abs(V_t - V_t[first[of]]).max() <= 1e-9 * size else None
+
+
+def seam_split_fit(V_t: np.ndarray, F_t: np.ndarray, of: np.ndarray, n: int, threshold: float) -> TargetFit:
+    """The exact TargetFit of a seam-split template (seam_split_template's ``of`` (k,)): the template's vertices
+    are the target's, each target vertex sits on a corner of the face it has there, the fit error is 0."""
+    vertices = np.zeros((n, 3))
+    vertices[of] = V_t
+    flat = np.full(len(V_t), -1, np.int64)
+    flat[F_t.ravel()[::-1]] = np.arange(F_t.size)[::-1]  # a face corner of each target vertex
+    face, corner = np.divmod(flat, 3)
+    error = {"mean": 0.0, "max": 0.0, "threshold": float(threshold), "fraction_beyond_threshold": 0.0,
+             "target_vertices": int(len(V_t)), "largest_turn_deg": 0.0, "turned_part": None}
+    return TargetFit(TemplateFit(vertices, error, 0.0),
+                     CarryMap(face, np.eye(3)[corner], np.zeros((len(V_t), 3))), F_t)
+
+
 def fit_target(inputs: TransferInputs, options: TransferOptions,
                check: Callable[[], None] | None = None) -> tuple[TransferInputs, TargetFit | None]:
     """(inputs on the template, the fit or None): for a target of another topology, the template fitted to it
@@ -69,6 +99,12 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
         return inputs, None
     V_t = np.asarray(inputs.target.vertices, np.float64)
     F_t = np.asarray(inputs.target.faces, np.int64)
+    n = len(inputs.source_rest)
+    of = seam_split_template(V_t, F_t, inputs.faces, n)
+    if of is not None:  # the template's own mesh split along UV seams: no fit, its vertices are the target's
+        height = float(np.ptp(V_t @ up_vector(options.up)))
+        target_fit = seam_split_fit(V_t, F_t, of, n, options.fit_threshold_ratio * height)
+        return replace(inputs, target_rest=target_fit.fit.vertices), target_fit
     fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio,
                        check)
     seg = inputs.segmentation

@@ -10,7 +10,7 @@ import trimesh
 from service_helpers import gltf_report
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.fit.carry import carried, carry_map
-from solver.fit.target import FitError, fit_target, output_mesh
+from solver.fit.target import FitError, fit_target, output_mesh, seam_split_template
 from solver.fit.transfer import transfer, up_vector
 from solver.io.cases import case_inputs, case_options
 from solver.io.meshes import read_trimesh
@@ -170,3 +170,35 @@ def test_a_textured_obj_target_with_uv_seams_comes_back_with_its_uvs(tmp_path):
     assert np.array_equal(np.asarray(result.visual.material.baseColorTexture), np.asarray(image))
     checked = gltf_report(out)
     assert checked["issues"]["numErrors"] == 0 and checked["info"]["hasTextures"], checked["issues"]
+
+
+def seam_split(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(V_t, F_t, copied): the mesh (V, F) with a UV seam down the middle of the body, as a textured file stores
+    it: every vertex of both sides' faces copied for the faces right of it, the faces in their order."""
+    right = V[F].mean(axis=1)[:, 0] > 0
+    copied = np.intersect1d(F[right], F[~right])
+    remap = np.arange(len(V))
+    remap[copied] = np.arange(len(V), len(V) + len(copied))
+    F_t = F.copy()
+    F_t[right] = remap[F[right]]
+    return np.vstack([V, V[copied]]), F_t, copied
+
+
+def test_the_template_split_along_uv_seams_is_solved_as_the_template_not_fitted():
+    """A same-topology target exported with UVs has its seam vertices split (more vertices, the same faces in
+    the same order): it is the template, solved as it is, and every copy of a vertex comes back where the
+    same-topology result has it; a copy moved off its twin makes it another mesh again (fitted)."""
+    c = case(REMESHED)
+    V, F = c.meshes["target_rest"], c.faces
+    V_t, F_t, copied = seam_split(V, F)
+    target = trimesh.Trimesh(V_t, F_t, process=False)
+    plain = case_inputs(c, target)
+    assert plain.other_topology and len(V_t) > len(V)
+    fitted, target_fit = fit_target(plain, case_options(c))
+    assert np.array_equal(fitted.target_rest, V) and target_fit.fit.error["max"] == 0.0
+    out, faces, _ = output_mesh(transfer(fitted, case_options(c)).vertices, fitted, target_fit)
+    same = solved(REMESHED).vertices
+    assert np.array_equal(faces, F_t)
+    assert np.abs(out[:len(V)] - same).max() < 1e-12 and np.abs(out[len(V):] - same[copied]).max() < 1e-12
+    V_t[-1] += 1e-3
+    assert seam_split_template(V_t, F_t, F, len(V)) is None
