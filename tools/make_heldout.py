@@ -22,8 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import make_examples as mx  # noqa: E402
 from make_examples import (ARMS_DOWN_POSE, Body, CaseSpec, Context, Goal,  # noqa: E402
                            Joint, hinge_axis, mirrored, swing, tune_arms_down,
-                           tune_foot_against_leg, tune_hand_on_belly,
-                           tune_hands_on_hips_low, tune_pose, tune_shoulder_rub)
+                           LOW_HIP_BAND, tune_foot_against_leg, tune_hand_on_belly,
+                           tune_hands_on_hips, tune_hands_on_hips_low, tune_pose,
+                           tune_shoulder_rub)
 
 OUT_DIR = mx.ROOT / "bench" / "heldout"
 
@@ -83,6 +84,15 @@ def tune_hand_on_cheek(ctx: Context, body: Body, pose: dict) -> dict:
     goals = [Goal(ctx.palm(body, "L"), cheek, gap=0.002, k=40)]
     return tune_pose(ctx.model, body, ctx.faces, pose, joints, goals, movers=arm,
                      obstacles=obstacles, steps=300, lr=1.0)
+
+
+def tune_tree_pose(ctx: Context, body: Body, pose: dict) -> dict:
+    """Standing on the right leg, the left sole against the inner right calf
+    (``tune_foot_against_leg``), then the left palm on the left hip (``tune_hands_on_hips``,
+    left arm only, ``LOW_HIP_BAND``): two contact chains, one through the legs, one
+    through the arm, meeting at the hips."""
+    legs = tune_foot_against_leg(ctx, body, pose)
+    return tune_hands_on_hips(ctx, body, legs, mirror=False, band=LOW_HIP_BAND)
 
 
 def heldout_specs() -> list[CaseSpec]:
@@ -174,6 +184,18 @@ def heldout_specs() -> list[CaseSpec]:
                              "palm tuned onto the left cheek; the rest in the A-pose",
             intended_contacts=[["hand_l", "head"]],
             tune=tune_hand_on_cheek),
+        CaseSpec(
+            name="heldout_tree_pose_heavy_to_tall",
+            description="Standing on the right leg with the left sole against the inner "
+                        "right calf and the left hand on the hip; short heavy old woman to "
+                        "a very tall thin body: the naive target's foot floats off the thin "
+                        "calf and the hand off the narrow hip.",
+            source=SHORT_HEAVY_F, target=BEANPOLE, pose={},
+            pose_description="the foot as in the bundled foot_against_leg, then the left "
+                             "palm on the hip as in hand_on_hip_free_arm (the right arm in "
+                             "the A-pose), both tuned on the heavy source",
+            intended_contacts=[["foot_l", "shin_r"], ["hand_l", "hips"]],
+            tune=tune_tree_pose),
     ]
 
 
@@ -181,7 +203,8 @@ README_HEAD = """# Held-out benchmark cases
 
 Cases for checking the solver on bodies and poses it was **not** tuned on: every body
 here differs from the bundled examples' bodies, poses are reused from `examples/` with
-other bodies, and two poses are new (arms raised, hand on the cheek). They are not
+other bodies, and three poses are new (arms raised, hand on the cheek, a foot on the
+other calf with a hand on the hip). They are not
 service examples. Run the benchmark on them with `python -m bench.run --root
 bench/heldout`.
 
