@@ -116,15 +116,20 @@ def test_run_source_animated_onto_a_remeshed_target(tmp_path, files, capsys):
     assert np.abs(frames[0] - V).max() > 0.01 and np.abs(frames[2] - frames[0]).max() > 0.01
 
 
+def submit_sequence(client, files: dict, target: tuple[str, bytes]) -> str:
+    """The id of a chunked sequence job (OPTIONS, SEQ) of the walk's files onto ``target`` (name, bytes)."""
+    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
+                                                                              "source_frames")}
+    upload["target_rest"] = target
+    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
+    assert r.status_code == 202, r.text
+    return r.json()["id"]
+
+
 def test_a_chunked_sequence_job_fits_once_and_carries_every_frame(client, one_worker, files, reference, settings,
                                                                    tmp_path):
     expected, _, _, fit = reference
-    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
-                                                                              "source_frames")}
-    upload["target_rest"] = (TEXTURED.name, TEXTURED.read_bytes())
-    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
-    assert r.status_code == 202, r.text
-    job_id = r.json()["id"]
+    job_id = submit_sequence(client, files, (TEXTURED.name, TEXTURED.read_bytes()))
     status = wait_status(client, job_id, ("finished", "failed"), timeout=240)
     assert status["status"] == "finished", status.get("error")
     # one fit, stored with the job's inputs; both chunks waited for it
@@ -150,16 +155,12 @@ def test_a_target_the_template_cannot_fit_fails_the_sequence_job_before_any_chun
                                                                                    settings):
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
     sphere.apply_translation([0.0, 0.5, 0.0])
-    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
-                                                                              "source_frames")}
-    upload["target_rest"] = ("sphere.ply", sphere.export(file_type="ply"))
-    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
-    assert r.status_code == 202, r.text
-    status = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=120)
+    job_id = submit_sequence(client, files, ("sphere.ply", sphere.export(file_type="ply")))
+    status = wait_status(client, job_id, ("finished", "failed"), timeout=120)
     assert status["status"] == "failed" and "the source's template does not fit this target" in status["error"]
     from jobstore.queue import JobQueue
     redis = JobQueue(settings).redis
-    record = json.loads((settings.storage_dir / "jobs" / status["id"] / "job.json").read_text())
+    record = json.loads((settings.storage_dir / "jobs" / job_id / "job.json").read_text())
     for chunk in record["sequence"]["chunks"]:  # never run: cancelled with the job
         assert Job.fetch(chunk["rq_id"], connection=redis).get_status() == "canceled"
 
@@ -167,12 +168,7 @@ def test_a_target_the_template_cannot_fit_fails_the_sequence_job_before_any_chun
 def test_a_sequence_cancelled_while_its_target_is_fitted_stops_the_fit(client, one_worker, files, settings):
     """The fit job checks the cancel flag between its ICP steps: cancelled while it runs, it ends within about
     the progress interval and stores no fit."""
-    upload = {k: (p.name, p.read_bytes()) for k, p in files.items() if k in ("source_rest", "segmentation",
-                                                                              "source_frames")}
-    upload["target_rest"] = (REMESHED.name, REMESHED.read_bytes())
-    r = client.post("/v1/jobs", files=upload, data={"options": json.dumps(OPTIONS), "sequence": json.dumps(SEQ)})
-    assert r.status_code == 202, r.text
-    job_id = r.json()["id"]
+    job_id = submit_sequence(client, files, (REMESHED.name, REMESHED.read_bytes()))
     from jobstore.queue import JobQueue
     redis = JobQueue(settings).redis
     record = json.loads((settings.storage_dir / "jobs" / job_id / "job.json").read_text())
