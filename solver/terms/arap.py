@@ -148,6 +148,9 @@ def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndar
     return float(np.sum(step.weights * (squared_norms(d - ri) + squared_norms(d - rj))) / 2)
 
 
+SOLVE_BLOCK = 64  # pair columns back-solved per call: bounds the dense right-hand side and its solution to n × 64
+
+
 @dataclass
 class PairSprings:
     """Contact pairs held in the global step.
@@ -155,48 +158,81 @@ class PairSprings:
     pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
     barycentric point it touched); weight: w of every pair, relative to the ARAP
     energy's; reach: the distance within which a pair is free; solve: the
-    factorised L + αI; solved (n, c): the columns of M = (L + αI)⁻¹ Cᵀ found so
-    far, those of the pairs that have been beyond reach (``known``): a warm
-    animation frame needs few.
+    factorised L + αI; store (n, c) column-major: the columns of
+    M = (L + αI)⁻¹ Cᵀ found so far, in the order they were needed (pair k's in
+    column slot[k], −1 while not solved), the first ``count`` of them filled (a
+    warm animation frame needs few); gram (c, c) column-major: C M, its column k
+    filled once pair k's column of M is.
     """
     pairs: sp.csr_matrix
     weight: float
     reach: float
     solve: object
-    solved: np.ndarray
-    known: np.ndarray
+    store: np.ndarray
+    slot: np.ndarray
+    gram: np.ndarray
+    count: int = 0
 
-    def columns(self, S: np.ndarray) -> np.ndarray:
-        """(n, s) the columns S (s,) of M, back-solving those not known yet (one call for all)."""
-        new = S[~self.known[S]]
-        if len(new):
-            self.solved[:, new] = self.solve(self.pairs[new].T.toarray()).reshape(len(self.solved), len(new))
-            self.known[new] = True
-        return self.solved[:, S]
+    def solved(self) -> np.ndarray:
+        """(n, count) the filled columns of the store, a view: every product with M_S reads them in place."""
+        return self.store[:, :self.count]
+
+    def solve_columns(self, S: np.ndarray) -> None:
+        """Back-solve the columns of M of the pairs S (s,) not solved yet, SOLVE_BLOCK at a time, into the store."""
+        new = S[self.slot[S] < 0]
+        for start in range(0, len(new), SOLVE_BLOCK):
+            block = new[start:start + SOLVE_BLOCK]
+            columns = slice(self.count, self.count + len(block))
+            solved = self.solve(self.pairs[block].T.toarray()).reshape(len(self.store), len(block))
+            self.store[:, columns] = solved
+            self.gram[:, block] = self.pairs @ solved
+            self.slot[block] = np.arange(columns.start, columns.stop)
+            self.count = columns.stop
 
     def active(self, V: np.ndarray) -> "ActiveSprings":
         """The pairs further than ``reach`` at V, each held to its difference shortened to ``reach``."""
         d = self.pairs @ V
         length = np.linalg.norm(d, axis=1)
         far = np.flatnonzero(length > self.reach)
-        M = self.columns(far)
-        K = np.eye(len(far)) / self.weight + self.pairs[far] @ M
-        return ActiveSprings(self, far, d[far] * (self.reach / length[far])[:, None], M, np.linalg.inv(K))
+        self.solve_columns(far)
+        coupling = self.gram[np.ix_(far, far)]
+        return ActiveSprings(self, far, d[far] * (self.reach / length[far])[:, None], coupling,
+                             np.linalg.inv(np.eye(len(far)) / self.weight + coupling))
 
 
 @dataclass(frozen=True)
 class ActiveSprings:
-    """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), solved (n, s) their
-    columns of M, inverse (s, s) of I/w + C_S M_S (the Woodbury capacitance)."""
+    """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), coupling (s, s) C_S M_S,
+    inverse (s, s) of I/w + C_S M_S (the Woodbury capacitance). M_S is never gathered (n × s, as large as the
+    store itself): its products are those of the store's filled columns with the rows of the pairs S, zero
+    elsewhere, and each step takes three of them (one for the springs, one for the volume constraint's
+    gradients, one for its correction)."""
     springs: PairSprings
     far: np.ndarray
     targets: np.ndarray
-    solved: np.ndarray
+    coupling: np.ndarray
     inverse: np.ndarray
+
+    def solved_times(self, X: np.ndarray) -> np.ndarray:
+        """(n, m) M_S X for X (s, m)."""
+        padded = np.zeros((self.springs.count, X.shape[1]))
+        padded[self.springs.slot[self.far]] = X
+        return self.springs.solved() @ padded
+
+    def solved_projected(self, G: np.ndarray) -> np.ndarray:
+        """(k, s) Gᵀ M_S for G (n, k)."""
+        return (G.T @ self.springs.solved())[:, self.springs.slot[self.far]]
 
     def correct(self, r: np.ndarray) -> np.ndarray:
         """(n, m) (A + w C_Sᵀ C_S)⁻¹ b from r = A⁻¹ b (n, m), A = L + αI."""
-        return r - self.solved @ (self.inverse @ (self.springs.pairs[self.far] @ r))
+        return r - self.solved_times(self.inverse @ (self.springs.pairs[self.far] @ r))
+
+    def held(self, x: np.ndarray) -> np.ndarray:
+        """(n, 3) (A + w C_Sᵀ C_S)⁻¹ (b + w C_Sᵀ d) from x = A⁻¹ b (n, 3), d the targets: ``correct`` of
+        x + w M_S d with C_S M_S d taken from the coupling, so that M_S is read once."""
+        w, d = self.springs.weight, self.targets
+        reached = self.springs.pairs[self.far] @ x + w * (self.coupling @ d)  # C_S (x + w M_S d)
+        return x + self.solved_times(w * d - self.inverse @ reached)
 
 
 def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
@@ -207,10 +243,10 @@ def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np
     rows = np.repeat(np.arange(c), 4)
     cols = np.column_stack([vertex, faces]).ravel()
     vals = np.column_stack([np.ones(c), -bary]).ravel()
-    # column-major and zero-filled lazily: only the columns of pairs that go beyond reach take memory (10 of
-    # hands_on_hips_thin_to_big's 212, all 259 of big_to_thin's)
+    # zero-filled lazily, column-major, the store filled from the front: only the columns of pairs that go
+    # beyond reach take memory (10 of hands_on_hips_thin_to_big's 212, all 259 of big_to_thin's)
     return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach, step.solve,
-                       np.zeros((n, c), order="F"), np.zeros(c, bool))
+                       np.zeros((n, c), order="F"), np.full(c, -1), np.zeros((c, c), order="F"))
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
@@ -221,7 +257,7 @@ def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proxi
     x = step.solve(b)
     if active is None or not len(active.far):
         return x
-    return active.correct(x + active.springs.weight * (active.solved @ active.targets))
+    return active.held(x)
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -272,9 +308,9 @@ def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray,
         lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
         return y + (c.solved @ lam).reshape(y.shape)
     n, k = len(y), c.solved.shape[1]
-    GZ = c.gradients.T @ c.solved - sum(G_a.T @ active.solved @ active.inverse @ Z_a[active.far]
-                                        for G_a, Z_a in zip(c.gradients.reshape(n, 3, k).transpose(1, 0, 2),
-                                                            coupled))
+    # G_aᵀ M_S of the three coordinates a in one product: the gradients' (n, 3k) view, columns a k + part
+    projected = active.solved_projected(c.gradients.reshape(n, 3 * k)).reshape(3, k, -1)
+    GZ = c.gradients.T @ c.solved - sum(P_a @ active.inverse @ Z_a[active.far] for P_a, Z_a in zip(projected, coupled))
     lam = np.linalg.solve(GZ + 1e-18 * np.eye(k), gap - c.gradients.T @ y.reshape(-1))
     return y + active.correct((c.solved @ lam).reshape(n, 3))
 

@@ -1,0 +1,64 @@
+"""The contact pairs held in the ARAP global step (solver.terms.arap.PairSprings) on a real contact case:
+the Woodbury step is the exact solve with the springs, and it reads the store of (L + αI)⁻¹ Cᵀ in place."""
+import tracemalloc
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from solver.fit.transfer import pose_contacts, prepare_template
+from solver.io.cases import case_options
+from solver.terms.arap import apply_arap_step, pair_springs, rotated_spokes
+from solver.terms.contact import KEPT_FACTOR
+from solver.terms.contact_groups import held_contacts
+from solver_cases import case, inputs
+
+NAME = "hands_on_hips_big_to_thin"  # the heavy source's hands on a thin target: on its naive pose every pair drifts
+
+
+@pytest.fixture(scope="module")
+def springs_on_naive_pose():
+    """(template, springs of the case's held contact pairs, the naive transfer's vertices in height units)."""
+    inp, options = inputs(NAME), case_options(case(NAME))
+    tp = prepare_template(inp.source_rest, inp.target_rest, inp.faces, inp.segmentation, options)
+    t = options.contact_threshold_ratio
+    _, recorded, groups = pose_contacts(tp.source_rest, inp.source_pose / tp.scale, inp.faces, inp.segmentation,
+                                        tp.geometry, tp.seam_free, options, None)
+    contacts = held_contacts(recorded, groups)
+    springs = pair_springs(tp.shape.data, contacts.pairs[:, 0], contacts.faces, contacts.bary,
+                           tp.weights.attraction / options.gamma_shape, KEPT_FACTOR * t)
+    return tp, springs, case(NAME).meshes["target_pose_naive"].astype(float) / tp.scale
+
+
+def _step(tp, springs, V):
+    """The global step at V with the springs beyond reach there, and those springs."""
+    step = tp.shape.data
+    spokes = rotated_spokes(step, np.repeat(np.eye(3)[None], len(V), axis=0), step.target, step.target)
+    active = springs.active(V)
+    return apply_arap_step(step, spokes, V, active), active, spokes
+
+
+def test_the_springs_step_is_the_exact_solve_with_them(springs_on_naive_pose):
+    tp, springs, V = springs_on_naive_pose
+    x, active, spokes = _step(tp, springs, V)
+    assert len(active.far) > 200  # the case's drifting hands: nearly every pair is held
+    step, C = tp.shape.data, springs.pairs[active.far]
+    A = step.signed @ sp.diags(step.weights) @ step.signed.T + step.alpha * sp.identity(len(V))
+    b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * V
+    exact = spsolve((A + springs.weight * C.T @ C).tocsc(), b + springs.weight * C.T @ active.targets)
+    assert np.abs(x - exact).max() < 1e-9 * np.abs(exact).max()
+    # only the pairs that went beyond reach were back-solved, each once
+    assert springs.count == len(active.far)
+    assert sorted(springs.slot[active.far]) == list(range(springs.count))
+
+
+def test_a_step_reads_the_store_in_place(springs_on_naive_pose):
+    tp, springs, V = springs_on_naive_pose
+    _step(tp, springs, V)  # the columns solved once
+    tracemalloc.start()
+    _, active, _ = _step(tp, springs, V)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # M_S gathered would take n × s doubles (about 28 MB here); a step's own arrays are a few (n, 3)
+    assert peak < len(V) * len(active.far) * 8 / 4
