@@ -95,6 +95,10 @@ def print_fit(target_fit) -> None:
     """One line of the fit error of a target of another topology (nothing for None)."""
     if target_fit is not None:
         e = target_fit.fit.error
+        if e.get("seam_split"):
+            print(f"target: the template's own mesh split along its UV seams ({e['target_vertices']} vertices), "
+                  "solved as the template, no fit")
+            return
         print(f"target fitted in {target_fit.fit.seconds:.1f} s: {e['target_vertices']} target vertices, mean "
               f"{e['mean']:.4g}, max {e['max']:.4g}, {e['fraction_beyond_threshold']:.1%} beyond {e['threshold']:.4g}")
 

@@ -153,7 +153,9 @@ class JobStatus(BaseModel):
                                                    "of another topology than the source's, target_fit: the fit "
                                                    "error of the template (mean, max, fraction_beyond_threshold, "
                                                    "input units; largest_turn_deg, turned_part: its part turned "
-                                                   "most from the source's rest pose).")
+                                                   "most from the source's rest pose; seam_split: true for the "
+                                                   "template's own mesh split along UV seams, solved without "
+                                                   "a fit).")
     options: dict = Field(default_factory=dict)
     links: JobLinks
     kind: JobKind = "pose"

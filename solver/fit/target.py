@@ -85,7 +85,7 @@ def seam_split_fit(V_t: np.ndarray, F_t: np.ndarray, of: np.ndarray, n: int, thr
     flat[F_t.ravel()[::-1]] = np.arange(F_t.size)[::-1]  # a face corner of each target vertex
     face, corner = np.divmod(flat, 3)
     error = {"mean": 0.0, "max": 0.0, "threshold": float(threshold), "fraction_beyond_threshold": 0.0,
-             "target_vertices": int(len(V_t)), "largest_turn_deg": 0.0, "turned_part": None}
+             "target_vertices": int(len(V_t)), "largest_turn_deg": 0.0, "turned_part": None, "seam_split": True}
     return TargetFit(TemplateFit(vertices, error, 0.0),
                      CarryMap(face, np.eye(3)[corner], np.zeros((len(V_t), 3))), F_t)
 

@@ -87,7 +87,7 @@ def test_run_source_frames_onto_a_textured_target_of_its_own_mesh(files, referen
     args = [f"--{k.replace('_', '-')}={v}" for k, v in files.items()]
     assert cli.main(["run", *args, f"--target-rest={TEXTURED}", f"--out={out}", f"--report={report}",
                      "--quiet"]) == 0
-    assert "target fitted in" in capsys.readouterr().out
+    assert "split along its UV seams" in capsys.readouterr().out  # anny's own mesh, textured: solved, not fitted
     target = read_trimesh(TEXTURED)
     assert (faces == target.faces).all()
     frames = check_textured_glb(out, FRAMES, target)

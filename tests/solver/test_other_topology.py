@@ -196,6 +196,7 @@ def test_the_template_split_along_uv_seams_is_solved_as_the_template_not_fitted(
     assert plain.other_topology and len(V_t) > len(V)
     fitted, target_fit = fit_target(plain, case_options(c))
     assert np.array_equal(fitted.target_rest, V) and target_fit.fit.error["max"] == 0.0
+    assert target_fit.fit.error["seam_split"]
     out, faces, _ = output_mesh(transfer(fitted, case_options(c)).vertices, fitted, target_fit)
     same = solved(REMESHED).vertices
     assert np.array_equal(faces, F_t)
