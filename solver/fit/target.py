@@ -70,8 +70,7 @@ def seam_split_template(V_t: np.ndarray, F_t: np.ndarray, F: np.ndarray, n: int)
     of[F_t.ravel()] = F.ravel()
     if (of < 0).any() or not np.array_equal(of[F_t], F) or len(np.unique(of)) != n:
         return None
-    first = np.zeros(n, np.int64)
-    first[of[::-1]] = np.arange(len(V_t))[::-1]
+    _, first = np.unique(of, return_index=True)  # one copy of each template vertex
     size = float(np.ptp(V_t, axis=0).max())
     return of if np.abs(V_t - V_t[first[of]]).max() <= 1e-9 * size else None
 
@@ -81,8 +80,7 @@ def seam_split_fit(V_t: np.ndarray, F_t: np.ndarray, of: np.ndarray, n: int, thr
     are the target's, each target vertex sits on a corner of the face it has there, the fit error is 0."""
     vertices = np.zeros((n, 3))
     vertices[of] = V_t
-    flat = np.full(len(V_t), -1, np.int64)
-    flat[F_t.ravel()[::-1]] = np.arange(F_t.size)[::-1]  # a face corner of each target vertex
+    _, flat = np.unique(F_t.ravel(), return_index=True)  # a face corner of each target vertex
     face, corner = np.divmod(flat, 3)
     error = {"mean": 0.0, "max": 0.0, "threshold": float(threshold), "fraction_beyond_threshold": 0.0,
              "target_vertices": int(len(V_t)), "largest_turn_deg": 0.0, "turned_part": None, "seam_split": True}
