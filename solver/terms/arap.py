@@ -149,6 +149,10 @@ def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndar
 
 
 SOLVE_BLOCK = 64  # pair columns back-solved per call: bounds the dense right-hand side and its solution to n × 64
+# The store's precision: its columns enter the step only through the Woodbury correction, of which float32's
+# relative 6e-8 leaves a few µm (every quality figure of the cases the same), and it is the worker's largest
+# array (n × pairs: 0.44 GB in float64 at 55k vertices and 998 pairs).
+STORE_DTYPE = np.float32
 
 
 @dataclass
@@ -158,7 +162,7 @@ class PairSprings:
     pairs (c, n) sparse: row k is e_i − Σ b e_f (vertex i of pair k less the
     barycentric point it touched); weight: w of every pair, relative to the ARAP
     energy's; reach: the distance within which a pair is free; solve: the
-    factorised L + αI; store (n, c) column-major: the columns of
+    factorised L + αI; store (n, c) column-major, STORE_DTYPE: the columns of
     M = (L + αI)⁻¹ Cᵀ found so far, in the order they were needed (pair k's in
     column slot[k], −1 while not solved), the first ``count`` of them filled (a
     warm animation frame needs few); gram (c, c) column-major: C M, its column k
@@ -214,14 +218,16 @@ class ActiveSprings:
     inverse: np.ndarray
 
     def solved_times(self, X: np.ndarray) -> np.ndarray:
-        """(n, m) M_S X for X (s, m)."""
-        padded = np.zeros((self.springs.count, X.shape[1]))
+        """(n, m) M_S X for X (s, m), in float64 (the product in the store's precision: no float64 copy of it)."""
+        store = self.springs.solved()
+        padded = np.zeros((self.springs.count, X.shape[1]), store.dtype)
         padded[self.springs.slot[self.far]] = X
-        return self.springs.solved() @ padded
+        return (store @ padded).astype(float)
 
     def solved_projected(self, G: np.ndarray) -> np.ndarray:
-        """(k, s) Gᵀ M_S for G (n, k)."""
-        return (G.T @ self.springs.solved())[:, self.springs.slot[self.far]]
+        """(k, s) Gᵀ M_S for G (n, k), in float64."""
+        store = self.springs.solved()
+        return (G.T.astype(store.dtype) @ store)[:, self.springs.slot[self.far]].astype(float)
 
     def correct(self, r: np.ndarray) -> np.ndarray:
         """(n, m) (A + w C_Sᵀ C_S)⁻¹ b from r = A⁻¹ b (n, m), A = L + αI."""
@@ -246,7 +252,7 @@ def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np
     # zero-filled lazily, column-major, the store filled from the front: only the columns of pairs that go
     # beyond reach take memory (10 of hands_on_hips_thin_to_big's 212, all 259 of big_to_thin's)
     return PairSprings(sp.csr_matrix((vals, (rows, cols)), shape=(c, n)), weight, reach, step.solve,
-                       np.zeros((n, c), order="F"), np.full(c, -1), np.zeros((c, c), order="F"))
+                       np.zeros((n, c), STORE_DTYPE, order="F"), np.full(c, -1), np.zeros((c, c), order="F"))
 
 
 def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,

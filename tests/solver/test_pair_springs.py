@@ -1,5 +1,6 @@
 """The contact pairs held in the ARAP global step (solver.terms.arap.PairSprings) on a real contact case:
-the Woodbury step is the exact solve with the springs, and it reads the store of (L + αI)⁻¹ Cᵀ in place."""
+the Woodbury step is the exact solve with the springs (to the store's float32), and it reads the store of
+(L + αI)⁻¹ Cᵀ in place."""
 import tracemalloc
 
 import numpy as np
@@ -47,7 +48,8 @@ def test_the_springs_step_is_the_exact_solve_with_them(springs_on_naive_pose):
     A = step.signed @ sp.diags(step.weights) @ step.signed.T + step.alpha * sp.identity(len(V))
     b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * V
     exact = spsolve((A + springs.weight * C.T @ C).tocsc(), b + springs.weight * C.T @ active.targets)
-    assert np.abs(x - exact).max() < 1e-9 * np.abs(exact).max()
+    # the store's float32 (arap.STORE_DTYPE) costs ~1e-7 of the height (float64: 1e-12), 0.2 µm at 1.75 m
+    assert np.abs(x - exact).max() < 1e-6 * np.abs(exact).max()
     # only the pairs that went beyond reach were back-solved, each once
     assert springs.count == len(active.far)
     assert sorted(springs.slot[active.far]) == list(range(springs.count))
