@@ -27,7 +27,7 @@ import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
 from solver.fit.pose import part_motions
-from solver.sparse_solve import factor_spd
+from solver.sparse_solve import factor_spd, nested_dissection
 from solver.terms.contact import heights
 from solver.terms.shape import vertex_adjacency, vertex_normals
 
@@ -130,6 +130,7 @@ def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
     edges = igl.edges(F)
     L = sp.csr_matrix(L / np.linalg.norm(V0[edges[:, 0]] - V0[edges[:, 1]], axis=1).mean())
     LtL = (L.T @ L).tocsr()
+    order = nested_dissection(LtL)  # every step's matrix: LtL's pattern holds the matches' (face-mates)
     V = V0.copy()
     for s in stiffness:
         for _ in range(steps):
@@ -138,7 +139,7 @@ def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
             ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
             M = match_operator(n, F, ids, faces, bary)
             dst = np.concatenate([C, Vt[ids_t]])
-            solve = factor_spd((s * s * LtL + M.T @ M + 1e-8 * sp.eye(n)).tocsc())
+            solve = factor_spd((s * s * LtL + M.T @ M + 1e-8 * sp.eye(n)).tocsc(), order)
             V = V0 + solve(M.T @ (dst - M @ V0))
     return V
 
