@@ -10,7 +10,7 @@ def nested_dissection(A: sp.spmatrix) -> np.ndarray:
     G = sp.csr_matrix(A)
     G = (G - sp.diags(G.diagonal())).tocsr()
     G.eliminate_zeros()
-    order, _ = pymetis.nested_dissection(xadj=G.indptr, adjncy=G.indices)  # and its inverse
+    order, _ = pymetis.nested_dissection(pymetis.CSRAdjacency(G.indptr, G.indices))  # and its inverse
     return np.asarray(order, np.int64)
 
 
