@@ -2,7 +2,8 @@
 
 Each group is one line: id, kind (pose, morphology, ground), whether the solve
 would hold it with the given options, its vertex count and its centroid on
-source_pose (input units). An id, or a part pair ``partA~partB``, is what the
+source_pose (input units). A girth contact (a morphology kind) needs the
+target: the case's, or --target-rest. An id, or a part pair ``partA~partB``, is what the
 options' ``contacts.drop`` and ``contacts.keep`` lists name (``run --options``,
 ``submit --options``); an unknown one exits 2 here as it would there.
 """
@@ -22,6 +23,9 @@ def register(sub) -> None:
     contacts.add_argument("--source-rest", type=Path)
     contacts.add_argument("--source-pose", type=Path)
     contacts.add_argument("--segmentation", type=Path)
+    contacts.add_argument("--target-rest", type=Path, help="the target, to tell the girth contacts (a heavy "
+                                                           "source's standing thighs onto a thin target); "
+                                                           "without it (and --case) none is told")
     contacts.add_argument("--preset", choices=sorted(PRESETS), default="default")
     contacts.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"])
     contacts.add_argument("--ground", help="auto, none or a height in the meshes' units")
@@ -44,7 +48,7 @@ def cmd_contacts(args) -> int:
         raise InputError("--case", "a sequence folder: contact groups are listed for one pose (give a case folder "
                                    "or --source-pose)")
     options = options_from_args(args)
-    groups = list_contact_groups(inputs_from_args(args, target=False), options)
+    groups = list_contact_groups(inputs_from_args(args, target=args.target_rest is not None), options)
     if args.json is not None:
         write_bytes_atomic(args.json, json.dumps(groups, indent=1).encode())
     for group in groups:

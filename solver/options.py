@@ -60,9 +60,11 @@ class TransferOptions(BaseModel):
         description="Contact threshold t as a fraction of the character's height (0.005 ≈ 9 mm at 1.75 m).")
     morphology_contacts: Literal["drop", "keep"] = Field(
         "drop",
-        description="'drop': a source contact whose vertex is already within t of the same part in source_rest "
-                    "(a heavy body's inner thighs) comes from the body's shape, not the pose, and is not held; "
-                    "'keep': held like the others (the paper).")
+        description="'drop': a source contact that comes from the body's shape, not the pose, is not held: its "
+                    "vertex is already within t of the same part in source_rest (a heavy body's inner thighs), or "
+                    "it is a girth contact (the target's surfaces there lie half the rest gap the pose closed or "
+                    "more further in: a heavy body's standing thighs onto a thin target); 'keep': held like the "
+                    "others (the paper).")
     min_contact_vertices: int = Field(
         5, ge=1, le=1000,
         description="A part pair's pose contacts with fewer vertices than this in all are a graze (an arm hanging "

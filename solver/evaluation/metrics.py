@@ -36,7 +36,8 @@ from scipy.spatial.transform import Rotation
 from solver.io.cases import Case, case_inputs
 from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
                             seam_free_pairs)
-from solver.terms.contact_groups import ContactGroup, chosen_groups, group_summaries, held_contacts, held_part_pairs
+from solver.terms.contact_groups import (ContactGroup, chosen_groups, group_summaries, held_contacts,
+                                         held_part_pairs, surface_retreat)
 from solver.terms.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
 from solver.fit.pose import part_motions
@@ -93,7 +94,8 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     testable = checked_pairs(seam_free_pairs(inputs.source_rest, F, seg, geo, margin), inputs.source_pose, seg,
                              geo, INSIDE_TEST)
     recorded = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
-    groups = chosen_groups(recorded, inputs.source_rest, geo, seg, F, t, options)
+    groups = chosen_groups(recorded, inputs.source_rest, geo, seg, F, t, options,
+                           surface_retreat(inputs.source_rest, inputs.target_rest, F, seg.labels, seg.n_parts, up))
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, segmentation=seg, geo=geo, testable=testable,
                        target_overlap=rest_overlaps(inputs.target_rest, geo, testable, INSIDE_TEST),
                        source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=held_contacts(recorded, groups),

@@ -17,7 +17,8 @@ from solver.terms.arap import arap_shape, pair_springs
 from solver.terms.components import component_bridges
 from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
                             record_contacts, seam_free_pairs)
-from solver.terms.contact_groups import chosen_groups, group_summaries, held_contacts, held_part_pairs
+from solver.terms.contact_groups import (chosen_groups, group_summaries, held_contacts, held_part_pairs,
+                                         surface_retreat)
 from solver.errors import InputError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
@@ -186,7 +187,9 @@ class Template:
     factorisation is the costly part of a setup); seam_free: the (part, vertex)
     pairs that may count in any pose (solver.terms.contact.seam_free_pairs);
     target_overlap (k, n): how deep each of them is inside its part in
-    target_rest (solver.terms.inside.rest_overlaps), the depth no pose has to undo.
+    target_rest (solver.terms.inside.rest_overlaps), the depth no pose has to undo;
+    retreat (n,): how much thinner the target is at each vertex (solver.terms.contact_groups.surface_retreat),
+    what tells a pose's girth contacts.
     """
     options: TransferOptions
     faces: np.ndarray
@@ -197,6 +200,7 @@ class Template:
     target_rest: np.ndarray
     geometry: PartGeometry
     seam_free: np.ndarray
+    retreat: np.ndarray
     target_overlap: np.ndarray
     shape: object
     target_volumes: np.ndarray
@@ -231,6 +235,7 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
     seam_free = seam_free_pairs(rest, faces, seg, geo, o.seam_margin_ratio)
     return Template(options=o, faces=faces, segmentation=seg, up=up, scale=scale, source_rest=rest,
                     target_rest=target, geometry=geo, seam_free=seam_free,
+                    retreat=surface_retreat(rest, target, faces, seg.labels, seg.n_parts, up),
                     target_overlap=rest_overlaps(target, geo, seam_free, o.inside_test), shape=shape,
                     target_volumes=part_volumes(target, geo, seg.n_parts),
                     rest_volumes=part_volumes(rest, geo, seg.n_parts),
@@ -302,21 +307,24 @@ def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground
 
 
 def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Segmentation, geo: PartGeometry,
-                  seam_free: np.ndarray, options: TransferOptions, ground: float | None):
+                  seam_free: np.ndarray, options: TransferOptions, ground: float | None,
+                  retreat: np.ndarray | None = None):
     """(testable (k, n) pairs, every contact recorded on ``pose``, their groups with what ``options`` hold) of
-    one pose (n, 3) of the source whose rest shape is ``rest`` (n, 3), both in height units."""
+    one pose (n, 3) of the source whose rest shape is ``rest`` (n, 3), both in height units; ``retreat`` (n,):
+    the target's (surface_retreat), for its girth contacts (None: no target known)."""
     o = options
     testable = checked_pairs(seam_free, pose, seg, geo, o.inside_test)
     recorded = record_contacts(pose, geo, testable, o.contact_threshold_ratio, up_vector(o.up), ground, seg.labels,
                                o.adjacent_contacts)
-    return testable, recorded, chosen_groups(recorded, rest, geo, seg, faces, o.contact_threshold_ratio, o)
+    return testable, recorded, chosen_groups(recorded, rest, geo, seg, faces, o.contact_threshold_ratio, o, retreat)
 
 
 def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None = None,
                         vertex_ids: bool = False) -> list[dict]:
     """The contact groups of ``inputs``' source pose (solver.terms.contact_groups) as a solve records and holds
     them with ``options``, before any solve: JSON-ready, centroids in input units (``vertex_ids``: with each
-    group's contact vertices)."""
+    group's contact vertices). A target of another topology (target_rest None) is fitted only by the solve:
+    without it no group is told a girth contact here."""
     o = options or TransferOptions()
     up = up_vector(o.up)
     scale = character_height(inputs.source_rest, up)
@@ -324,10 +332,13 @@ def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None 
         raise InputError("source_rest", "has no extent along the up axis")
     rest, pose = inputs.source_rest / scale, inputs.source_pose / scale
     ground = ground_height(inputs.source_pose, up, o.ground)
-    geo = part_geometry(inputs.faces, inputs.segmentation, len(rest))
-    seam_free = seam_free_pairs(rest, inputs.faces, inputs.segmentation, geo, o.seam_margin_ratio)
-    _, recorded, groups = pose_contacts(rest, pose, inputs.faces, inputs.segmentation, geo, seam_free, o,
-                                        None if ground is None else ground / scale)
+    seg = inputs.segmentation
+    geo = part_geometry(inputs.faces, seg, len(rest))
+    seam_free = seam_free_pairs(rest, inputs.faces, seg, geo, o.seam_margin_ratio)
+    retreat = None if inputs.target_rest is None else \
+        surface_retreat(rest, inputs.target_rest / scale, inputs.faces, seg.labels, seg.n_parts, up)
+    _, recorded, groups = pose_contacts(rest, pose, inputs.faces, seg, geo, seam_free, o,
+                                        None if ground is None else ground / scale, retreat)
     return group_summaries(groups, recorded, inputs.source_pose, vertex_ids=vertex_ids)
 
 
@@ -354,7 +365,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     t = o.contact_threshold_ratio
 
     tic = time.perf_counter()
-    testable, recorded, groups = pose_contacts(tp.source_rest, pose, F, seg, geo, tp.seam_free, o, ground)
+    testable, recorded, groups = pose_contacts(tp.source_rest, pose, F, seg, geo, tp.seam_free, o, ground, tp.retreat)
     contacts = held_contacts(recorded, groups)
     if pins is not None:
         contacts = contacts.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / scale, o.pin_slack * t)

@@ -2,10 +2,14 @@
 
 A contact of source_pose is one of three kinds:
 
-- ``morphology``: its vertex is already within t of (or inside) the same part
-  in source_rest. The body's own shape makes it (a heavy body's inner thighs),
-  not the pose, so by default it is not held: a thin target would otherwise
-  have its legs pulled together until they cross (paper section 7).
+- ``morphology``: the body's own shape makes it (a heavy body's inner
+  thighs), not the pose, so by default it is not held: a thin target would
+  otherwise have its legs pulled together until they cross (paper section 7).
+  Either its vertex is already within t of (or inside) the same part in
+  source_rest, or (a girth contact, see girth_groups) the pose closed a rest
+  gap that the target's thinner surfaces there open again by half or more: the
+  thighs of a heavy body standing, apart in its A-pose rest, touch because of
+  their girth, which the thin target does not have.
 - ``pose``: every other contact between two parts (a hand on a hip).
 - ``ground``: a vertex within t of the ground.
 
@@ -25,10 +29,11 @@ from scipy.sparse.csgraph import connected_components
 
 from solver.terms.contact import SourceContacts
 from solver.errors import InputError
+from solver.fit.pose import part_motions
 from solver.terms.inside import closest_points, inside_part
 from solver.options import TransferOptions
 from solver.segmentation import PartGeometry, Segmentation
-from solver.terms.shape import vertex_adjacency
+from solver.terms.shape import vertex_adjacency, vertex_normals
 
 ContactKind = Literal["pose", "morphology", "ground"]
 GROUND = "ground"
@@ -69,6 +74,44 @@ def morphology_pairs(contacts: SourceContacts, source_rest: np.ndarray, geo: Par
         dist, _, _ = closest_points(P, source_rest, geo.surface(q))
         morph[rows] = (dist < t) | inside_part(P, X[geo.points(q)], geo.local_closed(q), "winding")
     return morph
+
+
+# A pose group is a girth contact when the target's surfaces at its pairs lie, in the median, at least this
+# fraction of the pairs' rest gap further in than the source's (surface_retreat). On the bundled and held-out
+# cases: a heavy source's standing thighs 1.27 (its pairs 0.49 to 2.6); every reach of a hand, forearm or
+# foot 0.21 or less (a forearm on a belly, heavy onto thin), most within ±0.1.
+GIRTH_RATIO = 0.5
+
+
+def surface_retreat(source_rest: np.ndarray, target_rest: np.ndarray, faces: np.ndarray, labels: np.ndarray,
+                    n_parts: int, up: np.ndarray) -> np.ndarray:
+    """(n,) how far each vertex of target_rest lies inside source_rest's surface there, along its normal (> 0:
+    the target is thinner there), with the target scaled to the source's height along ``up`` (3,) and each part
+    placed on the source's part by its best rigid motion: what is left is girth, not size or proportions.
+    Both (n, 3), one unit; the result in it."""
+    T = target_rest * (np.ptp(source_rest @ up) / max(np.ptp(target_rest @ up), 1e-300))
+    R, t = part_motions(source_rest, T, labels, n_parts)
+    back = np.einsum("nji,nj->ni", R[labels], T - t[labels])  # T = R S + t, so S ≈ Rᵀ (T − t)
+    return -np.einsum("ij,ij->i", back - source_rest, vertex_normals(source_rest, faces))
+
+
+def girth_groups(groups: list["ContactGroup"], contacts: SourceContacts, source_rest: np.ndarray,
+                 retreat: np.ndarray) -> set[str]:
+    """The ids of the pose ``groups`` that are girth contacts: the median over the group's pairs of the two
+    touching points' surface_retreat (``retreat`` (n,)) summed, over their gap in source_rest (n, 3), is
+    GIRTH_RATIO or more. The pose brought those surfaces together by little more than the source's own
+    thickness there: the target in the same pose would not touch."""
+    found = set()
+    for g in groups:
+        if g.kind != "pose" or not len(g.pairs):
+            continue
+        vertex, faces, bary = contacts.pairs[g.pairs, 0], contacts.faces[g.pairs], contacts.bary[g.pairs]
+        touched = np.einsum("mk,mkj->mj", bary, source_rest[faces])
+        gap = np.sqrt(np.sum((source_rest[vertex] - touched) ** 2, axis=1))
+        opened = retreat[vertex] + np.einsum("mk,mk->m", bary, retreat[faces])
+        if np.median(opened / np.maximum(gap, 1e-300)) >= GIRTH_RATIO:
+            found.add(g.id)
+    return found
 
 
 def _patches(vertices: np.ndarray, links: np.ndarray, adjacency: sp.csr_matrix) -> tuple[np.ndarray, int]:
@@ -178,12 +221,18 @@ def group_summaries(groups: list[ContactGroup], contacts: SourceContacts, pose: 
 
 
 def chosen_groups(contacts: SourceContacts, source_rest: np.ndarray, geo: PartGeometry, seg: Segmentation,
-                  faces: np.ndarray, t: float, options: TransferOptions) -> list[ContactGroup]:
+                  faces: np.ndarray, t: float, options: TransferOptions,
+                  retreat: np.ndarray | None = None) -> list[ContactGroup]:
     """The groups of ``contacts`` (recorded on the pose) with what ``options`` hold: morphology_contacts
-    and contacts' drop and keep lists; ``source_rest`` (n, 3) and ``t`` in the contacts' units."""
+    and contacts' drop and keep lists; ``source_rest`` (n, 3) and ``t`` in the contacts' units. ``retreat``
+    (n,): the target's surface_retreat, which makes girth contacts morphology ones (None: no target, none)."""
     morphology = morphology_pairs(contacts, source_rest, geo, seg.labels, t)
-    groups = group_contacts(contacts, morphology, faces, seg, options.morphology_contacts == "keep",
-                            options.min_contact_vertices)
+    keep_morphology = options.morphology_contacts == "keep"
+    groups = group_contacts(contacts, morphology, faces, seg, keep_morphology, options.min_contact_vertices)
+    if retreat is not None:
+        girth = girth_groups(groups, contacts, source_rest, retreat)
+        groups = [ContactGroup(g.id, g.parts, "morphology", g.pairs, g.ground, keep_morphology) if g.id in girth
+                  else g for g in groups]
     return choose_groups(groups, options.contacts.drop, options.contacts.keep)
 
 

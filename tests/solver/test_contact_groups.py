@@ -5,7 +5,7 @@ import pytest
 from solver.io.cases import case_options
 from solver.errors import InputError
 from solver.evaluation.metrics import metric_setup
-from solver.fit.transfer import list_contact_groups, transfer
+from solver.fit.transfer import TransferInputs, list_contact_groups, transfer
 from solver_cases import case, inputs, solved
 
 HEAVY = "hands_on_hips_big_to_thin"  # a heavy source whose inner thighs touch in its own rest pose
@@ -26,6 +26,28 @@ def test_thighs_touching_at_rest_are_a_morphology_contact():
     # the paper holds every contact
     kept = groups(HEAVY, morphology_contacts="keep")
     assert all(kept[g["id"]]["held"] for g in thighs)
+
+
+def test_standing_thighs_of_a_heavy_source_are_a_girth_contact():
+    """arms_down_big_to_thin's heavy source stands with its thighs touching, apart in its A-pose rest: the thin
+    target's thighs there are thinner by more than the gap the pose closed, so the contact is its girth's, not
+    held (holding it pulled the thin legs together: stance 0.79 of the naive's). Without the target (the source
+    standing in for it) nothing tells it from a pose contact; the paper's preset holds it."""
+    thighs = groups("arms_down_big_to_thin")["thigh_l~thigh_r:0"]
+    assert thighs["kind"] == "morphology" and not thighs["held"] and thighs["vertices"] > 20
+    assert groups("arms_down_big_to_thin", morphology_contacts="keep")["thigh_l~thigh_r:0"]["held"]
+    no_target = inputs("arms_down_big_to_thin")
+    no_target = TransferInputs(no_target.source_rest, no_target.source_pose, no_target.source_rest,
+                               no_target.faces, no_target.segmentation)
+    listed = {g["id"]: g for g in list_contact_groups(no_target, case_options(case("arms_down_big_to_thin")))}
+    assert listed["thigh_l~thigh_r:0"]["kind"] == "pose" and listed["thigh_l~thigh_r:0"]["held"]
+
+
+def test_reaches_onto_a_thinner_target_stay_pose_contacts():
+    """A hand and a forearm on a heavy source's belly, onto a thinner target: the pose brought them 12 to 24 %
+    of the height, the target is a few cm thinner there: held."""
+    found = groups("hand_on_belly")
+    assert all(found[i]["kind"] == "pose" and found[i]["held"] for i in ("belly~hand_l:0", "belly~forearm_l:0"))
 
 
 def test_a_thin_source_has_no_morphology_contact():

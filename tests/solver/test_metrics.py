@@ -40,7 +40,7 @@ def test_source_pose_of_a_contact_free_step_is_clean(contact_free):
     assert r["contacts"]["ground"] > 0 and r["contacts"]["ground_kept_fraction"] == 1.0
 
 
-@pytest.mark.parametrize("name", ["arms_down_big_to_thin", "hands_on_hips_thin_to_big"])
+@pytest.mark.parametrize("name", ["hands_on_hips_big_to_thin", "hands_on_hips_thin_to_big"])
 def test_source_pose_keeps_all_its_own_contacts(name):
     case, options, setup = loaded(name)
     contacts = evaluate_case(case, case.meshes["source_pose"], options, setup)["contacts"]
@@ -61,8 +61,8 @@ def test_naive_thin_to_big_penetrates_where_the_source_does_not(thin_to_big):
 
 
 def test_naive_big_to_thin_loses_the_contacts():
-    case, options, setup = loaded("arms_down_big_to_thin")
-    # The thin body's arms hang clear of the torso the big one's touched.
+    case, options, setup = loaded("hands_on_hips_big_to_thin")
+    # The thin body's hands hang clear of the hips the big one's rested on.
     contacts = evaluate_case(case, case.meshes["target_pose_naive"], options, setup)["contacts"]
     assert contacts["pairs_kept_fraction"] < 0.5
 

@@ -35,15 +35,16 @@ def test_a_turned_free_forearm_shows_off_chain():
     assert nat["part_angles_deg"]["upper_arm_r"] < 1e-6 and nat["head_shift_mm"] < 1e-6
 
 
-def test_heavy_to_thin_legs_do_not_cross():
-    """The heavy source's thighs touch at rest. Held (the paper), they pull the thin target's feet together;
-    by default they are not held: the stance stays within 15 % of the naive one and nothing is inside."""
-    name = "hands_on_hips_big_to_thin"
+@pytest.mark.parametrize("name", ["hands_on_hips_big_to_thin", "arms_down_big_to_thin"])
+def test_heavy_to_thin_legs_do_not_cross(name):
+    """The heavy source's thighs touch, at rest (hands_on_hips_big_to_thin) or standing (arms_down_big_to_thin,
+    a girth contact). Held (the paper), they pull the thin target's feet together; by default they are not
+    held: the stance stays within 15 % of the naive one and nothing is inside."""
     ours = _report(name, solved(name).vertices)
     assert 0.85 <= ours["naturalness"]["stance_ratio"] <= 1.15
     assert ours["naturalness"]["off_chain_max_deg"] <= 5.0
     assert ours["penetration"]["non_adjacent"]["vertices"] == 0
-    assert ours["contacts"]["pairs_kept_fraction"] >= 0.9
+    assert ours["contacts"]["pairs"] == 0 or ours["contacts"]["pairs_kept_fraction"] >= 0.9
     held = _report(name, solved(name, morphology_contacts="keep").vertices, morphology_contacts="keep")
     assert held["naturalness"]["stance_ratio"] < 0.85
 
