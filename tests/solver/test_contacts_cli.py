@@ -40,6 +40,23 @@ def test_contacts_of_files_without_a_target_and_an_unknown_group_exits_2(tmp_pat
     assert done.stdout.splitlines()[0].split()[:4] == ["belly~forearm_l:0", "pose", "not", "held"]
 
 
+def test_contacts_with_the_target_tells_a_girth_contact(tmp_path):
+    """arms_down_big_to_thin's standing thighs: a pose contact from the source's files alone, a morphology
+    (girth) one, not held, once --target-rest gives the thin target."""
+    c = case("arms_down_big_to_thin")
+    for name in ("source_rest", "source_pose", "target_rest"):
+        write_mesh(tmp_path / f"{name}.ply", c.meshes[name], c.faces)
+    (tmp_path / "seg.json").write_text(json.dumps(c.segmentation))
+    files = ["--source-rest", tmp_path / "source_rest.ply", "--source-pose", tmp_path / "source_pose.ply",
+             "--segmentation", tmp_path / "seg.json"]
+    for extra, kind_held in (([], ["pose", "held"]), (["--target-rest", tmp_path / "target_rest.ply"],
+                                                      ["morphology", "not", "held"])):
+        done = run("contacts", *files, *extra)
+        assert done.returncode == 0, done.stderr
+        thighs = [line.split() for line in done.stdout.splitlines() if line.startswith("thigh_l~thigh_r:0")]
+        assert thighs and thighs[0][1:1 + len(kind_held)] == kind_held
+
+
 def test_run_from_result_re_solves_with_a_group_dropped(tmp_path):
     c = case(CASE)
     earlier = tmp_path / "earlier.glb"  # any mesh of the template stands for an earlier result here
