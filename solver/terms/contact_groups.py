@@ -32,6 +32,7 @@ from solver.errors import InputError
 from solver.fit.pose import part_motions
 from solver.terms.inside import closest_points, inside_part
 from solver.options import TransferOptions
+from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation
 from solver.terms.shape import vertex_adjacency, vertex_normals
 
@@ -95,7 +96,7 @@ def surface_retreat(source_rest: np.ndarray, target_rest: np.ndarray, faces: np.
     return -np.einsum("ij,ij->i", back - source_rest, vertex_normals(source_rest, faces))
 
 
-def girth_groups(groups: list["ContactGroup"], contacts: SourceContacts, source_rest: np.ndarray,
+def girth_groups(groups: list[ContactGroup], contacts: SourceContacts, source_rest: np.ndarray,
                  retreat: np.ndarray) -> set[str]:
     """The ids of the pose ``groups`` that are girth contacts: the median over the group's pairs of the two
     touching points' surface_retreat (``retreat`` (n,)) summed, over their gap in source_rest (n, 3), is
@@ -107,7 +108,7 @@ def girth_groups(groups: list["ContactGroup"], contacts: SourceContacts, source_
             continue
         vertex, faces, bary = contacts.pairs[g.pairs, 0], contacts.faces[g.pairs], contacts.bary[g.pairs]
         touched = np.einsum("mk,mkj->mj", bary, source_rest[faces])
-        gap = np.sqrt(np.sum((source_rest[vertex] - touched) ** 2, axis=1))
+        gap = np.sqrt(squared_norms(source_rest[vertex] - touched))
         opened = retreat[vertex] + np.einsum("mk,mk->m", bary, retreat[faces])
         if np.median(opened / np.maximum(gap, 1e-300)) >= GIRTH_RATIO:
             found.add(g.id)
