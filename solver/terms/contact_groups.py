@@ -20,7 +20,7 @@ sorted, ``ground`` last for a ground group; k counts that pair's groups, the
 largest first), so an animator can drop or keep one group by id, or every
 group of a pair by ``"<part>~<part>"``.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -188,8 +188,7 @@ def choose_groups(groups: list[ContactGroup], drop: list[str], keep: list[str],
     both = sorted(dropped & kept)
     if both:
         raise InputError(f"{field}.keep", f"contact group '{both[0]}' is both dropped and kept")
-    return [ContactGroup(g.id, g.parts, g.kind, g.pairs, g.ground,
-                         g.id in kept or (g.held and g.id not in dropped)) for g in groups]
+    return [replace(g, held=g.id in kept or (g.held and g.id not in dropped)) for g in groups]
 
 
 def held_contacts(contacts: SourceContacts, groups: list[ContactGroup]) -> SourceContacts:
@@ -232,8 +231,7 @@ def chosen_groups(contacts: SourceContacts, source_rest: np.ndarray, geo: PartGe
     groups = group_contacts(contacts, morphology, faces, seg, keep_morphology, options.min_contact_vertices)
     if retreat is not None:
         girth = girth_groups(groups, contacts, source_rest, retreat)
-        groups = [ContactGroup(g.id, g.parts, "morphology", g.pairs, g.ground, keep_morphology) if g.id in girth
-                  else g for g in groups]
+        groups = [replace(g, kind="morphology", held=keep_morphology) if g.id in girth else g for g in groups]
     return choose_groups(groups, options.contacts.drop, options.contacts.keep)
 
 
