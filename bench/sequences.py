@@ -31,9 +31,9 @@ import sys
 import time
 from pathlib import Path
 
-from worker.blas_threads import use_one_blas_thread
+from worker.threads import use_one_thread
 
-use_one_blas_thread()  # as the worker runs the frames; before numpy loads
+use_one_thread()  # as the worker runs the frames; before numpy loads
 
 import numpy as np  # noqa: E402
 

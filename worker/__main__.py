@@ -12,9 +12,9 @@ import os
 import secrets
 import socket
 
-from worker.blas_threads import use_one_blas_thread
+from worker.threads import use_one_thread
 
-use_one_blas_thread()  # before numpy loads: scale with worker processes, not BLAS threads
+use_one_thread()  # before numpy and libigl load: scale with worker processes, not library threads
 
 import numpy as np  # noqa: E402
 
