@@ -145,8 +145,9 @@ def group_contacts(contacts: SourceContacts, morphology: np.ndarray, faces: np.n
         keys.setdefault((*pair, "morphology" if m else "pose"), ([], []))[0].append(row)
     for row, a in enumerate(seg.labels[contacts.ground].tolist()):
         keys.setdefault((names[a], GROUND, "ground"), ([], []))[1].append(row)
-    groups = []
-    for (a, b, kind), (pair_rows, ground_rows) in sorted(keys.items()):
+    patches = {}  # (part name, part name) -> [(size, first vertex, kind, pair rows, ground rows)] of every kind
+    held_pose = {}  # (part name, part name) -> whether the pair's pose groups are held
+    for (a, b, kind), (pair_rows, ground_rows) in keys.items():
         pair_rows, ground_rows = np.array(pair_rows, np.int64), np.array(ground_rows, np.int64)
         if kind == "ground":
             members = contacts.ground[ground_rows]
@@ -154,17 +155,24 @@ def group_contacts(contacts: SourceContacts, morphology: np.ndarray, faces: np.n
         else:
             members = vertex[pair_rows]
             links = contacts.pairs[pair_rows]
+            if kind == "pose":
+                held_pose[(a, b)] = len(members) >= min_vertices
         component, count = _patches(members, links, adjacency)
-        sizes = np.bincount(component, minlength=count)
-        # largest patch first, ties by the smallest vertex index: the ids do not depend on the component labels
-        first = np.array([members[component == c].min() for c in range(count)])
-        for k, c in enumerate(np.lexsort((first, -sizes))):
+        for c in range(count):
             mine = component == c
+            patches.setdefault((a, b), []).append(
+                (int(mine.sum()), int(members[mine].min()), kind,
+                 pair_rows[mine] if kind != "ground" else np.zeros(0, np.int64),
+                 ground_rows[mine] if kind == "ground" else np.zeros(0, np.int64)))
+    groups = []
+    for (a, b), found in patches.items():
+        # numbered over the pair's patches of both kinds (a heavy body's thighs touch at rest and where the pose
+        # closed them: one id each), largest first, ties by the smallest vertex index: the ids do not depend on
+        # the component labels
+        for k, (_, _, kind, pair_rows, ground_rows) in enumerate(sorted(found, key=lambda p: (-p[0], p[1], p[2]))):
             groups.append(ContactGroup(
-                id=f"{a}~{b}:{k}", parts=(a, b), kind=kind,
-                pairs=pair_rows[mine] if kind != "ground" else np.zeros(0, np.int64),
-                ground=ground_rows[mine] if kind == "ground" else np.zeros(0, np.int64),
-                held=keep_morphology if kind == "morphology" else len(members) >= min_vertices or kind == GROUND))
+                id=f"{a}~{b}:{k}", parts=(a, b), kind=kind, pairs=pair_rows, ground=ground_rows,
+                held=keep_morphology if kind == "morphology" else kind == GROUND or held_pose[(a, b)]))
     return sorted(groups, key=lambda g: g.id)
 
 

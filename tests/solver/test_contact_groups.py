@@ -6,6 +6,7 @@ from solver.io.cases import case_options
 from solver.errors import InputError
 from solver.evaluation.metrics import metric_setup
 from solver.fit.transfer import TransferInputs, list_contact_groups, transfer
+from solver.terms.contact_groups import choose_groups, group_contacts, morphology_pairs
 from solver_cases import case, inputs, solved
 
 HEAVY = "hands_on_hips_big_to_thin"  # a heavy source whose inner thighs touch in its own rest pose
@@ -78,6 +79,27 @@ def test_an_unknown_group_is_refused_by_name(choice, field, name):
 def test_a_group_in_both_lists_is_refused():
     with pytest.raises(InputError, match="both dropped and kept"):
         groups("hand_on_belly", contacts={"drop": ["belly~hand_l"], "keep": ["belly~hand_l:0"]})
+
+
+def test_a_pair_touching_by_its_shape_and_by_the_pose_has_one_id_per_patch():
+    """The heavy source's thighs as if the pose had also closed them below where they touch at rest (a heavy
+    body crossing its knees): the pair has a morphology patch and a pose patch, each its own id, and dropping or
+    keeping one by id leaves the other as it was."""
+    setup = metric_setup(inputs(HEAVY), case_options(case(HEAVY)))
+    source_rest, contacts, seg = inputs(HEAVY).source_rest, setup.recorded, setup.segmentation
+    morphology = morphology_pairs(contacts, source_rest, setup.geo, seg.labels, setup.t)
+    vertex = contacts.pairs[:, 0]
+    parts = {seg.parts.index("thigh_l"), seg.parts.index("thigh_r")}
+    thighs = np.isin(seg.labels[vertex], list(parts)) & np.isin(seg.labels[contacts.faces[:, 0]], list(parts))
+    assert thighs.sum() > 20 and morphology[thighs].all()
+    low = thighs & (source_rest[vertex, 1] < np.median(source_rest[vertex[thighs], 1]))
+    found = group_contacts(contacts, morphology & ~low, setup.faces, seg)
+    pair = [g for g in found if g.parts == ("thigh_l", "thigh_r")]
+    assert {g.kind for g in pair} == {"pose", "morphology"}
+    assert len({g.id for g in found}) == len(found)
+    pose = next(g for g in pair if g.kind == "pose")
+    dropped = {g.id: g.held for g in choose_groups(found, [pose.id], [])}
+    assert not dropped[pose.id] and all(dropped[g.id] == g.held for g in found if g.id != pose.id)
 
 
 def test_a_graze_is_not_held_unless_kept():
