@@ -27,7 +27,9 @@ stages after it cancelled); a part whose worker died is retried by RQ like any j
 import io
 import json
 import logging
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Callable
 
 import numpy as np
@@ -261,6 +263,16 @@ def finish(job_id: str, index: int) -> dict:
     return run_part(job_id, f"finish {index}", work)
 
 
+def result_encodings(frames: np.ndarray, faces: np.ndarray, fps: float, visual) -> dict[str, bytes]:
+    """Every SEQUENCE_RESULT_FORMATS encoding of the (f, n, 3) frames (see sequence_bytes), side by side on
+    threads: the assembly runs alone on one worker, and the zip's and the .npz's deflate release the GIL, so an
+    idle core shortens it (60 frames of 13.7k vertices: 1.67 s on one thread, 0.91 s on two, the same CPU)."""
+    def encoded(fmt: str) -> bytes:
+        return sequence_bytes(frames, faces, fps, fmt, visual)
+    with ThreadPoolExecutor(min(len(SEQUENCE_RESULT_FORMATS), os.cpu_count() or 1)) as pool:
+        return dict(zip(SEQUENCE_RESULT_FORMATS, pool.map(encoded, SEQUENCE_RESULT_FORMATS)))
+
+
 def assemble(job_id: str) -> dict:
     """Write the result of sequence job ``job_id`` (its finish jobs have all finished), then its record."""
     settings, storage, job, record = open_job(job_id)
@@ -281,8 +293,8 @@ def assemble(job_id: str) -> dict:
         finished = [storage.read_json(job_id, f"chunks/finished{c.index}.json") for c in plan]
         fps = record.sequence["fps"]
         out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
-        for fmt in SEQUENCE_RESULT_FORMATS:
-            storage.write_file(job_id, f"result.{fmt}", sequence_bytes(out_frames, out_faces, fps, fmt, visual))
+        for fmt, data in result_encodings(out_frames, out_faces, fps, visual).items():
+            storage.write_file(job_id, f"result.{fmt}", data)
         per_frame = [q for f in finished for q in f["quality"]]
         reports = [r.__dict__ for s in solved for r in s.reports]
         warm = [r for r in reports if r["warm"]]
