@@ -79,7 +79,7 @@ class TransferOptions(BaseModel):
         0.03, ge=0, le=0.2,
         description="Vertices within this fraction of the height of the seam they share with an adjacent "
                     "part are neither penetrations of nor contacts with that part (bent knees, elbows).")
-    max_iterations: int = Field(30, ge=1, le=5000, description="Iteration cap.")
+    max_iterations: int = Field(22, ge=1, le=5000, description="Iteration cap.")
     min_iterations: int = Field(10, ge=1, description="Never stop before this many iterations.")
     restart_max_iterations: int = Field(
         6, ge=1, le=5000,
@@ -94,6 +94,14 @@ class TransferOptions(BaseModel):
         description="Also stop when no vertex moved more than this fraction of the height in an iteration "
                     "(5e-4 ≈ 0.9 mm at 1.75 m, a tenth of the contact threshold), `patience` times in a row; "
                     "0: only the energy test.")
+    chebyshev_rho: float = Field(
+        0.8, ge=0, lt=1,
+        description="Chebyshev acceleration of a cold solve (Wang 2015): the estimated spectral radius ρ of the "
+                    "iteration, each iterate extrapolated from the one two before with the Chebyshev weights of ρ "
+                    "(the edge error of 30 plain iterations in 22); 0: plain iterations (the paper). A warm solve "
+                    "(a re-solve, an animation frame) takes plain iterations: it starts near its answer.")
+    chebyshev_start: int = Field(
+        3, ge=1, description="First iteration extrapolated: the first steps move the whole body.")
     patience: int = Field(3, ge=1, description="Consecutive calm iterations (energy or motion) needed to stop.")
     shape_offsets: Literal["target", "delta"] = Field(
         "delta",
@@ -208,7 +216,8 @@ PRESETS: dict[str, dict] = {
                   pose_max_angle=0.01, adjacent_contacts=True, inside_refresh=1,
                   final_pose_steps=0, resolve_penetrations=False, morphology_contacts="keep",
                   min_contact_vertices=1,
-                  pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0, shape_contacts=False),
+                  pose_adaptive_bounds=False, pose_prior=0.0, pin_slack=1.0, shape_contacts=False,
+                  chebyshev_rho=0.0),
 }
 
 

@@ -23,6 +23,7 @@ from solver.errors import InputError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.options import TransferOptions
+from solver.fit.chebyshev import Chebyshev
 from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, free_turn_prior, held_rows, part_motions,
                              pose_deviation, pose_model, pose_step, prior_metric)
 from solver.fit.resolve import resolve_penetrations
@@ -386,6 +387,9 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         target_volumes = target_volumes * part_volumes(pose, geo, seg.n_parts) / tp.rest_volumes
     tic = clock.add("setup", tic)
 
+    # Only a cold solve is extrapolated: a warm one starts near its answer, in a few iterations.
+    chebyshev = Chebyshev(o.chebyshev_rho, o.chebyshev_start) if o.chebyshev_rho > 0 and start is None and \
+        previous is None else None
     if start is None and (o.start == "deformation_transfer" or (o.start == "auto" and len(contacts.pairs) == 0)):
         start = pose_transfer_start(tp, source_pose)
         tic = clock.add("setup", tic)
@@ -451,6 +455,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             P += free_turn_prior(V, seg.labels, c, model, chain, held_rows(contacts, res), o.pose_prior,
                                  o.pose_free_turns)
         return pose_deviation(V, tp.target_rest, turns, seg.labels, model, carried), P
+    older = None  # the iterate before V_before, what an accelerated iterate is extrapolated from
     for iteration in range(1, o.max_iterations + 1):
         V_before = V
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
@@ -473,6 +478,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
                           bounds, o.pose_max_shift, *prior(V, c, pens, res), o.pose_translation_damping)
         V = apply_pose(V, delta, c, model)
+        if chebyshev is not None:
+            V, older = chebyshev.extrapolate(iteration, V, older), V_before
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
         normals = vertex_normals(V, F)
@@ -487,6 +494,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         # energy by ~1 %/iteration long after no vertex moves by a visible amount).
         still = largest_motion(V, V_before) <= o.motion_tolerance_ratio
         before = history["total"][-2]
+        if chebyshev is not None and e["total"] > before:
+            chebyshev.restart()
         steady = abs(before - e["total"]) <= o.tolerance * max(before, ENERGY_FLOOR)
         calm = calm + 1 if still or steady else 0
         if iteration >= o.min_iterations and calm >= o.patience:
