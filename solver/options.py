@@ -95,10 +95,11 @@ class TransferOptions(BaseModel):
                     "(5e-4 ≈ 0.9 mm at 1.75 m, a tenth of the contact threshold), `patience` times in a row; "
                     "0: only the energy test.")
     chebyshev_rho: float = Field(
-        0.8, ge=0, lt=1,
+        0.85, ge=0, lt=1,
         description="Chebyshev acceleration of a cold solve (Wang 2015): the estimated spectral radius ρ of the "
                     "iteration, each iterate extrapolated from the one two before with the Chebyshev weights of ρ "
-                    "(the edge error of 30 plain iterations in 22); 0: plain iterations (the paper). A warm solve "
+                    "(a lower edge error in 22 iterations than in 30 plain ones); an iteration that raised the "
+                    "energy restarts the weights from a plain step; 0: plain iterations (the paper). A warm solve "
                     "(a re-solve, an animation frame) takes plain iterations: it starts near its answer.")
     chebyshev_start: int = Field(
         3, ge=1, description="First iteration extrapolated: the first steps move the whole body.")

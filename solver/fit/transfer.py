@@ -478,6 +478,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
                           bounds, o.pose_max_shift, *prior(V, c, pens, res), o.pose_translation_damping)
         V = apply_pose(V, delta, c, model)
+        # the motion test reads the step itself, Φ(x_k) − x_k (the iteration's residual), not the extrapolation
+        moved = largest_motion(V, V_before)
         if chebyshev is not None:
             V, older = chebyshev.extrapolate(iteration, V, older), V_before
         tic = clock.add("pose_step", tic)
@@ -492,7 +494,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             progress(Progress(iteration, o.max_iterations, e, time.perf_counter() - t0))
         # Calm: the energy has stopped changing, or the mesh has stopped moving (ARAP keeps lowering its
         # energy by ~1 %/iteration long after no vertex moves by a visible amount).
-        still = largest_motion(V, V_before) <= o.motion_tolerance_ratio
+        still = moved <= o.motion_tolerance_ratio
         before = history["total"][-2]
         if chebyshev is not None and e["total"] > before:
             chebyshev.restart()

@@ -1,10 +1,12 @@
 """The Chebyshev acceleration of a cold solve: its weights, and what it buys on a real body."""
 import numpy as np
 
-from solver.fit.chebyshev import Chebyshev
-from solver_cases import case, inputs, solved
+from bench.scaling import longest_split
 from solver.evaluation.metrics import evaluate_case, metric_setup
+from solver.fit.chebyshev import Chebyshev
+from solver.fit.transfer import transfer
 from solver.io.cases import case_options
+from solver_cases import case, inputs, solved
 
 
 def test_the_weights_speed_up_a_linear_iteration_of_that_spectral_radius():
@@ -25,13 +27,15 @@ def test_the_weights_speed_up_a_linear_iteration_of_that_spectral_radius():
     assert np.abs(accelerated - fixed).max() < 1e-5 * start
 
 
-def test_a_restart_takes_plain_steps_again():
+def test_a_restart_takes_a_plain_step_then_the_weights_from_the_start():
     cheb = Chebyshev(rho=0.8, start=1)
-    x0, x1 = np.zeros((2, 3)), np.ones((2, 3))
+    x0, x1, x2 = np.zeros((2, 3)), np.ones((2, 3)), 2 * np.ones((2, 3))
     first = cheb.extrapolate(1, x1, x0)
-    assert cheb.omega > 1 and np.allclose(first, cheb.omega * x1)
+    assert np.isclose(cheb.omega, 2 / (2 - 0.64)) and np.allclose(first, cheb.omega * x1)
     cheb.restart()
-    assert cheb.omega == 1.0
+    assert np.array_equal(cheb.extrapolate(2, x2, x1), x2)  # plain
+    cheb.extrapolate(3, x2, x1)
+    assert np.isclose(cheb.omega, 2 / (2 - 0.64))  # the first weight again, not the next of the old sequence
 
 
 def test_22_accelerated_iterations_reach_the_shape_of_30_plain_ones():
@@ -44,3 +48,14 @@ def test_22_accelerated_iterations_reach_the_shape_of_30_plain_ones():
     assert ours["shape"]["edge_error_mean_pct"] <= theirs["shape"]["edge_error_mean_pct"]
     assert ours["contacts"]["pairs_kept"] >= theirs["contacts"]["pairs_kept"]
     assert ours["penetration"]["non_adjacent"]["vertices"] == 0
+
+
+def test_a_hand_on_a_finer_mesh_stays_on_the_belly():
+    """hand_on_belly with the longest third of its edges split (27k vertices, a tessellation never tuned on):
+    the hand and forearm keep their pairs within 2t as 30 plain iterations do (100 % and 92 %), nothing
+    inside. A restart that went on with the next weight instead of a plain step left 14 % of the hand's
+    pairs beyond 2t and 4 vertices inside."""
+    result = transfer(longest_split(inputs("hand_on_belly")), case_options(case("hand_on_belly")))
+    kept = {g["id"]: g["kept_fraction"] for g in result.contact_groups if g["held"]}
+    assert kept["belly~hand_l:0"] >= 0.95 and kept["belly~forearm_l:0"] >= 0.85
+    assert result.penetrations["vertices_inside_other_parts"] == 0
