@@ -51,11 +51,9 @@ def test_warm_start_costs_fewer_iterations_than_cold():
     start = carry_forward(first.vertices, c.frames[0], c.frames[1], labels, k, seam_weights(tp.faces, labels, k))
     warm = solve_pose(tp, c.frames[1], start=start)
     e_cold, e_warm = np.array(cold.energy["total"]), np.array(warm.energy["total"])
-    # the warm start is where the cold one gets after most of its iterations: within 0.5 % of the cold
-    # solve's last energy after the 3 iterations of a warm frame (the accelerated cold solve ends 0.06 % under
-    # the warm one's third), and lower at the end
+    # the warm start is where the cold one gets after most of its iterations, and ends lower
     assert e_warm[0] < 0.25 * e_cold[0]
-    assert e_warm[3] <= 1.005 * e_cold[-1] and e_warm[-1] < e_cold[-1]
+    assert np.argmax(e_warm <= e_cold[-1]) <= 3 and e_warm[-1] < e_cold[-1]
     # seams: turning each part's offset with its own rotation alone would leave a step at every seam
     hard = solve_pose(tp, c.frames[1], start=carry_forward(first.vertices, c.frames[0], c.frames[1], labels, k))
     assert hard.energy["total"][0] > 2 * e_warm[0]
