@@ -15,6 +15,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components
 from scipy.spatial import cKDTree
 
+from solver.bvh import TriangleTree, triangle_tree
 from solver.errors import InputError
 from solver.io.limits import loads_json
 from solver.terms.shape import vertex_adjacency
@@ -248,6 +249,8 @@ class PartGeometry:
     part_surface: tuple[np.ndarray, ...] = ()
     part_points: tuple[np.ndarray, ...] = ()
     part_local_closed: tuple[np.ndarray, ...] = ()
+    part_trees: tuple[TriangleTree, ...] = ()
+    part_caps: tuple[np.ndarray, ...] = ()
 
     def extended(self, V: np.ndarray) -> np.ndarray:
         """(n + l, 3): V followed by the loop centroids at positions V."""
@@ -294,8 +297,13 @@ def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.nd
     return [verts[comp == j] for j in range(n_loops)], boundary, comp[inv[:, 0]]
 
 
-def part_geometry(F: np.ndarray, seg: Segmentation, n_vertices: int) -> PartGeometry:
-    """Faces, boundary loops, closing fans and parent seams of every part."""
+def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeometry:
+    """Faces, boundary loops, closing fans, parent seams and face trees of every part of the mesh (V, F).
+
+    V (n, 3) is where the trees split the faces (any pose of the mesh: the split decides how fast the
+    queries are, not what they answer).
+    """
+    n_vertices = len(V)
     fp = face_labels(F, seg.labels)
     loops, closed, closed_part, is_cap, part_vertices = [], [], [], [], []
     for p in range(seg.n_parts):
@@ -328,11 +336,14 @@ def part_geometry(F: np.ndarray, seg: Segmentation, n_vertices: int) -> PartGeom
     part_closed = tuple(closed_faces[closed_part == p] for p in range(seg.n_parts))
     part_surface = tuple(closed_faces[(closed_part == p) & ~is_cap] for p in range(seg.n_parts))
     points = [np.unique(c) for c in part_closed]
+    local_closed = tuple(np.searchsorted(p, c) for p, c in zip(points, part_closed))
+    X = np.vstack([V, loop_average @ V])
     return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
                         closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
                         adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
-                        part_surface=part_surface, part_points=tuple(points),
-                        part_local_closed=tuple(np.searchsorted(p, c) for p, c in zip(points, part_closed)))
+                        part_surface=part_surface, part_points=tuple(points), part_local_closed=local_closed,
+                        part_trees=tuple(triangle_tree(X[p], c) for p, c in zip(points, local_closed)),
+                        part_caps=tuple(is_cap[closed_part == p] for p in range(seg.n_parts)))
 
 
 def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:

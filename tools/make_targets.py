@@ -73,7 +73,7 @@ def remeshed(V: np.ndarray, F: np.ndarray, fraction: float = REMESH_FRACTION) ->
 def t_posed(V: np.ndarray, F: np.ndarray, seg, up: np.ndarray) -> np.ndarray:
     """(n, 3) V with each arm of ARM_CHAINS turned rigidly about its first part's joint until the line from
     the joint to the hand's vertex centroid is level (perpendicular to ``up``), segmentation ``seg``."""
-    centres = joints(V, seg, part_geometry(F, seg, len(V)))
+    centres = joints(V, seg, part_geometry(F, seg, V))
     out = V.copy()
     for chain in ARM_CHAINS:
         parts = [seg.parts.index(name) for name in chain]

@@ -88,8 +88,8 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     up = up_vector(options.up)
     height = character_height(inputs.source_rest, up)
     t, margin = options.contact_threshold_ratio * height, options.seam_margin_ratio * height
-    seg, F, n = inputs.segmentation, inputs.faces, len(inputs.source_rest)
-    geo = part_geometry(F, seg, n)
+    seg, F = inputs.segmentation, inputs.faces
+    geo = part_geometry(F, seg, inputs.source_rest)
     ground = ground_height(inputs.source_pose, up, options.ground)
     testable = checked_pairs(seam_free_pairs(inputs.source_rest, F, seg, geo, margin), inputs.source_pose, seg,
                              geo, INSIDE_TEST)

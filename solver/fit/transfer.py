@@ -221,7 +221,7 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
     if scale <= 0:
         raise InputError("source_rest", "has no extent along the up axis")
     rest, target = source_rest / scale, target_rest / scale
-    geo = part_geometry(faces, seg, len(rest))
+    geo = part_geometry(faces, seg, rest)
     if o.shape_term == "arap":
         shape = arap_shape(rest, target, faces, component_bridges(rest, faces),
                            lambda V: part_volume_gradients(V, geo, seg.n_parts),
@@ -334,7 +334,7 @@ def list_contact_groups(inputs: TransferInputs, options: TransferOptions | None 
     rest, pose = inputs.source_rest / scale, inputs.source_pose / scale
     ground = ground_height(inputs.source_pose, up, o.ground)
     seg = inputs.segmentation
-    geo = part_geometry(inputs.faces, seg, len(rest))
+    geo = part_geometry(inputs.faces, seg, rest)
     seam_free = seam_free_pairs(rest, inputs.faces, seg, geo, o.seam_margin_ratio)
     retreat = None if inputs.target_rest is None else \
         surface_retreat(rest, inputs.target_rest / scale, inputs.faces, seg.labels, seg.n_parts, up)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.terms.inside import Penetrations, boxed_candidates, closest_points, find_penetrations
+from solver.terms.inside import Penetrations, boxed_candidates, closest_on_part, find_penetrations, fitted_part
 from solver.segmentation import PartGeometry, Segmentation
 
 KEPT_FACTOR = 2.0  # a contact counts as kept while within KEPT_FACTOR × t of what it touched
@@ -147,14 +147,17 @@ def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: f
     """
     found = []
     allowed = testable & (adjacent | ~geo.adjacency[:, labels])
-    for q, cand in boxed_candidates(V, geo.extended(V), geo, allowed, t):
-        dist, faces, bary = closest_points(V[cand], V, geo.surface(q))
+    X = geo.extended(V)
+    for q, cand in boxed_candidates(V, X, geo, allowed, t):
+        dist, faces, bary = closest_on_part(geo, q, fitted_part(geo, X, q), V[cand], t)
         close = dist < t
         found.append((cand[close], faces[close], bary[close], dist[close]))
     vertex, faces, bary, dist = (np.concatenate(c) for c in zip(*found)) if found else (
         np.zeros(0, np.int64), np.zeros((0, 3), np.int64), np.zeros((0, 3)), np.zeros(0))
-    # A vertex near two parts keeps its closest contact only: one point to hold it to.
-    first = smallest_per_vertex(vertex, dist)
+    # A vertex near two parts keeps its closest contact only: one point to hold it to. Distances equal to
+    # 1e-9 t are a tie (a point on the seam of two parts is on both), which the first part takes whatever
+    # the units: rounding alone would give some of a hand on the belly-hips seam to either part.
+    first = smallest_per_vertex(vertex, np.round(dist / t, 9))
     vertex, faces, bary = vertex[first], faces[first], bary[first]
     j = faces[np.arange(len(faces)), np.argmax(bary, axis=1)] if len(faces) else np.zeros(0, np.int64)
     grounded = np.zeros(0, np.int64) if ground is None else np.flatnonzero(np.abs(heights(V, up) - ground) < t)

@@ -30,7 +30,7 @@ from scipy.sparse.csgraph import connected_components
 from solver.terms.contact import SourceContacts
 from solver.errors import InputError
 from solver.fit.pose import part_motions
-from solver.terms.inside import closest_points, inside_part
+from solver.terms.inside import closest_on_part, fitted_part, inside_part
 from solver.options import TransferOptions
 from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation
@@ -71,9 +71,9 @@ def morphology_pairs(contacts: SourceContacts, source_rest: np.ndarray, geo: Par
     X = geo.extended(source_rest)
     for q in np.unique(touched):
         rows = np.flatnonzero(touched == q)
-        P = source_rest[vertex[rows]]
-        dist, _, _ = closest_points(P, source_rest, geo.surface(q))
-        morph[rows] = (dist < t) | inside_part(P, X[geo.points(q)], geo.local_closed(q), "winding")
+        P, part = source_rest[vertex[rows]], fitted_part(geo, X, q)
+        dist, _, _ = closest_on_part(geo, q, part, P, t)
+        morph[rows] = (dist < t) | inside_part(geo, q, part, P)
     return morph
 
 

@@ -1,16 +1,18 @@
 """Which vertices lie inside which other part, and how deep.
 
-Two inside tests: libigl's fast winding number (default) and the paper's ray
-parity with bounding-box culling (trimesh's Embree ray queries, AABB or OBB per
-part, whichever is tighter). Both cull candidates with the part's bounds first.
+Two inside tests: fast winding numbers (default) and the paper's ray parity with
+bounding-box culling (trimesh's Embree ray queries, AABB or OBB per part,
+whichever is tighter). Both cull candidates with the part's bounds first.
+Winding numbers and closest points come from each part's own tree
+(solver.bvh), refitted where the part is rather than built again.
 """
 from dataclasses import dataclass
 
-import igl
 import numpy as np
 import trimesh
 from trimesh.ray import ray_pyembree
 
+from solver.bvh import Refit, closest, refit, winding_numbers
 from solver.rows import squared_norms
 from solver.segmentation import PartGeometry
 
@@ -55,28 +57,33 @@ def empty_penetrations() -> Penetrations:
                         np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 
-def barycentric(P: np.ndarray, A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
-    """(m, 3) barycentric coordinates of points P in triangles (A, B, C), each (m, 3)."""
-    v0, v1, v2 = B - A, C - A, P - A
-    d00 = np.einsum("ij,ij->i", v0, v0)
-    d01 = np.einsum("ij,ij->i", v0, v1)
-    d11 = np.einsum("ij,ij->i", v1, v1)
-    d20 = np.einsum("ij,ij->i", v2, v0)
-    d21 = np.einsum("ij,ij->i", v2, v1)
-    den = np.maximum(d00 * d11 - d01 * d01, 1e-300)
-    b1 = (d11 * d20 - d01 * d21) / den
-    b2 = (d00 * d21 - d01 * d20) / den
-    return np.column_stack([1 - b1 - b2, b1, b2])
+def fitted_part(geo: PartGeometry, X: np.ndarray, q: int) -> tuple[np.ndarray, Refit]:
+    """Part q's closed-surface points (p, 3) at extended positions X (see PartGeometry.extended), and its
+    tree refitted there: what closest_on_part and inside_part query."""
+    Xq = X[geo.points(q)]
+    return Xq, refit(geo.part_trees[q], Xq)
 
 
-def closest_points(P: np.ndarray, V: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closest point of each P (m, 3) on the triangles ``faces`` of V.
+def closest_on_part(geo: PartGeometry, q: int, part: tuple[np.ndarray, Refit], P: np.ndarray,
+                    within: float = np.inf, caps: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point of part q (``part`` = fitted_part(geo, X, q)) to each P (m, 3): on its surface, or on
+    its closed surface with ``caps``, among the points within distance ``within``.
 
-    Returns (distance (m,), closest face's vertex indices (m, 3), barycentric (m, 3)).
+    Returns (distance (m,); the closest face's vertex indices (m, 3), into the extended positions;
+    barycentric coordinates (m, 3) of the point on it). Where nothing lay within, the distance is inf and
+    the face and coordinates mean nothing.
     """
-    sq, idx, C = igl.point_mesh_squared_distance(P, V, faces)
-    F = faces[idx]
-    return np.sqrt(sq), F, barycentric(C, V[F[:, 0]], V[F[:, 1]], V[F[:, 2]])
+    Xq, fit = part
+    near = closest(geo.part_trees[q], fit, Xq, P, within, None if caps else geo.part_caps[q])
+    faces = geo.points(q)[geo.local_closed(q)[np.maximum(near.face, 0)]]
+    return np.sqrt(near.sq), faces, near.bary
+
+
+def inside_part(geo: PartGeometry, q: int, part: tuple[np.ndarray, Refit], P: np.ndarray) -> np.ndarray:
+    """(m,) bool: each P (m, 3) inside part q's closed surface (``part`` = fitted_part(geo, X, q)), by
+    its winding number."""
+    Xq, fit = part
+    return winding_numbers(geo.part_trees[q], fit, Xq, P) > 0.5
 
 
 def _in_box(P: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -97,12 +104,10 @@ def in_tighter_box(P: np.ndarray, box_points: np.ndarray) -> np.ndarray:
     return _in_box((P - centre) @ axes, olo, ohi)
 
 
-def inside_part(P: np.ndarray, X: np.ndarray, closed: np.ndarray, method: str) -> np.ndarray:
-    """(m,) bool: points P inside the closed surface (X, closed) by winding number or ray parity."""
+def ray_parity_inside(P: np.ndarray, X: np.ndarray, closed: np.ndarray) -> np.ndarray:
+    """(m,) bool: points P inside the closed surface (X, closed) by the parity of a ray's crossings."""
     if len(P) == 0:
         return np.zeros(0, bool)
-    if method == "winding":
-        return igl.fast_winding_number(X, closed, P) > 0.5
     mesh = trimesh.Trimesh(vertices=X, faces=closed, process=False)
     return ray_pyembree.RayMeshIntersector(mesh).contains_points(P)
 
@@ -121,12 +126,13 @@ def boxed_candidates(V: np.ndarray, X: np.ndarray, geo: PartGeometry, pairs: np.
         yield rows[r], cols[np.flatnonzero(boxed[r])]
 
 
-def _penetrations_of(V: np.ndarray, geo: PartGeometry, found: list[tuple[int, np.ndarray]],
+def _penetrations_of(V: np.ndarray, X: np.ndarray, geo: PartGeometry, found: list[tuple[int, np.ndarray]],
                      allowed: np.ndarray | None) -> Penetrations:
-    """Penetrations of the vertices ``found`` inside each part [(q, vertex indices)], deeper than ``allowed``."""
+    """Penetrations of the vertices ``found`` inside each part [(q, vertex indices)], deeper than ``allowed``
+    (V (n, 3), X its extended positions)."""
     out = []
     for q, inside in found:
-        depth, faces, bary = closest_points(V[inside], V, geo.surface(q))
+        depth, faces, bary = closest_on_part(geo, q, fitted_part(geo, X, q), V[inside])
         allowance = np.zeros(len(inside)) if allowed is None else allowed[q, inside]
         out.append((inside, np.full(len(inside), q), faces, bary, depth, allowance))
     if not out:
@@ -135,13 +141,13 @@ def _penetrations_of(V: np.ndarray, geo: PartGeometry, found: list[tuple[int, np
     return pens if allowed is None else pens.subset(pens.depth > pens.allowance)
 
 
-def _inside_of(V: np.ndarray, X: np.ndarray, geo: PartGeometry, q: int, cand: np.ndarray, method: str) -> np.ndarray:
-    """The vertices ``cand`` (c,) inside part q (extended positions X)."""
-    # The part alone as a compact mesh: the winding-number tree is built over its points only.
-    Xq = X[geo.points(q)]
-    if method == "ray":
-        cand = cand[in_tighter_box(V[cand], Xq)]
-    return cand[inside_part(V[cand], Xq, geo.local_closed(q), method)]
+def _inside_of(geo: PartGeometry, q: int, part: tuple[np.ndarray, Refit], P: np.ndarray, method: str) -> np.ndarray:
+    """(c,) bool: each P (c, 3) inside part q (``part`` = fitted_part(geo, X, q))."""
+    if method == "winding":
+        return inside_part(geo, q, part, P)
+    inside = in_tighter_box(P, part[0])  # the part alone as a compact mesh: Embree's tree spans its points only
+    inside[inside] = ray_parity_inside(P[inside], part[0], geo.local_closed(q))
+    return inside
 
 
 @dataclass(frozen=True)
@@ -178,14 +184,13 @@ class NearPairs:
             surface_moved[q] = moved[points[points < len(V)]].max()
         inside = self.inside.copy()
         retest = np.flatnonzero(self.distance <= moved[self.vertex] + surface_moved[self.part])
-        if len(retest):
-            X = geo.extended(V)
-            parts = self.part[retest]
-            for q in np.unique(parts):
-                rows = retest[parts == q]
-                inside[rows] = np.isin(self.vertex[rows], _inside_of(V, X, geo, q, self.vertex[rows], method))
+        X = geo.extended(V)
+        parts = self.part[retest]
+        for q in np.unique(parts):
+            rows = retest[parts == q]
+            inside[rows] = _inside_of(geo, q, fitted_part(geo, X, q), V[self.vertex[rows]], method)
         found = [(q, self.vertex[inside & (self.part == q)]) for q in np.unique(self.part[inside])]
-        return _penetrations_of(V, geo, found, allowed)
+        return _penetrations_of(V, X, geo, found, allowed)
 
 
 def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float, method: str) -> NearPairs:
@@ -197,11 +202,12 @@ def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: floa
     X = geo.extended(V)
     found = []
     for q, cand in boxed_candidates(V, X, geo, pairs, margin):
-        sq, _, _ = igl.point_mesh_squared_distance(V[cand], X[geo.points(q)], geo.local_closed(q))
-        near = sq <= margin * margin
+        part = fitted_part(geo, X, q)
+        distance, _, _ = closest_on_part(geo, q, part, V[cand], margin, caps=True)
+        near = distance <= margin
         vertex = cand[near]
-        inside = np.isin(vertex, _inside_of(V, X, geo, q, vertex, method))
-        found.append((np.full(len(vertex), q), vertex, np.sqrt(sq[near]), inside))
+        inside = _inside_of(geo, q, part, V[vertex], method)
+        found.append((np.full(len(vertex), q), vertex, distance[near], inside))
     cols = [np.concatenate(c) for c in zip(*found)] if found else \
         [np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool)]
     return NearPairs(V, *cols)
@@ -216,8 +222,9 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
     with the tighter of the axis-aligned and oriented boxes).
     """
     X = geo.extended(V)
-    found = [(q, _inside_of(V, X, geo, q, cand, method)) for q, cand in boxed_candidates(V, X, geo, testable, 0.0)]
-    return _penetrations_of(V, geo, [(q, inside) for q, inside in found if len(inside)], allowed)
+    found = [(q, cand[_inside_of(geo, q, fitted_part(geo, X, q), V[cand], method)])
+             for q, cand in boxed_candidates(V, X, geo, testable, 0.0)]
+    return _penetrations_of(V, X, geo, [(q, inside) for q, inside in found if len(inside)], allowed)
 
 
 def rest_overlaps(rest: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> np.ndarray:

@@ -23,7 +23,7 @@ def test_a_turned_free_forearm_shows_off_chain():
     naive = c.meshes["target_pose_naive"]
     setup = metric_setup(inp, case_options(c))
     seg = inp.segmentation
-    elbow = joints(naive, seg, part_geometry(inp.faces, seg, len(naive)))[seg.parts.index("forearm_r")]
+    elbow = joints(naive, seg, part_geometry(inp.faces, seg, naive))[seg.parts.index("forearm_r")]
     moved = np.isin(seg.labels, [seg.parts.index("forearm_r"), seg.parts.index("hand_r")])
     turned = naive.copy()
     turned[moved] = elbow + (naive[moved] - elbow) @ Rotation.from_rotvec([0, 0, np.radians(10)]).as_matrix().T

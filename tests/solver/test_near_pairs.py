@@ -18,7 +18,7 @@ def setup():
     inp = inputs(CASE)
     h = np.ptp(inp.source_rest[:, 1])
     rest, pose, naive = inp.source_rest / h, inp.source_pose / h, case(CASE).meshes["target_pose_naive"] / h
-    geo = part_geometry(inp.faces, inp.segmentation, len(pose))
+    geo = part_geometry(inp.faces, inp.segmentation, pose)
     testable = checked_pairs(seam_free_pairs(rest, inp.faces, inp.segmentation, geo, 0.03), pose,
                              inp.segmentation, geo, "winding")
     return pose, naive, geo, testable

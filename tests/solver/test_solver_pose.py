@@ -22,7 +22,7 @@ def setup():
     h = np.ptp(inp.source_rest[:, 1])
     rest, pose, V = inp.source_rest / h, inp.source_pose / h, case(CASE).meshes["target_pose_naive"] / h
     seg, F = inp.segmentation, inp.faces
-    geo = part_geometry(F, seg, len(V))
+    geo = part_geometry(F, seg, V)
     testable = checked_pairs(seam_free_pairs(rest, F, seg, geo, 0.03), pose, seg, geo, "winding")
     ground = pose[:, 1].min() + 0.004  # a little above the feet, so ground repulsion is active too
     contacts = record_contacts(pose, geo, testable, 0.005, UP, ground, seg.labels)
@@ -152,7 +152,7 @@ def test_the_free_turn_of_an_arm_whose_hand_is_held_is_its_swing_about_the_shoul
     inp = inputs(CASE)
     h = np.ptp(inp.source_rest[:, 1])
     rest, pose, seg, F = inp.source_rest / h, inp.source_pose / h, inp.segmentation, inp.faces
-    geo = part_geometry(F, seg, len(pose))
+    geo = part_geometry(F, seg, pose)
     testable = checked_pairs(seam_free_pairs(rest, F, seg, geo, 0.03), pose, seg, geo, "winding")
     contacts = record_contacts(pose, geo, testable, 0.005, UP, None, seg.labels)
     res = contact_residuals(pose, find_penetrations(pose, geo, testable, "winding"), contacts, 0.005, UP, None,

@@ -75,7 +75,7 @@ def test_contact_free_pose_matches_the_body_model():
 def _elbow_angles(V, name):
     """Degrees at each elbow between the upper arm (shoulder → elbow) and the forearm (elbow → wrist)."""
     seg = inputs(name).segmentation
-    c = joints(V, seg, part_geometry(inputs(name).faces, seg, len(V)))
+    c = joints(V, seg, part_geometry(inputs(name).faces, seg, V))
     out = []
     for side in "lr":
         shoulder, elbow, wrist = (c[seg.parts.index(f"{p}_{side}")] for p in ("upper_arm", "forearm", "hand"))

@@ -11,7 +11,7 @@ def test_volume_gradients_are_the_derivatives_of_the_part_volumes():
     at vertices of several parts (seam and cap-loop vertices among them, whose caps pass their share on)."""
     inp = inputs("hands_on_hips_thin_to_big")
     V = inp.source_pose / np.ptp(inp.source_rest[:, 1])
-    geo = part_geometry(inp.faces, inp.segmentation, len(V))
+    geo = part_geometry(inp.faces, inp.segmentation, V)
     k = inp.segmentation.n_parts
     G = part_volume_gradients(V, geo, k)
     loops = np.unique(geo.loop_average.indices)
