@@ -33,6 +33,7 @@ import scipy.sparse as sp
 
 from solver.rows import squared_norms
 from solver.sparse_solve import factor_spd
+from solver.terms.local_step import local_step_spokes
 
 VOLUME_REFRESH = 5  # steps between recomputations of Z = (L + αI)⁻¹ G
 
@@ -373,8 +374,7 @@ class ArapShape:
 
     def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The spokes turned by the best local rotations at V (what the energy and the next step need)."""
-        R = fit_rotations(self.data, V, self.ref_first, self.ref_second)
-        return rotated_spokes(self.data, R, self.ref_first, self.ref_second)
+        return local_step_spokes(self.data.edges, self.data.weights, V, self.ref_first, self.ref_second)
 
     def energy(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray]) -> float:
         """γ_shape · E_arap (the proximal α already carries 1/γ_shape in the solve)."""

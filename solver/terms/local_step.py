@@ -1,0 +1,73 @@
+"""ARAP's local step compiled: every vertex's best rotation and the edges' references turned by it.
+
+The same computation as solver.terms.arap's fit_rotations and rotated_spokes (numpy, the reference the
+tests hold this to), in one pass per vertex and per edge instead of (e, 3, 3) temporaries: the local step
+was a fifth of a contact solve's time in numpy.
+"""
+import numba
+import numpy as np
+from numba import float64, int64
+
+_ROWS, _EDGES = float64[:, ::1], int64[:, ::1]
+
+
+def local_step_spokes(edges: np.ndarray, weights: np.ndarray, V: np.ndarray, ref_first: np.ndarray,
+                      ref_second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(e, 3) twice: the references ref_first, ref_second (e, 3) of every edge (i, j) of ``edges`` (e, 2)
+    turned by the rotation of vertex i and of vertex j that best maps the references onto V's (n, 3) edge
+    vectors (weights (e,)): rotated_spokes(step, fit_rotations(step, V, ...), ...)."""
+    return _local_step(np.ascontiguousarray(edges, dtype=np.int64), np.ascontiguousarray(weights, dtype=np.float64),
+                       np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(ref_first, dtype=np.float64),
+                       np.ascontiguousarray(ref_second, dtype=np.float64))
+
+
+@numba.njit
+def _polar_rotation(S, out, iterations):
+    """The rotation nearest to the 3×3 S (9,), row-major, into out (9,): arap.polar_rotations for one, in
+    scalars (no temporaries)."""
+    norm = np.sqrt(np.sum(S * S))
+    scale = 1.0 / max(norm, 1e-300)
+    a0, a1, a2, b0, b1, b2, c0, c1, c2 = (S[0] * scale, S[1] * scale, S[2] * scale, S[3] * scale, S[4] * scale,
+                                          S[5] * scale, S[6] * scale, S[7] * scale, S[8] * scale)
+    for _ in range(iterations):
+        k0, k1, k2 = b1 * c2 - b2 * c1, b2 * c0 - b0 * c2, b0 * c1 - b1 * c0  # cofactors: det · x^-T
+        k3, k4, k5 = c1 * a2 - c2 * a1, c2 * a0 - c0 * a2, c0 * a1 - c1 * a0
+        k6, k7, k8 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        det = a0 * k0 + a1 * k1 + a2 * k2
+        if abs(det) < 1e-12:
+            det = 1.0
+        g = 1.0 / np.cbrt(abs(det))
+        h = 1.0 / (g * det)
+        a0, a1, a2 = 0.5 * (g * a0 + k0 * h), 0.5 * (g * a1 + k1 * h), 0.5 * (g * a2 + k2 * h)
+        b0, b1, b2 = 0.5 * (g * b0 + k3 * h), 0.5 * (g * b1 + k4 * h), 0.5 * (g * b2 + k5 * h)
+        c0, c1, c2 = 0.5 * (g * c0 + k6 * h), 0.5 * (g * c1 + k7 * h), 0.5 * (g * c2 + k8 * h)
+    out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8] = a0, a1, a2, b0, b1, b2, c0, c1, c2
+    det = a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0) + a2 * (b0 * c1 - b1 * c0)
+    if det < 0.5 or not np.all(np.isfinite(out)):  # a reflection or a singular S: the SVD, its last direction flipped
+        U, _, Wt = np.linalg.svd(S.reshape(3, 3))
+        if np.linalg.det(U @ Wt) < 0:
+            U[:, 2] *= -1.0
+        out[:] = (U @ Wt).ravel()
+
+
+@numba.njit((_EDGES, float64[::1], _ROWS, _ROWS, _ROWS), cache=True)
+def _local_step(edges, weights, V, ref_first, ref_second):
+    n, e = len(V), len(edges)
+    S = np.zeros((n, 9))
+    for k in range(e):
+        i, j = edges[k, 0], edges[k, 1]
+        for a in range(3):
+            d = weights[k] * (V[i, a] - V[j, a])
+            for b in range(3):
+                S[i, 3 * a + b] += d * ref_first[k, b]
+                S[j, 3 * a + b] += d * ref_second[k, b]
+    R = np.empty((n, 9))
+    for v in range(n):
+        _polar_rotation(S[v], R[v], 6)
+    first, second = np.empty((e, 3)), np.empty((e, 3))
+    for k in range(e):
+        i, j = edges[k, 0], edges[k, 1]
+        for a in range(3):
+            first[k, a] = R[i, 3 * a] * ref_first[k, 0] + R[i, 3 * a + 1] * ref_first[k, 1] + R[i, 3 * a + 2] * ref_first[k, 2]
+            second[k, a] = R[j, 3 * a] * ref_second[k, 0] + R[j, 3 * a + 1] * ref_second[k, 1] + R[j, 3 * a + 2] * ref_second[k, 2]
+    return first, second

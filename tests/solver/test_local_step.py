@@ -1,0 +1,37 @@
+"""ARAP's compiled local step (solver.terms.local_step) against the numpy reference (solver.terms.arap)."""
+import numpy as np
+import pytest
+
+from solver.terms.arap import arap_step, fit_rotations, pose_residual_references, rotated_spokes
+from solver.terms.components import component_bridges
+from solver.terms.local_step import local_step_spokes
+from tests.solver_cases import inputs
+
+
+@pytest.fixture(scope="module")
+def belly():
+    inp = inputs("hand_on_belly")
+    return inp, arap_step(inp.target_rest, inp.faces, component_bridges(inp.target_rest, inp.faces), 0.1)
+
+
+def _both(step, V, first, second):
+    reference = rotated_spokes(step, fit_rotations(step, V, first, second), first, second)
+    return reference, local_step_spokes(step.edges, step.weights, V, first, second)
+
+
+def test_the_local_step_turns_the_spokes_as_the_numpy_reference(belly):
+    inp, step = belly
+    # the 'delta' references: each edge seen differently from its two ends, as a pose solve has them
+    first, second = pose_residual_references(step, inp.source_rest, inp.source_pose)
+    reference, compiled = _both(step, inp.source_pose, first, second)
+    for a, b in zip(reference, compiled):
+        np.testing.assert_allclose(b, a, atol=1e-12)
+    assert np.abs(reference[0] - first).max() > 0.01  # the pose does turn the spokes
+
+
+def test_a_mirrored_mesh_takes_the_reflection_fallback_alike(belly):
+    inp, step = belly
+    mirrored = inp.source_pose * np.array([-1.0, 1.0, 1.0])  # every best orthogonal map is a reflection
+    reference, compiled = _both(step, mirrored, step.target, step.target)
+    for a, b in zip(reference, compiled):
+        np.testing.assert_allclose(b, a, atol=1e-9)
