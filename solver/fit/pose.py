@@ -10,6 +10,7 @@ import numpy as np
 from scipy.linalg import eigh
 from scipy.spatial.transform import Rotation
 
+from solver.fit.part_sums import part_moments
 from solver.terms.contact import Residuals
 from solver.segmentation import Segmentation
 
@@ -20,8 +21,7 @@ class PoseModel:
 
     rotating (r,) part indices with a rotation variable; parent (k,) each part's
     parent (-1: the root); ancestors (k, k) bool; labels (n,) the part of every
-    vertex; order: parts root first; translate: whether a translation follows;
-    slices: the vertices grouped by part (part_slices).
+    vertex; order: parts root first; translate: whether a translation follows.
     """
     rotating: np.ndarray
     parent: np.ndarray
@@ -29,7 +29,6 @@ class PoseModel:
     labels: np.ndarray
     order: np.ndarray
     translate: bool
-    slices: tuple[np.ndarray, np.ndarray]
 
     @property
     def n_vars(self) -> int:
@@ -40,29 +39,7 @@ def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -
     anc = seg.ancestors()
     rotating = np.array([p for p in seg.order() if p != seg.root or root_rotation], dtype=np.int64)
     return PoseModel(rotating=rotating, parent=np.asarray(seg.parent, np.int64), ancestors=anc,
-                     labels=seg.labels, order=seg.order(), translate=root_translation,
-                     slices=part_slices(seg.labels, seg.n_parts))
-
-
-def part_slices(labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """(n,) vertex order grouping the parts, and (k + 1,) bounds: part p is order[bounds[p]:bounds[p + 1]]."""
-    order = np.argsort(labels, kind="stable")
-    return order, np.searchsorted(labels[order], np.arange(n_parts + 1))
-
-
-def part_moments(X: np.ndarray, Y: np.ndarray, slices: tuple[np.ndarray, np.ndarray]):
-    """Per part (see part_slices): vertex count (k,), Σx (k, 3), Σy (k, 3) and Σ x yᵀ (k, 3, 3) of X, Y (n, 3).
-
-    One 3×3 product per part on contiguous rows: no (n, 9) temporaries.
-    """
-    order, bounds = slices
-    Xs, Ys = X[order], Y[order]
-    k = len(bounds) - 1
-    sx, sy, sxy = np.zeros((k, 3)), np.zeros((k, 3)), np.zeros((k, 3, 3))
-    for p in range(k):
-        x, y = Xs[bounds[p]:bounds[p + 1]], Ys[bounds[p]:bounds[p + 1]]
-        sx[p], sy[p], sxy[p] = x.sum(0), y.sum(0), x.T @ y
-    return np.diff(bounds).astype(float), sx, sy, sxy
+                     labels=seg.labels, order=seg.order(), translate=root_translation)
 
 
 def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +55,7 @@ def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int)
     origin[present] = a[first[present]]
     a0 = a - origin[labels]
     b0 = b - origin[labels]
-    count, sa, sb, sab = part_moments(a0, b0, part_slices(labels, n_parts))
+    count, sa, sb, sab = part_moments(a0, b0, labels, n_parts)
     N = np.maximum(count, 1)[:, None]
     ca, cb = sa / N, sb / N
     H = sab - count[:, None, None] * ca[:, :, None] * cb[:, None, :]
@@ -157,7 +134,7 @@ def displacement_metric(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, m
     """
     n_parts = len(model.order)
     w = np.ones(n_parts) if counted is None else counted.astype(float)
-    count, first, _, second = part_moments(V, V, model.slices)
+    count, first, _, second = part_moments(V, V, model.labels, n_parts)
     anc = model.ancestors * w  # [a, p]: a is p or above it (p counted), so rows sum the counted subtrees
     count, first, second = anc @ count, anc @ first, np.einsum("ap,pij->aij", anc, second)
     a = model.rotating
