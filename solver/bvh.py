@@ -28,9 +28,12 @@ _POINTS, _INDICES, _FACES = float64[:, ::1], int64[::1], int64[:, ::1]
 # Faces per leaf: fewer means deeper trees and more box tests, more means more triangle tests.
 LEAF_SIZE = 4
 # A node's faces count as one dipole at points farther than this many times its radius from its centroid
-# (Barill et al.'s beta; libigl's default): the winding number is then within ~1e-3 of exact, and a point is
-# inside where it exceeds 0.5.
-WINDING_ACCURACY = 2.0
+# (Barill et al.'s beta; libigl's default is 2). At 1.5 the winding number near the bundled bodies' parts
+# was within 0.2 of exact (20,400 points within a few cm of 51 posed parts) and cost 0.63× that of 2;
+# a point whose approximation lies within WINDING_EXACT_BAND of 1/2 is summed exactly, so that no
+# approximation decides inside or outside.
+WINDING_ACCURACY = 1.5
+WINDING_EXACT_BAND = 0.35
 
 
 @dataclass(frozen=True)
@@ -92,9 +95,15 @@ def closest(tree: TriangleTree, fit: Refit, V: np.ndarray, P: np.ndarray, within
 def winding_numbers(tree: TriangleTree, fit: Refit, V: np.ndarray, P: np.ndarray) -> np.ndarray:
     """(m,) generalised winding number of the mesh at V (n, 3), ``fit`` = refit(tree, V), at each of P (m, 3):
     1 inside a closed, outward-oriented surface, 0 outside; exact solid angles of the faces near a point,
-    a node's dipole where the point is farther than ``WINDING_ACCURACY`` times the node's radius."""
-    return _winding_numbers(_floats(P), _floats(V), tree.faces, tree.order, tree.left, tree.right, tree.start,
-                            tree.count, fit.moment, fit.centre, fit.radius, WINDING_ACCURACY)
+    a node's dipole where the point is farther than ``WINDING_ACCURACY`` times the node's radius, and the
+    exact sum where that leaves the value within ``WINDING_EXACT_BAND`` of 1/2."""
+    P, V = _floats(P), _floats(V)
+    args = (tree.faces, tree.order, tree.left, tree.right, tree.start, tree.count, fit.moment, fit.centre, fit.radius)
+    w = _winding_numbers(P, V, *args, WINDING_ACCURACY)
+    unsure = np.flatnonzero(np.abs(w - 0.5) < WINDING_EXACT_BAND)
+    if len(unsure):
+        w[unsure] = _winding_numbers(P[unsure], V, *args, np.inf)
+    return w
 
 
 def _floats(A: np.ndarray) -> np.ndarray:

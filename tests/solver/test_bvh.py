@@ -7,7 +7,7 @@ import igl
 import numpy as np
 import pytest
 
-from solver.bvh import closest, refit, triangle_tree, winding_numbers
+from solver.bvh import WINDING_EXACT_BAND, closest, refit, triangle_tree, winding_numbers
 from solver.segmentation import part_geometry
 from tests.solver_cases import inputs
 
@@ -62,7 +62,7 @@ def test_winding_numbers_tell_inside_as_the_exact_winding_number_on_every_posed_
         w = winding_numbers(tree, refit(tree, X), X, P)
         exact = igl.winding_number(X, F, P)
         np.testing.assert_array_equal(w > 0.5, exact > 0.5, err_msg=name)
-        assert np.abs(w - exact).max() < 0.1, name  # the far nodes' dipoles: close, not exact
+        assert np.abs(w - exact).max() < WINDING_EXACT_BAND, name  # the far nodes' dipoles: close, not exact
         assert (exact > 0.5).sum() > 20, name  # the points do probe both sides
 
 
