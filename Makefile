@@ -19,6 +19,7 @@ venv: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
 	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 $(PY) -m pip install -q -e '.[dev]'
+	$(PY) -c "import solver"  # compiles the numba kernels once (15-20 s; cached beside them), not in the first worker
 	touch $@
 
 node_modules/.package-lock.json: package-lock.json
