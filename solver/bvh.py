@@ -12,8 +12,8 @@ from outside also where a posed part's surface folds through itself. The sign of
 closest feature's pseudo-normal would be cheaper, but on such folds it is wrong: 56 of 2,000 points within
 a few cm of a bundled pose's upper arm, up to 31 mm away from it.
 
-Compiled with numba; the tests check every query against libigl (point_mesh_squared_distance,
-fast_winding_number), the reference.
+Compiled with numba; the tests check every query against libigl (point_mesh_squared_distance and the
+exact winding_number), the reference.
 """
 from dataclasses import dataclass
 

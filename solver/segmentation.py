@@ -7,7 +7,7 @@ of the template). Those loops are closed by fans from their centroids, making
 every part a closed surface for volumes and inside tests.
 """
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -337,13 +337,13 @@ def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeomet
     part_surface = tuple(closed_faces[(closed_part == p) & ~is_cap] for p in range(seg.n_parts))
     points = [np.unique(c) for c in part_closed]
     local_closed = tuple(np.searchsorted(p, c) for p, c in zip(points, part_closed))
-    X = np.vstack([V, loop_average @ V])
-    return PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
-                        closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
-                        adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
-                        part_surface=part_surface, part_points=tuple(points), part_local_closed=local_closed,
-                        part_trees=tuple(triangle_tree(X[p], c) for p, c in zip(points, local_closed)),
-                        part_caps=tuple(is_cap[closed_part == p] for p in range(seg.n_parts)))
+    geo = PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
+                       closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
+                       adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
+                       part_surface=part_surface, part_points=tuple(points), part_local_closed=local_closed,
+                       part_caps=tuple(is_cap[closed_part == p] for p in range(seg.n_parts)))
+    X = geo.extended(V)
+    return replace(geo, part_trees=tuple(triangle_tree(X[p], c) for p, c in zip(points, local_closed)))
 
 
 def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:
