@@ -19,7 +19,7 @@ COPY jobstore ./jobstore
 COPY service ./service
 COPY worker ./worker
 COPY cli ./cli
-RUN pip install . && python -c "import solver.bvh"  # compiles the numba kernels into the image (their cache)
+RUN pip install . && python -c "import solver"  # compiles the numba kernels into the image (their cache)
 COPY examples ./examples
 # where create_app looks for it (service/../node_modules/three): served at /vendor/three
 COPY --from=web /web/node_modules/three ./node_modules/three
