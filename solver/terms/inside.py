@@ -127,12 +127,13 @@ def boxed_candidates(V: np.ndarray, X: np.ndarray, geo: PartGeometry, pairs: np.
 
 
 def _penetrations_of(V: np.ndarray, X: np.ndarray, geo: PartGeometry, found: list[tuple[int, np.ndarray]],
-                     allowed: np.ndarray | None) -> Penetrations:
+                     allowed: np.ndarray | None, fitted: dict) -> Penetrations:
     """Penetrations of the vertices ``found`` inside each part [(q, vertex indices)], deeper than ``allowed``
-    (V (n, 3), X its extended positions)."""
+    (V (n, 3), X its extended positions); ``fitted``: the parts already refitted at X, {q: fitted_part}."""
     out = []
     for q, inside in found:
-        depth, faces, bary = closest_on_part(geo, q, fitted_part(geo, X, q), V[inside])
+        part = fitted[q] if q in fitted else fitted_part(geo, X, q)
+        depth, faces, bary = closest_on_part(geo, q, part, V[inside])
         allowance = np.zeros(len(inside)) if allowed is None else allowed[q, inside]
         out.append((inside, np.full(len(inside), q), faces, bary, depth, allowance))
     if not out:
@@ -187,11 +188,12 @@ class NearPairs:
         retest = np.flatnonzero(self.distance <= moved[self.vertex] + surface_moved[self.part])
         X = geo.extended(V)
         parts = self.part[retest]
-        for q in np.unique(parts):
+        fitted = {q: fitted_part(geo, X, q) for q in np.unique(parts)}
+        for q, part in fitted.items():
             rows = retest[parts == q]
-            inside[rows] = _inside_of(geo, q, fitted_part(geo, X, q), V[self.vertex[rows]], method)
+            inside[rows] = _inside_of(geo, q, part, V[self.vertex[rows]], method)
         found = [(q, self.vertex[inside & (self.part == q)]) for q in np.unique(self.part[inside])]
-        return _penetrations_of(V, X, geo, found, allowed)
+        return _penetrations_of(V, X, geo, found, allowed, fitted)
 
 
 def near_pairs(V: np.ndarray, geo: PartGeometry, pairs: np.ndarray, margin: float, method: str) -> NearPairs:
@@ -223,9 +225,11 @@ def find_penetrations(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, me
     with the tighter of the axis-aligned and oriented boxes).
     """
     X = geo.extended(V)
-    found = [(q, cand[_inside_of(geo, q, fitted_part(geo, X, q), V[cand], method)])
-             for q, cand in boxed_candidates(V, X, geo, testable, 0.0)]
-    return _penetrations_of(V, X, geo, [(q, inside) for q, inside in found if len(inside)], allowed)
+    fitted, found = {}, []
+    for q, cand in boxed_candidates(V, X, geo, testable, 0.0):
+        fitted[q] = fitted_part(geo, X, q)
+        found.append((q, cand[_inside_of(geo, q, fitted[q], V[cand], method)]))
+    return _penetrations_of(V, X, geo, [(q, inside) for q, inside in found if len(inside)], allowed, fitted)
 
 
 def rest_overlaps(rest: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str) -> np.ndarray:
