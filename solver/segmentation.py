@@ -233,8 +233,8 @@ class PartGeometry:
 
     face_part: (m,) part of each mesh face. loop_average: (l, n) sparse matrix
     whose row j averages the vertices of boundary loop j (its centroid).
-    closed_faces: (T, 3) triangles of every closed part, indexing the extended
-    vertex array [V; loop centroids]; closed_part: (T,) part of each;
+    closed_faces: (T, 3) int64 triangles of every closed part, indexing the extended
+    vertex array [V; loop centroids]; closed_part: (T,) int64 part of each;
     closed_is_cap: (T,) true for the fan triangles. seam_vertices[p]: vertices
     on the seam between p and its parent. adjacency: (k, k) parts sharing an edge.
     """
@@ -332,6 +332,7 @@ def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeomet
                              f"part '{seg.parts[p]}' shares no seam with its parent '{seg.parts[q]}'")
         seams.append(s)
     closed_faces, closed_part, is_cap = np.vstack(closed), np.concatenate(closed_part), np.concatenate(is_cap)
+    closed_faces, closed_part = closed_faces.astype(np.int64, order="C"), closed_part.astype(np.int64)  # the kernels' types
     # The per-part arrays are sliced once here: the inside tests ask for them every iteration.
     part_closed = tuple(closed_faces[closed_part == p] for p in range(seg.n_parts))
     part_surface = tuple(closed_faces[(closed_part == p) & ~is_cap] for p in range(seg.n_parts))

@@ -31,7 +31,6 @@ import igl
 import numpy as np
 import scipy.sparse as sp
 
-from solver.rows import squared_norms
 from solver.sparse_solve import factor_spd
 from solver.terms.local_step import local_step_spokes
 
@@ -141,14 +140,6 @@ def rotated_spokes(step: ArapStep, R: np.ndarray, ref_first: np.ndarray,
     return np.einsum("eab,eb->ea", R[i], ref_first), np.einsum("eab,eb->ea", R[j], ref_second)
 
 
-def arap_energy(step: ArapStep, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray]) -> float:
-    """E_arap at V with the rotated spokes (see rotated_spokes), both spokes of every edge."""
-    i, j = step.edges[:, 0], step.edges[:, 1]
-    d = V[i] - V[j]
-    ri, rj = spokes
-    return float(np.sum(step.weights * (squared_norms(d - ri) + squared_norms(d - rj))) / 2)
-
-
 SOLVE_BLOCK = 64  # pair columns back-solved per call: bounds the dense right-hand side and its solution to n × 64
 # The store's precision: its columns enter the step only through the Woodbury correction, of which float32's
 # relative 6e-8 leaves a few µm (every quality figure of the cases the same), and it is the worker's largest
@@ -210,8 +201,7 @@ class ActiveSprings:
     """The pairs of ``springs`` held in one step: far (s,) their rows, targets (s, 3), coupling (s, s) C_S M_S,
     inverse (s, s) of I/w + C_S M_S (the Woodbury capacitance). M_S is never gathered (n × s, as large as the
     store itself): its products are those of the store's filled columns with the rows of the pairs S, zero
-    elsewhere, and each step takes three of them (one for the springs, one for the volume constraint's
-    gradients, one for its correction)."""
+    elsewhere, and each step takes one (constrained_step)."""
     springs: PairSprings
     far: np.ndarray
     targets: np.ndarray
@@ -224,22 +214,6 @@ class ActiveSprings:
         padded = np.zeros((self.springs.count, X.shape[1]), store.dtype)
         padded[self.springs.slot[self.far]] = X
         return (store @ padded).astype(float)
-
-    def solved_projected(self, G: np.ndarray) -> np.ndarray:
-        """(k, s) Gᵀ M_S for G (n, k), in float64."""
-        store = self.springs.solved()
-        return (G.T.astype(store.dtype) @ store)[:, self.springs.slot[self.far]].astype(float)
-
-    def correct(self, r: np.ndarray) -> np.ndarray:
-        """(n, m) (A + w C_Sᵀ C_S)⁻¹ b from r = A⁻¹ b (n, m), A = L + αI."""
-        return r - self.solved_times(self.inverse @ (self.springs.pairs[self.far] @ r))
-
-    def held(self, x: np.ndarray) -> np.ndarray:
-        """(n, 3) (A + w C_Sᵀ C_S)⁻¹ (b + w C_Sᵀ d) from x = A⁻¹ b (n, 3), d the targets: ``correct`` of
-        x + w M_S d with C_S M_S d taken from the coupling, so that M_S is read once."""
-        w, d = self.springs.weight, self.targets
-        reached = self.springs.pairs[self.far] @ x + w * (self.coupling @ d)  # C_S (x + w M_S d)
-        return x + self.solved_times(w * d - self.inverse @ reached)
 
 
 def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
@@ -256,15 +230,10 @@ def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np
                        np.zeros((n, c), STORE_DTYPE, order="F"), np.full(c, -1), np.zeros((c, c), order="F"))
 
 
-def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray,
-                    active: ActiveSprings | None = None) -> np.ndarray:
-    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes;
-    with ``active`` springs + w Σ_S |C_k V − d_k|²."""
+def apply_arap_step(step: ArapStep, spokes: tuple[np.ndarray, np.ndarray], proximal: np.ndarray) -> np.ndarray:
+    """(n, 3) argmin_V E_arap(V; R) + α |V − proximal|² (the global step), R given by its rotated spokes."""
     b = step.signed @ ((0.5 * step.weights)[:, None] * (spokes[0] + spokes[1])) + step.alpha * proximal
-    x = step.solve(b)
-    if active is None or not len(active.far):
-        return x
-    return active.held(x)
+    return step.solve(b)
 
 
 def pose_residual_references(step: ArapStep, source_rest: np.ndarray, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -285,10 +254,11 @@ class VolumeConstraint:
     """The linearised part-volume constraint of the global step.
 
     gradients (3n, k) ∂V_P/∂x flattened per vertex (x, y, z); solved (3n, k)
-    = (L + αI)⁻¹ gradients per coordinate; schur (k, k) = (Gᵀ Z)⁻¹.
+    = (L + αI)⁻¹ gradients per coordinate; gram (k, k) = Gᵀ Z; schur (k, k) = (Gᵀ Z)⁻¹.
     """
     gradients: np.ndarray
     solved: np.ndarray
+    gram: np.ndarray
     schur: np.ndarray
 
 
@@ -296,34 +266,39 @@ def volume_constraint(step: ArapStep, G: np.ndarray) -> VolumeConstraint:
     """Factor the constraint of the volume gradients G (n, 3, k): 3k back-solves."""
     n, _, k = G.shape
     # (L + αI) acts on each coordinate alike, so every (coordinate, part) column is one right-hand
-    # side; SuperLU solves them together (half the time of one call per column).
+    # side, and the factor solves them together (a quarter of the time of one call per column).
     Z = step.solve(G.reshape(n, 3 * k)).reshape(3 * n, k)
     Gf = G.reshape(3 * n, k)
-    return VolumeConstraint(gradients=Gf, solved=Z, schur=np.linalg.inv(Gf.T @ Z + 1e-18 * np.eye(k)))
+    gram = Gf.T @ Z
+    return VolumeConstraint(gradients=Gf, solved=Z, gram=gram, schur=np.linalg.inv(gram + 1e-18 * np.eye(k)))
 
 
-def volume_constrained(y: np.ndarray, c: VolumeConstraint, gap: np.ndarray,
-                       active: ActiveSprings | None = None, coupled: np.ndarray | None = None) -> np.ndarray:
-    """(n, 3) the displacement y corrected so that the linearised volumes change by ``gap`` (k,).
+def constrained_step(x: np.ndarray, V: np.ndarray, c: VolumeConstraint, gap: np.ndarray,
+                     active: ActiveSprings | None = None, coupled: np.ndarray | None = None) -> np.ndarray:
+    """(n, 3) the global step from V (n, 3) with the linearised volumes changed by ``gap`` (k,), and with the
+    ``active`` springs held, from x = A⁻¹ b (n, 3) of the step without either (apply_arap_step).
 
-    The minimiser of the step's quadratic subject to Σ G_P·x = gap_P for every
-    part (Lagrange multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀy), x = y + Zλ); with ``active``
-    springs, Z of the system with them, Z_S = Z − M_S K⁻¹ C_S Z per coordinate, of which only
-    GᵀZ_S and Z_S λ are formed (``coupled``: spring_volume of this constraint and these springs).
+    The minimiser of the step's quadratic subject to Σ G_P·(x − V) = gap_P for every part: Lagrange
+    multipliers λ = (GᵀZ)⁻¹ (gap − Gᵀ(x − V)), the result x + Zλ. The springs make the system A + w C_Sᵀ C_S,
+    whose inverse is A⁻¹ − M_S K⁻¹ C_S A⁻¹ (Woodbury, K the capacitance): x becomes x + M_S u, Z becomes
+    Z − M_S K⁻¹ C_S Z, and the result x + Zλ + M_S (u − K⁻¹ C_S Zλ), one product with M_S. What Gᵀ needs of
+    M_S is (C_S Z)ᵀ (G_aᵀ M_S = (A⁻¹ G_a)ᵀ C_Sᵀ for the symmetric A), which ``coupled`` (spring_volume) holds.
     """
     if active is None or not len(active.far):
-        lam = c.schur @ (gap - c.gradients.T @ y.reshape(-1))
-        return y + (c.solved @ lam).reshape(y.shape)
-    n, k = len(y), c.solved.shape[1]
-    # G_aᵀ M_S of the three coordinates a in one product: the gradients' (n, 3k) view, columns a k + part
-    projected = active.solved_projected(c.gradients.reshape(n, 3 * k)).reshape(3, k, -1)
-    GZ = c.gradients.T @ c.solved - sum(P_a @ active.inverse @ Z_a[active.far] for P_a, Z_a in zip(projected, coupled))
-    lam = np.linalg.solve(GZ + 1e-18 * np.eye(k), gap - c.gradients.T @ y.reshape(-1))
-    return y + active.correct((c.solved @ lam).reshape(n, 3))
+        lam = c.schur @ (gap - c.gradients.T @ (x - V).reshape(-1))
+        return x + (c.solved @ lam).reshape(x.shape)
+    w, d, far, K_inv = active.springs.weight, active.targets, active.far, active.inverse
+    u = w * d - K_inv @ (active.springs.pairs[far] @ x + w * (active.coupling @ d))  # the springs' pull
+    CZ = [Z_a[far] for Z_a in coupled]  # (s, k) C_S Z_a of every coordinate a
+    GZ = c.gram - sum(CZ_a.T @ K_inv @ CZ_a for CZ_a in CZ)
+    Gy = c.gradients.T @ (x - V).reshape(-1) + sum(CZ_a.T @ u[:, a] for a, CZ_a in enumerate(CZ))
+    lam = np.linalg.solve(GZ + 1e-18 * np.eye(len(gap)), gap - Gy)
+    CZ_lam = np.column_stack([CZ_a @ lam for CZ_a in CZ])  # (s, 3) C_S (Zλ)
+    return x + (c.solved @ lam).reshape(x.shape) + active.solved_times(u - K_inv @ CZ_lam)
 
 
 def spring_volume(c: VolumeConstraint, springs: PairSprings) -> np.ndarray:
-    """(3, c, k) C Z_a for every coordinate a: what volume_constrained needs of the constraint ``c`` with
+    """(3, c, k) C Z_a for every coordinate a: what constrained_step needs of the constraint ``c`` with
     ``springs`` besides their columns of M."""
     n, k = springs.pairs.shape[1], c.solved.shape[1]
     Z = c.solved.reshape(n, 3, k)
@@ -372,15 +347,17 @@ class ArapShape:
                          source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second,
                          springs=springs, **carried)
 
-    def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The spokes turned by the best local rotations at V (what the energy and the next step need)."""
+    def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """The spokes turned by the best local rotations at V (what the next step needs) and E_arap at V with
+        them (local_step_spokes)."""
         return local_step_spokes(self.data.edges, self.data.weights, V, self.ref_first, self.ref_second)
 
-    def energy(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray]) -> float:
-        """γ_shape · E_arap (the proximal α already carries 1/γ_shape in the solve)."""
-        return self.weight * arap_energy(self.data, V, spokes)
+    def energy(self, V: np.ndarray, local: tuple[np.ndarray, np.ndarray, float]) -> float:
+        """γ_shape · E_arap at the V that ``local`` was prepared at (the proximal α already carries 1/γ_shape
+        in the solve)."""
+        return self.weight * local[2]
 
-    def step(self, V: np.ndarray, spokes: tuple[np.ndarray, np.ndarray], epsilon: float, volume) -> np.ndarray:
+    def step(self, V: np.ndarray, local: tuple[np.ndarray, np.ndarray, float], epsilon: float, volume) -> np.ndarray:
         """Global solve that also closes ε·γ_vol of every part's volume gap (γ_vol ≤ 1 per step)."""
         if self.steps % VOLUME_REFRESH == 0:
             self.constraint = volume_constraint(self.data, self.volume_gradients(V))
@@ -389,9 +366,9 @@ class ArapShape:
             self.coupled = spring_volume(self.constraint, self.springs)
         self.steps += 1
         active = None if self.springs is None else self.springs.active(V)
-        y = apply_arap_step(self.data, spokes, V, active) - V
+        x = apply_arap_step(self.data, local[:2], V)
         gap = min(epsilon * volume.weight, 1.0) * (volume.target - volume.current)
-        return V + volume_constrained(y, self.constraint, gap, active, self.coupled)
+        return constrained_step(x, V, self.constraint, gap, active, self.coupled)
 
 
 def arap_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, bridges: np.ndarray,

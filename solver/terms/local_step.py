@@ -1,8 +1,9 @@
-"""ARAP's local step compiled: every vertex's best rotation and the edges' references turned by it.
+"""ARAP's local step compiled: every vertex's best rotation, the edges' references turned by it, and the
+energy they give.
 
 The same computation as solver.terms.arap's fit_rotations and rotated_spokes (numpy, the reference the
 tests hold this to), in one pass per vertex and per edge instead of (e, 3, 3) temporaries: the local step
-was a fifth of a contact solve's time in numpy.
+was a fifth of a contact solve's time in numpy, and the energy, a pass of its own over the edges, 6 %.
 """
 import numba
 import numpy as np
@@ -12,10 +13,11 @@ _ROWS, _EDGES = float64[:, ::1], int64[:, ::1]
 
 
 def local_step_spokes(edges: np.ndarray, weights: np.ndarray, V: np.ndarray, ref_first: np.ndarray,
-                      ref_second: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                      ref_second: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     """(e, 3) twice: the references ref_first, ref_second (e, 3) of every edge (i, j) of ``edges`` (e, 2)
     turned by the rotation of vertex i and of vertex j that best maps the references onto V's (n, 3) edge
-    vectors (weights (e,)): rotated_spokes(step, fit_rotations(step, V, ...), ...)."""
+    vectors (weights (e,)): rotated_spokes(step, fit_rotations(step, V, ...), ...); and E_arap at V with
+    them, Σ_edges w (|d − r_i|² + |d − r_j|²) / 2, d = v_i − v_j."""
     return _local_step(np.ascontiguousarray(edges, dtype=np.int64), np.ascontiguousarray(weights, dtype=np.float64),
                        np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(ref_first, dtype=np.float64),
                        np.ascontiguousarray(ref_second, dtype=np.float64))
@@ -64,10 +66,14 @@ def _local_step(edges, weights, V, ref_first, ref_second):
     R = np.empty((n, 9))
     for v in range(n):
         _polar_rotation(S[v], R[v], 6)
-    first, second = np.empty((e, 3)), np.empty((e, 3))
+    first, second, energy = np.empty((e, 3)), np.empty((e, 3)), 0.0
     for k in range(e):
         i, j = edges[k, 0], edges[k, 1]
+        residual = 0.0
         for a in range(3):
             first[k, a] = R[i, 3 * a] * ref_first[k, 0] + R[i, 3 * a + 1] * ref_first[k, 1] + R[i, 3 * a + 2] * ref_first[k, 2]
             second[k, a] = R[j, 3 * a] * ref_second[k, 0] + R[j, 3 * a + 1] * ref_second[k, 1] + R[j, 3 * a + 2] * ref_second[k, 2]
-    return first, second
+            d = V[i, a] - V[j, a]
+            residual += (d - first[k, a]) ** 2 + (d - second[k, a]) ** 2
+        energy += weights[k] * residual
+    return first, second, energy / 2

@@ -1,7 +1,14 @@
-"""The volume term: per-part volumes of the fan-closed parts and the volume step."""
+"""The volume term: per-part volumes of the fan-closed parts and the volume step.
+
+The volumes and their gradients are sums over every closed face, taken once an iteration and at every
+volume refresh: compiled (numba), one pass over the faces with no (T, 3, 3) temporaries (a tenth of a
+contact solve's time in numpy); the tests hold them to numpy's sums of the same tetrahedra.
+"""
 from dataclasses import dataclass
 
+import numba
 import numpy as np
+from numba import float64, int64
 
 from solver.segmentation import PartGeometry
 
@@ -11,10 +18,18 @@ def part_volumes(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
 
     The closure makes each part watertight, so the origin does not matter.
     """
-    X = geo.extended(V)
-    T = X[geo.closed_faces]
-    det = np.einsum("ij,ij->i", T[:, 0], np.cross(T[:, 1], T[:, 2])) / 6.0
-    return np.bincount(geo.closed_part, weights=det, minlength=n_parts)
+    return _part_volumes(np.ascontiguousarray(geo.extended(V), dtype=np.float64), geo.closed_faces,
+                         geo.closed_part, n_parts)
+
+
+@numba.njit((float64[:, ::1], int64[:, ::1], int64[::1], int64), cache=True)
+def _part_volumes(X, faces, part, n_parts):
+    volumes = np.zeros(n_parts)
+    for f in range(len(faces)):
+        a, b, c = X[faces[f, 0]], X[faces[f, 1]], X[faces[f, 2]]
+        volumes[part[f]] += (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
+                             + a[2] * (b[0] * c[1] - b[1] * c[0])) / 6.0
+    return volumes
 
 
 def part_areas(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
@@ -61,14 +76,22 @@ class VolumeGap:
 
 def part_volume_gradients(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
     """(n, 3, k) exact ∂V_P/∂v of every closed part's volume; caps pass theirs to their loop vertices."""
-    X = geo.extended(V)
-    T = X[geo.closed_faces]
-    n_ext = len(X)
-    # ∂(a·(b×c))/∂a = b×c for every corner, summed into (vertex, coordinate, part) cells by one bincount:
-    # the additions of np.add.at in the same order (corner by corner, faces in order), in half its time.
-    contrib = np.concatenate([np.cross(T[:, (corner + 1) % 3], T[:, (corner + 2) % 3]) / 6.0 for corner in range(3)])
-    cell = (geo.closed_faces.T.reshape(-1, 1) * 3 + np.arange(3)) * n_parts + np.tile(geo.closed_part, 3)[:, None]
-    grad = np.bincount(cell.ravel(), weights=contrib.ravel(), minlength=n_ext * 3 * n_parts).reshape(n_ext, 3, n_parts)
+    X = np.ascontiguousarray(geo.extended(V), dtype=np.float64)
+    grad = _part_volume_gradients(X, geo.closed_faces, geo.closed_part, n_parts)
     n = len(V)
-    cap = grad[n:].reshape(n_ext - n, -1)
+    cap = grad[n:].reshape(len(X) - n, -1)
     return grad[:n] + (geo.loop_average.T @ cap).reshape(n, 3, n_parts)
+
+
+@numba.njit((float64[:, ::1], int64[:, ::1], int64[::1], int64), cache=True)
+def _part_volume_gradients(X, faces, part, n_parts):
+    """(N, 3, k) ∂V_P/∂x of the N extended vertices: ∂(a·(b×c))/∂a = b×c for every corner a of every face."""
+    grad = np.zeros((len(X), 3, n_parts))
+    for f in range(len(faces)):
+        p = part[f]
+        for corner in range(3):
+            a, b, c = faces[f, corner], faces[f, (corner + 1) % 3], faces[f, (corner + 2) % 3]
+            grad[a, 0, p] += (X[b, 1] * X[c, 2] - X[b, 2] * X[c, 1]) / 6.0
+            grad[a, 1, p] += (X[b, 2] * X[c, 0] - X[b, 0] * X[c, 2]) / 6.0
+            grad[a, 2, p] += (X[b, 0] * X[c, 1] - X[b, 1] * X[c, 0]) / 6.0
+    return grad

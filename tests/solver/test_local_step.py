@@ -15,8 +15,11 @@ def belly():
 
 
 def _both(step, V, first, second):
-    reference = rotated_spokes(step, fit_rotations(step, V, first, second), first, second)
-    return reference, local_step_spokes(step.edges, step.weights, V, first, second)
+    """(numpy's spokes, the compiled ones), each with E_arap at V: numpy's from its own pass over the edges."""
+    spokes = rotated_spokes(step, fit_rotations(step, V, first, second), first, second)
+    d = V[step.edges[:, 0]] - V[step.edges[:, 1]]
+    energy = np.sum(step.weights * (np.sum((d - spokes[0]) ** 2, axis=1) + np.sum((d - spokes[1]) ** 2, axis=1))) / 2
+    return (*spokes, energy), local_step_spokes(step.edges, step.weights, V, first, second)
 
 
 def test_the_local_step_turns_the_spokes_as_the_numpy_reference(belly):
@@ -24,8 +27,10 @@ def test_the_local_step_turns_the_spokes_as_the_numpy_reference(belly):
     # the 'delta' references: each edge seen differently from its two ends, as a pose solve has them
     first, second = pose_residual_references(step, inp.source_rest, inp.source_pose)
     reference, compiled = _both(step, inp.source_pose, first, second)
-    for a, b in zip(reference, compiled):
+    for a, b in zip(reference[:2], compiled[:2]):
         np.testing.assert_allclose(b, a, atol=1e-12)
+    np.testing.assert_allclose(compiled[2], reference[2], rtol=1e-10)
+    assert reference[2] > 1e-6  # the target's edges are not the pose's: a real energy to agree on
     assert np.abs(reference[0] - first).max() > 0.01  # the pose does turn the spokes
 
 
