@@ -46,10 +46,63 @@ def _polar_rotation(S, out, iterations):
     out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7], out[8] = a0, a1, a2, b0, b1, b2, c0, c1, c2
     det = a0 * (b1 * c2 - b2 * c1) - a1 * (b0 * c2 - b2 * c0) + a2 * (b0 * c1 - b1 * c0)
     if det < 0.5 or not np.all(np.isfinite(out)):  # a reflection or a singular S: the SVD, its last direction flipped
-        U, _, Wt = np.linalg.svd(S.reshape(3, 3))
-        if np.linalg.det(U @ Wt) < 0:
-            U[:, 2] *= -1.0
-        out[:] = (U @ Wt).ravel()
+        _svd_rotation(S, out)
+
+
+@numba.njit
+def _svd_rotation(S, out):
+    """The rotation nearest to the 3×3 S (9,), row-major, into out (9,), from its SVD S = U Σ Wᵀ: U Wᵀ with the
+    direction of the smallest singular value flipped where det(U Wᵀ) < 0, the numpy path's fallback. That is
+    u₁w₁ᵀ + u₂w₂ᵀ + (u₁ × u₂)(w₁ × w₂)ᵀ of the two largest singular pairs, which holds for a singular S too (a
+    flat neighbourhood: an eighth of a subdivided mesh's vertices). The w are the eigenvectors of SᵀS by
+    cyclic Jacobi rotations (Numerical Recipes' updates), in place: a LAPACK call for one 3×3 matrix costs
+    more than the whole Newton iteration."""
+    A, W = np.zeros((3, 3)), np.eye(3)
+    for a in range(3):
+        for b in range(3):
+            A[a, b] = S[a] * S[b] + S[3 + a] * S[3 + b] + S[6 + a] * S[6 + b]
+    scale = A[0, 0] + A[1, 1] + A[2, 2]
+    for _ in range(12):
+        if A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2 <= 1e-32 * scale * scale:
+            break
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            if A[p, q] == 0.0:
+                continue
+            theta = (A[q, q] - A[p, p]) / (2.0 * A[p, q])
+            t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+            t = -t if theta < 0.0 else t
+            c = 1.0 / np.sqrt(t * t + 1.0)
+            s = t * c
+            A[p, p] -= t * A[p, q]
+            A[q, q] += t * A[p, q]
+            A[p, q] = A[q, p] = 0.0
+            r = 3 - p - q
+            arp, arq = A[r, p], A[r, q]
+            A[r, p] = A[p, r] = c * arp - s * arq
+            A[r, q] = A[q, r] = s * arp + c * arq
+            for k in range(3):
+                wkp, wkq = W[k, p], W[k, q]
+                W[k, p], W[k, q] = c * wkp - s * wkq, s * wkp + c * wkq
+    first = 0 if A[0, 0] >= A[1, 1] and A[0, 0] >= A[2, 2] else (1 if A[1, 1] >= A[2, 2] else 2)
+    rest = (1, 2) if first == 0 else ((0, 2) if first == 1 else (0, 1))
+    second = rest[0] if A[rest[0], rest[0]] >= A[rest[1], rest[1]] else rest[1]
+    w1, w2 = W[:, first], W[:, second]
+    u1, u2 = np.empty(3), np.empty(3)
+    for a in range(3):
+        u1[a] = S[3 * a] * w1[0] + S[3 * a + 1] * w1[1] + S[3 * a + 2] * w1[2]
+        u2[a] = S[3 * a] * w2[0] + S[3 * a + 1] * w2[1] + S[3 * a + 2] * w2[2]
+    u1 /= max(np.sqrt(np.sum(u1 * u1)), 1e-300)
+    u2 -= np.sum(u1 * u2) * u1
+    norm = np.sqrt(np.sum(u2 * u2))
+    if norm < 1e-12 * np.sqrt(max(scale, 1e-300)):  # S of rank one: any direction across u₁ will do
+        u2[0], u2[1], u2[2] = (0.0, -u1[2], u1[1]) if abs(u1[0]) < 0.9 else (u1[2], 0.0, -u1[0])
+        norm = np.sqrt(np.sum(u2 * u2))
+    u2 /= norm
+    u3 = np.cross(u1, u2)
+    w3 = np.cross(w1, w2)
+    for a in range(3):
+        for b in range(3):
+            out[3 * a + b] = u1[a] * w1[b] + u2[a] * w2[b] + u3[a] * w3[b]
 
 
 @numba.njit((_EDGES, float64[::1], _ROWS, _ROWS, _ROWS), cache=True)

@@ -1,6 +1,7 @@
 """ARAP's compiled local step (solver.terms.local_step) against the numpy reference (solver.terms.arap)."""
 import numpy as np
 import pytest
+import trimesh
 
 from solver.terms.arap import arap_step, fit_rotations, pose_residual_references, rotated_spokes
 from solver.terms.components import component_bridges
@@ -40,3 +41,20 @@ def test_a_mirrored_mesh_takes_the_reflection_fallback_alike(belly):
     reference, compiled = _both(step, mirrored, step.target, step.target)
     for a, b in zip(reference, compiled):
         np.testing.assert_allclose(b, a, atol=1e-9)
+
+
+def test_flat_neighbourhoods_take_the_svd_fallback_alike():
+    """A subdivided box: the vertices inside its faces have all their spokes in one plane, so S has rank two
+    (det 0, the Newton iteration cannot converge) and both paths take their SVD, the compiled one its own."""
+    box = trimesh.creation.box().subdivide().subdivide().subdivide()
+    V, F = np.asarray(box.vertices), np.asarray(box.faces, np.int64)
+    step = arap_step(V, F, np.zeros((0, 2), np.int64), 0.1)
+    X = V @ np.array([[0.9, 0.1, 0.0], [-0.1, 1.1, 0.05], [0.0, 0.0, 1.2]])  # sheared: not a rotation of V
+    i, j = step.edges[:, 0], step.edges[:, 1]
+    d = (step.weights[:, None] * (X[i] - X[j]))[:, :, None]
+    S = step.first @ (d * step.target[:, None, :]).reshape(-1, 9) + step.second @ (d * step.target[:, None, :]).reshape(-1, 9)
+    flat = np.abs(np.linalg.det(S.reshape(-1, 3, 3))) < 1e-12 * np.linalg.norm(S, axis=1) ** 3
+    assert flat.sum() > len(V) / 2
+    reference, compiled = _both(step, X, step.target, step.target)
+    for a, b in zip(reference, compiled):
+        np.testing.assert_allclose(b, a, atol=1e-12)
