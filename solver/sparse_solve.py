@@ -38,10 +38,10 @@ def factor_spd(A: sp.spmatrix, order: np.ndarray | None = None):
     y, z: ``_substitute_xyz``, in registers) in half.
     """
     lu, order = superlu_spd(A, order)
-    lower = sp.tril(lu.L, -1).tocsc()
-    lower.sort_indices()
-    factor = (lower.indptr.astype(np.int32), lower.indices.astype(np.int32), lower.data.astype(np.float64),
-              np.ascontiguousarray(lu.U.diagonal(), dtype=np.float64), order)
+    L = lu.L  # (CSC, its unit diagonal among the entries: the substitution skips it)
+    L.sort_indices()
+    factor = (L.indptr.astype(np.int32, copy=False), L.indices.astype(np.int32, copy=False),
+              L.data.astype(np.float64, copy=False), np.ascontiguousarray(lu.U.diagonal(), dtype=np.float64), order)
 
     def solve(b: np.ndarray) -> np.ndarray:
         b = np.asarray(b, dtype=np.float64)
@@ -56,8 +56,8 @@ _FACTOR = (int32[::1], int32[::1], float64[::1], float64[::1], int64[::1], float
 
 @numba.njit(_FACTOR, cache=True)
 def _substitute(indptr, indices, data, diagonal, order, B):
-    """(n, k) x = Pᵀ L⁻ᵀ D⁻¹ L⁻¹ P b for the right-hand sides B (n, k): L unit lower triangular, its strict
-    part by columns (indptr, indices, data), D its (n,) diagonal, P the rows in ``order``."""
+    """(n, k) x = Pᵀ L⁻ᵀ D⁻¹ L⁻¹ P b for the right-hand sides B (n, k): L unit lower triangular by columns
+    (indptr, indices, data; the diagonal's entries are skipped), D its (n,) diagonal, P the rows in ``order``."""
     n, k = B.shape
     X = np.empty((n, k))
     for r in range(n):
@@ -65,6 +65,8 @@ def _substitute(indptr, indices, data, diagonal, order, B):
     for j in range(n):  # L y = P b, column by column: each solved entry updates the rows below it
         for p in range(indptr[j], indptr[j + 1]):
             i, lij = indices[p], data[p]
+            if i == j:
+                continue
             for c in range(k):
                 X[i, c] -= lij * X[j, c]
     for j in range(n - 1, -1, -1):  # D Lᵀ x = y, row j of Lᵀ being column j of L
@@ -73,6 +75,8 @@ def _substitute(indptr, indices, data, diagonal, order, B):
             X[j, c] *= scale
         for p in range(indptr[j], indptr[j + 1]):
             i, lij = indices[p], data[p]
+            if i == j:
+                continue
             for c in range(k):
                 X[j, c] -= lij * X[i, c]
     out = np.empty((n, k))
@@ -93,6 +97,8 @@ def _substitute_xyz(indptr, indices, data, diagonal, order, B):
         x0, x1, x2 = X[j, 0], X[j, 1], X[j, 2]
         for p in range(indptr[j], indptr[j + 1]):
             i, lij = indices[p], data[p]
+            if i == j:
+                continue
             X[i, 0] -= lij * x0
             X[i, 1] -= lij * x1
             X[i, 2] -= lij * x2
@@ -101,6 +107,8 @@ def _substitute_xyz(indptr, indices, data, diagonal, order, B):
         x0, x1, x2 = X[j, 0] * scale, X[j, 1] * scale, X[j, 2] * scale
         for p in range(indptr[j], indptr[j + 1]):
             i, lij = indices[p], data[p]
+            if i == j:
+                continue
             x0 -= lij * X[i, 0]
             x1 -= lij * X[i, 1]
             x2 -= lij * X[i, 2]

@@ -6,8 +6,9 @@ A small rotation θ_P about joint c_P moves every vertex x of P's subtree by
 """
 from dataclasses import dataclass
 
+import numba
 import numpy as np
-from scipy.linalg import eigh
+from numba import boolean, float64, int64
 from scipy.spatial.transform import Rotation
 
 from solver.fit.part_sums import part_moments
@@ -84,34 +85,48 @@ def pose_deviation(V: np.ndarray, rest: np.ndarray, turns: np.ndarray, labels: n
     return Rotation.from_matrix(R[p] @ wanted[p].transpose(0, 2, 1)).as_rotvec()
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a × b over the last axis of two broadcastable (..., 3) arrays (np.cross without its axis handling)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def residual_jacobian(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray,
                       model: PoseModel) -> np.ndarray:
     """(m, n_vars) derivative of every residual with respect to the pose variables at θ = 0.
 
-    (x − c_p) × u = x × u − c_p × u, so every rotating part p at once: its column block is
-    on_a·(x_A × u) − Σ_corners w·on_B·(x_B × u) − (on_a − Σ_corners w·on_B)·(c_p × u).
+    (x − c_p) × u = x × u − c_p × u, so for every rotating part p: on_a·(x_A × u) − Σ_corners w·on_B·(x_B × u)
+    − (on_a − Σ_corners w·on_B)·(c_p × u), on_a and on_B whether p is the part of A (of B's corner) or an
+    ancestor of it; the translation's columns are u where there is no B. Compiled (``_jacobian``): in numpy
+    the (m, r, 3) temporaries of the two calls an iteration cost 5 % of a contact solve.
     """
-    anc = model.ancestors[model.rotating]  # (r, k): rotating part p is the part or an ancestor of it
-    on_a = anc[:, labels[res.a]].T.astype(float)  # (m, r)
-    J_rot = on_a[:, :, None] * _cross(V[res.a], res.u)[:, None, :]
-    moved = on_a
-    # B is a barycentric point whose corners may sit on different parts at a seam.
-    for corner in range(3):
-        w = (res.b_bary[:, corner] * res.has_b)[:, None] * anc[:, labels[res.b_faces[:, corner]]].T  # (m, r)
-        J_rot -= w[:, :, None] * _cross(V[res.b_faces[:, corner]], res.u)[:, None, :]
-        moved = moved - w
-    J_rot -= moved[:, :, None] * _cross(joints[model.rotating][None, :, :], res.u[:, None, :])
-    J = np.zeros((len(res.a), model.n_vars))
-    J[:, :3 * len(model.rotating)] = J_rot.reshape(len(res.a), 3 * len(model.rotating))
-    if model.translate:
-        J[:, -3:] = res.u * (1.0 - res.has_b)[:, None]
+    J = _jacobian(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(labels, dtype=np.int64),
+                  np.ascontiguousarray(joints, dtype=np.float64), model.rotating, model.ancestors,
+                  res.a.astype(np.int64), np.ascontiguousarray(res.b_faces, dtype=np.int64),
+                  np.ascontiguousarray(res.b_bary, dtype=np.float64), res.has_b.astype(np.bool_),
+                  np.ascontiguousarray(res.u, dtype=np.float64))
+    if not model.translate:
+        return J
+    return np.hstack([J, res.u * (1.0 - res.has_b)[:, None]])
+
+
+@numba.njit((float64[:, ::1], int64[::1], float64[:, ::1], int64[::1], boolean[:, ::1], int64[::1], int64[:, ::1],
+             float64[:, ::1], boolean[::1], float64[:, ::1]), cache=True)
+def _jacobian(V, labels, joints, rotating, ancestors, a, b_faces, b_bary, has_b, u):
+    """(m, 3r) the rotation columns of residual_jacobian."""
+    m, r = len(a), len(rotating)
+    J = np.zeros((m, 3 * r))
+    for i in range(m):
+        for k in range(r):
+            p = rotating[k]
+            # Σ_points w (x × u) − moved (c_p × u) = (Σ_points w x − moved c_p) × u
+            moved = 1.0 if ancestors[p, labels[a[i]]] else 0.0
+            y0, y1, y2 = moved * V[a[i], 0], moved * V[a[i], 1], moved * V[a[i], 2]
+            if has_b[i]:
+                for corner in range(3):
+                    v = b_faces[i, corner]
+                    if ancestors[p, labels[v]]:
+                        w = b_bary[i, corner]
+                        y0, y1, y2 = y0 - w * V[v, 0], y1 - w * V[v, 1], y2 - w * V[v, 2]
+                        moved -= w
+            y0, y1, y2 = y0 - moved * joints[p, 0], y1 - moved * joints[p, 1], y2 - moved * joints[p, 2]
+            J[i, 3 * k] = y1 * u[i, 2] - y2 * u[i, 1]
+            J[i, 3 * k + 1] = y2 * u[i, 0] - y0 * u[i, 2]
+            J[i, 3 * k + 2] = y0 * u[i, 1] - y1 * u[i, 0]
     return J
 
 
@@ -184,11 +199,17 @@ def free_turn_prior(V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model
     J = residual_jacobian(held, V, labels, joints, model)[:, on]
     rows = J.T @ J / max(int(np.sum(held.kind == 2)) // 3, 1)
     body = displacement_metric(V, labels, joints, model)[np.ix_(on, on)] / len(V)
-    for j in range(0, len(on), 3):  # joint by joint: all together, free combinations mixed the root into an arm
-        b = slice(j, j + 3)
-        ratio, vectors = eigh(rows[b, b], body[b, b] + 1e-12 * np.trace(body[b, b]) * np.eye(3))
-        free = body[b, b] @ vectors * (1.0 + (np.maximum(ratio, 0.0) / tolerance) ** 2) ** -0.5
-        P[np.ix_(on[b], on[b])] = weight * free @ free.T
+    # joint by joint (all together, free combinations mixed the root into an arm): the 3×3 diagonal blocks,
+    # each generalised problem R v = λ B v made standard by B's Cholesky factor L, all joints in one call
+    q = np.arange(len(on) // 3)
+    block = (3 * q[:, None, None] + np.arange(3)[None, :, None], 3 * q[:, None, None] + np.arange(3)[None, None, :])
+    R, B = rows[block], body[block]
+    B = B + 1e-12 * np.trace(B, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+    L_inv = np.linalg.inv(np.linalg.cholesky(B))
+    ratio, y = np.linalg.eigh(L_inv @ R @ np.swapaxes(L_inv, 1, 2))
+    vectors = np.swapaxes(L_inv, 1, 2) @ y  # vᵀ B v = 1, as scipy's eigh(R, B) has them
+    free = B @ vectors * (1.0 + (np.maximum(ratio, 0.0) / tolerance) ** 2)[:, None, :] ** -0.5
+    P[on[block[0]], on[block[1]]] = weight * free @ np.swapaxes(free, 1, 2)
     return P
 
 

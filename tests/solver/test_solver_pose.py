@@ -49,6 +49,33 @@ def test_jacobian_matches_finite_differences(setup):
         assert np.abs(change - J @ delta).max() < 1e-3 * np.abs(J @ delta).max()
 
 
+def _numpy_jacobian(res, V, labels, joints, model):
+    """residual_jacobian as numpy has it (the compiled one's reference): every rotating part's column block at once."""
+    cross = lambda x, y: np.cross(x, y)
+    anc = model.ancestors[model.rotating]  # (r, k)
+    on_a = anc[:, labels[res.a]].T.astype(float)  # (m, r)
+    J_rot = on_a[:, :, None] * cross(V[res.a], res.u)[:, None, :]
+    moved = on_a
+    for corner in range(3):
+        w = (res.b_bary[:, corner] * res.has_b)[:, None] * anc[:, labels[res.b_faces[:, corner]]].T
+        J_rot -= w[:, :, None] * cross(V[res.b_faces[:, corner]], res.u)[:, None, :]
+        moved = moved - w
+    J_rot -= moved[:, :, None] * cross(joints[model.rotating][None, :, :], res.u[:, None, :])
+    J = J_rot.reshape(len(res.a), -1)
+    return np.hstack([J, res.u * (1.0 - res.has_b)[:, None]]) if model.translate else J
+
+
+def test_the_compiled_jacobian_is_numpys(setup):
+    V, seg, geo, res, model = setup
+    c = joints(V, seg, geo)
+    for m in (model, pose_model(seg, root_rotation=False, root_translation=False)):
+        J = residual_jacobian(res, V, seg.labels, c, m)
+        reference = _numpy_jacobian(res, V, seg.labels, c, m)
+        assert J.shape == reference.shape == (len(res.a), m.n_vars)
+        np.testing.assert_allclose(J, reference, rtol=1e-12, atol=1e-13 * np.abs(reference).max())
+    assert res.has_b.any() and not res.has_b.all()  # pairs with a point B and ground rows without
+
+
 @pytest.mark.parametrize("method,rate", [("gauss-newton", 0.0), ("gradient", 0.01)])
 def test_one_step_lowers_the_contact_energy(setup, method, rate):
     V, seg, geo, res, model = setup
