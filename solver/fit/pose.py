@@ -40,7 +40,8 @@ def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -
     anc = seg.ancestors()
     rotating = np.array([p for p in seg.order() if p != seg.root or root_rotation], dtype=np.int64)
     return PoseModel(rotating=rotating, parent=np.asarray(seg.parent, np.int64), ancestors=anc,
-                     labels=seg.labels, order=seg.order(), translate=root_translation)
+                     labels=np.ascontiguousarray(seg.labels, dtype=np.int64), order=seg.order(),
+                     translate=root_translation)
 
 
 def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
@@ -323,7 +324,19 @@ def apply_pose(V: np.ndarray, delta: np.ndarray, joints: np.ndarray, model: Pose
             R[p], t[p] = turn[p], own_t
         else:
             R[p], t[p] = R[q] @ turn[p], R[q] @ own_t + t[q]
-    V = np.einsum("nij,nj->ni", R[model.labels], V) + t[model.labels]
+    V = _moved_by_part(np.ascontiguousarray(V, dtype=np.float64), model.labels, R, t)
     if model.translate:
         V += delta[-3:]
     return V
+
+
+@numba.njit((float64[:, ::1], int64[::1], float64[:, :, ::1], float64[:, ::1]), cache=True)
+def _moved_by_part(V, labels, R, t):
+    """(n, 3) R_p v + t_p for every vertex v (n, 3) of part p = labels[v]: the (n, 3, 3) gather of R that numpy's
+    einsum needs, without it."""
+    out = np.empty_like(V)
+    for i in range(len(V)):
+        p = labels[i]
+        for a in range(3):
+            out[i, a] = R[p, a, 0] * V[i, 0] + R[p, a, 1] * V[i, 1] + R[p, a, 2] * V[i, 2] + t[p, a]
+    return out

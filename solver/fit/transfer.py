@@ -29,7 +29,7 @@ from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, free_turn_pr
 from solver.fit.resolve import resolve_penetrations
 from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
-from solver.terms.shape import laplacian_shape, vertex_normals
+from solver.terms.shape import laplacian_shape
 from solver.io.validate import check_mesh, check_same_template
 from solver.terms.volume import VolumeGap, part_volume_gradients, part_volumes, volume_energy
 
@@ -394,8 +394,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         start = pose_transfer_start(tp, source_pose)
         tic = clock.add("setup", tic)
     V = pose.copy() if start is None else np.asarray(start, float) / scale
-    normals = vertex_normals(V, F)
-    aux = shape.prepare(V, normals)
+    aux = shape.prepare(V)
     # Between two refreshes only the pairs near a part are tested (solver.terms.inside.near_pairs), and of those
     # only the ones that may have crossed their part's surface (NearPairs.penetrations); a refresh is due after
     # inside_refresh iterations, or once a vertex has moved half the margin less the common shift: two parts
@@ -461,10 +460,9 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         # 1. vertex steps on shape and volume, each with the frames (or rotations) of the current mesh
         for sub in range(o.vertex_substeps):
             if sub:
-                normals = vertex_normals(V, F)
-                aux = shape.prepare(V, normals)
+                aux = shape.prepare(V)
                 volumes = part_volumes(V, geo, seg.n_parts)
-            gap = VolumeGap(volumes, target_volumes, V, geo, seg.labels, normals, o.gamma_volume)
+            gap = VolumeGap(volumes, target_volumes, V, geo, seg.labels, o.gamma_volume)
             V = shape.step(V, aux, o.epsilon, gap)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
@@ -484,8 +482,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
             V, older = chebyshev.extrapolate(iteration, V, older), V_before
         tic = clock.add("pose_step", tic)
         # 3. frames of the new mesh, for the energy now and the next vertex step
-        normals = vertex_normals(V, F)
-        aux = shape.prepare(V, normals)
+        aux = shape.prepare(V)
         e, volumes = record(V, aux, res)
         tic = clock.add("energy", tic)
         if iteration in o.snapshot_iterations:

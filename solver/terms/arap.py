@@ -347,7 +347,7 @@ class ArapShape:
                          source_rest=self.source_rest, offsets=self.offsets, ref_first=first, ref_second=second,
                          springs=springs, **carried)
 
-    def prepare(self, V: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    def prepare(self, V: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """The spokes turned by the best local rotations at V (what the next step needs) and E_arap at V with
         them (local_step_spokes)."""
         return local_step_spokes(self.data.edges, self.data.weights, V, self.ref_first, self.ref_second)

@@ -120,9 +120,9 @@ class LaplacianShape:
             return self
         return LaplacianShape(self.op, self.omega + encode_shape(pose, self.op), self.weight, False)
 
-    def prepare(self, V: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    def prepare(self, V: np.ndarray) -> np.ndarray:
         """The local frames of V: what the energy and the next step need."""
-        return local_frames(V, self.op, normals)
+        return local_frames(V, self.op)
 
     def energy(self, V: np.ndarray, frames: np.ndarray) -> float:
         return self.weight * shape_energy(V, desired_positions(V, self.op, self.omega, frames))
@@ -130,7 +130,7 @@ class LaplacianShape:
     def step(self, V: np.ndarray, frames: np.ndarray, epsilon: float, volume) -> np.ndarray:
         """One explicit step; ``volume`` is a solver.terms.volume.VolumeGap."""
         desired = desired_positions(V, self.op, self.omega, frames)
-        return V + epsilon * (self.weight * (desired - V) + volume.direction())
+        return V + epsilon * (self.weight * (desired - V) + volume.direction(frames[:, 0]))  # f1: the normals
 
 
 def laplacian_shape(source_rest: np.ndarray, target_rest: np.ndarray, F: np.ndarray, offsets: str,

@@ -59,19 +59,19 @@ def volume_direction(normals: np.ndarray, labels: np.ndarray, volumes: np.ndarra
 @dataclass(frozen=True)
 class VolumeGap:
     """What a shape step needs to close the volume gap: per-part volumes (k,) now and of the
-    target, the mesh (vertices (n, 3) and its parts), vertex labels (n,), unit normals (n, 3), γ_vol."""
+    target, the mesh (vertices (n, 3) and its parts), vertex labels (n,), γ_vol."""
     current: np.ndarray
     target: np.ndarray
     vertices: np.ndarray
     geometry: PartGeometry
     labels: np.ndarray
-    normals: np.ndarray
     weight: float
 
-    def direction(self) -> np.ndarray:
-        """(n, 3) γ_vol · d_v (the part areas only the explicit step needs are computed here)."""
+    def direction(self, normals: np.ndarray) -> np.ndarray:
+        """(n, 3) γ_vol · d_v along the unit vertex normals (n, 3) (the part areas only the explicit step needs
+        are computed here)."""
         areas = part_areas(self.vertices, self.geometry, len(self.current))
-        return self.weight * volume_direction(self.normals, self.labels, self.current, self.target, areas)
+        return self.weight * volume_direction(normals, self.labels, self.current, self.target, areas)
 
 
 def part_volume_gradients(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.ndarray:
