@@ -161,9 +161,12 @@ def cmd_run_sequence(args) -> int:
     if len(given) > 1:
         raise InputError("command line", f"give one of --source-frames, --source-animated, --case, --source-pose, "
                                          f"not {' and '.join(given)}")
-    if args.joint_parts is not None and args.source_animated is None:
-        raise InputError("--joint-parts", "only with --source-animated (it groups a skin's joints into parts)")
+    for flag in ("joint_parts", "mesh", "animation"):
+        if getattr(args, flag) is not None and args.source_animated is None:
+            raise InputError(f"--{flag.replace('_', '-')}", "only with --source-animated (a skinned file's "
+                                                            "joints, characters and animations)")
     seq = sequence_options(args)
+    read = None
     case = None if args.case is None else load_sequence_case(args.case)
     options = options_from_args(args, None if case is None else case.info.get("up"))
     if case is not None:  # the case's target, or --target-rest instead of it
@@ -173,12 +176,12 @@ def cmd_run_sequence(args) -> int:
                   "target_rest": (case.target_rest, case.faces) if target is None else mesh_arrays(target)}
         inputs = validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
     elif args.source_animated is not None:
-        inputs, frames = animated_files(args)
+        inputs, frames, read = animated_files(args)
     else:
         inputs, frames = sequence_files(args)
     inputs, target_fit = fit_target(inputs, options)
     print_fit(target_fit)
-    run_sequence(args, inputs, target_fit, frames, options, seq)
+    run_sequence(args, inputs, target_fit, frames, options, seq, read)
     return 0
 
 
@@ -213,10 +216,11 @@ def sequence_files(args) -> tuple[TransferInputs, object]:
     return validate_inputs(meshes, args.segmentation.read_bytes(), args.segmentation.name, target), frames
 
 
-def animated_files(args) -> tuple[TransferInputs, object]:
-    """The inputs and the frames of ``run --source-animated``: the skinned file's bind pose and skinned
-    animation (solver.io.skinning), its segmentation (--segmentation, --joint-parts or the skin weights'), the
-    target from --target-rest (with its visual, of any topology)."""
+def animated_files(args) -> tuple[TransferInputs, object, dict]:
+    """The inputs, the frames and what was read of ``run --source-animated``: the skinned file's bind pose and
+    skinned animation (solver.io.skinning; --mesh, --animation), its segmentation (--segmentation, --joint-parts
+    or the skin weights'), the target from --target-rest (with its visual, of any topology). Prints one line of
+    what was read, and its warnings on stderr."""
     from solver.io.skinning import animated_source
 
     if args.source_rest is not None:
@@ -227,21 +231,31 @@ def animated_files(args) -> tuple[TransferInputs, object]:
         if path is not None and not path.exists():
             raise InputError(str(path), "no such file")
     name = args.source_animated.name
-    V_sr, F, seg, frames = animated_source(
+    source = animated_source(
         args.source_animated.read_bytes(), name, args.fps,
         None if args.segmentation is None else args.segmentation.read_bytes(),
         None if args.joint_parts is None else args.joint_parts.read_bytes(),
         segmentation_source=args.segmentation.name if args.segmentation else "segmentation",
-        joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts")
+        joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts",
+        mesh=args.mesh, animation=args.animation)
+    read = source.read
+    print(f"{name}: '{read['character']}', {len(read['meshes'])} mesh(es), {read['vertices']} vertices "
+          f"({read['seam_copies_welded']} seam copies welded), {read['pieces']} piece(s), {read['joints']} joints, "
+          f"parts from {read['parts_from']}, animation '{read['animation']}' ({read['frames']} frames)")
+    for warning in read["warnings"]:
+        print(f"shape-transfer: warning: {warning}", file=sys.stderr)
     target = sequence_target(args.target_rest)
+    V_sr, F, frames = source.rest, source.faces, source.frames
     meshes = {name: (V_sr, F), f"{name} frame 0": (frames.frames[0], F),
               args.target_rest.name if args.target_rest.name != name else "target_rest": mesh_arrays(target)}
-    return validate_inputs(meshes, seg.to_json(), "segmentation", target), frames
+    return validate_inputs(meshes, source.segmentation.to_json(), "segmentation", target), frames, read
 
 
-def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq) -> None:
+def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
+                 read: dict | None = None) -> None:
     """Retarget ``frames`` (solver.io.sequences's frames, fps) onto ``inputs``' target (the template fitted to it
-    for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report."""
+    for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report (with ``read``,
+    what was read of a skinned source, as ``source_read``)."""
     from solver.fit.transfer import prepare_template
     from solver.sequence.solve import retarget_sequence
     from solver.io.sequences import write_sequence
@@ -266,6 +280,8 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq)
     out_frames, out_faces, visual = output_frames(result.frames, inputs, target_fit)
     write_sequence(args.out, out_frames, out_faces, result.fps, visual)
     report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report()}
+    if read is not None:
+        report["source_read"] = read
     if args.report is not None:
         from solver.sequence.metrics import temporal_quality
         report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)

@@ -31,12 +31,18 @@ def add_sequence_arguments(parser) -> None:
                      help="a pose sequence instead of --source-pose: .zip of per-frame meshes, .npz (frames), "
                           ".glb/.gltf with morph targets; the result is .glb (animated), .npz, .zip or .usdc")
     seq.add_argument("--source-animated", type=Path,
-                     help="a skinned, animated .glb/.gltf instead of --source-rest and --source-pose: its bind pose "
-                          "is the source's rest, its first animation (linear blend skinning) the frames, its skin "
-                          "weights the segmentation unless --segmentation or --joint-parts is given")
+                     help="a skinned, animated .glb/.gltf instead of --source-rest and --source-pose: every mesh "
+                          "bound to its skin, seams welded, node scale applied; its bind pose is the source's rest, "
+                          "its animation (linear blend skinning) the frames, its skin weights grouped by the joint "
+                          "names (Mixamo, Unreal, Rigify, SMPL, Character Creator, anny) the segmentation unless "
+                          "--segmentation or --joint-parts is given")
     seq.add_argument("--joint-parts", type=Path,
                      help="with --source-animated: JSON {joint name: part name} grouping the skin's joints into "
                           "parts (unnamed joints take their nearest named ancestor's part)")
+    seq.add_argument("--mesh", help="with --source-animated: the character to read where the file holds several "
+                                    "(a skin's, mesh's or node's name; the error lists them)")
+    seq.add_argument("--animation", help="with --source-animated: the animation to retarget, by name or index "
+                                         "(default: the first; the report names it)")
     seq.add_argument("--fps", type=float, help="frame rate (default: the file's, else 30); with --source-animated "
                                                "the animation is sampled at this rate (default: at its keyframes)")
     seq.add_argument("--cutoff", type=float, help=f"low-pass cut-off, Hz (default {_default('cutoff_hz'):g})")

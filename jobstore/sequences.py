@@ -140,9 +140,10 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
         return (validate_inputs(meshes, case.segmentation, "example"),
                 FrameSequence(case.frames, case.fps, case.faces))
     if ANIMATED_FIELD in record.files:
-        V_sr, F, seg, frames = _animated_source(folder, record, limits, fps if fps is not None else
-                                                ((record.sequence or {}).get("options") or {}).get("fps"))
-        segmentation, source = seg.to_json(), ANIMATED_FIELD
+        animated = _animated_source(folder, record, limits, fps if fps is not None else
+                                    ((record.sequence or {}).get("options") or {}).get("fps"))
+        V_sr, F, frames = animated.rest, animated.faces, animated.frames
+        segmentation, source = animated.segmentation.to_json(), ANIMATED_FIELD
     else:
         name = record.files["source_rest"]
         try:
@@ -168,8 +169,7 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
 
 
 def _animated_source(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
-    """The bind pose, faces, segmentation and frames of a source_animated job's skinned file
-    (solver.io.skinning.animated_source)."""
+    """The source_animated job's skinned file as the solver takes it (solver.io.skinning.animated_source)."""
     from solver.io.skinning import animated_source
     inputs = folder / "inputs"
     name = record.files[ANIMATED_FIELD]

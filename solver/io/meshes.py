@@ -287,8 +287,14 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
         if not meshes:
             raise InputError(name, "contains no triangle mesh")
-        # glTF scenes may carry node transforms; keep the first mesh as stored.
         loaded = meshes[0]
+    if ext in ("glb", "gltf"):  # the file's character, node transforms and skin applied (solver.io.gltf_scene)
+        from solver.io.skinning import character_mesh
+        V, F, primitives = character_mesh(data, name, limits)
+        if primitives == 1 and len(V) == len(loaded.vertices) and np.array_equal(F, loaded.faces):
+            loaded.vertices = V  # one primitive: trimesh's reading of it keeps its visual
+        else:
+            loaded = trimesh.Trimesh(vertices=V, faces=F, process=False)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(name, "contains no triangle faces")
     check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")

@@ -23,7 +23,6 @@ NORMAL), and one animation drives the node's weights with one-hot keyframes
 at k / fps, LINEAR: between two keyframes the mesh blends linearly between
 the two frames.
 """
-import base64
 import io
 import re
 import zipfile
@@ -34,8 +33,9 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from solver.errors import InputError
-from solver.io.glb_buffer import ACCESSOR_WIDTH, GlbBuffer
-from solver.io.meshes import READ_FORMATS, check_gltf, read_mesh, write_bytes_atomic
+from solver.io.glb_buffer import GlbBuffer
+from solver.io.gltf_scene import load_gltf, read_accessor
+from solver.io.meshes import READ_FORMATS, read_mesh, write_bytes_atomic
 from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
@@ -270,67 +270,6 @@ def encode_frame_deltas(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 # -- glTF -----------------------------------------------------------------------------------
 
-_COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
-
-
-def _buffer_bytes(gltf, index: int, name: str) -> bytes:
-    buf = gltf.buffers[index]
-    if buf.uri is None:
-        blob = gltf.binary_blob()
-        if blob is None:
-            raise InputError(name, "its buffer has no data (no GLB binary chunk)")
-        return blob
-    if buf.uri.startswith("data:"):
-        return base64.b64decode(buf.uri.split(",", 1)[1])
-    raise InputError(name, f"refers to an external buffer '{buf.uri}': upload a .glb or a .gltf with embedded buffers")
-
-
-def _accessor(gltf, index: int, name: str, buffers: dict) -> np.ndarray:
-    """The accessor's data as a (count, width) float64 array (normalized integers mapped to [0, 1] / [-1, 1])."""
-    acc = gltf.accessors[index]
-    dtype = np.dtype(_COMPONENTS[acc.componentType])
-    width = ACCESSOR_WIDTH[acc.type]
-
-    def view_array(view_index, offset, count, dt, w):
-        view = gltf.bufferViews[view_index]
-        if view.buffer not in buffers:
-            buffers[view.buffer] = _buffer_bytes(gltf, view.buffer, name)
-        raw = buffers[view.buffer]
-        start = (view.byteOffset or 0) + (offset or 0)
-        stride = view.byteStride or dt.itemsize * w
-        if count and start + stride * (count - 1) + dt.itemsize * w > len(raw):
-            raise InputError(name, f"accessor {index} reads past the end of its buffer")
-        arr = np.ndarray((count, w), dtype=dt, buffer=raw, offset=start, strides=(stride, dt.itemsize))
-        return arr.astype(np.float64)
-
-    if acc.bufferView is not None:
-        out = view_array(acc.bufferView, acc.byteOffset, acc.count, dtype, width)
-    else:  # no data: zeros (check_gltf held the count to the limits)
-        out = np.zeros((acc.count, width))
-    if acc.sparse is not None and acc.sparse.count:
-        s = acc.sparse
-        idx = view_array(s.indices.bufferView, s.indices.byteOffset, s.count,
-                         np.dtype(_COMPONENTS[s.indices.componentType]), 1)[:, 0].astype(np.int64)
-        out = out.copy()
-        out[idx] = view_array(s.values.bufferView, s.values.byteOffset, s.count, dtype, width)
-    if acc.normalized and dtype.kind in "iu":
-        info = np.iinfo(dtype)
-        out = np.maximum(out / info.max, -1.0)
-    return out
-
-
-def load_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS):
-    """The pygltflib document of a .glb (by ``name``'s extension) or .gltf, every accessor checked against its
-    buffer and the limits before any is read; InputError naming ``name`` otherwise."""
-    from pygltflib import GLTF2
-    check_gltf(data, name, limits)
-    try:
-        return GLTF2.load_from_bytes(data) if name.lower().endswith(".glb") else \
-            GLTF2.gltf_from_json(data.decode("utf-8"))
-    except Exception as exc:
-        raise InputError(name, f"not a readable glTF file ({type(exc).__name__}: {exc})") from None
-
-
 def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
     gltf = load_gltf(data, name, limits)
     buffers: dict = {}
@@ -343,20 +282,20 @@ def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
         raise InputError(name, f"mesh {mesh_index}: primitive mode {prim.mode} is not triangles")
     try:
         check_limit(name, "has morph targets:", len(prim.targets), limits, "max_frames")
-        base = _accessor(gltf, prim.attributes.POSITION, name, buffers)
+        base = read_accessor(gltf, prim.attributes.POSITION, name, buffers)
         check_frame_count(name, len(prim.targets), len(base), limits)
         targets = []
         for j, target in enumerate(prim.targets):
             position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
             if position is None:
                 raise InputError(name, f"morph target {j} has no POSITION")
-            delta = _accessor(gltf, position, name, buffers)
+            delta = read_accessor(gltf, position, name, buffers)
             if len(delta) != len(base):
                 raise InputError(name, f"morph target {j} has {len(delta)} vertices, the mesh has {len(base)}")
             targets.append(delta)
         faces = None
         if prim.indices is not None:
-            faces = _accessor(gltf, prim.indices, name, buffers)[:, 0].astype(np.int64).reshape(-1, 3)
+            faces = read_accessor(gltf, prim.indices, name, buffers)[:, 0].astype(np.int64).reshape(-1, 3)
     except InputError:
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
@@ -375,9 +314,9 @@ def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> 
     if sampler is None:  # no animation: one frame per morph target
         return FrameSequence(base[None] + targets, None, faces)
     try:
-        times = _accessor(gltf, sampler.input, name, buffers)[:, 0]
+        times = read_accessor(gltf, sampler.input, name, buffers)[:, 0]
         check_frame_count(name, len(times), len(base), limits)
-        weights = _accessor(gltf, sampler.output, name, buffers).reshape(-1)
+        weights = read_accessor(gltf, sampler.output, name, buffers).reshape(-1)
     except InputError:
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:

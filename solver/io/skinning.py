@@ -21,12 +21,19 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation, Slerp
 
 from solver.errors import InputError
 from solver.io.limits import DEFAULT_LIMITS, InputLimits
-from solver.io.sequences import FrameSequence, _accessor, check_frame_count, load_gltf
+from solver.io.gltf_scene import (Character, GltfDocument, animation_index, characters, choose_character,
+                                  local_trs, malformed, open_gltf, primitive_arrays, scene_geometry,
+                                  transform_points)
+from solver.io.joint_names import recognised_joint_parts
+from solver.io.sequences import FrameSequence, check_frame_count
+from solver.io.weld import Weld, weld_seams
 from solver.segmentation import connected_labels, part_adjacency
+from solver.terms.shape import vertex_adjacency
 
 # the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
 # parts, each within one of the bundled 17 for 99.5 % of its vertices (2 %: 23 parts, 96.5 %; 3 %: 16, 90 %)
@@ -35,79 +42,87 @@ MIN_PART_AREA = 0.015
 
 @dataclass
 class SkinnedMesh:
-    """The skinned mesh of a glTF file and what animating it needs."""
+    """The skinned character of a glTF file and what animating it needs, its seams welded (solver.io.weld)."""
     name: str                       # the file, for errors
-    rest: np.ndarray                # (n, 3) bind pose vertices, the file's units
-    faces: np.ndarray               # (m, 3) int64
+    rest: np.ndarray                # (n, 3) bind pose in the scene's units (node transforms and scale applied)
+    faces: np.ndarray               # (m, 3) int64, welded
     weights: sp.csr_matrix          # (n, J) skin weights, rows summing to 1
     joint_names: list[str]          # (J,) node names (``joint_<k>`` for unnamed nodes)
     joint_parents: np.ndarray       # (J,) index of the parent joint, -1 for the root
     inverse_bind: np.ndarray        # (J, 4, 4) inverse bind matrices
     joint_nodes: np.ndarray         # (J,) node index of each joint
-    gltf: object                    # the pygltflib document (nodes, animations)
-    buffers: dict                   # decoded buffers by index (for the animation's accessors)
+    bind: np.ndarray                # (n, 3) the positions the skinning matrices G_j IBM_j apply to (POSITION)
+    weld: Weld                      # the file's vertices (all primitives, in order) <-> the welded ones
+    character: Character            # which meshes of the file these are
+    doc: GltfDocument               # the document (nodes, animations, buffers)
+
+    def summary(self) -> dict:
+        """JSON-ready: what was read (meshes, vertices before and after welding, pieces, size, joints)."""
+        count, _ = connected_components(vertex_adjacency(self.faces, len(self.rest)), directed=False)
+        extent = np.ptp(self.rest, axis=0)
+        return {"file": self.name, "character": self.character.label,
+                "meshes": list(dict.fromkeys(p.label for p in self.character.primitives)),
+                "ignored_meshes": self.character.ignored, "file_vertices": int(len(self.weld.of)),
+                "vertices": int(len(self.rest)), "seam_copies_welded": int(self.weld.seams),
+                "faces": int(len(self.faces)), "pieces": int(count), "joints": len(self.joint_names),
+                "extent": [round(float(x), 6) for x in extent]}
 
 
-def _fail(name, what, exc):
-    raise InputError(name, f"malformed glTF {what} ({type(exc).__name__}: {str(exc)[:200]})") from None
+def _skin_sets(doc: GltfDocument, prim, n: int, J: int) -> sp.csr_matrix:
+    """(n, J) weights of a skinned primitive from its JOINTS_n / WEIGHTS_n sets (unnormalised)."""
+    name, rows, cols, vals = doc.name, [], [], []
+    for k in range(8):  # JOINTS_0/WEIGHTS_0, JOINTS_1/WEIGHTS_1, ...
+        j_acc = getattr(prim.attributes, f"JOINTS_{k}", None)
+        w_acc = getattr(prim.attributes, f"WEIGHTS_{k}", None)
+        if j_acc is None or w_acc is None:
+            break
+        Jk, Wk = doc.accessor(j_acc), doc.accessor(w_acc)
+        if Jk.shape != Wk.shape or len(Jk) != n:
+            raise InputError(name, f"JOINTS/WEIGHTS have {len(Jk)}/{len(Wk)} entries, the mesh {n} vertices")
+        used = Wk > 0
+        if (Jk[used] >= J).any() or (Jk < 0).any():
+            v = int(np.argwhere(used & (Jk >= J))[0, 0])
+            raise InputError(name, f"vertex {v} is weighted to joint {int(Jk[used].max())}, the skin has "
+                                   f"{J} joints (joints outside the hierarchy)")
+        r = np.nonzero(used)
+        rows.append(r[0]), cols.append(Jk[r].astype(np.int64)), vals.append(Wk[r])
+    if not rows:
+        raise InputError(name, "its skin has no weights: the skinned primitive has no JOINTS_0/WEIGHTS_0")
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, J))
 
 
-def _node_parents(gltf, name: str) -> np.ndarray:
-    """(nodes,) parent node index of each node, -1 for roots; InputError for a node with two parents or a cycle."""
-    parents = np.full(len(gltf.nodes or []), -1)
-    for p, node in enumerate(gltf.nodes or []):
-        for c in node.children or []:
-            if not 0 <= c < len(parents):
-                raise InputError(name, f"node {p} has child {c}, which is not a node")
-            if parents[c] >= 0:
-                raise InputError(name, f"node {c} has two parents ({parents[c]} and {p})")
-            parents[c] = p
-    for start in range(len(parents)):
-        seen, node = 0, start
-        while node >= 0:
-            node, seen = parents[node], seen + 1
-            if seen > len(parents):
-                raise InputError(name, f"the node tree has a cycle through node {start}")
-    return parents
+def _skinned_by(M: np.ndarray, weights: sp.csr_matrix, V: np.ndarray) -> np.ndarray:
+    """(n, 3) linear blend skinning of ``V`` by (J, 4, 4) skinning matrices ``M``."""
+    blended = (weights @ M[:, :3, :].reshape(len(M), 12)).reshape(-1, 3, 4)
+    return np.einsum("nij,nj->ni", blended[:, :, :3], V) + blended[:, :, 3]
 
 
-def read_skinned(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> SkinnedMesh:
-    """The first skinned mesh node of a .glb / .gltf (embedded buffers); InputError naming ``name`` otherwise."""
+def read_skinned(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS, mesh: str | None = None
+                 ) -> SkinnedMesh:
+    """The skinned character of a .glb / .gltf (solver.io.gltf_scene.characters: every primitive bound to its
+    skin, and the meshes parented under its joints), or the one ``mesh`` names; its bind pose in the scene's
+    units, its seams welded. InputError naming ``name`` otherwise."""
     if not name.lower().endswith((".glb", ".gltf")):
         raise InputError(name, "an animated source must be a skinned .glb or .gltf")
-    gltf = load_gltf(data, name, limits)
-    nodes = gltf.nodes or []
-    skinned = next((i for i, n in enumerate(nodes) if n.mesh is not None and n.skin is not None), None)
-    if skinned is None or not gltf.skins:
+    doc = open_gltf(data, name, limits)
+    gltf, nodes = doc.gltf, doc.gltf.nodes or []
+    found = [c for c in characters(doc) if c.skin is not None]
+    if not found:
         raise InputError(name, "has no skin: an animated source must be a skinned glTF (a mesh node with a skin, "
                                "JOINTS_0/WEIGHTS_0 and a joint animation); per-frame meshes or morph targets go in "
                                "as source_frames")
-    node_parents = _node_parents(gltf, name)
-    buffers: dict = {}
+    character = choose_character(doc, mesh)
+    if character.skin is None:
+        raise InputError(name, f"'{character.label}' has no skin: an animated source must be a skinned glTF")
     try:
-        mesh, skin = gltf.meshes[nodes[skinned].mesh], gltf.skins[nodes[skinned].skin]
-        prim = mesh.primitives[0]
-        if prim.mode not in (None, 4):
-            raise InputError(name, f"mesh {nodes[skinned].mesh}: primitive mode {prim.mode} is not triangles")
-        rest = _accessor(gltf, prim.attributes.POSITION, name, buffers)
-        faces = (_accessor(gltf, prim.indices, name, buffers)[:, 0].astype(np.int64).reshape(-1, 3)
-                 if prim.indices is not None else np.arange(len(rest)).reshape(-1, 3))
-        sets = []
-        for k in range(8):  # JOINTS_0/WEIGHTS_0, JOINTS_1/WEIGHTS_1, ...
-            j_acc = getattr(prim.attributes, f"JOINTS_{k}", None)
-            w_acc = getattr(prim.attributes, f"WEIGHTS_{k}", None)
-            if j_acc is None or w_acc is None:
-                break
-            sets.append((_accessor(gltf, j_acc, name, buffers), _accessor(gltf, w_acc, name, buffers)))
+        skin = gltf.skins[character.skin]
         joints = list(skin.joints or [])
-        ibm = (_accessor(gltf, skin.inverseBindMatrices, name, buffers).reshape(-1, 4, 4).transpose(0, 2, 1)
+        ibm = (doc.accessor(skin.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
                if skin.inverseBindMatrices is not None else np.tile(np.eye(4), (len(joints), 1, 1)))
     except InputError:
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-        _fail(name, "skin", exc)
-    if not sets:
-        raise InputError(name, "its skin has no weights: the skinned primitive has no JOINTS_0/WEIGHTS_0")
+        raise malformed(name, "skin", exc) from None
     if not joints:
         raise InputError(name, "its skin has no joints")
     bad = [j for j in joints if not 0 <= j < len(nodes)]
@@ -120,49 +135,66 @@ def read_skinned(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -
     index = {node: j for j, node in enumerate(joints)}
     parents = np.full(len(joints), -1)
     for j, node in enumerate(joints):
-        up = node_parents[node]
+        up = doc.parents[node]
         while up >= 0 and up not in index:
-            up = node_parents[up]
+            up = doc.parents[up]
         parents[j] = index.get(up, -1)
     roots = [nodes[joints[j]].name or f"joint_{j}" for j in np.flatnonzero(parents < 0)]
     if len(roots) > 1:
         raise InputError(name, f"the skin's joints form {len(roots)} separate trees (roots {', '.join(roots[:5])}): "
                                "joints outside one hierarchy")
-    rows, cols, vals = [], [], []
-    for J, W in sets:
-        if J.shape != W.shape or len(J) != len(rest):
-            raise InputError(name, f"JOINTS/WEIGHTS have {len(J)}/{len(W)} entries, the mesh {len(rest)} vertices")
-        used = W > 0
-        if (J[used] >= len(joints)).any() or (J < 0).any():
-            v = int(np.argwhere(used & (J >= len(joints)))[0, 0])
-            raise InputError(name, f"vertex {v} is weighted to joint {int(J[used].max())}, the skin has "
-                                   f"{len(joints)} joints (joints outside the hierarchy)")
-        r = np.nonzero(used)
-        rows.append(r[0]), cols.append(J[r].astype(np.int64)), vals.append(W[r])
-    weights = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                            shape=(len(rest), len(joints)))
+    world = doc.world_matrices()[0]
+    rest_skinning = world[joints] @ ibm  # G_j IBM_j at the nodes' rest: the bind pose's placement in the scene
+    binds, faces, sets, offset = [], [], [], 0
+    for ref in character.primitives:
+        P, F = primitive_arrays(doc, ref)
+        if ref.joint is None:
+            try:
+                W = _skin_sets(doc, gltf.meshes[ref.mesh].primitives[ref.primitive], len(P), len(joints))
+            except InputError:
+                raise
+            except (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+                raise malformed(name, "skin", exc) from None
+        else:  # a mesh under a joint: weight 1 to it, its points where G_j IBM_j puts them at the node's rest place
+            W = sp.csr_matrix((np.ones(len(P)), (np.arange(len(P)), np.full(len(P), ref.joint))),
+                              shape=(len(P), len(joints)))
+            P = transform_points(np.linalg.inv(rest_skinning[ref.joint]), transform_points(world[ref.node], P))
+        binds.append(P), faces.append(F + offset), sets.append(W)
+        offset += len(P)
+    bind, weights = np.concatenate(binds), sp.vstack(sets).tocsr()
     total = np.asarray(weights.sum(axis=1)).ravel()
     if (total <= 0).all():
         raise InputError(name, "its skin has no weights: every vertex's WEIGHTS are zero")
     if (total <= 0).any():
         raise InputError(name, f"vertex {int(np.argmax(total <= 0))} has no skin weight (its WEIGHTS are all zero)")
-    weights = sp.diags(1.0 / total) @ weights  # glTF asks for unit sums; quantized weights are a little off
+    weights = (sp.diags(1.0 / total) @ weights).tocsr()  # glTF asks for unit sums; quantized weights are a little off
+    if np.allclose(rest_skinning, np.eye(4), atol=1e-12):
+        rest = bind.copy()  # bound where the nodes rest (no scale): the positions are the bind pose, exactly
+    elif np.allclose(rest_skinning, rest_skinning[:1], atol=1e-9):
+        rest = transform_points(rest_skinning[0], bind)  # one placement for all (a node scale): exact
+    else:
+        rest = _skinned_by(rest_skinning, weights, bind)
+    weld = weld_seams(rest, np.concatenate(faces))
     names = [nodes[node].name or f"joint_{j}" for j, node in enumerate(joints)]
-    return SkinnedMesh(name, rest, faces, weights.tocsr(), names, parents, ibm, np.asarray(joints), gltf, buffers)
+    return SkinnedMesh(name, weld.welded(rest), weld.faces, weights[weld.first], names, parents, ibm,
+                       np.asarray(joints), weld.welded(bind), weld, character, doc)
+
+
+def character_mesh(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS, mesh: str | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, int]:
+    """(V (n, 3), F (m, 3), primitives) of the character of a .glb / .gltf at rest, on the file's own vertices
+    (every primitive in order, seams not welded): a skinned one in its bind pose (read_skinned), an unskinned one
+    under its nodes' transforms (gltf_scene.scene_geometry); in the scene's units."""
+    doc = open_gltf(data, name, limits)
+    character = choose_character(doc, mesh)
+    if character.skin is None:
+        V, F, _ = scene_geometry(doc, character)
+        return V, F, len(character.primitives)
+    skinned = read_skinned(data, name, limits, mesh)
+    return skinned.weld.unwelded(skinned.rest), skinned.weld.file_faces, len(character.primitives)
 
 
 # -- animation ------------------------------------------------------------------------------
-
-def _local_trs(node) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(translation (3,), rotation quaternion xyzw (4,), scale (3,)) of a node at rest."""
-    if node.matrix is not None and len(node.matrix) == 16 and not np.allclose(node.matrix, np.eye(4).ravel()):
-        M = np.asarray(node.matrix, float).reshape(4, 4).T  # glTF stores column-major
-        s = np.linalg.norm(M[:3, :3], axis=0)
-        return M[:3, 3].copy(), Rotation.from_matrix(M[:3, :3] / s).as_quat(), s
-    return (np.asarray(node.translation if node.translation is not None else [0, 0, 0], float),
-            np.asarray(node.rotation if node.rotation is not None else [0, 0, 0, 1], float),
-            np.asarray(node.scale if node.scale is not None else [1, 1, 1], float))
-
 
 def _interpolate(times: np.ndarray, values: np.ndarray, method: str, at: np.ndarray, rotation: bool) -> np.ndarray:
     """(len(at), width) values of one sampler at times ``at`` (clamped to its keyframes)."""
@@ -191,18 +223,15 @@ def _interpolate(times: np.ndarray, values: np.ndarray, method: str, at: np.ndar
 def animation_times(skinned: SkinnedMesh, fps: float | None = None, animation: int = 0) -> np.ndarray:
     """Sorted times (s) to sample animation ``animation`` at: every keyframe time of its channels, or with ``fps``
     a uniform grid from its first keyframe to its last."""
-    gltf, name = skinned.gltf, skinned.name
-    anims = gltf.animations or []
-    if not anims:
-        raise InputError(name, "has no animation (an animated source needs one moving its joints)")
-    anim = anims[animation]
+    doc, name = skinned.doc, skinned.name
+    anim = doc.gltf.animations[animation_index(doc, animation)]
     label = f"animation {animation}" + (f" '{anim.name}'" if anim.name else "")
     try:
-        times = [_accessor(gltf, anim.samplers[c.sampler].input, name, skinned.buffers)[:, 0] for c in anim.channels]
+        times = [doc.accessor(anim.samplers[c.sampler].input)[:, 0] for c in anim.channels]
     except InputError:
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
-        _fail(name, "animation", exc)
+        raise malformed(name, "animation", exc) from None
     keys = np.unique(np.concatenate(times)) if times else np.zeros(0)
     if len(keys) == 0:
         raise InputError(name, f"{label} has no frames (no channel has keyframes)")
@@ -221,18 +250,18 @@ def animation_times(skinned: SkinnedMesh, fps: float | None = None, animation: i
 def joint_matrices(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) -> np.ndarray:
     """(F, J, 4, 4) skinning matrices G_j(t) · IBM_j of the joints at ``times`` (s): each node's rest TRS with the
     animation's channels over it, composed down the node tree."""
-    gltf, name = skinned.gltf, skinned.name
-    nodes, F = gltf.nodes, len(times)
-    trs = [[np.tile(x, (F, 1)) for x in _local_trs(node)] for node in nodes]
-    anim = gltf.animations[animation]
+    doc, name = skinned.doc, skinned.name
+    nodes, F = doc.gltf.nodes, len(times)
+    trs = [[np.tile(x, (F, 1)) for x in local_trs(node)] for node in nodes]
+    anim = doc.gltf.animations[animation]
     slot = {"translation": 0, "rotation": 1, "scale": 2}
     try:
         for c in anim.channels:
             if c.target.node is None or c.target.path not in slot:
                 continue  # weights (morph targets) do not move joints
             sampler = anim.samplers[c.sampler]
-            t = _accessor(gltf, sampler.input, name, skinned.buffers)[:, 0]
-            v = _accessor(gltf, sampler.output, name, skinned.buffers)
+            t = doc.accessor(sampler.input)[:, 0]
+            v = doc.accessor(sampler.output)
             width = 4 if c.target.path == "rotation" else 3
             per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
             if v.size != len(t) * per_key * width:
@@ -244,45 +273,48 @@ def joint_matrices(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) 
     except InputError:
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
-        _fail(name, "animation", exc)
-    parents = _node_parents(gltf, name)
-    world: dict[int, np.ndarray] = {}
-
-    def world_of(node: int) -> np.ndarray:
-        if node not in world:
-            t, q, s = trs[node]
-            local = np.zeros((F, 4, 4))
-            local[:, :3, :3] = Rotation.from_quat(q).as_matrix() * s[:, None, :]
-            local[:, :3, 3], local[:, 3, 3] = t, 1.0
-            world[node] = local if parents[node] < 0 else world_of(parents[node]) @ local
-        return world[node]
-    return np.stack([world_of(int(n)) for n in skinned.joint_nodes], axis=1) @ skinned.inverse_bind[None]
+        raise malformed(name, "animation", exc) from None
+    return doc.world_matrices(trs)[:, skinned.joint_nodes] @ skinned.inverse_bind[None]
 
 
 def skin_frames(skinned: SkinnedMesh, matrices: np.ndarray) -> np.ndarray:
-    """(F, n, 3) linear blend skinning of the bind pose by (F, J, 4, 4) skinning matrices."""
-    V = skinned.rest
-    out = np.empty((len(matrices), len(V), 3))
-    for k, M in enumerate(matrices):
-        blended = (skinned.weights @ M[:, :3, :].reshape(len(M), 12)).reshape(-1, 3, 4)
-        out[k] = np.einsum("nij,nj->ni", blended[:, :, :3], V) + blended[:, :, 3]
-    return out
+    """(F, n, 3) linear blend skinning of the bind positions by (F, J, 4, 4) skinning matrices."""
+    return np.stack([_skinned_by(M, skinned.weights, skinned.bind) for M in matrices])
 
 
-def read_animated_source(data: bytes, name: str, fps: float | None = None, limits: InputLimits = DEFAULT_LIMITS
-                         ) -> tuple[SkinnedMesh, FrameSequence]:
-    """(the skinned mesh, its first animation skinned: frames at its keyframes or at ``fps``)."""
-    skinned = read_skinned(data, name, limits)
-    times = animation_times(skinned, fps)
+# a motion whose vertices all stay within this share of the character's size is reported as barely moving
+STATIC_MOTION = 0.005
+
+
+def read_animated_source(data: bytes, name: str, fps: float | None = None, limits: InputLimits = DEFAULT_LIMITS,
+                         mesh: str | None = None, animation: str | None = None
+                         ) -> tuple[SkinnedMesh, FrameSequence, dict]:
+    """(the skinned mesh, an animation skinned: frames at its keyframes or at ``fps``, what was read: the
+    skinned mesh's summary with the animation's name, the file's animations and warnings). ``mesh`` chooses
+    the character (gltf_scene.choose_character), ``animation`` the animation by name or index (the first)."""
+    skinned = read_skinned(data, name, limits, mesh)
+    index = animation_index(skinned.doc, animation)
+    times = animation_times(skinned, fps, index)
     check_frame_count(name, len(times), len(skinned.rest), limits)
-    frames = skin_frames(skinned, joint_matrices(skinned, times))
+    frames = skin_frames(skinned, joint_matrices(skinned, times, index))
     if not np.isfinite(frames).all():
         raise InputError(name, "its skinned frames have non-finite coordinates")
     rate = fps
     if rate is None and len(times) > 1:
         step = float(np.median(np.diff(times)))
         rate = round(1.0 / step, 3) if step > 0 else None
-    return skinned, FrameSequence(frames, rate, skinned.faces)
+    anims = skinned.doc.gltf.animations
+    read = {**skinned.summary(), "animation": anims[index].name or f"animation {index}",
+            "animations": [a.name or f"animation {k}" for k, a in enumerate(anims)], "frames": int(len(frames)),
+            "warnings": []}
+    size = float(np.ptp(skinned.rest, axis=0).max())
+    motion = float(np.ptp(frames, axis=0).max()) if len(frames) > 1 else 0.0
+    if motion <= STATIC_MOTION * size:
+        read["warnings"].append(
+            f"{name}: animation '{read['animation']}' barely moves: no vertex moves more than {motion:.3g} over its "
+            f"{len(frames)} frame(s), {STATIC_MOTION:.1%} of the character's size {size:.3g} (a character-only "
+            "download holds a still pose; choose another animation with --animation)")
+    return skinned, FrameSequence(frames, rate, skinned.faces), read
 
 
 # -- segmentation from the weights ----------------------------------------------------------
@@ -342,15 +374,31 @@ def joint_part_map(skinned: SkinnedMesh, joint_parts: dict, source: str) -> tupl
     return part, parts
 
 
+def scheme_joint_parts(skinned: SkinnedMesh) -> dict | None:
+    """{joint: part} of the skeleton's naming scheme (solver.io.joint_names), its root joint on the hips where
+    the scheme does not name it; None for a skeleton of no known scheme."""
+    found = recognised_joint_parts(skinned.joint_names)
+    if found is None:
+        return None
+    mapping = dict(found[1])
+    root = skinned.joint_names[int(np.flatnonzero(skinned.joint_parents < 0)[0])]
+    mapping.setdefault(root, "hips")
+    return mapping
+
+
 def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, source: str = "joint_parts",
                         min_share: float = MIN_PART_AREA) -> dict:
     """A solver segmentation {"parts", "labels", "parents", "root"} from the skin weights.
 
-    Joints are grouped into parts by ``joint_parts`` ({joint name: part name}) if given, else by
+    Joints are grouped into parts by ``joint_parts`` ({joint name: part name}) if given, else by the naming
+    scheme of the skeleton where it is one the field uses (solver.io.joint_names: the bundled parts), else by
     ``hierarchy_groups`` (parts named after their top joint). Each vertex goes to the part whose joints hold the
     largest sum of its weights, then ``connected_labels`` makes every part one region. A part's parent is the
-    part of its top joint's parent joint; parts left with no vertex hand their children to their parent."""
+    part of its top joint's parent joint; parts left with no vertex hand their children to their parent (the
+    root's: the highest part left becomes the root)."""
     J = len(skinned.joint_names)
+    if joint_parts is None:
+        joint_parts = scheme_joint_parts(skinned)
     if joint_parts is not None:
         group, parts = joint_part_map(skinned, joint_parts, source)
     else:
@@ -374,13 +422,15 @@ def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, s
     root = int(group[np.flatnonzero(skinned.joint_parents < 0)[0]])
     present = set(np.unique(labels).tolist())
 
-    def kept(p):  # the nearest part at or above p that kept vertices
+    def depth(p):
+        return 0 if p not in parent else 1 + depth(parent[p])
+    if root not in present:  # the root joint's part carries no vertex (a hips bone weighting nothing)
+        root = min(present, key=lambda p: (depth(p), p))
+
+    def kept(p):  # the nearest part at or above p that kept vertices, else the root
         while p not in present and p in parent:
             p = parent[p]
-        return p
-    if root not in present:
-        raise InputError(skinned.name, f"the root joint's part '{parts[root]}' holds no vertex after the weights "
-                                       "are summed: give a joint_parts map")
+        return p if p in present else root
     kept_parts = sorted(present)
     compact = {p: k for k, p in enumerate(kept_parts)}
     labels = np.array([compact[p] for p in labels])
@@ -392,22 +442,42 @@ def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, s
     return seg
 
 
+@dataclass
+class AnimatedSource:
+    """A skinned, animated source as the solver takes it."""
+    rest: np.ndarray            # (n, 3) bind pose, welded
+    faces: np.ndarray           # (m, 3)
+    segmentation: object        # solver.segmentation.Segmentation
+    frames: FrameSequence
+    read: dict                  # what was read (read_animated_source's), with how the parts were found
+    skinned: SkinnedMesh
+
+
 def animated_source(data: bytes, name: str, fps: float | None = None, segmentation: bytes | None = None,
                     joint_parts: bytes | str | dict | None = None, limits: InputLimits = DEFAULT_LIMITS,
-                    segmentation_source: str = "segmentation", joint_parts_source: str = "joint_parts"):
-    """(rest (n, 3), faces (m, 3), Segmentation, FrameSequence) of a skinned, animated source: its bind pose, its
-    frames (at its keyframes, or at ``fps``), and the segmentation JSON if given, else the skin weights' parts
-    grouped by ``joint_parts`` (JSON {joint: part}) or by the hierarchy (weight_segmentation)."""
+                    segmentation_source: str = "segmentation", joint_parts_source: str = "joint_parts",
+                    mesh: str | None = None, animation: str | None = None) -> AnimatedSource:
+    """A skinned, animated source: its bind pose, its frames (an animation's keyframes, or at ``fps``), and the
+    segmentation JSON if given (labels for the file's vertices or the welded ones), else the skin weights' parts
+    grouped by ``joint_parts`` (JSON {joint: part}), the skeleton's naming scheme or the hierarchy
+    (weight_segmentation). ``mesh``, ``animation``: see read_animated_source."""
     from solver.io.limits import loads_json
     from solver.segmentation import load_segmentation
     if segmentation is not None and joint_parts is not None:
         raise InputError(joint_parts_source, f"give a {segmentation_source} or a joint -> part map, not both")
-    skinned, frames = read_animated_source(data, name, fps, limits)
+    skinned, frames, read = read_animated_source(data, name, fps, limits, mesh, animation)
     if segmentation is not None:
-        seg_data, source = segmentation, segmentation_source
+        seg_data, source = loads_json(segmentation, segmentation_source, "segmentation JSON"), segmentation_source
+        labels = seg_data.get("labels") if isinstance(seg_data, dict) else None
+        if isinstance(labels, list) and skinned.weld.seams and len(labels) == len(skinned.weld.of):
+            seg_data = {**seg_data, "labels": [labels[int(v)] for v in skinned.weld.first]}  # for the file's
+        read["parts_from"] = "segmentation"
     else:
         if isinstance(joint_parts, (bytes, str)):
             joint_parts = loads_json(joint_parts, joint_parts_source, "JSON object mapping joint names to parts")
+        found = None if joint_parts is not None else recognised_joint_parts(skinned.joint_names)
+        read["parts_from"] = "joint_parts" if joint_parts is not None else \
+            f"joint names ({found[0]})" if found is not None else "skin weights by the hierarchy"
         seg_data, source = weight_segmentation(skinned, joint_parts, joint_parts_source), name
     seg = load_segmentation(seg_data, len(skinned.rest), skinned.faces, source=source)
-    return skinned.rest, skinned.faces, seg, frames
+    return AnimatedSource(skinned.rest, skinned.faces, seg, frames, read, skinned)

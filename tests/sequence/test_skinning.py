@@ -2,6 +2,7 @@
 skinned anny (examples/skinned/walk_thin_to_big, tools/make_skinned.py) against anny's own posed meshes, the
 segmentation from its weights against the bundled one, the refusals, the command line and the service."""
 import json
+from dataclasses import replace
 
 import numpy as np
 import pygltflib
@@ -24,7 +25,7 @@ CHARACTER = SKINNED / "character.glb"
 
 @pytest.fixture(scope="module")
 def animated():
-    return read_animated_source(CHARACTER.read_bytes(), CHARACTER.name)
+    return read_animated_source(CHARACTER.read_bytes(), CHARACTER.name)[:2]
 
 
 def labels_by_name(seg: dict) -> np.ndarray:
@@ -44,7 +45,7 @@ def test_skinned_frames_equal_annys_own_posed_meshes(animated):
 
 def test_animation_sampled_at_a_given_fps(animated):
     _, keyframes = animated
-    skinned, at15 = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=15.0)
+    skinned, at15, _ = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=15.0)
     assert at15.fps == 15.0 and len(at15.frames) == 18  # 35/30 s at 15 fps: t = 0, 1/15, ..., 17/15
     # every other keyframe (up to the float32 keyframe times: 0.1 µm)
     assert np.abs(at15.frames - keyframes.frames[::2]).max() < 1e-6
@@ -59,14 +60,21 @@ def test_segmentation_from_skin_weights_matches_the_bundled_one(animated):
     mapped = weight_segmentation(skinned, json.loads((SKINNED / "joint_parts.json").read_text()))
     assert (labels_by_name(mapped) == labels_by_name(bundled)).mean() >= 0.95
     assert mapped["parents"] == bundled["parents"] and mapped["root"] == bundled["root"]
-    # the default grouping by the hierarchy refines the bundled parts: each of its parts lies in one of them
-    default = weight_segmentation(skinned)
+    # with no map, anny's joint names are recognised: the bundled parts, with no hand-written map
+    named = weight_segmentation(skinned)
+    assert (labels_by_name(named) == labels_by_name(mapped)).all() and named["parents"] == mapped["parents"]
+
+
+def test_an_unknown_skeleton_is_grouped_by_its_hierarchy(animated):
+    skinned, _ = animated
+    renamed = replace(skinned, joint_names=[f"bone{k:03d}" for k in range(len(skinned.joint_names))])
+    default = weight_segmentation(renamed)
     load_segmentation(default, len(skinned.rest), skinned.faces)  # a tree of touching parts
+    bundled = json.loads((SKINNED / "segmentation.json").read_text())
     ours, theirs = np.asarray(default["labels"]), labels_by_name(bundled)
     inside = sum(np.unique(theirs[ours == p], return_counts=True)[1].max() for p in np.unique(ours))
-    assert inside / len(ours) >= 0.99, inside / len(ours)
-    assert 17 <= len(default["parts"]) <= 30 and default["root"] == "root"
-    assert {"head", "wrist.L", "foot.R"} <= set(default["parts"])  # fingers, face joints, toes merged in
+    assert inside / len(ours) >= 0.99, inside / len(ours)  # each of its parts lies in one of the bundled ones
+    assert 17 <= len(default["parts"]) <= 30 and default["root"] == "bone000"
 
 
 def test_the_skinned_example_passes_the_gltf_validator():
@@ -155,7 +163,7 @@ def test_the_skinned_example_runs_end_to_end_through_the_cli(tmp_path, capsys):
     assert points.GetTimeSamples() == [0.0, 1.0, 2.0, 3.0] and len(points.Get(0)) == 13718
     # the big target's shape (its edge lengths), the walk's motion (where the source frame has gone)
     result = np.array(points.Get(3), dtype=np.float64)
-    skinned, seq = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=3.0)
+    skinned, seq, _ = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name, fps=3.0)
     target = read_mesh(SKINNED / "target_rest.glb")[0]
     edges = np.concatenate([skinned.faces[:, [0, 1]], skinned.faces[:, [1, 2]], skinned.faces[:, [2, 0]]])
 
