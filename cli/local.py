@@ -176,7 +176,7 @@ def cmd_run_sequence(args) -> int:
                   "target_rest": (case.target_rest, case.faces) if target is None else mesh_arrays(target)}
         inputs = validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
     elif args.source_animated is not None:
-        inputs, frames, read = animated_files(args)
+        inputs, frames, read = animated_files(args, seq)
     else:
         inputs, frames = sequence_files(args)
     inputs, target_fit = fit_target(inputs, options)
@@ -216,9 +216,9 @@ def sequence_files(args) -> tuple[TransferInputs, object]:
     return validate_inputs(meshes, args.segmentation.read_bytes(), args.segmentation.name, target), frames
 
 
-def animated_files(args) -> tuple[TransferInputs, object, dict]:
+def animated_files(args, seq) -> tuple[TransferInputs, object, dict]:
     """The inputs, the frames and what was read of ``run --source-animated``: the skinned file's bind pose and
-    skinned animation (solver.io.skinning; --mesh, --animation), its segmentation (--segmentation, --joint-parts
+    skinned animation (solver.io.skinning; the SequenceOptions ``seq``'s mesh and animation), its segmentation (--segmentation, --joint-parts
     or the skin weights'), the target from --target-rest (with its visual, of any topology). Prints one line of
     what was read, and its warnings on stderr."""
     from solver.io.skinning import animated_source
@@ -237,7 +237,7 @@ def animated_files(args) -> tuple[TransferInputs, object, dict]:
         None if args.joint_parts is None else args.joint_parts.read_bytes(),
         segmentation_source=args.segmentation.name if args.segmentation else "segmentation",
         joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts",
-        mesh=args.mesh, animation=args.animation)
+        mesh=seq.mesh, animation=seq.animation)
     read = source.read
     print(f"{name}: '{read['character']}', {len(read['meshes'])} mesh(es), {read['vertices']} vertices "
           f"({read['seam_copies_welded']} seam copies welded), {read['pieces']} piece(s), {read['joints']} joints, "
@@ -282,9 +282,15 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
     report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report()}
     if read is not None:
         report["source_read"] = read
-    if args.report is not None:
-        from solver.sequence.metrics import temporal_quality
+    if args.report is not None:  # measured on the frames as delivered, as the service's report is
+        from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+        from solver.sequence.solve import with_sequence_ground
         report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)
+        measured = [k for k in range(len(result.frames)) if seq.quality_every and k % seq.quality_every == 0]
+        per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
+                                  inputs.segmentation.to_json(), frames.frames, result.frames,
+                                  with_sequence_ground(options, result.ground), measured)
+        report["quality"] = {"summary": summarise(per_frame), "per_frame": per_frame}
         write_bytes_atomic(args.report, json.dumps(report, indent=1, default=float).encode())
     per = report["seconds_per_frame"]
     print(f"{args.out}: {len(result.frames)} frames at {result.fps:g} fps, {result.seconds:.1f} s "

@@ -116,8 +116,10 @@ def submission(args) -> tuple[dict, dict]:
     animated = args.source_animated is not None
     if flags and args.source_frames is None and not animated and args.example is None:
         raise InputError(", ".join(flags), "only with --source-frames, --source-animated (or a sequence --example)")
-    if args.joint_parts is not None and not animated:
-        raise InputError("--joint-parts", "only with --source-animated (it groups a skin's joints into parts)")
+    for flag in ("joint_parts", "mesh", "animation"):
+        if getattr(args, flag) is not None and not animated:
+            raise InputError(f"--{flag.replace('_', '-')}", "only with --source-animated (a skinned file's "
+                                                            "joints, characters and animations)")
     if flags:
         data["sequence"] = json.dumps(sequence_options(args).model_dump(mode="json", exclude_unset=True))
     if args.example:

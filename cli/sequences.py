@@ -17,7 +17,7 @@ from solver.sequence.solve import SequenceOptions
 
 # flag (its argparse dest) -> the SequenceOptions field it sets
 FLAG_FIELDS = {"fps": "fps", "cutoff": "cutoff_hz", "chunk_frames": "chunk_frames",
-               "warm_iters": "warm_max_iterations"}
+               "warm_iters": "warm_max_iterations", "mesh": "mesh", "animation": "animation"}
 
 
 def _default(field: str):

@@ -140,8 +140,7 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
         return (validate_inputs(meshes, case.segmentation, "example"),
                 FrameSequence(case.frames, case.fps, case.faces))
     if ANIMATED_FIELD in record.files:
-        animated = _animated_source(folder, record, limits, fps if fps is not None else
-                                    ((record.sequence or {}).get("options") or {}).get("fps"))
+        animated = _animated_source(folder, record, limits, fps)
         V_sr, F, frames = animated.rest, animated.faces, animated.frames
         segmentation, source = animated.segmentation.to_json(), ANIMATED_FIELD
     else:
@@ -169,15 +168,18 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
 
 
 def _animated_source(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
-    """The source_animated job's skinned file as the solver takes it (solver.io.skinning.animated_source)."""
+    """The source_animated job's skinned file as the solver takes it (solver.io.skinning.animated_source), at
+    ``fps`` or its sequence options' (fps, mesh, animation)."""
     from solver.io.skinning import animated_source
+    chosen = (record.sequence or {}).get("options") or {}
     inputs = folder / "inputs"
     name = record.files[ANIMATED_FIELD]
     optional = {f: (inputs / record.files[f]).read_bytes() if f in record.files else None
                 for f in ("segmentation", JOINT_PARTS_FIELD)}
     try:
-        return animated_source((inputs / name).read_bytes(), name, fps, optional["segmentation"],
-                               optional[JOINT_PARTS_FIELD], limits)
+        return animated_source((inputs / name).read_bytes(), name, fps if fps is not None else chosen.get("fps"),
+                               optional["segmentation"], optional[JOINT_PARTS_FIELD], limits,
+                               mesh=chosen.get("mesh"), animation=chosen.get("animation"))
     except InputError as exc:
         raise (renamed(exc, ANIMATED_FIELD) if exc.source == name else exc) from None
 

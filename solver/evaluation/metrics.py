@@ -30,6 +30,7 @@ for meshes in metres, the project's convention); ratios in percent.
 """
 from dataclasses import dataclass
 
+import igl
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -40,6 +41,7 @@ from solver.terms.contact_groups import (ContactGroup, chosen_groups, group_summ
                                          held_part_pairs, surface_retreat)
 from solver.terms.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
+from solver.fit.pieces import rigid_pieces
 from solver.fit.pose import part_motions
 from solver.segmentation import PartGeometry, Segmentation, part_geometry
 from solver.terms.shape import edge_lengths
@@ -61,7 +63,7 @@ class MetricSetup:
     options hold; contacts: the held ones; up (3,);
     ground height or None, the character's height, contact threshold t and
     seam margin, in input units; target_edges (e,) and target_volumes (k,) of
-    target_rest.
+    target_rest; piece_edges: the indices of each rigid piece's edges among them (solver.fit.pieces).
     """
     faces: np.ndarray
     labels: np.ndarray
@@ -81,6 +83,13 @@ class MetricSetup:
     margin: float
     target_edges: np.ndarray
     target_volumes: np.ndarray
+    piece_edges: tuple
+
+
+def piece_edges(F: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """Each rigid piece's edges (solver.fit.pieces), as indices into edge_lengths' edges of F."""
+    E = igl.edges(F)
+    return tuple(np.flatnonzero(np.isin(E, p).all(axis=1)) for p in rigid_pieces(F, n))
 
 
 def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetup:
@@ -101,7 +110,8 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
                        source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=held_contacts(recorded, groups),
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
-                       target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts))
+                       target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts),
+                       piece_edges=piece_edges(F, len(inputs.source_rest)))
 
 
 def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:
@@ -159,9 +169,12 @@ def shape_metrics(V: np.ndarray, setup: MetricSetup) -> dict:
     """Relative edge-length error against target_rest (mean, p95) and per-part volume error (mean, max), in %."""
     edge = np.abs(edge_lengths(V, setup.faces) / setup.target_edges - 1.0) * 100
     vol = np.abs(part_volumes(V, setup.geo, len(setup.parts)) / setup.target_volumes - 1.0) * 100
+    # a rigid piece's stretch: the mean edge error over its own edges, of the piece that stretched most
+    piece_edges = [edge[e].mean() for e in setup.piece_edges]
     return {"edge_error_mean_pct": float(edge.mean()), "edge_error_p95_pct": float(np.percentile(edge, 95)),
             "volume_error_mean_pct": float(vol.mean()), "volume_error_max_pct": float(vol.max()),
-            "volume_error_worst_part": setup.parts[int(np.argmax(vol))]}
+            "volume_error_worst_part": setup.parts[int(np.argmax(vol))], "pieces": len(setup.piece_edges),
+            "pieces_edge_error_max_pct": float(max(piece_edges)) if piece_edges else None}
 
 
 def pose_error(V: np.ndarray, reference: np.ndarray) -> dict:

@@ -40,6 +40,20 @@ def outward_displacements(V: np.ndarray, pens: Penetrations, clearance: float, u
     return vertex[first], move[first]
 
 
+def yielding_surfaces(V: np.ndarray, pens: Penetrations, fixed: np.ndarray, clearance: float
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """For the vertices of ``pens`` that are ``fixed`` (a rigid piece's, which cannot move), the corners of the
+    face each is inside of and the displacement (p, 3) that takes that face ``clearance`` past the vertex:
+    the surface pressed by a piece yields instead of the piece. Corners that are fixed themselves stay."""
+    stuck = np.flatnonzero(fixed[pens.vertex])
+    q = np.einsum("mk,mkj->mj", pens.bary[stuck], V[pens.faces[stuck]])
+    back = V[pens.vertex[stuck]] - q
+    back += clearance * back / np.maximum(np.linalg.norm(back, axis=1, keepdims=True), 1e-300)
+    corners, moves = pens.faces[stuck].ravel(), np.repeat(back, 3, axis=0)
+    free = ~fixed[corners]
+    return corners[free], moves[free]
+
+
 def neighbourhood(adjacency: sp.csr_matrix, V: np.ndarray, seeds: np.ndarray, radius: float) -> np.ndarray:
     """(n,) bool: the vertices connected to ``seeds`` through mesh edges without leaving ``radius``
     of the nearest seed."""
@@ -75,19 +89,28 @@ def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndar
 
 def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
                          clearance: float, radius: float, up: np.ndarray, ground: float | None,
-                         tolerance: float = 0.0, allowed: np.ndarray | None = None) -> tuple[np.ndarray, Penetrations]:
+                         tolerance: float = 0.0, allowed: np.ndarray | None = None,
+                         fixed: np.ndarray | None = None) -> tuple[np.ndarray, Penetrations]:
     """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
     below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following; and the
     penetrations left at it (none unless ROUNDS did not suffice).
 
     Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
     depth (inside a part or below the ground) that counts as touching, not inside;
-    allowed (k, n): depths the pairs may have (solver.terms.inside.rest_overlaps).
+    allowed (k, n): depths the pairs may have (solver.terms.inside.rest_overlaps); fixed (n,) bool: vertices
+    that keep their place (rigid pieces, solver.fit.pieces): what is inside one moves out of it, and the
+    surface one is inside of moves back past it (yielding_surfaces).
     """
     adjacency = vertex_adjacency(F, len(V))
     for round_ in range(ROUNDS + 1):
         pens = find_penetrations(V, geo, testable, method, allowed).deeper_than(tolerance)
         seeds, moves = outward_displacements(V, pens, clearance, up, ground, tolerance)
+        if fixed is not None and fixed[seeds].any():
+            corners, backs = yielding_surfaces(V, pens, fixed, clearance)
+            keep = ~fixed[seeds]
+            seeds, moves = np.concatenate([seeds[keep], corners]), np.concatenate([moves[keep], backs])
+            first = smallest_per_vertex(seeds, -np.linalg.norm(moves, axis=1))
+            seeds, moves = seeds[first], moves[first]
         if len(seeds) == 0 or round_ == ROUNDS:
             return V, pens
         deepest = float(np.linalg.norm(moves, axis=1).max())

@@ -26,6 +26,7 @@ from solver.options import TransferOptions
 from solver.fit.chebyshev import Chebyshev
 from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, free_turn_prior, held_rows, part_motions,
                              pose_deviation, pose_model, pose_step, prior_metric)
+from solver.fit.pieces import place_rigidly, rigid_pieces
 from solver.fit.resolve import resolve_penetrations
 from solver.rows import squared_norms
 from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
@@ -190,7 +191,7 @@ class Template:
     target_overlap (k, n): how deep each of them is inside its part in
     target_rest (solver.terms.inside.rest_overlaps), the depth no pose has to undo;
     retreat (n,): how much thinner the target is at each vertex (solver.terms.contact_groups.surface_retreat),
-    what tells a pose's girth contacts.
+    what tells a pose's girth contacts; pieces: the rigid pieces' vertices (solver.fit.pieces).
     """
     options: TransferOptions
     faces: np.ndarray
@@ -208,6 +209,7 @@ class Template:
     rest_volumes: np.ndarray
     model: PoseModel
     weights: ContactWeights
+    pieces: tuple
     seconds: float
 
 
@@ -241,7 +243,7 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
                     target_volumes=part_volumes(target, geo, seg.n_parts),
                     rest_volumes=part_volumes(rest, geo, seg.n_parts),
                     model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
-                    seconds=time.perf_counter() - tic)
+                    pieces=rigid_pieces(faces, len(rest)), seconds=time.perf_counter() - tic)
 
 
 def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
@@ -300,11 +302,16 @@ def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
 
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
     """The last step of a transfer (solver.fit.resolve) on V (n, 3) in height units, with the pose's testable
-    (part, vertex) pairs and ground height (height units or None): (V, the penetrations left)."""
+    (part, vertex) pairs and ground height (height units or None): (V, the penetrations left). The rigid
+    pieces are put back to their shape first (solver.fit.pieces) and stay there: what is inside one moves out."""
     t = template.options.contact_threshold_ratio
+    V = place_rigidly(V, template.target_rest, template.pieces)
+    fixed = np.zeros(len(V), bool)
+    for piece in template.pieces:
+        fixed[piece] = True
     return resolve_penetrations(V, template.faces, template.geometry, testable, template.options.inside_test,
                                 RESOLVE_CLEARANCE * t, RESOLVE_RADIUS * t, template.up, ground, DEPTH_TOLERANCE,
-                                template.target_overlap)
+                                template.target_overlap, fixed)
 
 
 def pose_contacts(rest: np.ndarray, pose: np.ndarray, faces: np.ndarray, seg: Segmentation, geo: PartGeometry,
@@ -464,6 +471,8 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                 volumes = part_volumes(V, geo, seg.n_parts)
             gap = VolumeGap(volumes, target_volumes, V, geo, seg.labels, o.gamma_volume)
             V = shape.step(V, aux, o.epsilon, gap)
+        if tp.pieces:  # rigid pieces back to their shape: what presses on one yields, not the piece
+            V = place_rigidly(V, tp.target_rest, tp.pieces)
         tic = clock.add("vertex_step", tic)
         # 2. one step on the rigid pose of the part tree for the contact energy
         since += 1

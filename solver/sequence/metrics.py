@@ -24,6 +24,7 @@ HEADLINES = (
     ("ground_kept_fraction", ("contacts", "ground_kept_fraction"), min),
     ("edge_error_mean_pct", ("shape", "edge_error_mean_pct"), max),
     ("volume_error_mean_pct", ("shape", "volume_error_mean_pct"), max),
+    ("pieces_edge_error_max_pct", ("shape", "pieces_edge_error_max_pct"), max),
 )
 
 

@@ -63,6 +63,12 @@ class SequenceOptions(BaseModel):
 
     fps: float | None = Field(None, gt=0, le=1000, description=(
         "Frame rate of the sequence; unset: the file's own (glTF animation), else 30."))
+    animation: str | None = Field(None, min_length=1, max_length=200, description=(
+        "A skinned, animated source (source_animated): the animation to retarget, by name or index; unset: "
+        "its first (the report's source_read lists them)."))
+    mesh: str | None = Field(None, min_length=1, max_length=200, description=(
+        "A skinned, animated source holding several characters: the one to read, by its skin's, a mesh's or "
+        "a node's name (the refusal of a file with several lists them)."))
     warm_start: bool = Field(True, description=(
         "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
         "(false: every frame starts cold from its source frame, with the full iteration budget)."))

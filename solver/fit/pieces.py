@@ -1,0 +1,36 @@
+"""Rigid pieces: the connected components of a character other than its skin (armour plates, robot shells, a
+belt, buttons, eyes) keep their shape exactly.
+
+The iteration moves a piece with the skin it is bridged to (solver.terms.components), and its shape term
+lets it bend a little with that skin (1-2 % of its edges' lengths on an armoured body). The last step puts each
+piece back to its rest shape in the target, at the rigid motion that fits where the iteration left it best
+(least squares, Kabsch): it keeps the piece's place and turn and drops its bending.
+"""
+import numpy as np
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial.transform import Rotation
+
+from solver.terms.shape import vertex_adjacency
+
+
+def rigid_pieces(faces: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """The vertex indices of every edge-connected component of ``faces`` (m, 3) over n vertices but the largest
+    (the skin), in the order of their first vertex; vertices on no face are no piece."""
+    count, comp = connected_components(vertex_adjacency(faces, n), directed=False)
+    on_face = np.zeros(n, bool)
+    on_face[faces.ravel()] = True
+    skin = np.bincount(comp[on_face], minlength=count).argmax()
+    pieces = [np.flatnonzero((comp == c) & on_face) for c in range(count) if c != skin]
+    return tuple(sorted((p for p in pieces if len(p) >= 3), key=lambda p: p[0]))
+
+
+def place_rigidly(V: np.ndarray, rest: np.ndarray, pieces: tuple[np.ndarray, ...]) -> np.ndarray:
+    """(n, 3): V with each piece's vertices replaced by its ``rest`` shape (n, 3) under the rigid motion
+    (rotation about its centroid, then translation) that best fits its vertices in V."""
+    out = V.copy()
+    for piece in pieces:
+        here, there = V[piece], rest[piece]
+        c_here, c_there = here.mean(0), there.mean(0)
+        turn, _ = Rotation.align_vectors(here - c_here, there - c_there)
+        out[piece] = turn.apply(there - c_there) + c_here
+    return out

@@ -1,0 +1,68 @@
+"""The bundled studio-like characters end to end, with the defaults and no map (examples/studio/, made by
+tools/make_studio.py): a Mixamo-named, T-posed, centimetre, seam-split, armoured skinned character's animation
+onto a differently shaped one of the same kind, and the reverse; measured on the frames as delivered."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import cli
+from service_helpers import REPO
+from solver.io.meshes import read_mesh
+from solver.io.sequences import read_sequence
+from solver.io.skinning import animated_source
+
+STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
+TOUCH = 0.005  # m: a hand this close to the torso (vertex to vertex) lies on it
+
+
+@pytest.fixture(scope="module", params=[("character.glb", "target.glb", None), ("target.glb", "character.glb",
+                                                                                   "HandOnHip")],
+                ids=["thin_to_big", "big_to_thin"])
+def delivered(request, tmp_path_factory):
+    """(source file, animation, target file, the result's frames, the report) of one direction."""
+    source, target, animation = request.param
+    out = tmp_path_factory.mktemp("studio")
+    (out / "seq.json").write_text(json.dumps({"quality_every": 4}))
+    args = ["run", "--source-animated", str(STUDIO / source), "--target-rest", str(STUDIO / target),
+            "--sequence-options", str(out / "seq.json"), "--out", str(out / "result.glb"),
+            "--report", str(out / "report.json"), "--quiet"]
+    assert cli.main(args + (["--animation", animation] if animation else [])) == 0
+    return (source, animation, target, read_sequence(out / "result.glb").frames,
+            json.loads((out / "report.json").read_text()))
+
+
+def test_the_result_is_on_the_targets_own_vertices(delivered):
+    source, _, target, frames, report = delivered
+    V, _ = read_mesh(STUDIO / target)
+    assert frames.shape == (24, len(V), 3)
+    assert report["target_fit"]["seam_split"] and report["source_read"]["parts_from"] == "joint names (mixamo)"
+
+
+def test_pieces_stay_rigid_and_nothing_is_inside_anything(delivered):
+    summary = delivered[4]["quality"]["summary"]
+    assert summary["pieces_edge_error_max_pct"]["worst"] <= 0.5
+    assert summary["penetration_max_depth_mm"]["worst"] <= 1.0  # no vertex more than 1 mm inside another part
+    assert summary["below_ground_vertices"]["worst"] == 0 and summary["ground_kept_fraction"]["worst"] == 1.0
+
+
+def test_the_feet_stay_and_the_motion_is_as_smooth_as_the_sources(delivered):
+    temporal = delivered[4]["temporal"]
+    assert temporal["foot_sliding_mm"]["max"] <= 1.0
+    assert temporal["smoothness_ratio"] <= 1.2
+
+
+def test_the_hand_on_the_hip_is_kept(delivered):
+    source, animation, _, frames, _ = delivered
+    src = animated_source((STUDIO / source).read_bytes(), source, animation=animation)
+    parts, labels = src.segmentation.parts, np.asarray(src.segmentation.labels)
+    hand, torso = labels == parts.index("hand_r"), np.isin(labels, [parts.index("hips"), parts.index("belly")])
+    result = frames[:, src.skinned.weld.first]  # the welded template's vertices of the delivered frames
+
+    def gap(V):
+        return cKDTree(V[torso]).query(V[hand])[0].min()
+    touching = [k for k in range(len(frames)) if gap(src.frames.frames[k]) < TOUCH]
+    assert len(touching) >= 12  # from frame 8 on, the hand lies on the hip
+    assert max(gap(result[k]) for k in touching) < TOUCH
+    assert gap(result[0]) > 0.1  # and it was not there before
