@@ -144,7 +144,8 @@ def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: s
         animated = record.files.get("source_animated")
         if name is None and field == "source_rest" and animated is not None:  # a skinned source: its bind pose
             from solver.io.skinning import read_skinned
-            skinned = read_skinned((folder / "inputs" / animated).read_bytes(), animated, limits)
+            chosen = ((record.sequence or {}).get("options") or {}).get("mesh")  # the character the job reads
+            skinned = read_skinned((folder / "inputs" / animated).read_bytes(), animated, limits, chosen)
             return mesh_bytes(skinned.rest, skinned.faces, "glb")
         if name is None:  # e.g. a sequence job has source_frames instead of source_pose; only a case has a naive
             raise InputError(field, f"this job has no {field} input")

@@ -234,7 +234,7 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
     seq = resolve_sequence_options(form.text.get(SEQUENCE_TEXT))
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
-                       kind="sequence")
+                       kind="sequence", sequence={"options": seq.model_dump(mode="json")})  # read as the job will
     inputs, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)

@@ -12,6 +12,8 @@ from scipy.spatial.transform import Rotation
 
 from solver.terms.shape import vertex_adjacency
 
+RIGID_TOLERANCE = 1e-9  # of a piece's size: closer to its shape than this, a piece is left as it is
+
 
 def rigid_pieces(faces: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
     """The vertex indices of every edge-connected component of ``faces`` (m, 3) over n vertices but the largest
@@ -32,5 +34,8 @@ def place_rigidly(V: np.ndarray, rest: np.ndarray, pieces: tuple[np.ndarray, ...
         here, there = V[piece], rest[piece]
         c_here, c_there = here.mean(0), there.mean(0)
         turn, _ = Rotation.align_vectors(here - c_here, there - c_there)
-        out[piece] = turn.apply(there - c_there) + c_here
+        placed = turn.apply(there - c_there) + c_here
+        # a piece already in its shape keeps its exact coordinates (what does not move is not rounded)
+        if np.abs(placed - here).max() > RIGID_TOLERANCE * np.ptp(there, axis=0).max():
+            out[piece] = placed
     return out

@@ -283,18 +283,14 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         if loaded is None:
             raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: "
                                    f"{str(exc)[:300]})") from None
+    meshes = [loaded]
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]
         if not meshes:
             raise InputError(name, "contains no triangle mesh")
         loaded = meshes[0]
     if ext in ("glb", "gltf"):  # the file's character, node transforms and skin applied (solver.io.gltf_scene)
-        from solver.io.skinning import character_mesh
-        V, F, primitives = character_mesh(data, name, limits)
-        if primitives == 1 and len(V) == len(loaded.vertices) and np.array_equal(F, loaded.faces):
-            loaded.vertices = V  # one primitive: trimesh's reading of it keeps its visual
-        else:
-            loaded = trimesh.Trimesh(vertices=V, faces=F, process=False)
+        loaded = _character_trimesh(data, name, limits, meshes)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(name, "contains no triangle faces")
     check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")
@@ -305,6 +301,20 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
             raise InputError(name, f"{in_file} vertices in the file but {len(loaded.vertices)} after loading "
                                    "(per-corner UVs or normals split them); export without UVs/normals")
     return loaded
+
+
+def _character_trimesh(data: bytes, name: str, limits: InputLimits, meshes: list) -> trimesh.Trimesh:
+    """The character of a glTF file (solver.io.skinning.character_mesh) as a trimesh.Trimesh, with the visual of
+    trimesh's reading of it where that reading holds the same primitives in the same order (several materials
+    packed into one, as trimesh.util.concatenate does); geometry only otherwise."""
+    from solver.io.skinning import character_mesh
+    V, F, primitives = character_mesh(data, name, limits)
+    if len(meshes) == primitives:
+        joined = meshes[0] if primitives == 1 else trimesh.util.concatenate(meshes)
+        if len(joined.vertices) == len(V) and np.array_equal(np.asarray(joined.faces), F):
+            joined.vertices = V
+            return joined
+    return trimesh.Trimesh(vertices=V, faces=F, process=False)
 
 
 def write_mesh(path, V: np.ndarray, F: np.ndarray, visual=None) -> None:

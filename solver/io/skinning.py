@@ -249,7 +249,19 @@ def animation_times(skinned: SkinnedMesh, fps: float | None = None, animation: i
 
 def joint_matrices(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) -> np.ndarray:
     """(F, J, 4, 4) skinning matrices G_j(t) · IBM_j of the joints at ``times`` (s): each node's rest TRS with the
-    animation's channels over it, composed down the node tree."""
+    animation's channels over it (animated_trs), composed down the node tree."""
+    return skinning_matrices(skinned, animated_trs(skinned, times, animation))
+
+
+def skinning_matrices(skinned: SkinnedMesh, trs: list) -> np.ndarray:
+    """(F, J, 4, 4) skinning matrices G_j · IBM_j of every node's local (translation, rotation, scale) ``trs``
+    (animated_trs's), composed down the node tree."""
+    return skinned.doc.world_matrices(trs)[:, skinned.joint_nodes] @ skinned.inverse_bind[None]
+
+
+def animated_trs(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) -> list:
+    """Every node's local [translation (F, 3), rotation xyzw (F, 4), scale (F, 3)] at ``times`` (s): its rest
+    TRS with the animation's channels over it, each interpolated as its sampler says."""
     doc, name = skinned.doc, skinned.name
     nodes, F = doc.gltf.nodes, len(times)
     trs = [[np.tile(x, (F, 1)) for x in local_trs(node)] for node in nodes]
@@ -274,7 +286,7 @@ def joint_matrices(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) 
         raise
     except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise malformed(name, "animation", exc) from None
-    return doc.world_matrices(trs)[:, skinned.joint_nodes] @ skinned.inverse_bind[None]
+    return trs
 
 
 def skin_frames(skinned: SkinnedMesh, matrices: np.ndarray) -> np.ndarray:

@@ -79,6 +79,10 @@ class SequenceOptions(BaseModel):
     warm_max_iterations: int = Field(3, ge=1, le=WARM_ITERATIONS_MAX, description=(
         "Iteration cap of a warm-started frame (it starts near its result; more iterations let a chain drift "
         "from what a cold solve of the frame gives, see docs/sequences.md)."))
+    warm_verify_kept: float = Field(0.1, ge=0, le=1, description=(
+        "A warm-started frame that holds fewer than this share of its contact pairs within t (a contact's "
+        "onset: three iterations do not bring a hand the further way onto a bigger body) is solved on from its "
+        "result with a cold frame's iteration budget; 0: never."))
     warm_final_pose_steps: int = Field(1, ge=0, le=50, description=(
         "final_pose_steps of a warm-started frame (what they leave inside a part, the last step moves out on "
         "the delivered frames)."))
@@ -346,6 +350,11 @@ def solve_frames(template: Template, frames: np.ndarray, seq: SequenceOptions | 
 
         result = solve_pose(warm_tp if warm else cold_tp, source, progress=step, start=start, pins=pins,
                             previous=previous if warm else None)
+        if warm and result.contacts["pairs_within_t"] < seq.warm_verify_kept * result.contacts["pairs"]:
+            again = solve_pose(cold_tp, source, progress=step, start=result.vertices, pins=pins, previous=result)
+            again.iterations += result.iterations
+            again.seconds += result.seconds
+            result = again
         previous = result
         out[f] = result.vertices
         previous_contacts = contacts_now

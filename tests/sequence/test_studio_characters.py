@@ -66,3 +66,27 @@ def test_the_hand_on_the_hip_is_kept(delivered):
     assert len(touching) >= 12  # from frame 8 on, the hand lies on the hip
     assert max(gap(result[k]) for k in touching) < TOUCH
     assert gap(result[0]) > 0.1  # and it was not there before
+
+
+def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, one_worker):
+    """The API's ``sequence`` ``animation`` picks the clip of a file holding two (Idle, HandOnHip); a name the
+    file does not hold is refused at submit, naming the field and listing the clips."""
+    from sequence_helpers import FAST
+    from service_helpers import wait_status
+    files = {"source_animated": ("big.glb", (STUDIO / "target.glb").read_bytes()),
+             "target_rest": ("thin.glb", (STUDIO / "character.glb").read_bytes())}
+    sequence = {"animation": "HandOnHip", "fps": 4, "warm_max_iterations": 1, "warm_min_iterations": 1,
+                "quality_every": 0}
+    r = client.post("/v1/jobs", files=files, data={"options": json.dumps({**FAST, "max_iterations": 3}),
+                                                   "sequence": json.dumps(sequence)})
+    assert r.status_code == 202, r.text
+    assert r.json()["frames"] == 4  # HandOnHip at 4 fps, not Idle's two keys
+    done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
+    assert done["status"] == "finished", done
+    result = client.get(done["links"]["result_glb"])
+    frames = read_sequence(result.content, "result.glb").frames
+    assert frames.shape == (4, len(read_mesh(STUDIO / "character.glb")[0]), 3)
+    r = client.post("/v1/jobs", files=files, data={"sequence": json.dumps({"animation": "Run"})})
+    assert r.status_code == 422
+    detail = r.json()["detail"]
+    assert detail["field"] == "source_animated" and "'Idle', 'HandOnHip'" in detail["reason"]
