@@ -27,8 +27,7 @@ from solver.io.sequences import read_sequence
 from solver.io.skinning import (animated_source, animated_trs, animation_index, animation_times, read_skinned,
                                 skin_frames, skinning_matrices)
 from solver.options import TransferOptions
-from solver.sequence.metrics import frame_quality, summarise, temporal_quality
-from solver.sequence.solve import ground_contacts
+from solver.sequence.metrics import sequence_quality
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIO = ROOT / "examples" / "studio" / "hand_on_hip_knee_bend"
@@ -70,18 +69,12 @@ def hand_gaps(source, frames: np.ndarray) -> tuple[list[int], list[float]]:
 
 
 def measured(source, target_rest: np.ndarray, frames: np.ndarray) -> dict:
-    """Every frame's quality (frame_quality), the temporal figures over the source's ground contacts held from
-    one frame to the next, and the hand's gap (hand_gaps)."""
-    ground = float(source.frames.frames[:, :, 1].min())
-    options = TransferOptions(up="y", ground=ground)
-    per_frame = frame_quality(source.rest, target_rest, source.faces, source.segmentation.to_json(),
-                              source.frames.frames, frames, options)
+    """sequence_quality of every frame, and the hand's gap (hand_gaps)."""
+    options = TransferOptions(up="y", ground=float(source.frames.frames[:, :, 1].min()))
+    quality = sequence_quality(source.rest, target_rest, source.faces, source.segmentation.to_json(),
+                               source.frames.frames, frames, options)
     touching, gaps = hand_gaps(source, frames)
-    t = options.contact_threshold_ratio * float(np.ptp(source.rest[:, 1]))
-    on_ground = np.stack([ground_contacts(f, np.array([0.0, 1.0, 0.0]), ground, t) for f in source.frames.frames])
-    pins = on_ground & np.roll(on_ground, 1, axis=0)
-    pins[0] = False
-    return {"summary": summarise(per_frame), "temporal": temporal_quality(source.frames.frames, frames, pins, "y"),
+    return {"summary": quality["summary"], "temporal": quality["temporal"],
             "hand_gap_mm": {"frames": len(touching), "max": max(gaps) if gaps else None,
                             "mean": float(np.mean(gaps)) if gaps else None}}
 

@@ -1,6 +1,6 @@
 """The ``shape-transfer`` command line.
 
-Local commands (run, contacts, evaluate) call the solver directly; remote commands
+Local commands (run, contacts, evaluate, segment, export-frame) call the solver directly; remote commands
 (submit, status, download) talk to the HTTP service. Invalid input exits 2
 with one line on stderr.
 """
@@ -15,12 +15,13 @@ EXIT_INVALID = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cli import contacts, evaluate, local, remote
+    from cli import character, contacts, evaluate, local, remote
     parser = argparse.ArgumentParser(prog="shape-transfer", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     local.register(sub)
     contacts.register(sub)
     evaluate.register(sub)
+    character.register(sub)
     remote.register(sub)
     return parser
 

@@ -9,7 +9,9 @@ from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.deformation_transfer import deformation_transfer
 from solver.io.meshes import read_mesh, write_bytes_atomic
 from solver.evaluation.metrics import evaluate_case, metric_setup
+from solver.errors import InputError
 from solver.io.validate import check_same_template
+from solver.options import TransferOptions
 
 # (column title, how to read it from an evaluate_case report)
 COLUMNS = (
@@ -75,13 +77,28 @@ def register(sub) -> None:
     legend = "\n".join(f"  {title}: {meaning}" for title, meaning in COLUMNS)
     ev = sub.add_parser("evaluate", help="quality measures of a result on a bundled case, beside the baselines",
                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=f"columns:\n{legend}")
-    ev.add_argument("case_dir", type=Path, help="a bundled example folder")
-    ev.add_argument("result", type=Path, help="the result mesh (.ply, .obj, .glb), same vertex order")
+    ev.add_argument("paths", nargs="+", type=Path, metavar="[CASE_DIR] RESULT",
+                    help="a bundled example folder and its result mesh (.ply, .obj, .glb, same vertex order); or "
+                         "an animated result (.glb, .npz, .zip) alone, with --source-animated and --target-rest")
+    ev.add_argument("--source-animated", type=Path, help="the skinned, animated source the result was made from")
+    ev.add_argument("--target-rest", type=Path, help="its target: the source's layout (its template, or the same "
+                                                     "file layout split along its seams)")
+    ev.add_argument("--mesh", help="with --source-animated: the character, where the file holds several")
+    ev.add_argument("--animation", help="with --source-animated: the animation the result retargets")
+    ev.add_argument("--fps", type=float, help="with --source-animated: the rate it was sampled at")
     ev.add_argument("--json", type=Path, help="write every measure of every method here")
     ev.set_defaults(func=cmd_evaluate)
 
 
 def cmd_evaluate(args) -> int:
+    if args.source_animated is not None:
+        if len(args.paths) != 1:
+            raise InputError("command line", "with --source-animated give the result alone, not a case folder")
+        return evaluate_animated(args)
+    if len(args.paths) != 2:
+        raise InputError("command line", "give a bundled case folder and its result, or --source-animated, "
+                                         "--target-rest and the result")
+    args.case_dir, args.result = args.paths
     case = load_case(args.case_dir)
     V, F = read_mesh(args.result)
     check_same_template({"case.npz": (case.meshes["source_pose"], case.faces), args.result.name: (V, F)})
@@ -96,4 +113,55 @@ def cmd_evaluate(args) -> int:
                        [[name, *summary_row(r)] for name, r in reports.items()]))
     if args.json is not None:
         write_bytes_atomic(args.json, json.dumps({"case": case.name, "methods": reports}, indent=1).encode())
+    return 0
+
+
+def on_template(V: np.ndarray, weld, name: str) -> np.ndarray:
+    """(..., n, 3) ``V`` on the source's welded template: as it is when it has its vertex count, its welded
+    vertices when it has the file's; InputError naming ``name`` otherwise."""
+    if V.shape[-2] == len(weld.first):
+        return V
+    if V.shape[-2] == len(weld.of):
+        return weld.welded(V)
+    raise InputError(name, f"{V.shape[-2]} vertices: evaluate measures results on the source's template "
+                           f"({len(weld.first)} vertices) or its file's layout ({len(weld.of)})")
+
+
+def evaluate_animated(args) -> int:
+    """``evaluate RESULT --source-animated S --target-rest T``: every frame of an animated result measured against
+    its source frame (solver.sequence.metrics.sequence_quality), one line a measure."""
+    from solver.io.sequences import read_sequence
+    from solver.io.skinning import animated_source
+    from solver.sequence.metrics import HEADLINES, sequence_quality
+
+    result_path = args.paths[0]
+    for path in (args.source_animated, args.target_rest, result_path):
+        if path is None:
+            raise InputError("command line", "missing --target-rest")
+        if not path.exists():
+            raise InputError(str(path), "no such file")
+    source = animated_source(args.source_animated.read_bytes(), args.source_animated.name, args.fps,
+                             mesh=args.mesh, animation=args.animation)
+    weld = source.skinned.weld
+    target = on_template(read_mesh(args.target_rest)[0], weld, args.target_rest.name)
+    frames = on_template(read_sequence(result_path).frames, weld, result_path.name)
+    if len(frames) != len(source.frames.frames):
+        raise InputError(result_path.name, f"{len(frames)} frames, animation '{source.read['animation']}' has "
+                                           f"{len(source.frames.frames)} (give the --fps it was sampled at)")
+    up = source.frames.frames.reshape(-1, 3)[:, 1]
+    options = TransferOptions(up="y", ground=float(up.min()))
+    quality = sequence_quality(source.rest, target, source.faces, source.segmentation.to_json(),
+                               source.frames.frames, frames, options)
+    print(f"{result_path.name}: {len(frames)} frames of '{source.read['animation']}' ({source.read['character']}, "
+          f"{len(source.rest)} vertices), mean and worst frame")
+    for name, _, _ in HEADLINES:
+        v = quality["summary"][name]
+        print(f"  {name:<28} -" if v is None else
+              f"  {name:<28} {v['mean']:.4g}  worst {v['worst']:.4g} (frame {v['worst_frame']})")
+    t = quality["temporal"]
+    print(f"  {'smoothness_ratio':<28} {t['smoothness_ratio']:.3g}")
+    print(f"  {'foot_sliding_mm':<28} {t['foot_sliding_mm']['max']:.3g} max")
+    if args.json is not None:
+        write_bytes_atomic(args.json, json.dumps({"result": result_path.name, "source_read": source.read,
+                                                  **quality}, indent=1, default=float).encode())
     return 0

@@ -32,6 +32,9 @@ def register(sub) -> None:
     run.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"])
     run.add_argument("--ground", help="auto, none or a height in the meshes' units")
     run.add_argument("--max-iters", type=int)
+    run.add_argument("--fit-tolerance", type=float, help="a target of another topology: the share of its "
+                                                          "vertices the fitted template may miss (the options' "
+                                                          "fit_max_fraction, default 0.01)")
     run.add_argument("--options", type=Path, help="JSON file of further solver options")
     run.add_argument("--from-result", type=Path,
                      help="an earlier result of the same inputs (.glb, .ply, .obj) to re-solve from, warm (e.g. with "
@@ -61,8 +64,9 @@ def inputs_from_args(args, target: bool = True) -> TransferInputs:
 
 def options_from_args(args, up: str | None = None) -> TransferOptions:
     """Options of --preset, then ``up`` (a bundled case's), the --options JSON file over them, then the flags
-    given over it (--up, --ground, --max-iters; a flag not given leaves the file's value)."""
-    flags = {"up": args.up, "ground": args.ground, "max_iterations": getattr(args, "max_iters", None)}
+    given over it (--up, --ground, --max-iters, --fit-tolerance; a flag not given leaves the file's value)."""
+    flags = {"up": args.up, "ground": args.ground, "max_iterations": getattr(args, "max_iters", None),
+             "fit_max_fraction": getattr(args, "fit_tolerance", None)}
     return preset_options(args.preset, **{"up": up, **json_file(args.options),
                                           **{k: v for k, v in flags.items() if v is not None}})
 

@@ -33,6 +33,9 @@ def register(sub) -> None:
                                            "inputs warm from its result, --options over its options")
     submit.add_argument("--preset", help="solver preset (default, paper)")
     submit.add_argument("--max-iters", type=int, help="iteration cap")
+    submit.add_argument("--fit-tolerance", type=float, help="a target of another topology: the share of its "
+                                                             "vertices the fitted template may miss "
+                                                             "(fit_max_fraction)")
     submit.add_argument("--options", help="JSON object of further solver options")
     submit.add_argument("--wait", action="store_true", help="follow the job's progress (iterations; frames for a "
                                                             "sequence), then download the result (see --out)")
@@ -105,6 +108,8 @@ def submission(args) -> tuple[dict, dict]:
         options["preset"] = args.preset
     if args.max_iters is not None:
         options["max_iterations"] = args.max_iters
+    if args.fit_tolerance is not None:
+        options["fit_max_fraction"] = args.fit_tolerance
     data = {"options": json.dumps(options)}
     flags = sequence_flags_given(args)
     given = [_flag(f) for f in (*FIELDS, "source_frames", "source_animated") if getattr(args, f) is not None]

@@ -152,6 +152,21 @@ def fit_error(fitted: np.ndarray, F: np.ndarray, Vt: np.ndarray, threshold: floa
             "fraction_beyond_threshold": float(np.mean(d > threshold)), "target_vertices": int(len(Vt))}
 
 
+def part_fit_errors(fitted: np.ndarray, F: np.ndarray, Vt: np.ndarray, labels: np.ndarray, parts,
+                    threshold: float) -> dict:
+    """{part: {"vertices", "mean", "max", "fraction_beyond_threshold"}}: fit_error's figures of the target's
+    vertices Vt (k, 3) by the part (``labels`` (n,) of the template's vertices, named ``parts``) of the fitted
+    template's face each is closest to (the face's first corner's part), worst fraction first."""
+    d2, face, _ = igl.point_mesh_squared_distance(Vt, fitted, F)
+    d, part = np.sqrt(d2), labels[F[face, 0]]
+    out = {}
+    for p in np.unique(part):
+        mine = d[part == p]
+        out[parts[int(p)]] = {"vertices": int(len(mine)), "mean": float(mine.mean()), "max": float(mine.max()),
+                              "fraction_beyond_threshold": float(np.mean(mine > threshold))}
+    return dict(sorted(out.items(), key=lambda kv: -kv[1]["fraction_beyond_threshold"]))
+
+
 def part_turns(template: np.ndarray, fitted: np.ndarray, labels: np.ndarray, parent: np.ndarray) -> np.ndarray:
     """(k,) degrees each part turned from the template (n, 3) to the fitted template (n, 3), relative to its
     parent part (``parent`` (k,), -1 for the root, whose own turn is 0): best-fit part rotations

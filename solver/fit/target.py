@@ -13,7 +13,7 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.fit.carry import CarryMap, carried, carry_map
-from solver.fit.registration import TemplateFit, fit_template, part_turns
+from solver.fit.registration import TemplateFit, fit_template, part_fit_errors, part_turns
 from solver.fit.transfer import TransferInputs, up_vector
 from solver.options import TransferOptions
 
@@ -46,11 +46,15 @@ def fit_failure(error: dict, options: TransferOptions) -> str | None:
     figures = (f"mean {error['mean']:.4g}, max {error['max']:.4g}, {error['fraction_beyond_threshold']:.1%} "
                f"farther than {error['threshold']:.4g}")
     if error["fraction_beyond_threshold"] > options.fit_max_fraction:
+        worst = [f"{p} {e['fraction_beyond_threshold']:.0%} of {e['vertices']}"
+                 for p, e in list(error.get("parts", {}).items())[:3] if e["fraction_beyond_threshold"] > 0]
         return (f"the source's template does not fit this target: {error['fraction_beyond_threshold']:.1%} of its "
                 f"vertices are farther than {error['threshold']:.4g} ({options.fit_threshold_ratio:g} of its "
                 f"height) from the fitted template, over fit_max_fraction {options.fit_max_fraction:g} (mean "
-                f"{error['mean']:.4g}, max {error['max']:.4g}; the fit needs a roughly human target in the "
-                f"source's rest pose and up axis)")
+                f"{error['mean']:.4g}, max {error['max']:.4g}"
+                + (f"; worst fitted: {', '.join(worst)}" if worst else "")
+                + "; the fit needs a roughly human target in the source's rest pose and up axis; loosen it with "
+                  "--fit-tolerance FRACTION or the options' fit_max_fraction)")
     if error["largest_turn_deg"] > options.fit_max_turn_deg:
         return (f"the target's rest pose is not the source's: the template fitted to it turns its "
                 f"{error['turned_part']} {error['largest_turn_deg']:.0f} degrees from the source's rest pose "
@@ -108,7 +112,9 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
     seg = inputs.segmentation
     turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, np.asarray(seg.parent))
     fit = replace(fit, error={**fit.error, "largest_turn_deg": float(turns.max()),
-                              "turned_part": seg.parts[int(np.argmax(turns))]})
+                              "turned_part": seg.parts[int(np.argmax(turns))],
+                              "parts": part_fit_errors(fit.vertices, inputs.faces, V_t, seg.labels, seg.parts,
+                                                       fit.error["threshold"])})
     reason = fit_failure(fit.error, options)
     if reason is not None:
         raise FitError(reason, fit.error)

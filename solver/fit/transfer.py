@@ -19,7 +19,7 @@ from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, ch
                             record_contacts, seam_free_pairs)
 from solver.terms.contact_groups import (chosen_groups, group_summaries, held_contacts, held_part_pairs,
                                          surface_retreat)
-from solver.errors import InputError
+from solver.errors import InputError, SolveError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.options import TransferOptions
@@ -300,6 +300,13 @@ def largest_motion(V: np.ndarray, before: np.ndarray) -> float:
     return float(np.sqrt(np.max(squared_norms(V - before))))
 
 
+def finite(V: np.ndarray, iteration: int, step: str) -> None:
+    """SolveError naming ``iteration`` and ``step`` unless every coordinate of V (n, 3) is finite."""
+    if not np.isfinite(V).all():
+        bad = int(np.argmax(~np.isfinite(V).all(axis=1)))
+        raise SolveError(iteration, step, f"non-finite coordinates (vertex {bad} first)")
+
+
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
     """The last step of a transfer (solver.fit.resolve) on V (n, 3) in height units, with the pose's testable
     (part, vertex) pairs and ground height (height units or None): (V, the penetrations left). The rigid
@@ -471,6 +478,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
                 volumes = part_volumes(V, geo, seg.n_parts)
             gap = VolumeGap(volumes, target_volumes, V, geo, seg.labels, o.gamma_volume)
             V = shape.step(V, aux, o.epsilon, gap)
+        finite(V, iteration, "the shape step (shape and volume terms)")
         if tp.pieces:  # rigid pieces back to their shape: what presses on one yields, not the piece
             V = place_rigidly(V, tp.target_rest, tp.pieces)
         tic = clock.add("vertex_step", tic)
@@ -482,9 +490,13 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         tic = clock.add("inside_test", tic)
         res = contact_residuals(V, pens, contacts, t, up, ground, weights)
         c = joints(V, seg, geo)
-        delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
-                          bounds, o.pose_max_shift, *prior(V, c, pens, res), o.pose_translation_damping)
+        try:
+            delta = pose_step(res, V, seg.labels, c, model, o.pose_step, o.pose_learning_rate, o.pose_damping,
+                              bounds, o.pose_max_shift, *prior(V, c, pens, res), o.pose_translation_damping)
+        except np.linalg.LinAlgError as exc:  # what a non-finite residual or prior makes of its eigenproblems
+            raise SolveError(iteration, "the pose step (contact and prior terms)", f"no solution ({exc})") from None
         V = apply_pose(V, delta, c, model)
+        finite(V, iteration, "the pose step (contact and prior terms)")
         # the motion test reads the step itself, Φ(x_k) − x_k (the iteration's residual), not the extrapolation
         moved = largest_motion(V, V_before)
         if chebyshev is not None:
@@ -493,6 +505,9 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
         # 3. frames of the new mesh, for the energy now and the next vertex step
         aux = shape.prepare(V)
         e, volumes = record(V, aux, res)
+        bad = [k for k, v in e.items() if not np.isfinite(v)]
+        if bad:
+            raise SolveError(iteration, f"the {bad[0]} energy", f"{e[bad[0]]}")
         tic = clock.add("energy", tic)
         if iteration in o.snapshot_iterations:
             snapshots[iteration] = V * scale

@@ -262,7 +262,9 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
     else:
         name = name or Path(path).name
         ext = file_format(name)
-        size = Path(path).stat().st_size if Path(path).exists() else 0
+        if not Path(path).is_file():
+            raise InputError(name, "no such file")
+        size = Path(path).stat().st_size
         check_limit(name, "file size in bytes:", size, limits, "max_member_bytes")
         data = Path(path).read_bytes()
     ext = file_format(name)

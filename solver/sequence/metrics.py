@@ -11,8 +11,8 @@ import numpy as np
 
 from solver.evaluation.metrics import MM, measure, metric_setup
 from solver.options import TransferOptions
-from solver.sequence.solve import pin_drift, second_difference
-from solver.fit.transfer import up_vector, validate_inputs
+from solver.sequence.solve import ground_contacts, pin_drift, second_difference
+from solver.fit.transfer import character_height, up_vector, validate_inputs
 
 # (name, path in the measure() dict, worst = max or min)
 HEADLINES = (
@@ -91,3 +91,27 @@ def temporal_quality(source_frames: np.ndarray, result_frames: np.ndarray, pinne
                                       "mean_over_pinned_frames": float(raw[planted.any(axis=1)].mean())
                                       if planted.any() else 0.0}
     return out
+
+
+def source_pins(source_frames: np.ndarray, options: TransferOptions, height: float) -> np.ndarray:
+    """(F, n) bool: the source's ground contacts (within t of the numeric ``options.ground``) at a frame and the
+    one before it, what a sequence solve pins: the vertices foot sliding is measured on."""
+    if options.ground in ("auto", "none"):
+        return np.zeros(source_frames.shape[:2], bool)
+    t = options.contact_threshold_ratio * height
+    on = np.stack([ground_contacts(f, up_vector(options.up), float(options.ground), t) for f in source_frames])
+    pins = on & np.roll(on, 1, axis=0)
+    pins[0] = False
+    return pins
+
+
+def sequence_quality(source_rest, target_rest, faces, segmentation, source_frames, result_frames,
+                     options: TransferOptions, frames: list[int] | None = None) -> dict:
+    """{"summary", "per_frame", "temporal"} of delivered ``result_frames`` (F, n, 3) against their source frames:
+    frame_quality of every frame (or only ``frames``), summarised, and temporal_quality over the source's ground
+    contacts (source_pins); options.ground numeric."""
+    per_frame = frame_quality(source_rest, target_rest, faces, segmentation, source_frames, result_frames, options,
+                              frames)
+    pins = source_pins(source_frames, options, character_height(np.asarray(source_rest), up_vector(options.up)))
+    return {"summary": summarise(per_frame), "per_frame": per_frame,
+            "temporal": temporal_quality(source_frames, result_frames, pins, options.up)}

@@ -10,7 +10,7 @@ from scipy.spatial import cKDTree
 import cli
 from service_helpers import REPO
 from solver.io.meshes import read_mesh
-from solver.io.sequences import read_sequence
+from solver.io.sequences import npz_bytes, read_sequence
 from solver.io.skinning import animated_source
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
@@ -30,11 +30,11 @@ def delivered(request, tmp_path_factory):
             "--report", str(out / "report.json"), "--quiet"]
     assert cli.main(args + (["--animation", animation] if animation else [])) == 0
     return (source, animation, target, read_sequence(out / "result.glb").frames,
-            json.loads((out / "report.json").read_text()))
+            json.loads((out / "report.json").read_text()), out / "result.glb")
 
 
 def test_the_result_is_on_the_targets_own_vertices(delivered):
-    source, _, target, frames, report = delivered
+    source, _, target, frames, report, _ = delivered
     V, _ = read_mesh(STUDIO / target)
     assert frames.shape == (24, len(V), 3)
     assert report["target_fit"]["seam_split"] and report["source_read"]["parts_from"] == "joint names (mixamo)"
@@ -54,7 +54,7 @@ def test_the_feet_stay_and_the_motion_is_as_smooth_as_the_sources(delivered):
 
 
 def test_the_hand_on_the_hip_is_kept(delivered):
-    source, animation, _, frames, _ = delivered
+    source, animation, _, frames, _, _ = delivered
     src = animated_source((STUDIO / source).read_bytes(), source, animation=animation)
     parts, labels = src.segmentation.parts, np.asarray(src.segmentation.labels)
     hand, torso = labels == parts.index("hand_r"), np.isin(labels, [parts.index("hips"), parts.index("belly")])
@@ -66,6 +66,22 @@ def test_the_hand_on_the_hip_is_kept(delivered):
     assert len(touching) >= 12  # from frame 8 on, the hand lies on the hip
     assert max(gap(result[k]) for k in touching) < TOUCH
     assert gap(result[0]) > 0.1  # and it was not there before
+
+
+def test_evaluate_measures_the_delivered_frames_of_ones_own_characters(delivered, tmp_path, capsys):
+    source, animation, target, frames, _, result = delivered
+    out = tmp_path / "quality.json"
+    args = ["evaluate", str(result), "--source-animated", str(STUDIO / source), "--target-rest", str(STUDIO / target),
+            "--json", str(out)] + (["--animation", animation] if animation else [])
+    assert cli.main(args) == 0
+    assert "pieces_edge_error_max_pct" in capsys.readouterr().out
+    quality = json.loads(out.read_text())
+    assert len(quality["per_frame"]) == 24 and quality["summary"]["pieces_edge_error_max_pct"]["worst"] <= 0.5
+    assert quality["summary"]["penetration_max_depth_mm"]["worst"] <= 1.0
+    short = tmp_path / "short.npz"  # the result's first 10 frames: not the clip's 24
+    short.write_bytes(npz_bytes(frames[:10], read_mesh(STUDIO / target)[1], 24.0))
+    assert cli.main(args[:1] + [str(short)] + args[2:]) == 2
+    assert "short.npz: 10 frames, animation 'HandOnHip' has 24" in capsys.readouterr().err
 
 
 def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, one_worker):

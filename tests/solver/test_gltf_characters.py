@@ -182,3 +182,28 @@ def test_rigid_pieces_are_placed_at_their_best_fit_exactly():
                                                                                     len(skin.vertices)], axis=1)
     assert np.allclose(lengths, np.linalg.norm(box.vertices[box.edges[:, 0]] - box.vertices[box.edges[:, 1]], axis=1))
     assert np.array_equal(placed[:len(skin.vertices)], bent[:len(skin.vertices)])  # the skin is not a piece
+
+
+def test_segment_writes_the_files_vertices_labels_and_they_go_back_in(tmp_path, capsys):
+    import cli
+    out = tmp_path / "seg.json"
+    assert cli.main(["segment", "--source-animated", str(CHARACTER), "--out", str(out)]) == 0
+    assert "17 parts from joint names (mixamo)" in capsys.readouterr().out
+    seg = json.loads(out.read_text())
+    derived = animated_source(CHARACTER.read_bytes(), CHARACTER.name)
+    assert len(seg["labels"]) == derived.read["file_vertices"]
+    given = animated_source(CHARACTER.read_bytes(), CHARACTER.name, segmentation=out.read_bytes())
+    assert np.array_equal(given.segmentation.labels, derived.segmentation.labels)
+    assert given.read["parts_from"] == "segmentation"
+
+
+def test_export_frame_writes_one_frame_on_the_files_vertices(tmp_path, capsys):
+    import cli
+    out = tmp_path / "frame12.ply"
+    assert cli.main(["export-frame", "--source-animated", str(CHARACTER), "--frame", "12", "--out", str(out)]) == 0
+    V, F = read_mesh(out)
+    skinned, seq, _ = read_animated_source(CHARACTER.read_bytes(), CHARACTER.name)
+    assert np.array_equal(F, skinned.weld.file_faces)
+    assert np.abs(V - skinned.weld.unwelded(seq.frames[12])).max() < 1e-5
+    assert cli.main(["export-frame", "--source-animated", str(CHARACTER), "--frame", "24", "--out", str(out)]) == 2
+    assert "--frame: 24 is not a frame of animation 'HandOnHip' (0 to 23)" in capsys.readouterr().err

@@ -137,7 +137,14 @@ def test_a_sphere_target_fails_with_the_fit_error(tmp_path):
     done = run("run", "--case", EXAMPLES / REMESHED, "--target-rest", path, "--out", tmp_path / "r.glb")
     assert done.returncode == 2 and done.stderr.strip().count("\n") == 0
     assert "target_rest: the source's template does not fit this target" in done.stderr and "mean" in done.stderr
+    assert "worst fitted: " in done.stderr and "--fit-tolerance FRACTION" in done.stderr  # which parts, what loosens
     assert not (tmp_path / "r.glb").exists()
+    parts = err.value.error["parts"]  # every part's share of the target it misses, the worst first
+    shares = [e["fraction_beyond_threshold"] for e in parts.values()]
+    assert shares == sorted(shares, reverse=True) and sum(e["vertices"] for e in parts.values()) == len(sphere.vertices)
+    loose = run("run", "--case", EXAMPLES / REMESHED, "--target-rest", path, "--out", tmp_path / "r.glb",
+                "--fit-tolerance", "0.9", "--max-iters", "1")
+    assert "does not fit this target" not in loose.stderr  # loosened, the fit goes through (the turn bar aside)
 
 
 def test_a_textured_obj_target_with_uv_seams_comes_back_with_its_uvs(tmp_path):
