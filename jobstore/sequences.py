@@ -45,7 +45,7 @@ from rq.exceptions import NoSuchJobError
 from solver.errors import InputError
 from solver.fit.carry import CarryMap
 from solver.fit.registration import TemplateFit
-from solver.fit.target import TargetFit
+from solver.fit.target import TargetFit, own_pieces
 from solver.fit.transfer import TransferInputs, validate_inputs
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
@@ -202,7 +202,8 @@ def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, Ta
         return inputs, None
     with np.load(folder / TARGET_FIT_FILE, allow_pickle=False) as data:
         fit = TemplateFit(data["vertices"], json.loads(data["error"].tobytes().decode()), float(data["seconds"]))
-        target_fit = TargetFit(fit, CarryMap(data["face"], data["bary"], data["offset"]), data["faces"])
+        target_fit = TargetFit(fit, CarryMap(data["face"], data["bary"], data["offset"]), data["faces"],
+                               *own_pieces(inputs.target))
     return replace(inputs, target_rest=fit.vertices), target_fit
 
 

@@ -10,6 +10,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
+from solver.io.weld import weld_seams
 from solver.terms.shape import vertex_adjacency
 
 RIGID_TOLERANCE = 1e-9  # of a piece's size: closer to its shape than this, a piece is left as it is
@@ -39,3 +40,11 @@ def place_rigidly(V: np.ndarray, rest: np.ndarray, pieces: tuple[np.ndarray, ...
         if np.abs(placed - here).max() > RIGID_TOLERANCE * np.ptp(there, axis=0).max():
             out[piece] = placed
     return out
+
+
+def mesh_pieces(V: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, ...]:
+    """rigid_pieces of a mesh as a file holds it, its UV seams welded first (solver.io.weld: a seam is no piece's
+    edge), each piece as the indices of the file's vertices (seam copies included)."""
+    weld = weld_seams(V, F)
+    return tuple(np.flatnonzero(np.isin(weld.of, p)) for p in rigid_pieces(weld.faces, len(weld.first)))
+

@@ -13,8 +13,15 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.fit.carry import CarryMap, carried, carry_map
+from solver.fit.pieces import mesh_pieces, place_rigidly
 from solver.fit.registration import TemplateFit, fit_template, part_fit_errors, part_turns
 from solver.fit.transfer import TransferInputs, up_vector
+from solver.fit.unpose import unposed_target
+
+# a target in another rest pose is turned to the source's and fitted again until no part turns more than
+# fit_max_turn_deg, at most this often (one round on a T-pose; a second turned the hands by what the fit left
+# in the fingers and fitted them worse, 0.1 % -> 1.1 % of the target missed)
+UNPOSE_ROUNDS = 2
 from solver.options import TransferOptions
 
 
@@ -33,6 +40,8 @@ class TargetFit:
     fit: TemplateFit
     where: CarryMap
     faces: np.ndarray  # (l, 3) the target's own faces
+    rest: np.ndarray | None = None  # (k, 3) the target's own vertices, where its rigid pieces' shapes are
+    pieces: tuple = ()  # the target's own rigid pieces (solver.fit.pieces.mesh_pieces), kept rigid when carried
 
     def report(self) -> dict:
         """JSON-ready: the fit error (input units), the largest part turn (degrees, and which part), the fit's
@@ -110,16 +119,37 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
     fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up), options.fit_threshold_ratio,
                        check)
     seg = inputs.segmentation
-    turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, np.asarray(seg.parent))
-    fit = replace(fit, error={**fit.error, "largest_turn_deg": float(turns.max()),
-                              "turned_part": seg.parts[int(np.argmax(turns))],
-                              "parts": part_fit_errors(fit.vertices, inputs.faces, V_t, seg.labels, seg.parts,
-                                                       fit.error["threshold"])})
+    parent = np.asarray(seg.parent)
+    turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, parent)
+    error = {**fit.error, "parts": part_fit_errors(fit.vertices, inputs.faces, V_t, seg.labels, seg.parts,
+                                                   fit.error["threshold"])}
+    where = carry_map(fit.vertices, inputs.faces, V_t)
+    if turns.max() > options.fit_max_turn_deg:  # another rest pose: the target turned to the source's, fitted again
+        error["rest_pose_turned"] = {"part": seg.parts[int(np.argmax(turns))], "deg": float(turns.max())}
+        for _ in range(UNPOSE_ROUNDS):
+            V_t = unposed_target(V_t, fit.vertices, inputs.source_rest, inputs.faces, seg, where.face, where.bary)
+            fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up),
+                               options.fit_threshold_ratio, check)
+            where = carry_map(fit.vertices, inputs.faces, V_t)
+            turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, parent)
+            if turns.max() <= options.fit_max_turn_deg:
+                break
+        error = {**fit.error, "parts": part_fit_errors(fit.vertices, inputs.faces, V_t, seg.labels, seg.parts,
+                                                       fit.error["threshold"]),
+                 "rest_pose_turned": error["rest_pose_turned"]}
+    fit = replace(fit, error={**error, "largest_turn_deg": float(turns.max()),
+                              "turned_part": seg.parts[int(np.argmax(turns))]})
     reason = fit_failure(fit.error, options)
     if reason is not None:
         raise FitError(reason, fit.error)
-    where = carry_map(fit.vertices, inputs.faces, V_t)
-    return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t)
+    return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t, *own_pieces(inputs.target))
+
+
+def own_pieces(target) -> tuple[np.ndarray, tuple]:
+    """(the target mesh's vertices (k, 3), its rigid pieces): what TargetFit keeps rigid when it carries a result
+    onto them (armour on the target that the source's template does not have)."""
+    V, F = np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64)
+    return V, mesh_pieces(V, F)
 
 
 def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):
@@ -128,7 +158,10 @@ def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: Target
     visual = None if inputs.target is None else inputs.target.visual
     if target_fit is None:
         return vertices, inputs.faces, visual
-    return carried(vertices, inputs.faces, target_fit.where), target_fit.faces, visual
+    V = carried(vertices, inputs.faces, target_fit.where)
+    if target_fit.pieces:  # the target's own pieces kept to their shape, at their best fit to the carried points
+        V = place_rigidly(V, target_fit.rest, target_fit.pieces)
+    return V, target_fit.faces, visual
 
 
 def carried_ids(ids, target_fit: TargetFit, faces: np.ndarray) -> list[int]:

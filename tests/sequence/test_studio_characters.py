@@ -106,3 +106,32 @@ def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, 
     assert r.status_code == 422
     detail = r.json()["detail"]
     assert detail["field"] == "source_animated" and "'Idle', 'HandOnHip'" in detail["reason"]
+
+
+def test_an_a_posed_walk_onto_the_t_posed_armoured_character(tmp_path):
+    """anny's A-posed skinned walk (examples/skinned) onto the big studio character: another mesh (seams,
+    armour), another rest pose (T), another skeleton. The target is turned to the source's rest pose and fitted
+    (solver.fit.unpose); its armour, which the source's template does not have, comes back rigid."""
+    from solver.fit.pieces import mesh_pieces
+    walk = REPO / "examples" / "skinned" / "walk_thin_to_big" / "character.glb"
+    out, report = tmp_path / "walk.glb", tmp_path / "report.json"
+    assert cli.main(["run", "--source-animated", str(walk), "--target-rest", str(STUDIO / "target.glb"),
+                     "--fps", "5", "--out", str(out), "--report", str(report), "--quiet"]) == 0
+    rep = json.loads(report.read_text())
+    fit = rep["target_fit"]
+    assert fit["rest_pose_turned"]["deg"] > 15 and fit["largest_turn_deg"] < 15
+    assert fit["fraction_beyond_threshold"] <= 0.01
+    summary = rep["quality"]["summary"]
+    assert summary["penetration_max_depth_mm"]["worst"] <= 1.0 and summary["below_ground_vertices"]["worst"] == 0
+    V0, F = read_mesh(STUDIO / "target.glb")
+    frames = read_sequence(out).frames
+    assert frames.shape == (6, len(V0), 3)
+    body = json.loads((STUDIO / "case.json").read_text())["body_vertices"]["file"]  # the Armor mesh comes after
+    pieces = [p for p in mesh_pieces(V0, F) if p.min() >= body]  # the six armour shells
+    assert len(pieces) == 6
+    edges = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    for p in pieces:
+        e = edges[np.isin(edges[:, 0], p)]
+        rest = np.linalg.norm(V0[e[:, 0]] - V0[e[:, 1]], axis=1)
+        for V in frames:
+            assert np.abs(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1) / rest - 1).mean() < 0.005

@@ -82,20 +82,44 @@ def test_the_remeshed_target_meets_the_same_bars_as_the_same_topology_transfer(n
     assert back["naturalness"]["off_chain_max_deg"] <= same["naturalness"]["off_chain_max_deg"] + 1.0
 
 
-def test_a_t_pose_target_fails_naming_the_pose_and_the_fit_error():
-    """Arms level against the source's A-pose: the fit covers the target, but the template had to turn its
-    arms to do it, and the transfer would keep that turn (the arms raised 45 degrees in the result)."""
+@lru_cache(maxsize=None)
+def t_posed():
+    """(inputs on the fitted template, the fit, the result) of the contact-free step onto its target T-posed."""
     options = case_options(case(REMESHED))
-    tpose = read_trimesh(TARGETS / f"{REMESHED}_tpose.glb")
-    with pytest.raises(FitError, match="rest pose is not the source's") as err:
-        fit_target(case_inputs(case(REMESHED), tpose), options)
-    error = err.value.error
-    assert error["fraction_beyond_threshold"] <= options.fit_max_fraction  # the surface alone would pass
-    assert error["turned_part"].startswith("upper_arm") and error["largest_turn_deg"] > options.fit_max_turn_deg
-    assert "fit error mean" in str(err.value)
-    # the bodies in the source's rest pose turn no part by as much
-    for name in (REMESHED, CONTACT):
-        assert remeshed(name)[2].fit.error["largest_turn_deg"] < options.fit_max_turn_deg / 2
+    fitted, target_fit = fit_target(case_inputs(case(REMESHED), read_trimesh(TARGETS / f"{REMESHED}_tpose.glb")),
+                                    options)
+    return fitted, target_fit, transfer(fitted, options)
+
+
+def test_a_t_pose_target_is_turned_to_the_sources_rest_pose_before_the_fit():
+    """Arms level against the source's A-pose: the first fit covers the target but turns the template's arms;
+    the target is turned back along the part tree (solver.fit.unpose) and fitted again, so that the transfer
+    takes its shape and not its pose."""
+    options = case_options(case(REMESHED))
+    _, target_fit, _ = t_posed()
+    error = target_fit.fit.error
+    assert error["rest_pose_turned"]["part"].startswith("upper_arm")
+    assert error["rest_pose_turned"]["deg"] > options.fit_max_turn_deg  # what was refused before
+    assert error["largest_turn_deg"] < options.fit_max_turn_deg and error["fraction_beyond_threshold"] <= 0.01
+    # the template on the target turned back stands as the one on the A-posed target: its arms down
+    a_posed = remeshed(REMESHED)[1].target_rest
+    t_back = t_posed()[0].target_rest
+    arm = inputs(REMESHED).segmentation.labels == inputs(REMESHED).segmentation.parts.index("forearm_l")
+    up = up_vector(options.up)
+    assert abs((t_back[arm] @ up).mean() - (a_posed[arm] @ up).mean()) < 0.05  # T-posed, its forearm is 0.3 m up
+
+
+def test_a_t_pose_target_meets_the_same_bars_as_the_a_posed_one():
+    fitted, target_fit, result = t_posed()
+    c, options = case(REMESHED), case_options(case(REMESHED))
+    ours = evaluate_case(c, result.vertices, options, metric_setup(fitted, options))
+    a_posed = evaluate_case(c, remeshed(REMESHED)[3].vertices, options, metric_setup(remeshed(REMESHED)[1], options))
+    assert ours["penetration"]["non_adjacent"]["vertices"] == 0 and ours["penetration"]["below_ground"]["vertices"] == 0
+    assert ours["contacts"]["ground_kept_fraction"] >= 0.9
+    assert ours["shape"]["edge_error_mean_pct"] <= 1.5 * a_posed["shape"]["edge_error_mean_pct"]
+    assert ours["shape"]["volume_error_mean_pct"] < 2.0
+    V, F, _ = output_mesh(result.vertices, fitted, target_fit)  # on the T-posed target's own mesh, posed
+    assert len(V) == 8234 and np.isfinite(V).all()
 
 
 def test_a_same_topology_target_is_not_fitted():
