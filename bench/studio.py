@@ -10,7 +10,8 @@ hand's gap to the torso on the frames where the source's lies on it. The baselin
 an engine's retargeter makes it between two skeletons of the same names: the source animation's local joint
 rotations copied onto the target's joints, the root's translation scaled by the ratio of the hips' heights,
 the target skinned by its own weights; measured the same way. Writes <out>/studio.md and <out>/studio.json and
-a picture of frame 20 of each method (<out>/studio_<direction>.png).
+a picture of frame 20 of each method (<out>/studio_<direction>.png). Then the whole run of anny's A-posed walk
+(examples/skinned, 24 frames) onto the T-posed big character: another mesh, the fit included.
 """
 import argparse
 import json
@@ -102,6 +103,23 @@ def run_direction(name: str, out: Path) -> dict:
     return rows
 
 
+def another_mesh(out: Path) -> dict:
+    """The whole run of anny's A-posed skinned walk at 20 fps (24 frames) onto the big studio character: another
+    mesh (seams, armour), another rest pose (T) and skeleton, the fit and its un-posing included."""
+    walk = ROOT / "examples" / "skinned" / "walk_thin_to_big" / "character.glb"
+    report = out / "studio_walk_onto_t_pose.json"
+    tic = time.perf_counter()
+    rc = cli.main(["run", "--source-animated", str(walk), "--target-rest", str(STUDIO / "target.glb"), "--fps", "20",
+                   "--out", str(out / "studio_walk_onto_t_pose.glb"), "--report", str(report), "--quiet"])
+    seconds = time.perf_counter() - tic
+    assert rc == 0, rc
+    rep = json.loads(report.read_text())
+    return {"seconds": seconds, "frames": rep["frames"], "fit_seconds": rep["target_fit"]["seconds"],
+            "fit": {k: rep["target_fit"][k] for k in ("mean", "max", "fraction_beyond_threshold", "largest_turn_deg",
+                                                      "rest_pose_turned")},
+            "summary": rep["quality"]["summary"], "temporal": rep["temporal"]}
+
+
 def table(results: dict) -> str:
     head = ("| direction | method | whole run s | inside (worst) | deepest mm | contacts kept mean/worst | "
             "ground kept | pieces' edge % max | edge % mean | hand gap mm max (frames) | smoothness | foot slide mm |")
@@ -125,8 +143,17 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     results = {name: run_direction(name, args.out) for name in DIRECTIONS}
-    (args.out / "studio.json").write_text(json.dumps(results, indent=1, default=float))
-    text = table(results)
+    walk = another_mesh(args.out)
+    (args.out / "studio.json").write_text(json.dumps({**results, "walk_onto_t_pose": walk}, indent=1,
+                                                     default=float))
+    s = walk["summary"]
+    text = table(results) + (
+        f"\n\nanny's A-posed walk, {walk['frames']} frames, onto the T-posed big character (another mesh): whole run "
+        f"{walk['seconds']:.1f} s (the fit {walk['fit_seconds']:.1f} s, turned back from "
+        f"{walk['fit']['rest_pose_turned']['deg']:.0f} degrees at {walk['fit']['rest_pose_turned']['part']}), "
+        f"deepest vertex inside {s['penetration_max_depth_mm']['worst']:.2f} mm, edge error "
+        f"{s['edge_error_mean_pct']['mean']:.2f} %, smoothness {walk['temporal']['smoothness_ratio']:.2f}, "
+        f"foot sliding {walk['temporal']['foot_sliding_mm']['max']:.1f} mm")
     (args.out / "studio.md").write_text(text + "\n")
     print(text)
 

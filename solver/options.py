@@ -11,6 +11,10 @@ UpAxis = Literal["x", "y", "z", "-x", "-y", "-z"]
 PresetName = Literal["default", "paper"]
 
 
+
+MAX_SNAPSHOTS = 32  # a 300-entry list wrote 145 MB of snapshots for one job
+
+
 class ContactChoice(BaseModel):
     """Contact groups (solver.terms.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair
     ("belly~hand_l", "foot_l~ground")."""
@@ -193,7 +197,9 @@ class TransferOptions(BaseModel):
     ground: Union[Literal["auto", "none"], float] = Field(
         "auto", description="'auto': lowest point of source_pose; 'none': no ground; a number: the height.")
     snapshot_iterations: list[int] = Field(
-        default_factory=list, description="Iterations at which to keep a copy of the vertices.")
+        default_factory=list, max_length=MAX_SNAPSHOTS,
+        description=f"Iterations at which to keep a copy of the vertices (at most {MAX_SNAPSHOTS}: each is a "
+                    "mesh-sized file of the job's).")
 
     @field_validator("ground", mode="before")
     @classmethod

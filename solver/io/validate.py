@@ -24,6 +24,12 @@ def check_mesh(name: str, V: np.ndarray, F: np.ndarray) -> None:
         raise InputError(name, f"face index {int(F.max() if F.max() >= len(V) else F.min())} is out of "
                                f"range for {len(V)} vertices")
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    if repeated.any():  # the part tree's nested dissection (METIS) crashed or spun on one such face
+        f = int(np.argmax(repeated))
+        a, b, c = (int(x) for x in F[f])
+        twice = a if a in (b, c) else b
+        raise InputError(name, f"face {f} repeats vertex {twice} ({a} {b} {c}; {int(repeated.sum())} such "
+                               "faces): remove the degenerate faces")
     T = V[F]
     area2 = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
     diag2 = float(np.sum((V.max(0) - V.min(0)) ** 2)) or 1.0

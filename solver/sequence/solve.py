@@ -61,7 +61,7 @@ class SequenceOptions(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    fps: float | None = Field(None, gt=0, le=1000, description=(
+    fps: float | None = Field(None, ge=0.1, le=1000, description=(
         "Frame rate of the sequence; unset: the file's own (glTF animation), else 30."))
     animation: str | None = Field(None, min_length=1, max_length=200, description=(
         "A skinned, animated source (source_animated): the animation to retarget, by name or index; unset: "

@@ -298,7 +298,24 @@ def _cases(case_files):
         ("sequence overlap >= chunk", {}, {"example": SEQUENCE_EXAMPLE,
                                            "sequence": '{"chunk_overlap": 4, "chunk_frames": 4}'}, 422, "sequence"),
         ("sequence fps NaN", {}, {"example": SEQUENCE_EXAMPLE, "sequence": '{"fps": NaN}'}, 422, "sequence"),
+        ("sequence fps 1e-300", {}, {"example": SEQUENCE_EXAMPLE, "sequence": '{"fps": 1e-300}'}, 422,
+         "sequence.fps"),
+        ("300 snapshots", upload(pose), opts(json.dumps({"snapshot_iterations": list(range(300))})), 422,
+         "options.snapshot_iterations"),
+        ("one face repeating a vertex", upload(pose, {"source_rest": ("rest.ply", degenerate_ply(case_files, 1))}),
+         {}, 422, "source_rest"),
+        ("200 faces repeating a vertex",
+         upload(pose, {"source_rest": ("rest.ply", degenerate_ply(case_files, 200))}), {}, 422, "source_rest"),
     ]
+
+
+def degenerate_ply(case_files, count: int) -> bytes:
+    """The case's source_rest with ``count`` faces whose first corner is repeated (what crashed METIS)."""
+    from solver.io.meshes import mesh_bytes, read_mesh
+    V, F = read_mesh(case_files["source_rest"])
+    F = F.copy()
+    F[:count, 1] = F[:count, 0]
+    return mesh_bytes(V, F, "ply")
 
 
 def test_hostile_submissions_get_4xx_fast_and_bounded(client, case_files):

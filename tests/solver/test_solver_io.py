@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from solver.errors import InputError
-from solver.io.meshes import read_mesh, write_mesh
+from solver.io.meshes import mesh_bytes, read_mesh, write_mesh
 from solver.fit.transfer import load_inputs, validate_inputs
 from solver_cases import case
 
@@ -126,3 +126,22 @@ def test_segmentation_errors(body, edit, words):
     with pytest.raises(InputError) as err:
         validate_inputs(_meshes(V, F), seg, "seg.json")
     assert str(err.value).startswith("seg.json: ") and words in str(err.value)
+
+
+@pytest.mark.parametrize("count", [1, 200])
+def test_faces_repeating_a_vertex_are_refused_naming_the_face(tmp_path, count):
+    """One such face crashed the part tree's nested dissection (``free(): invalid size``) or made it spin."""
+    from solver_cases import case, run
+    c = case("hands_on_hips_thin_to_big")
+    F = c.faces.copy()
+    F[:count, 2] = F[:count, 1]
+    paths = {}
+    for field in ("source_rest", "source_pose", "target_rest"):
+        paths[field] = tmp_path / f"{field}.ply"
+        paths[field].write_bytes(mesh_bytes(c.meshes[field], F, "ply"))
+    (tmp_path / "seg.json").write_text(json.dumps(c.segmentation))
+    done = run("run", "--source-rest", paths["source_rest"], "--source-pose", paths["source_pose"], "--target-rest",
+               paths["target_rest"], "--segmentation", tmp_path / "seg.json", "--out", tmp_path / "r.ply")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    a, b, _ = c.faces[0]
+    assert f"source_rest.ply: face 0 repeats vertex {b} ({a} {b} {b}; {count} such faces)" in done.stderr
