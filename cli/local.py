@@ -222,9 +222,9 @@ def sequence_files(args) -> tuple[TransferInputs, object]:
 
 def animated_files(args, seq) -> tuple[TransferInputs, object, dict]:
     """The inputs, the frames and what was read of ``run --source-animated``: the skinned file's bind pose and
-    skinned animation (solver.io.skinning; the SequenceOptions ``seq``'s mesh and animation), its segmentation (--segmentation, --joint-parts
-    or the skin weights'), the target from --target-rest (with its visual, of any topology). Prints one line of
-    what was read, and its warnings on stderr."""
+    skinned animation (solver.io.skinning; the SequenceOptions ``seq``'s mesh and animation), its segmentation
+    (--segmentation, --joint-parts or the skin weights'), the target from --target-rest (with its visual, of any
+    topology). Prints one line of what was read, and its warnings on stderr."""
     from solver.io.skinning import animated_source
 
     if args.source_rest is not None:

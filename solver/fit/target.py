@@ -126,10 +126,13 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
     where = carry_map(fit.vertices, inputs.faces, V_t)
     if turns.max() > options.fit_max_turn_deg:  # another rest pose: the target turned to the source's, fitted again
         error["rest_pose_turned"] = {"part": seg.parts[int(np.argmax(turns))], "deg": float(turns.max())}
-        for _ in range(UNPOSE_ROUNDS):
+        seconds = fit.seconds
+        for _ in range(UNPOSE_ROUNDS):  # each fit from scratch: one from the first fit kept its hands' turn
             V_t = unposed_target(V_t, fit.vertices, inputs.source_rest, inputs.faces, seg, where.face, where.bary)
             fit = fit_template(inputs.source_rest, inputs.faces, V_t, F_t, up_vector(options.up),
                                options.fit_threshold_ratio, check)
+            seconds += fit.seconds
+            fit = replace(fit, seconds=seconds)  # every fit's time
             where = carry_map(fit.vertices, inputs.faces, V_t)
             turns = part_turns(inputs.source_rest, fit.vertices, seg.labels, parent)
             if turns.max() <= options.fit_max_turn_deg:
