@@ -331,6 +331,7 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple])
     bind = rig.world(t_pose(rig))  # joint world matrices of the bind pose, metres
     buf = GlbBuffer()
     V, F, joints, weights, uv = body
+    joints = np.where(weights > 0, joints, 0)  # glTF: an unused influence is joint 0 with weight 0
     body_attr = g.Attributes(POSITION=buf.add((V * CM).astype(np.float32), g.VEC3, g.FLOAT, g.ARRAY_BUFFER, True),
                              TEXCOORD_0=buf.add(uv.astype(np.float32), g.VEC2, g.FLOAT, g.ARRAY_BUFFER),
                              JOINTS_0=buf.add(joints.astype(np.uint8), g.VEC4, g.UNSIGNED_BYTE, g.ARRAY_BUFFER),

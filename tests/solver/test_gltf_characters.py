@@ -207,3 +207,13 @@ def test_export_frame_writes_one_frame_on_the_files_vertices(tmp_path, capsys):
     assert np.abs(V - skinned.weld.unwelded(seq.frames[12])).max() < 1e-5
     assert cli.main(["export-frame", "--source-animated", str(CHARACTER), "--frame", "24", "--out", str(out)]) == 2
     assert "--frame: 24 is not a frame of animation 'HandOnHip' (0 to 23)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("path, clips", [(CHARACTER, 1), (TARGET, 2)])
+def test_the_studio_characters_pass_the_gltf_validator(path, clips):
+    from service_helpers import gltf_report
+    report = gltf_report(path)
+    assert report["issues"]["numErrors"] == 0, report["issues"]["messages"][:5]
+    assert report["info"]["hasSkins"] and report["info"]["animationCount"] == clips
+    # what a Mixamo export also has: the skinned meshes' nodes under the Armature (their transforms ignored)
+    assert {m["code"] for m in report["issues"]["messages"]} <= {"NODE_SKINNED_MESH_NON_ROOT", "UNUSED_OBJECT"}
