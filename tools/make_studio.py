@@ -3,7 +3,7 @@ comes, not as the solver was built for.
 
 Usage (no extra needed: it starts from the anny bodies and skin that tools/make_skinned.py wrote)::
 
-    python tools/make_studio.py              # examples/studio/hand_on_hip_knee_bend/
+    python tools/make_studio.py              # examples/studio/hand_on_hip_knee_bend/, soldier_walk/
     python tools/make_studio.py --out DIR
 
 Each character (the thin body, and the big body as the second one) is written as a Mixamo download is:
@@ -24,6 +24,9 @@ carry) and two animations, as an engine's take list: ``Idle``, two identical key
 character-only download holds), then its own ``HandOnHip``.
 
 ``hand_on_hip_knee_bend/`` holds character.glb (the source), target.glb (the target) and case.json.
+``soldier_walk/`` holds the two in lamellar armour (every shell cut into 6 plates, 36 pieces, each on its own
+bone): soldier.glb walking (anny's bundled walk cycle on the Mixamo rig, 36 keyframes at 30 fps) and
+soldier_big.glb still.
 """
 from __future__ import annotations
 
@@ -43,13 +46,15 @@ sys.path.insert(0, str(ROOT))
 
 from solver.io.glb_buffer import GlbBuffer  # noqa: E402
 from solver.io.meshes import read_mesh, write_bytes_atomic  # noqa: E402
-from solver.io.skinning import read_skinned  # noqa: E402
+from solver.io.gltf_scene import local_trs  # noqa: E402
+from solver.io.skinning import animated_trs, animation_times, read_skinned  # noqa: E402
 from solver.segmentation import face_labels  # noqa: E402
 
 SKINNED = ROOT / "examples" / "skinned" / "walk_thin_to_big"
 OUT_DIR = ROOT / "examples" / "studio"
 NAME = "hand_on_hip_knee_bend"
 FRAMES, FPS = 24, 24.0
+SOLDIER, PLATES, PLATE_INSET = "soldier_walk", 6, 0.04  # each shell cut into 6 plates, each 4 % smaller
 CM = 100.0  # the file's units per metre
 
 SIDES = {"L": "Left", "R": "Right"}
@@ -225,6 +230,31 @@ def animation(rig: Rig, V: np.ndarray, labels: np.ndarray, parts: list[str]) -> 
     return poses, np.array(offsets)
 
 
+def anny_walk(anny, rig: Rig) -> tuple[list[dict], np.ndarray, float]:
+    """(poses, root offsets (F, 3) m, fps) of the bundled anny walk (examples/skinned, tools/make_sequences'
+    cycle) on the Mixamo rig: each joint turned by its anny bones' local turns in a row (a bone's rest frame is
+    the world's in both rigs), the root moved as anny's."""
+    times = animation_times(anny, None, 0)
+    trs = animated_trs(anny, times, 0)
+    group = [mixamo_joint(n) for n in anny.joint_names]
+    poses = [dict() for _ in times]
+    for name in rig.names:
+        chain = [group.index(name)]
+        while True:  # down the group while it is a chain (a twist bone after its limb's, not a side branch)
+            kids = [b for b in np.flatnonzero(anny.joint_parents == chain[-1]) if group[b] == name]
+            if len(kids) != 1:
+                break
+            chain.append(int(kids[0]))
+        turn = Rotation.from_quat(trs[int(anny.joint_nodes[chain[0]])][1])
+        for b in chain[1:]:
+            turn = turn * Rotation.from_quat(trs[int(anny.joint_nodes[b])][1])
+        for k, r in enumerate(turn.as_rotvec().reshape(-1, 3)):
+            poses[k][name] = r
+    root = int(anny.joint_nodes[np.flatnonzero(anny.joint_parents < 0)[0]])
+    offsets = trs[root][0] - local_trs(anny.doc.gltf.nodes[root])[0]
+    return poses, offsets, float(round(1.0 / np.median(np.diff(times)), 3))
+
+
 # -- armour ---------------------------------------------------------------------------------
 
 def patch_selections(V: np.ndarray, labels: np.ndarray, parts: list[str]) -> dict[str, np.ndarray]:
@@ -255,14 +285,15 @@ def patch_faces(selected: np.ndarray) -> np.ndarray:
     return FACES[inside][max(groups, key=len)]
 
 
-def shell(V: np.ndarray, patch: np.ndarray, offset=0.006, thickness=0.004):
+def shell(V: np.ndarray, patch: np.ndarray, offset=0.006, thickness=0.004, inset=0.0):
     """(vertices, faces) of a closed shell over the skin patch ``patch`` (faces into V): its outer and inner
     sides along the skin's normals, and a rim of its own vertices (a hard edge: split as exporters split
-    normals)."""
+    normals); ``inset``: the share by which the shell shrinks towards its centre (plates of one armour apart)."""
     normals = trimesh.Trimesh(V, FACES, process=False).vertex_normals
     used, local = np.unique(patch, return_inverse=True)
     local = local.reshape(-1, 3)
-    inner, outer = V[used] + normals[used] * offset, V[used] + normals[used] * (offset + thickness)
+    base = V[used] + inset * (V[used].mean(0) - V[used])
+    inner, outer = base + normals[used] * offset, base + normals[used] * (offset + thickness)
     n = len(used)
     edges = np.sort(np.concatenate([local[:, [0, 1]], local[:, [1, 2]], local[:, [2, 0]]]), axis=1)
     unique, count = np.unique(edges, axis=0, return_counts=True)
@@ -282,14 +313,33 @@ def shell(V: np.ndarray, patch: np.ndarray, offset=0.006, thickness=0.004):
     return vertices, faces
 
 
-def armour(V: np.ndarray, selections: dict, rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(vertices, faces, bone of each vertex) of the armour pieces on body ``V``, each bound to the joint that
-    carries most of the skin under it."""
+def plates(patches: dict[str, np.ndarray], V: np.ndarray, count: int) -> dict[str, np.ndarray]:
+    """Each skin patch (faces) cut into about ``count`` plates (k-means of its faces' centres, seeded), each
+    plate its largest edge-connected part: lamellar armour."""
+    from scipy.cluster.vq import kmeans2
+    out = {}
+    for name in sorted(patches):
+        patch = patches[name]
+        centres = V[patch].mean(axis=1)
+        _, cluster = kmeans2(centres, count, seed=0, minit="++")
+        for k in np.unique(cluster):
+            faces = patch[cluster == k]
+            mesh = trimesh.Trimesh(np.zeros((FACES.max() + 1, 3)), faces, process=False)
+            groups = trimesh.graph.connected_components(mesh.face_adjacency, nodes=np.arange(len(faces)))
+            largest = faces[max(groups, key=len)]
+            if len(largest) >= 4:
+                out[f"{name}_{k}"] = largest
+    return out
+
+
+def armour(V: np.ndarray, patches: dict, rig: Rig, inset: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, faces, bone of each vertex) of the armour pieces over the skin patches (faces) on body ``V``,
+    each bound to the joint that carries most of the skin under it."""
     W = rig.dense()
     parts_v, parts_f, bones, offset = [], [], [], 0
-    for name in sorted(selections):
-        patch = patch_faces(selections[name])
-        v, f = shell(V, patch)
+    for name in sorted(patches):
+        patch = patches[name]
+        v, f = shell(V, patch, inset=inset)
         bone = int(np.argmax(W[np.unique(patch)].sum(0)))
         parts_v.append(v), parts_f.append(f + offset), bones.append(np.full(len(v), bone))
         offset += len(v)
@@ -322,10 +372,10 @@ def to_cm(M: np.ndarray) -> np.ndarray:
     return out
 
 
-def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple]) -> bytes:
+def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple], fps: float = FPS) -> bytes:
     """The GLB of a character bound in the T-pose: ``body`` (V_T (k, 3) m, faces, joints (k, 4), weights
     (k, 4), uv), ``armour_mesh`` (V_T, faces, bone (a,)), with one animation per clip (poses, A-pose-relative,
-    root offsets (F, 3) m, name), in centimetres under a 0.01 Armature."""
+    root offsets (F, 3) m, name), keyed at ``fps``, in centimetres under a 0.01 Armature."""
     import pygltflib as g
     J = len(rig.names)
     bind = rig.world(t_pose(rig))  # joint world matrices of the bind pose, metres
@@ -363,7 +413,7 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple])
     nodes.append(g.Node(name="Armor", mesh=1, skin=0))
     animations = []
     for poses, offsets, clip in clips:
-        times = buf.add((np.arange(len(poses)) / FPS).astype(np.float32), g.SCALAR, g.FLOAT, minmax=True)
+        times = buf.add((np.arange(len(poses)) / fps).astype(np.float32), g.SCALAR, g.FLOAT, minmax=True)
         keys = [local_trs(rig.world(p, o)) for p, o in zip(poses, offsets)]
         samplers, channels = [], []
         for j in range(J):
@@ -397,10 +447,12 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple])
     return b"".join(gltf.save_to_bytes())
 
 
-def studio_character(rig: Rig, V: np.ndarray, selections: dict, island: np.ndarray) -> tuple[tuple, tuple]:
-    """(body, armour) of ``V`` (A-pose, metres) in the bind T-pose, as character_glb takes them."""
+def studio_character(rig: Rig, V: np.ndarray, patches: dict, island: np.ndarray, inset: float = 0.0
+                     ) -> tuple[tuple, tuple]:
+    """(body, armour over the skin ``patches``) of ``V`` (A-pose, metres) in the bind T-pose, as character_glb
+    takes them."""
     bind = rig.world(t_pose(rig))
-    Va, Fa, bone = armour(V, selections, rig)
+    Va, Fa, bone = armour(V, patches, rig, inset)
     aw = np.zeros((len(Va), 4))
     aw[:, 0] = 1
     aj = np.zeros((len(Va), 4), np.int64)
@@ -433,13 +485,14 @@ def main(argv=None) -> None:
         moved[b] = moved[kids].mean(0)
     thin, big = Rig(anny, heads), Rig(anny, heads + moved)
     selections = patch_selections(V_thin, labels, parts)
+    patches = {name: patch_faces(v) for name, v in selections.items()}
     island = face_labels(FACES, labels)
     poses, offsets = animation(thin, V_thin, labels, parts)
     folder = args.out / NAME
     folder.mkdir(parents=True, exist_ok=True)
-    source = studio_character(thin, V_thin, selections, island)
+    source = studio_character(thin, V_thin, patches, island)
     write_bytes_atomic(folder / "character.glb", character_glb(thin, *source, [(poses, offsets, "HandOnHip")]))
-    target = studio_character(big, V_big, selections, island)
+    target = studio_character(big, V_big, patches, island)
     still = [t_pose(big)] * 2  # a character-only download: two keys of its bind pose
     big_poses, big_offsets = animation(big, V_big, labels, parts)
     write_bytes_atomic(folder / "target.glb", character_glb(big, *target, [(still, np.zeros((2, 3)), "Idle"),
@@ -458,6 +511,30 @@ def main(argv=None) -> None:
     (folder / "case.json").write_text(json.dumps(info, indent=1) + "\n")
     sizes = {p.name: round(p.stat().st_size / 1e6, 2) for p in folder.iterdir()}
     print(f"{folder}: {FRAMES} frames, {len(source[0][0])} body vertices, MB {sizes}")
+    soldier(args.out / SOLDIER, anny, thin, big, V_thin, V_big, patches, island)
+
+
+def soldier(folder: Path, anny, thin: Rig, big: Rig, V_thin, V_big, patches: dict, island) -> None:
+    """examples/studio/soldier_walk/: the two characters in lamellar armour (each shell cut into plates, 36 in
+    all), the thin one walking (anny's walk on its Mixamo rig), the big one still (Idle)."""
+    lamellae = plates(patches, V_thin, PLATES)
+    walk, offsets, fps = anny_walk(anny, thin)
+    folder.mkdir(parents=True, exist_ok=True)
+    source = studio_character(thin, V_thin, lamellae, island, PLATE_INSET)
+    write_bytes_atomic(folder / "soldier.glb", character_glb(thin, *source, [(walk, offsets, "Walk")], fps))
+    target = studio_character(big, V_big, lamellae, island, PLATE_INSET)
+    write_bytes_atomic(folder / "soldier_big.glb", character_glb(big, *target, [([t_pose(big)] * 2, np.zeros((2, 3)),
+                                                                                "Idle")]))
+    info = {"name": SOLDIER,
+            "description": "the studio characters in lamellar armour: every shell cut into plates (k-means of the "
+                           "skin under it), each plate bound to its own bone, apart by an inset; the thin one "
+                           "walks (anny's bundled walk cycle on its Mixamo rig). Target: the big one, still.",
+            "fps": fps, "frames": len(walk), "up": "y", "ground": "auto",
+            "files": {"soldier.glb": "skinned, animated source (clip Walk)",
+                      "soldier_big.glb": "skinned target (clip Idle, still)"},
+            "armour_pieces": len(lamellae), "joints": len(thin.names)}
+    (folder / "case.json").write_text(json.dumps(info, indent=1) + "\n")
+    print(f"{folder}: {len(walk)} frames, {len(lamellae)} plates")
 
 
 if __name__ == "__main__":

@@ -135,3 +135,21 @@ def test_an_a_posed_walk_onto_the_t_posed_armoured_character(tmp_path):
         rest = np.linalg.norm(V0[e[:, 0]] - V0[e[:, 1]], axis=1)
         for V in frames:
             assert np.abs(np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1) / rest - 1).mean() < 0.005
+
+
+def test_a_soldier_of_many_plates_walks_without_diverging_and_its_plates_stay_rigid(tmp_path):
+    """examples/studio/soldier_walk: every shell cut into plates (36, each on its own bone), walking: what
+    diverged on a downloaded armoured soldier (an overflow in the springs, then no eigenvalues in the prior)."""
+    soldier = REPO / "examples" / "studio" / "soldier_walk"
+    out, report = tmp_path / "walk.glb", tmp_path / "report.json"
+    assert cli.main(["run", "--source-animated", str(soldier / "soldier.glb"), "--target-rest",
+                     str(soldier / "soldier_big.glb"), "--fps", "10", "--out", str(out), "--report", str(report),
+                     "--quiet"]) == 0
+    rep = json.loads(report.read_text())
+    assert rep["source_read"]["pieces"] >= 36 + 4  # the plates, anny's eyes and teeth, the skin
+    summary = rep["quality"]["summary"]
+    assert summary["pieces_edge_error_max_pct"]["worst"] <= 0.5
+    assert summary["penetration_max_depth_mm"]["worst"] <= 1.0 and summary["below_ground_vertices"]["worst"] == 0
+    assert summary["ground_kept_fraction"]["worst"] == 1.0
+    assert rep["temporal"]["foot_sliding_mm"]["max"] <= 1.0 and rep["temporal"]["smoothness_ratio"] <= 1.2
+    assert np.isfinite(read_sequence(out).frames).all()

@@ -209,7 +209,8 @@ def test_export_frame_writes_one_frame_on_the_files_vertices(tmp_path, capsys):
     assert "--frame: 24 is not a frame of animation 'HandOnHip' (0 to 23)" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("path, clips", [(CHARACTER, 1), (TARGET, 2)])
+@pytest.mark.parametrize("path, clips", [(CHARACTER, 1), (TARGET, 2),
+                                         (REPO / "examples" / "studio" / "soldier_walk" / "soldier.glb", 1)])
 def test_the_studio_characters_pass_the_gltf_validator(path, clips):
     from service_helpers import gltf_report
     report = gltf_report(path)
