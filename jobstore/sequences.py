@@ -244,6 +244,8 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
                        "options": seq.model_dump(mode="json"),
                        "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop,
                                    "rq_id": chunk_job_id(job_id, c.index)} for c in plan]}
+    if frames.read is not None:  # a skinned source: what was read of it, its warnings (a still animation)
+        record.sequence["source_read"] = frames.read
     if inputs.other_topology:  # fitted once, by its own job, before any chunk (enqueue_sequence)
         record.sequence["fit"] = {"rq_id": fit_job_id(job_id)}
     return record

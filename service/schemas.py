@@ -161,6 +161,10 @@ class JobStatus(BaseModel):
     kind: JobKind = "pose"
     frames: int | None = Field(None, description="Sequence jobs: frames in the sequence.")
     fps: float | None = Field(None, description="Sequence jobs: frame rate of the result's animation.")
+    source_read: dict | None = Field(None, description=(
+        "Sequence jobs of a skinned source (source_animated): what was read of its file (character, meshes, "
+        "vertices, seam_copies_welded, pieces, joints, parts_from, animation, animations) and its warnings "
+        "(an animation that barely moves)."))
     from_job: str | None = Field(None, description="The job this one re-solves from (POST from_job).")
     ground: float | None = Field(None, description="The ground height the solver used, along the up axis in input "
                                                    "units (null: no ground): sequence jobs from the submit on, "

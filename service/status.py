@@ -167,7 +167,8 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                      cancel_requested=cancel_requested and status not in TERMINAL, iterations=record.iterations,
                      converged=record.converged, quality=quality, options=record.options,
                      links=sequence_links(record.id), kind="sequence", frames=record.sequence["frames"],
-                     fps=record.sequence["fps"], ground=record.sequence.get("ground"))
+                     fps=record.sequence["fps"], ground=record.sequence.get("ground"),
+                     source_read=record.sequence.get("source_read"))
 
 
 def finishing_phase(redis, job_id: str) -> str:

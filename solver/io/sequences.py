@@ -47,6 +47,7 @@ class FrameSequence:
     frames: np.ndarray          # (F, n, 3) float64
     fps: float | None = None
     faces: np.ndarray | None = None
+    read: dict | None = None    # a skinned source's: what was read of its file (solver.io.skinning), warnings too
 
 
 def sequence_format(name: str) -> str:

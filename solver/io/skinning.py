@@ -326,7 +326,7 @@ def read_animated_source(data: bytes, name: str, fps: float | None = None, limit
             f"{name}: animation '{read['animation']}' barely moves: no vertex moves more than {motion:.3g} over its "
             f"{len(frames)} frame(s), {STATIC_MOTION:.1%} of the character's size {size:.3g} (a character-only "
             "download holds a still pose; choose another animation with --animation)")
-    return skinned, FrameSequence(frames, rate, skinned.faces), read
+    return skinned, FrameSequence(frames, rate, skinned.faces, read), read
 
 
 # -- segmentation from the weights ----------------------------------------------------------
@@ -460,9 +460,12 @@ class AnimatedSource:
     rest: np.ndarray            # (n, 3) bind pose, welded
     faces: np.ndarray           # (m, 3)
     segmentation: object        # solver.segmentation.Segmentation
-    frames: FrameSequence
-    read: dict                  # what was read (read_animated_source's), with how the parts were found
+    frames: FrameSequence       # its ``read``: what was read (read_animated_source's), with how the parts were found
     skinned: SkinnedMesh
+
+    @property
+    def read(self) -> dict:
+        return self.frames.read
 
 
 def animated_source(data: bytes, name: str, fps: float | None = None, segmentation: bytes | None = None,
@@ -492,4 +495,4 @@ def animated_source(data: bytes, name: str, fps: float | None = None, segmentati
             f"joint names ({found[0]})" if found is not None else "skin weights by the hierarchy"
         seg_data, source = weight_segmentation(skinned, joint_parts, joint_parts_source), name
     seg = load_segmentation(seg_data, len(skinned.rest), skinned.faces, source=source)
-    return AnimatedSource(skinned.rest, skinned.faces, seg, frames, read, skinned)
+    return AnimatedSource(skinned.rest, skinned.faces, seg, frames, skinned)

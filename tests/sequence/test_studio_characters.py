@@ -97,6 +97,12 @@ def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, 
                                                    "sequence": json.dumps(sequence)})
     assert r.status_code == 202, r.text
     assert r.json()["frames"] == 4  # HandOnHip at 4 fps, not Idle's two keys
+    read = r.json()["source_read"]
+    assert read["animation"] == "HandOnHip" and read["animations"] == ["Idle", "HandOnHip"] and not read["warnings"]
+    still = client.post("/v1/jobs", files=files, data={"options": json.dumps({**FAST, "max_iterations": 1}),
+                                                       "sequence": json.dumps({"quality_every": 0})})
+    assert still.status_code == 202 and "'Idle' barely moves" in still.json()["source_read"]["warnings"][0]
+    client.delete(f"/v1/jobs/{still.json()['id']}")  # a cancel: only its status was to see
     done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
     assert done["status"] == "finished", done
     result = client.get(done["links"]["result_glb"])
