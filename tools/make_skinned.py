@@ -18,7 +18,7 @@ skinning and segmentation this script imports, and tools/make_sequences.py, whos
   target_rest.glb    the big body (make_examples.BIG_F) at rest, the same template.
   segmentation.json  the bundled 17-part segmentation (make_examples.segment).
   joint_parts.json   {anny bone: part} (make_examples.bone_part): the joint -> part map that gives the bundled
-                     parts from the skin weights (solver.io.skinning.weight_segmentation).
+                     parts from the skin weights (solver.io.skin_segmentation.weight_segmentation).
   reference.npz      anny's own forward pass (pose_parameterization="world", given the same bone transforms)
                      at keyframes ``frames``: ``vertices`` float32 (k, n, 3), ``frames`` int, ``times`` s; what
                      tests/sequence/test_skinning.py holds the GLB's skinning to.

@@ -10,8 +10,8 @@ reader and writer of the solver goes through.
   transform. Meshes no node of the scene uses are ignored (exporters leave them behind).
 - ``choose_character(doc, mesh)``: the one character, or the one ``mesh`` names (a skin, mesh or node name);
   InputError listing them when the file holds several and ``mesh`` is None.
-- ``scene_geometry(doc, character)``: (V (n, 3), F (m, 3), primitive of each vertex) of an unskinned
-  character, node transforms (and so a centimetre model's 0.01 scale) applied.
+- ``scene_geometry(doc, character)``: (V (n, 3), F (m, 3)) of an unskinned character, node transforms (and so
+  a centimetre model's 0.01 scale) applied.
 - ``animation_index(doc, animation)``: the animation an index or name picks, InputError listing the names.
 """
 import base64
@@ -291,15 +291,15 @@ def transform_points(M: np.ndarray, V: np.ndarray) -> np.ndarray:
     return V @ M[:3, :3].T + M[:3, 3]
 
 
-def scene_geometry(doc: GltfDocument, character: Character) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(V (n, 3) in the scene's units, F (m, 3), (n,) primitive index of each vertex) of an unskinned character:
-    its primitives in order, each under its node's world transform."""
+def scene_geometry(doc: GltfDocument, character: Character) -> tuple[np.ndarray, np.ndarray]:
+    """(V (n, 3) in the scene's units, F (m, 3)) of an unskinned character: its primitives in order, each under
+    its node's world transform."""
     world = doc.world_matrices()[0]
     parts = [primitive_arrays(doc, ref) for ref in character.primitives]
     offsets = np.cumsum([0] + [len(V) for V, _ in parts])
     V = np.concatenate([transform_points(world[ref.node], Vp) for ref, (Vp, _) in zip(character.primitives, parts)])
     F = np.concatenate([Fp + o for (_, Fp), o in zip(parts, offsets)])
-    return V, F, np.repeat(np.arange(len(parts)), np.diff(offsets))
+    return V, F
 
 
 def animation_index(doc: GltfDocument, animation: int | str | None = None, option: str = "--animation") -> int:

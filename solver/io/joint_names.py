@@ -8,9 +8,7 @@ arms; ``recognised_joint_parts`` picks the scheme that names the most joints of 
 """
 import re
 
-# the parts every scheme maps to: the bundled examples' 17 (examples/*/segmentation.json)
-PARTS = ("hips", "belly", "chest", "neck", "head", "upper_arm_l", "forearm_l", "hand_l", "upper_arm_r",
-         "forearm_r", "hand_r", "thigh_l", "shin_l", "foot_l", "thigh_r", "shin_r", "foot_r")
+# the parts every scheme maps to are the bundled examples' 17 (examples/*/segmentation.json); these it must name
 ESSENTIAL = ("hips", "thigh_l", "thigh_r", "upper_arm_l", "upper_arm_r")
 
 _L, _R = r"(?P<side>Left|Right)", r"(?P<side>[LR])"

@@ -1,21 +1,22 @@
 """A skinned, animated glTF/GLB as a source: its bind pose, its animation evaluated by linear blend skinning,
-and a segmentation from its skin weights.
+and a segmentation from its skin weights (solver.io.skin_segmentation).
 
-- ``read_skinned(data, name)``: the first mesh node with a skin. Its bind pose is the primitive's POSITION
-  (the mesh as it was bound; the mesh node's own transform is ignored, as the glTF spec says for skinned
-  meshes), its weights the JOINTS_n / WEIGHTS_n sets, its joints the skin's nodes with their parents in the
-  node tree (the nearest ancestor that is a joint) and the inverse bind matrices.
-- ``sample_animation(skinned, fps=None)``: the first animation's times (every keyframe time of every channel,
-  or a uniform grid at ``fps`` from its first to its last keyframe), each node's local TRS interpolated as the
-  sampler says (STEP, LINEAR with slerp for rotations, CUBICSPLINE), then the joints' world matrices.
+- ``read_skinned(data, name, mesh=None)``: the file's skinned character (solver.io.gltf_scene.characters: every
+  primitive bound to its skin, and the meshes under its joints), its bind pose where the scene puts it (node
+  transforms and scale applied), its weights the JOINTS_n / WEIGHTS_n sets, its joints the skin's nodes with
+  their parents in the node tree (the nearest ancestor that is a joint) and the inverse bind matrices; its UV
+  seams welded (solver.io.weld).
+- ``character_mesh(data, name)``: a glTF's character at rest on the file's own vertices (skinned or not).
+- ``animation_times``, ``animated_trs``, ``joint_matrices``: an animation's times (every keyframe time of every
+  channel, or a uniform grid at ``fps``), each node's local TRS interpolated as the sampler says (STEP, LINEAR
+  with slerp for rotations, CUBICSPLINE), the joints' skinning matrices.
 - ``skin_frames(skinned, joint_matrices)``: (F, n, 3) = Σ_j w_vj (G_j · IBM_j) v, in numpy.
-- ``weight_segmentation(skinned, joint_parts=None)``: each vertex to the part whose joints hold the largest
-  sum of its weights (see ``hierarchy_groups`` for the default grouping of joints into parts), each part made
-  one edge-connected region; a solver/segmentation dict.
+- ``read_animated_source``, ``animated_source``: an animation skinned, with what was read and its warnings (a
+  still animation), and the source's segmentation.
 
 Errors are InputError naming the file: no skin (an unskinned mesh), a skin whose primitive has no weights,
-joints outside the node tree or weighted to joints the skin does not have, no animation or one with no
-keyframes or none that moves a joint.
+joints outside the node tree or weighted to joints the skin does not have, several characters and no ``mesh``,
+no animation, an unknown one, one with no keyframes or none that moves a joint.
 """
 from dataclasses import dataclass
 
@@ -31,13 +32,10 @@ from solver.io.gltf_scene import (Character, GltfDocument, animation_index, char
                                   transform_points)
 from solver.io.joint_names import recognised_joint_parts
 from solver.io.sequences import FrameSequence, check_frame_count
+from solver.io.skin_segmentation import weight_segmentation
 from solver.io.weld import Weld, weld_seams
-from solver.segmentation import connected_labels, part_adjacency
 from solver.terms.shape import vertex_adjacency
 
-# the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
-# parts, each within one of the bundled 17 for 99.5 % of its vertices (2 %: 23 parts, 96.5 %; 3 %: 16, 90 %)
-MIN_PART_AREA = 0.015
 
 
 @dataclass
@@ -188,7 +186,7 @@ def character_mesh(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS,
     doc = open_gltf(data, name, limits)
     character = choose_character(doc, mesh)
     if character.skin is None:
-        V, F, _ = scene_geometry(doc, character)
+        V, F = scene_geometry(doc, character)
         return V, F, len(character.primitives)
     skinned = read_skinned(data, name, limits, mesh)
     return skinned.weld.unwelded(skinned.rest), skinned.weld.file_faces, len(character.primitives)
@@ -327,131 +325,6 @@ def read_animated_source(data: bytes, name: str, fps: float | None = None, limit
             f"{len(frames)} frame(s), {STATIC_MOTION:.1%} of the character's size {size:.3g} (a character-only "
             "download holds a still pose; choose another animation with --animation)")
     return skinned, FrameSequence(frames, rate, skinned.faces, read), read
-
-
-# -- segmentation from the weights ----------------------------------------------------------
-
-def hierarchy_groups(parents: np.ndarray, mass: np.ndarray, min_share: float = MIN_PART_AREA) -> np.ndarray:
-    """(J,) group index of each joint: the default grouping of joints into parts.
-
-    ``mass`` (J,): the skin area each joint carries, Σ_v w_vj a_v (a_v: a third of the area of the faces
-    around v; area, not vertex counts, so a densely meshed face or hand does not weigh more than a leg).
-    Every joint starts as its own group; the group carrying the least is merged into its parent's group (the
-    group of its top joint's parent joint) until every group but the root's carries at least ``min_share`` of
-    the whole. Fingers, toes and face joints (light) so join the hand, foot and head, and joints with no
-    weight (end sites, helpers) their parent. A twist joint carrying as much as a limb segment stays a part of
-    its own (anny's upperarm02, upperleg02): the hierarchy alone cannot tell it from an elbow. The groups are
-    numbered by their top joint's order."""
-    group = np.arange(len(parents))
-    top = {j: j for j in range(len(parents))}  # group -> its top joint
-    weight = {j: float(mass[j]) for j in range(len(parents))}
-    total = float(mass.sum())
-    while True:
-        light = [g for g in weight if parents[top[g]] >= 0 and weight[g] < min_share * total]
-        if not light:
-            break
-        g = min(light, key=lambda x: (weight[x], top[x]))
-        into = int(group[parents[top[g]]])
-        group[group == g] = into
-        weight[into] += weight.pop(g)
-        top.pop(g)
-    order = {g: k for k, g in enumerate(sorted(top, key=lambda x: top[x]))}
-    return np.array([order[g] for g in group])
-
-
-def joint_part_map(skinned: SkinnedMesh, joint_parts: dict, source: str) -> tuple[np.ndarray, list[str]]:
-    """((J,) part index per joint, part names) from a user's {joint name: part name}: a joint it does not name takes
-    its nearest named ancestor's part; InputError (``source``) for a name that is not a joint of the skin or a
-    root joint left without a part."""
-    if not isinstance(joint_parts, dict) or not all(isinstance(k, str) and isinstance(v, str)
-                                                    for k, v in joint_parts.items()):
-        raise InputError(source, "must be a JSON object mapping joint names to part names")
-    index = {n: j for j, n in enumerate(skinned.joint_names)}
-    unknown = [k for k in joint_parts if k not in index]
-    if unknown:
-        raise InputError(source, f"names {len(unknown)} joint(s) the skin does not have (joints outside the "
-                                 f"hierarchy): {', '.join(repr(u) for u in unknown[:5])}")
-    parts = list(dict.fromkeys(joint_parts.values()))
-    part = np.full(len(index), -1)
-    for name, p in joint_parts.items():
-        part[index[name]] = parts.index(p)
-    for j in range(len(part)):  # nearest named ancestor
-        up = j
-        while part[up] < 0 and skinned.joint_parents[up] >= 0:
-            up = skinned.joint_parents[up]
-        if part[up] < 0:
-            raise InputError(source, f"joint '{skinned.joint_names[j]}' has no part: name its root joint "
-                                     f"'{skinned.joint_names[up]}' or an ancestor")
-        part[j] = part[up]
-    return part, parts
-
-
-def scheme_joint_parts(skinned: SkinnedMesh) -> dict | None:
-    """{joint: part} of the skeleton's naming scheme (solver.io.joint_names), its root joint on the hips where
-    the scheme does not name it; None for a skeleton of no known scheme."""
-    found = recognised_joint_parts(skinned.joint_names)
-    if found is None:
-        return None
-    mapping = dict(found[1])
-    root = skinned.joint_names[int(np.flatnonzero(skinned.joint_parents < 0)[0])]
-    mapping.setdefault(root, "hips")
-    return mapping
-
-
-def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, source: str = "joint_parts",
-                        min_share: float = MIN_PART_AREA) -> dict:
-    """A solver segmentation {"parts", "labels", "parents", "root"} from the skin weights.
-
-    Joints are grouped into parts by ``joint_parts`` ({joint name: part name}) if given, else by the naming
-    scheme of the skeleton where it is one the field uses (solver.io.joint_names: the bundled parts), else by
-    ``hierarchy_groups`` (parts named after their top joint). Each vertex goes to the part whose joints hold the
-    largest sum of its weights, then ``connected_labels`` makes every part one region. A part's parent is the
-    part of its top joint's parent joint; parts left with no vertex hand their children to their parent (the
-    root's: the highest part left becomes the root)."""
-    J = len(skinned.joint_names)
-    if joint_parts is None:
-        joint_parts = scheme_joint_parts(skinned)
-    if joint_parts is not None:
-        group, parts = joint_part_map(skinned, joint_parts, source)
-    else:
-        V, F = skinned.rest, skinned.faces
-        area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1) / 2
-        vertex_area = np.bincount(F.ravel(), np.repeat(area / 3, 3), minlength=len(V))
-        mass = np.asarray(skinned.weights.T @ vertex_area).ravel()
-        group = hierarchy_groups(skinned.joint_parents, mass, min_share)
-        parts = [skinned.joint_names[int(np.flatnonzero(group == g)[0])] for g in range(group.max() + 1)]
-    grouping = sp.csr_matrix((np.ones(J), (np.arange(J), group)), shape=(J, len(parts)))
-    summed = (skinned.weights @ grouping).toarray()
-    labels = connected_labels(np.argmax(summed, axis=1), skinned.rest, skinned.faces)
-    # the part tree from the joint tree: each part's parent is the part of the first joint above it in another part
-    parent = {}
-    for j in range(J):
-        up = skinned.joint_parents[j]
-        while up >= 0 and group[up] == group[j]:
-            up = skinned.joint_parents[up]
-        if up >= 0:
-            parent.setdefault(int(group[j]), int(group[up]))
-    root = int(group[np.flatnonzero(skinned.joint_parents < 0)[0]])
-    present = set(np.unique(labels).tolist())
-
-    def depth(p):
-        return 0 if p not in parent else 1 + depth(parent[p])
-    if root not in present:  # the root joint's part carries no vertex (a hips bone weighting nothing)
-        root = min(present, key=lambda p: (depth(p), p))
-
-    def kept(p):  # the nearest part at or above p that kept vertices, else the root
-        while p not in present and p in parent:
-            p = parent[p]
-        return p if p in present else root
-    kept_parts = sorted(present)
-    compact = {p: k for k, p in enumerate(kept_parts)}
-    labels = np.array([compact[p] for p in labels])
-    seg = {"parts": [parts[p] for p in kept_parts], "labels": labels.tolist(), "root": parts[root],
-           "parents": {parts[p]: parts[kept(parent[p])] for p in kept_parts if p != root}}
-    touch = part_adjacency(skinned.faces, labels, len(kept_parts))
-    if any(not touch[compact[p], compact[kept(parent[p])]] for p in kept_parts if p != root):
-        del seg["parents"]  # a part apart from its joint parent: the solver infers the tree from which parts touch
-    return seg
 
 
 @dataclass

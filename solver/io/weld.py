@@ -22,7 +22,6 @@ class Weld:
     of: np.ndarray      # (n_file,) welded vertex of each file vertex
     first: np.ndarray   # (n,) the lowest file vertex of each welded vertex (welded vertices in its order)
     faces: np.ndarray   # (m, 3) welded faces: the file's, each corner its welded vertex, collapsed faces dropped
-    kept: np.ndarray    # (m,) the file face of each welded face
     file_faces: np.ndarray  # (m_file, 3) the file's own faces
 
     @property
@@ -49,7 +48,7 @@ def weld_seams(V: np.ndarray, F: np.ndarray, tolerance: float = WELD_TOLERANCE) 
     pairs = cKDTree(V).query_pairs(r, output_type="ndarray") if n and r > 0 else np.zeros((0, 2), np.int64)
     if len(pairs) == 0:
         F = np.asarray(F, np.int64)
-        return Weld(np.arange(n), np.arange(n), F, np.arange(len(F)), F)
+        return Weld(np.arange(n), np.arange(n), F, F)
     graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     _, comp = connected_components(graph, directed=False)
     _, first, inverse = np.unique(comp, return_index=True, return_inverse=True)
@@ -59,4 +58,4 @@ def weld_seams(V: np.ndarray, F: np.ndarray, tolerance: float = WELD_TOLERANCE) 
     of = rank[inverse]
     faces = of[np.asarray(F, np.int64)]
     kept = np.flatnonzero((faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2]))
-    return Weld(of, first[order], faces[kept], kept, np.asarray(F, np.int64))
+    return Weld(of, first[order], faces[kept], np.asarray(F, np.int64))

@@ -15,7 +15,8 @@ from service_helpers import cli as run_cli
 from solver.errors import InputError
 from solver.io.meshes import read_mesh
 from solver.io.sequences import sequence_bytes
-from solver.io.skinning import animated_source, read_animated_source, weight_segmentation
+from solver.io.skin_segmentation import weight_segmentation
+from solver.io.skinning import animated_source, read_animated_source
 from solver.io.usd import usd_bytes
 from solver.segmentation import load_segmentation
 

@@ -17,7 +17,8 @@ from solver.errors import InputError
 from solver.fit.pieces import place_rigidly, rigid_pieces
 from solver.io.joint_names import recognised_joint_parts, scheme_part
 from solver.io.meshes import read_mesh, read_trimesh
-from solver.io.skinning import animated_source, read_animated_source, weight_segmentation
+from solver.io.skin_segmentation import weight_segmentation
+from solver.io.skinning import animated_source, read_animated_source
 from solver.io.weld import weld_seams
 from solver.terms.shape import vertex_adjacency
 
