@@ -11,7 +11,7 @@ HOST     := $(or $(SHAPE_TRANSFER_HOST),127.0.0.1)
 PORT     := $(or $(SHAPE_TRANSFER_PORT),8000)
 URL      := http://$(HOST):$(PORT)
 
-.PHONY: up down test openapi venv chromium screenshots
+.PHONY: up down test openapi venv chromium screenshots blender
 
 venv: $(VENV)/.installed
 
@@ -20,6 +20,15 @@ $(VENV)/.installed: pyproject.toml
 	test -x $(PY) || $(PYTHON3) -m venv $(VENV)
 	PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD=1 $(PY) -m pip install -q -e '.[dev]'
 	$(PY) -c "import solver"  # compiles the numba kernels once (15-20 s; cached beside them), not in the first worker
+	touch $@
+
+# Blender as a Python module, in a venv of its own (a 300 MB wheel with its own numpy): tests/rig checks a skeletal
+# result with Blender's own glTF importer when it is there
+blender: .venv-blender/.installed
+
+.venv-blender/.installed:
+	test -x .venv-blender/bin/python || $(PYTHON3) -m venv .venv-blender
+	.venv-blender/bin/python -m pip install -q bpy==4.2.0 numpy==1.26.4
 	touch $@
 
 node_modules/.package-lock.json: package-lock.json

@@ -261,9 +261,11 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
     for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report (with ``read``,
     what was read of a skinned source, as ``source_read``)."""
     from solver.fit.transfer import prepare_template
+    from solver.rig.delivery import deliver, solve_holds
     from solver.sequence.solve import retarget_sequence
     from solver.io.sequences import write_sequence
 
+    skinned = rig_target(args, seq)  # before the solve: a --rig-out skeletal onto a mesh with no skin fails now
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
 
     bar = None
@@ -282,17 +284,26 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
         if bar is not None:
             bar.close()
     out_frames, out_faces, visual = output_frames(result.frames, inputs, target_fit)
-    write_sequence(args.out, out_frames, out_faces, result.fps, visual)
-    report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report()}
+    delivery = None if skinned is None else deliver(
+        skinned, result.frames, out_frames, out_faces, None if target_fit is None else target_fit.fit.vertices,
+        seq.corrective_tolerance, solve_holds(options, result.ground, inputs.target_rest))
+    measured_frames = result.frames
+    if delivery is None:
+        write_sequence(args.out, out_frames, out_faces, result.fps, visual)
+    else:  # what a viewer shows is what is measured
+        write_delivery(args, delivery, out_faces, result.fps, visual)
+        measured_frames = delivery.template_frames
+    report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report(),
+              "rig": None if delivery is None else delivery.skeletal.report()}
     if read is not None:
         report["source_read"] = read
     if args.report is not None:  # measured on the frames as delivered, as the service's report is
         from solver.sequence.metrics import frame_quality, summarise, temporal_quality
         from solver.sequence.solve import with_sequence_ground
-        report["temporal"] = temporal_quality(frames.frames, result.frames, result.pinned, options.up, result.raw)
+        report["temporal"] = temporal_quality(frames.frames, measured_frames, result.pinned, options.up, result.raw)
         measured = [k for k in range(len(result.frames)) if seq.quality_every and k % seq.quality_every == 0]
         per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
-                                  inputs.segmentation.to_json(), frames.frames, result.frames,
+                                  inputs.segmentation.to_json(), frames.frames, measured_frames,
                                   with_sequence_ground(options, result.ground), measured)
         report["quality"] = {"summary": summarise(per_frame), "per_frame": per_frame}
         write_bytes_atomic(args.report, json.dumps(report, indent=1, default=float).encode())
@@ -300,3 +311,32 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
     print(f"{args.out}: {len(result.frames)} frames at {result.fps:g} fps, {result.seconds:.1f} s "
           f"(cold frame {per['cold_mean'] or 0:.1f} s, warm frame {per['warm_mean'] or 0:.1f} s), "
           f"filter {'off' if not seq.filter else f'{seq.cutoff_hz:g} Hz'}")
+    if delivery is not None:
+        rig = report["rig"]
+        print(f"{args.out}: on the target's skeleton: {rig['joints']} joints keyed, {rig['correctives']} corrective "
+              f"shape(s) on {rig['corrective_vertices']} vertices; skinned {rig['skeletal_mean_mm']:.2f} mm mean from "
+              f"the solved frames, {rig['delivered_mean_mm']:.2f} mm with the correctives")
+
+
+def rig_target(args, seq):
+    """The skinned --target-rest (solver.io.skinning.SkinnedMesh) a sequence's result goes onto under its
+    rig_out, or None (vertex animation); InputError for 'skeletal' with no skinned glTF target."""
+    from solver.rig.delivery import target_skeleton
+    if args.target_rest is None:
+        if seq.rig_out == "skeletal":
+            raise InputError("--rig-out", "'skeletal' puts the result on the target's own skeleton: give "
+                                          "--target-rest, a skinned glTF/GLB")
+        return None
+    return target_skeleton(args.target_rest.read_bytes(), args.target_rest.name, seq.rig_out)
+
+
+def write_delivery(args, delivery, faces, fps: float, visual) -> None:
+    """--out of a skeletal delivery: a .glb is the target's own file with the clip on its joints, the other
+    formats the delivered frames."""
+    from solver.io.sequences import write_sequence
+    from solver.io.skeletal_glb import skeletal_glb
+    if args.out.suffix.lower() != ".glb":
+        write_sequence(args.out, delivery.file_frames, faces, fps, visual)
+        return
+    write_bytes_atomic(args.out, skeletal_glb(args.target_rest.read_bytes(), args.target_rest.name,
+                                              delivery.skinned, delivery.skeletal, fps))

@@ -17,7 +17,8 @@ from solver.sequence.solve import SequenceOptions
 
 # flag (its argparse dest) -> the SequenceOptions field it sets
 FLAG_FIELDS = {"fps": "fps", "cutoff": "cutoff_hz", "chunk_frames": "chunk_frames",
-               "warm_iters": "warm_max_iterations", "mesh": "mesh", "animation": "animation"}
+               "warm_iters": "warm_max_iterations", "mesh": "mesh", "animation": "animation", "rig_out": "rig_out",
+               "corrective_tolerance": "corrective_tolerance"}
 
 
 def _default(field: str):
@@ -51,6 +52,13 @@ def add_sequence_arguments(parser) -> None:
                                                       f"(default {_default('chunk_frames')}; 0: one chain)")
     seq.add_argument("--warm-iters", type=int, help=f"iteration cap of a warm-started frame "
                                                     f"(default {_default('warm_max_iterations')})")
+    seq.add_argument("--rig-out", choices=("auto", "skeletal", "vertex"),
+                     help="the result on the target's own skeleton (skeletal: its joints animated, corrective "
+                          "morph targets where skinning misses the solved surface) or as one morph target a frame "
+                          "(vertex); auto (default): skeletal for a skinned glTF/GLB target")
+    seq.add_argument("--corrective-tolerance", type=float,
+                     help=f"skeletal: 99 %% of the delivered vertices within this many metres of the solved frames "
+                          f"(default {_default('corrective_tolerance'):g})")
     seq.add_argument("--sequence-options", type=Path,
                      help="JSON file of further sequence options (solver/sequence/solve.py SequenceOptions)")
 

@@ -74,6 +74,9 @@ ASSEMBLE_FUNCTION = "worker.sequence_jobs.assemble"
 CHUNK_FAILURE_CALLBACK = "worker.sequence_jobs.chunk_abandoned"
 ASSEMBLE_FAILURE_CALLBACK = "worker.jobs.record_abandoned"
 SEQUENCE_RESULT_FORMATS = ("glb", "npz", "zip", "usdc")
+# a result delivered on the target's skeleton keeps its frames as vertex animation here too (the studio page
+# steps through the frames of a morph-target GLB; GET result.glb?rig=vertex)
+VERTEX_GLB = "result_vertex.glb"
 
 
 def chunk_job_id(job_id: str, index: int) -> str:
@@ -236,6 +239,8 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence", sequence={"options": seq.model_dump(mode="json")})  # read as the job will
+    if seq.rig_out == "skeletal":  # refused now, not after the solve
+        check_rig_target(staging, record, limits)
     inputs, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
@@ -249,6 +254,26 @@ def sequence_record(job_id: str, staging: Path, form, owner, options, created_at
     if inputs.other_topology:  # fitted once, by its own job, before any chunk (enqueue_sequence)
         record.sequence["fit"] = {"rq_id": fit_job_id(job_id)}
     return record
+
+
+def target_file(folder: Path, record: JobRecord) -> tuple[bytes, str] | None:
+    """(bytes, name) of a sequence job's uploaded target_rest in its inputs ``folder``, the file a skeletal result
+    is written into; None for a bundled example."""
+    name = record.files.get("target_rest") if record.example is None else None
+    return None if name is None else ((folder / "inputs" / name).read_bytes(), name)
+
+
+def check_rig_target(folder: Path, record: JobRecord, limits: InputLimits = DEFAULT_LIMITS) -> None:
+    """InputError unless the job's target can take its result on its own skeleton (rig_out 'skeletal')."""
+    from solver.rig.delivery import target_skeleton
+    target = target_file(folder, record)
+    if target is None:
+        raise InputError(f"{SEQUENCE_TEXT}.rig_out", "'skeletal' puts the result on the target's own skeleton: "
+                                                     "upload target_rest, a skinned glTF/GLB")
+    try:
+        target_skeleton(*target, "skeletal", limits)
+    except InputError as exc:
+        raise renamed(exc, "target_rest") from None
 
 
 def record_chunks(record: JobRecord) -> list[Chunk]:

@@ -22,7 +22,7 @@ from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find
                              load_job_inputs, rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
 from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
-from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, cancel_parts, enqueue_sequence,
+from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, VERTEX_GLB, cancel_parts, enqueue_sequence,
                                 sequence_record, source_frames_glb)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
@@ -290,13 +290,19 @@ class Jobs:
             writer.writerow([iteration, *(repr(curves.terms[t][i]) for t in terms)])
         return out.getvalue()
 
-    def result_file(self, job_id: str, owner: str | None, fmt: str) -> Path | bytes:
-        """result.<fmt> of a finished job (Storage.file: a path or the bytes); 409 before that."""
+    def result_file(self, job_id: str, owner: str | None, fmt: str, vertex: bool = False) -> Path | bytes:
+        """result.<fmt> of a finished job (Storage.file: a path or the bytes), or with ``vertex`` the vertex
+        animation of a sequence delivered on the target's skeleton (VERTEX_GLB; the skeletal one where there is
+        none); 409 before that."""
         record = self.record(job_id, owner)
         formats = SEQUENCE_RESULT_FORMATS if record.kind == "sequence" else RESULT_FORMATS
         if fmt not in formats:
             raise ApiError(404, f"a {record.kind} job's results are {', '.join('result.' + f for f in formats)}")
-        path = self.storage.file(job_id, f"result.{fmt}") if record.status == "finished" else None
+        path = None
+        if vertex and fmt == "glb" and record.status == "finished":
+            path = self.storage.file(job_id, VERTEX_GLB)
+        if path is None:
+            path = self.storage.file(job_id, f"result.{fmt}") if record.status == "finished" else None
         if path is None:
             raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")
         return path

@@ -155,7 +155,10 @@ class JobStatus(BaseModel):
                                                    "input units; largest_turn_deg, turned_part: its part turned "
                                                    "most from the source's rest pose; seam_split: true for the "
                                                    "template's own mesh split along UV seams, solved without "
-                                                   "a fit).")
+                                                   "a fit); for a sequence on the target's own skeleton, rig: "
+                                                   "joints keyed, corrective shapes and the vertices they move, "
+                                                   "the skinned and the delivered distance to the solved frames "
+                                                   "(mean and max, mm), the fit's time per frame.")
     options: dict = Field(default_factory=dict)
     links: JobLinks
     kind: JobKind = "pose"

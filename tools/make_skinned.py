@@ -16,6 +16,9 @@ skinning and segmentation this script imports, and tools/make_sequences.py, whos
                      make_examples' "local-ref" rotation) and a translation channel on the root (the planted
                      feet's root motion). The mesh is the bind pose (anny's rest A-pose, soles on y = 0).
   target_rest.glb    the big body (make_examples.BIG_F) at rest, the same template.
+  target_skinned.glb the big body rigged and skinned as character.glb is (its own bone heads), one still key
+                     ("rest"): a skinned target, whose result comes back on its own skeleton (docs/sequences.md,
+                     "The result on your rig").
   segmentation.json  the bundled 17-part segmentation (make_examples.segment).
   joint_parts.json   {anny bone: part} (make_examples.bone_part): the joint -> part map that gives the bundled
                      parts from the skin weights (solver.io.skin_segmentation.weight_segmentation).
@@ -66,8 +69,10 @@ def anny_posed(model, body: mx.Body, pose: dict, offset: np.ndarray) -> np.ndarr
         return (theirs @ c.T + o).numpy() + offset
 
 
-def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offsets: np.ndarray, fps: float) -> bytes:
-    """The GLB of ``body`` rigged with anny's bones and weights, animated by ``poses`` and root ``offsets``."""
+def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offsets: np.ndarray, fps: float,
+                clip: str = "walk") -> bytes:
+    """The GLB of ``body`` rigged with anny's bones and weights, animated by ``poses`` and root ``offsets`` (the
+    animation named ``clip``)."""
     import pygltflib as g
     heads = body.heads.numpy()
     parents = list(model.bone_parents)
@@ -125,7 +130,7 @@ def skinned_glb(model, body: mx.Body, faces: np.ndarray, poses: list[dict], offs
                    meshes=[g.Mesh(name="body", primitives=[g.Primitive(attributes=attributes, indices=indices,
                                                                       mode=g.TRIANGLES)])],
                    skins=[g.Skin(joints=list(range(J)), inverseBindMatrices=inverse_bind, skeleton=root)],
-                   animations=[g.Animation(name="walk", samplers=samplers, channels=channels)])
+                   animations=[g.Animation(name=clip, samplers=samplers, channels=channels)])
     buf.attach(gltf)
     return b"".join(gltf.save_to_bytes())
 
@@ -147,6 +152,8 @@ def main(argv=None) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     write_bytes_atomic(folder / "character.glb", skinned_glb(model, src, faces, poses, offsets, ms.FPS))
     write_bytes_atomic(folder / "target_rest.glb", mesh_bytes(tgt.rest.numpy(), faces, "glb"))
+    write_bytes_atomic(folder / "target_skinned.glb", skinned_glb(model, tgt, faces, [{}], np.zeros((1, 3)), ms.FPS,
+                                                                  clip="rest"))
     reference = np.stack([anny_posed(model, src, poses[k], offsets[k]) for k in REFERENCE_FRAMES])
     ours = frames[list(REFERENCE_FRAMES)]
     np.savez_compressed(folder / "reference.npz", vertices=reference.astype(np.float32),
@@ -160,7 +167,8 @@ def main(argv=None) -> None:
             "source": mx.body_info(src), "target": mx.body_info(tgt),
             "anny_vs_make_examples_skinning_max_m": float(np.abs(reference - ours).max()),
             "files": {"character.glb": "skinned, animated source (bind pose = source_rest)",
-                      "target_rest.glb": "target at rest", "segmentation.json": "bundled 17 parts",
+                      "target_rest.glb": "target at rest", "target_skinned.glb": "target at rest, rigged and skinned",
+                      "segmentation.json": "bundled 17 parts",
                       "joint_parts.json": "anny bone -> part", "reference.npz": "anny's own posed vertices"}}
     (folder / "case.json").write_text(json.dumps(info, indent=1) + "\n")
     sizes = {p.name: round(p.stat().st_size / 1e6, 2) for p in folder.iterdir()}

@@ -15,7 +15,8 @@ and writes each chunk's own frames to chunks/smoothed<index>.npy.
 moved inside (solver.sequence.solve.resolve_frames, frame by frame, as the
 local run) and measures them: chunks/finished<index>.npy and
 chunks/finished<index>.json. ``assemble(job_id)`` writes result.glb
-(animated), result.npz, result.zip, result.usdc (on the target's own mesh
+(animated: on the target's own skeleton for a skinned target under rig_out, solver.rig.delivery, its frames
+measured again as delivered, and then also result_vertex.glb, the page's), result.npz, result.zip, result.usdc (on the target's own mesh
 for a fitted target), report.json and energy.json, and job.json last. So a sequence job gives what
 ``shape-transfer run --source-frames`` gives, and only the filter and the
 writing run on one worker; the solve, the last step and the measures of the
@@ -37,8 +38,8 @@ from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
 from jobstore.records import TERMINAL, JobRecord
-from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, cancel_parts, cancel_queued,
-                                load_sequence_inputs, record_chunks, stored_fit, target_fit_bytes)
+from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB, cancel_parts, cancel_queued,
+                                load_sequence_inputs, record_chunks, stored_fit, target_file, target_fit_bytes)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
@@ -46,6 +47,8 @@ from solver.sequence.solve import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptio
                                    assemble_chunks, resolve_frames, sequence_template, smooth_frames, solve_chunk,
                                    with_sequence_ground)
 from solver.io.sequences import sequence_bytes
+from solver.io.skeletal_glb import skeletal_glb
+from solver.rig.delivery import deliver, solve_holds, target_skeleton
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
 from solver.fit.target import fit_target, output_frames
 from solver.fit.transfer import character_height, prepare_template, up_vector
@@ -273,6 +276,16 @@ def result_encodings(frames: np.ndarray, faces: np.ndarray, fps: float, visual) 
         return dict(zip(SEQUENCE_RESULT_FORMATS, pool.map(encoded, SEQUENCE_RESULT_FORMATS)))
 
 
+def rig_delivery(target: tuple[bytes, str], seq: SequenceOptions, result: np.ndarray, out_frames: np.ndarray,
+                 out_faces: np.ndarray, target_fit, holds, settings: Settings):
+    """The solver.rig.delivery.Delivery of a sequence job's result on its target's skeleton (rig_out), or None."""
+    skinned = target_skeleton(*target, seq.rig_out, settings.input_limits)
+    if skinned is None:
+        return None
+    return deliver(skinned, result, out_frames, out_faces, None if target_fit is None else target_fit.fit.vertices,
+                   seq.corrective_tolerance, holds)
+
+
 def assemble(job_id: str) -> dict:
     """Write the result of sequence job ``job_id`` (its finish jobs have all finished), then its record."""
     settings, storage, job, record = open_job(job_id)
@@ -293,9 +306,27 @@ def assemble(job_id: str) -> dict:
         finished = [storage.read_json(job_id, f"chunks/finished{c.index}.json") for c in plan]
         fps = record.sequence["fps"]
         out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
-        for fmt, data in result_encodings(out_frames, out_faces, fps, visual).items():
+        seq = SequenceOptions(**record.sequence["options"])
+        with storage.inputs_folder(job_id) as folder:
+            target = target_file(folder, record)
+        holds = solve_holds(options, record.sequence["ground"], inputs.target_rest)
+        delivery = None if target is None else rig_delivery(target, seq, result, out_frames, out_faces, target_fit,
+                                                            holds, settings)
+        encodings = result_encodings(out_frames if delivery is None else delivery.file_frames, out_faces, fps, visual)
+        if delivery is not None:  # the .glb on the target's own skeleton, the other formats its delivered frames
+            storage.write_file(job_id, VERTEX_GLB, encodings["glb"])
+            encodings["glb"] = skeletal_glb(*target, delivery.skinned, delivery.skeletal, fps, settings.input_limits)
+        for fmt, data in encodings.items():
             storage.write_file(job_id, f"result.{fmt}", data)
         per_frame = [q for f in finished for q in f["quality"]]
+        measured = result
+        if delivery is not None:  # what a viewer shows is what is measured: the frames the finish jobs measured
+            phase("measuring")
+            measured = delivery.template_frames
+            per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
+                                      inputs.segmentation.to_json(), frames.frames, measured,
+                                      with_sequence_ground(options, record.sequence["ground"]),
+                                      [q["frame"] for q in per_frame])
         reports = [r.__dict__ for s in solved for r in s.reports]
         warm = [r for r in reports if r["warm"]]
         cold = [r for r in reports if not r["warm"]]
@@ -316,11 +347,14 @@ def assemble(job_id: str) -> dict:
                                   "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
             "per_frame": reports,
             "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
-                        "temporal": temporal_quality(frames.frames, result, pinned, options.up, raw)},
+                        "temporal": temporal_quality(frames.frames, measured, pinned, options.up, raw)},
             "options": record.options, "sequence_options": record.sequence["options"],
-            "target_fit": None if target_fit is None else target_fit.report()}
+            "target_fit": None if target_fit is None else target_fit.report(),
+            "rig": None if delivery is None else delivery.skeletal.report()}
         if target_fit is not None:  # the job's status shows the quality: the fit error with it
             report["quality"]["target_fit"] = target_fit.report()
+        if delivery is not None:  # and how close the target's skeleton came to the solved frames
+            report["quality"]["rig"] = {k: v for k, v in report["rig"].items() if k != "per_frame"}
         storage.write_json(job_id, "report.json", report)
         owned = [r for c, s in zip(plan, solved) for r in s.reports if r.frame >= c.start]  # one per frame
         storage.write_json(job_id, "energy.json", {"iterations": [r.frame for r in owned],

@@ -39,12 +39,17 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
 
 
 @router.get("/{job_id}/result.{fmt}", summary="The result mesh (vertex order of the inputs kept)",
-            description="One-pose jobs: glb, obj, ply, usdc. Sequence jobs: glb (one mesh, the frames as morph "
-                        "targets, a weights animation at the sequence's frame rate), npz (frames, faces, fps), zip "
-                        "(one PLY per frame), usdc (USD: the mesh's points time-sampled, one time code per frame, "
-                        "at the sequence's frame rate).",
+            description="One-pose jobs: glb, obj, ply, usdc. Sequence jobs: glb (on a skinned target, rig_out "
+                        "auto or skeletal: the target's own file with one animation of its joints, rotation keys "
+                        "on each and translation on the root, and corrective morph targets with keyed weights; "
+                        "else, or with `?rig=vertex`, one mesh with the frames as morph targets and a weights "
+                        "animation), at the sequence's frame rate; npz (frames, faces, fps), zip (one PLY per "
+                        "frame), usdc (USD: the mesh's points time-sampled, one time code per frame), each of the "
+                        "frames as delivered.",
             response_class=FileResponse,
             responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})
-def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip", "usdc"], owner: str | None = Depends(caller),
+def result(job_id: str, fmt: Literal["glb", "obj", "ply", "npz", "zip", "usdc"],
+           rig: Literal["as_job", "vertex"] = "as_job", owner: str | None = Depends(caller),
            jobs: Jobs = Depends(deps.jobs)) -> Response:
-    return stored_response(jobs.result_file(job_id, owner, fmt), MEDIA_TYPES[fmt], jobs.download_name(job_id, owner, fmt))
+    return stored_response(jobs.result_file(job_id, owner, fmt, rig == "vertex"), MEDIA_TYPES[fmt],
+                           jobs.download_name(job_id, owner, fmt))

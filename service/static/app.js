@@ -617,7 +617,9 @@ async function loadViewer(status, withResult) {
       return;
     }
     view.result ??= (async () => {
-      if (!(await viewer.load({ result: status.links.result_glb }, up, current))) return;
+      // a sequence on the target's skeleton: its frames as vertex animation, which the viewer steps through
+      const glb = sequence ? `${status.links.result_glb}?rig=vertex` : status.links.result_glb;
+      if (!(await viewer.load({ result: glb }, up, current))) return;
       showTextureToggle();
       $('viewer-message').textContent = '';
       showGround(status);

@@ -32,17 +32,24 @@ class GlbBuffer:
         animation and skin data); ``minmax``: the accessor's per-component min and max (glTF requires them
         on POSITION and animation inputs)."""
         import pygltflib as g
+        view = self.view(array, target)
+        flat = np.asarray(array).reshape(-1, ACCESSOR_WIDTH[acc_type])
+        acc = g.Accessor(bufferView=view, componentType=component, count=len(flat), type=acc_type)
+        if minmax:
+            acc.min, acc.max = [float(x) for x in flat.min(0)], [float(x) for x in flat.max(0)]
+        self.accessors.append(acc)
+        return len(self.accessors) - 1
+
+    def view(self, array: np.ndarray, target: int | None = None) -> int:
+        """Index of a new buffer view of ``array``'s bytes (C order), 4-byte aligned (a sparse accessor's
+        indices and values are views with no accessor of their own)."""
+        import pygltflib as g
         while len(self.blob) % 4:  # glTF: every view starts 4-byte aligned
             self.blob += b"\0"
         data = np.ascontiguousarray(array).tobytes()
         self.views.append(g.BufferView(buffer=0, byteOffset=len(self.blob), byteLength=len(data), target=target))
         self.blob += data
-        flat = np.asarray(array).reshape(-1, ACCESSOR_WIDTH[acc_type])
-        acc = g.Accessor(bufferView=len(self.views) - 1, componentType=component, count=len(flat), type=acc_type)
-        if minmax:
-            acc.min, acc.max = [float(x) for x in flat.min(0)], [float(x) for x in flat.max(0)]
-        self.accessors.append(acc)
-        return len(self.accessors) - 1
+        return len(self.views) - 1
 
     def attach(self, gltf) -> None:
         """Give the pygltflib GLTF2 ``gltf`` these accessors, views, its one buffer and the binary chunk."""

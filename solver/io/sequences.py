@@ -10,7 +10,10 @@ frames do not all have the same vertex count, naming the file and the frame.
 - ``.npz``: ``frames`` (F, n, 3), or ``first_frame`` (n, 3) plus
   ``frame_deltas`` (F-1, n, 3) (frame k = frame k-1 + delta k, the compact
   form of examples/sequences), optionally ``fps`` and ``faces``.
-- ``.glb`` / ``.gltf`` (embedded buffers): the first mesh whose first
+- ``.glb`` / ``.gltf`` (embedded buffers): a skinned character whose first
+  animation moves its joints (a skeletal result), skinned at the animation's
+  keyframes with its morph targets (solver.io.skinning.skinned_sequence), on
+  the file's own vertices. Else the first mesh whose first
   primitive has morph targets (Blender shape keys exported to glTF). With a
   ``weights`` animation of that mesh's node, one frame per keyframe:
   base + Σ w_j target_j, and the frame rate from the keyframe times; without
@@ -272,6 +275,10 @@ def encode_frame_deltas(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- glTF -----------------------------------------------------------------------------------
 
 def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
+    from solver.io.skinning import skinned_sequence  # (which reads its frames into this module's FrameSequence)
+    skinned = skinned_sequence(data, name, limits)
+    if skinned is not None:
+        return skinned
     gltf = load_gltf(data, name, limits)
     buffers: dict = {}
     mesh_index = next((m for m, mesh in enumerate(gltf.meshes or [])

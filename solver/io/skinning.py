@@ -10,7 +10,10 @@ and a segmentation from its skin weights (solver.io.skin_segmentation).
 - ``animation_times``, ``animated_trs``, ``joint_matrices``: an animation's times (every keyframe time of every
   channel, or a uniform grid at ``fps``), each node's local TRS interpolated as the sampler says (STEP, LINEAR
   with slerp for rotations, CUBICSPLINE), the joints' skinning matrices.
-- ``skin_frames(skinned, joint_matrices)``: (F, n, 3) = Σ_j w_vj (G_j · IBM_j) v, in numpy.
+- ``skin_frames(skinned, joint_matrices, offsets)``: (F, n, 3) = Σ_j w_vj (G_j · IBM_j) (v + d_v), in numpy,
+  with ``morph_offsets`` the skinned meshes' morph targets under the animation's weights (a skeletal result's
+  correctives, a character's face shapes).
+- ``skinned_sequence``: a skinned, animated glTF read as a sequence (solver.io.sequences.read_sequence).
 - ``read_animated_source``, ``animated_source``: an animation skinned, with what was read and its warnings (a
   still animation), and the source's segmentation.
 
@@ -287,9 +290,49 @@ def animated_trs(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) ->
     return trs
 
 
-def skin_frames(skinned: SkinnedMesh, matrices: np.ndarray) -> np.ndarray:
-    """(F, n, 3) linear blend skinning of the bind positions by (F, J, 4, 4) skinning matrices."""
-    return np.stack([_skinned_by(M, skinned.weights, skinned.bind) for M in matrices])
+def skin_frames(skinned: SkinnedMesh, matrices: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """(F, n, 3) linear blend skinning of the bind positions, moved by ``offsets`` (F, n, 3) (morph_offsets), by
+    (F, J, 4, 4) skinning matrices."""
+    if offsets is None:
+        return np.stack([_skinned_by(M, skinned.weights, skinned.bind) for M in matrices])
+    return np.stack([_skinned_by(M, skinned.weights, skinned.bind + d) for M, d in zip(matrices, offsets)])
+
+
+def morph_offsets(skinned: SkinnedMesh, times: np.ndarray, animation: int = 0) -> np.ndarray | None:
+    """(F, n, 3) bind-space offsets of the welded vertices at ``times`` (s) from the skinned meshes' morph
+    targets (glTF applies them before skinning): each mesh's default weights (its node's, else its own) with
+    the animation's weights channel of its node over them; None where no skinned mesh has a morph target.
+    Meshes under a joint (moved rigidly) keep their shape."""
+    doc, name = skinned.doc, skinned.name
+    gltf, anim = doc.gltf, doc.gltf.animations[animation]
+    total, offset, any_target = np.zeros((len(times), len(skinned.weld.of), 3)), 0, False
+    try:
+        for ref in skinned.character.primitives:
+            mesh = gltf.meshes[ref.mesh]
+            prim = mesh.primitives[ref.primitive]
+            count = gltf.accessors[prim.attributes.POSITION].count
+            targets = [t.get("POSITION") if isinstance(t, dict) else getattr(t, "POSITION", None)
+                       for t in (prim.targets or [])]
+            if ref.joint is None and targets:
+                any_target = True
+                weights = np.tile(np.asarray(getattr(gltf.nodes[ref.node], "weights", None) or mesh.weights or [0.0] * len(targets),
+                                             np.float64)[:len(targets)], (len(times), 1))
+                for c in anim.channels:
+                    if c.target.node == ref.node and c.target.path == "weights":
+                        sampler = anim.samplers[c.sampler]
+                        t = doc.accessor(sampler.input)[:, 0]
+                        per_key = 3 if sampler.interpolation == "CUBICSPLINE" else 1
+                        v = doc.accessor(sampler.output).reshape(len(t) * per_key, -1)
+                        weights = _interpolate(t, v, sampler.interpolation or "LINEAR", times, False)
+                for k, target in enumerate(targets):
+                    if target is not None and np.any(weights[:, k]):
+                        total[:, offset:offset + count] += weights[:, k, None, None] * doc.accessor(target)[None]
+            offset += count
+    except InputError:
+        raise
+    except (IndexError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise malformed(name, "morph targets", exc) from None
+    return skinned.weld.welded(total) if any_target else None
 
 
 # a motion whose vertices all stay within this share of the character's size is reported as barely moving
@@ -306,7 +349,7 @@ def read_animated_source(data: bytes, name: str, fps: float | None = None, limit
     index = animation_index(skinned.doc, animation)
     times = animation_times(skinned, fps, index)
     check_frame_count(name, len(times), len(skinned.rest), limits)
-    frames = skin_frames(skinned, joint_matrices(skinned, times, index))
+    frames = skin_frames(skinned, joint_matrices(skinned, times, index), morph_offsets(skinned, times, index))
     if not np.isfinite(frames).all():
         raise InputError(name, "its skinned frames have non-finite coordinates")
     rate = fps
@@ -325,6 +368,23 @@ def read_animated_source(data: bytes, name: str, fps: float | None = None, limit
             f"{len(frames)} frame(s), {STATIC_MOTION:.1%} of the character's size {size:.3g} (a character-only "
             "download holds a still pose; choose another animation with --animation)")
     return skinned, FrameSequence(frames, rate, skinned.faces, read), read
+
+
+def skinned_sequence(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence | None:
+    """The frames of a glTF whose character is skinned and whose first animation moves its joints (a skeletal
+    result, a skinned animated source) on the file's own vertices, at the animation's keyframes; None for any
+    other glTF (solver.io.sequences then reads its morph targets)."""
+    doc = open_gltf(data, name, limits)
+    skins = [c for c in characters(doc) if c.skin is not None]
+    if len(skins) != 1 or not doc.gltf.animations:
+        return None
+    joints = set(doc.gltf.skins[skins[0].skin].joints or [])
+    if not any(c.target.node in joints and c.target.path in ("translation", "rotation", "scale")
+               for c in doc.gltf.animations[0].channels):
+        return None
+    skinned, frames, _ = read_animated_source(data, name, limits=limits, mesh=None if len(characters(doc)) == 1
+                                              else skins[0].label)
+    return FrameSequence(skinned.weld.unwelded(frames.frames), frames.fps, skinned.weld.file_faces, frames.read)
 
 
 @dataclass

@@ -69,6 +69,14 @@ class SequenceOptions(BaseModel):
     mesh: str | None = Field(None, min_length=1, max_length=200, description=(
         "A skinned, animated source holding several characters: the one to read, by its skin's, a mesh's or "
         "a node's name (the refusal of a file with several lists them)."))
+    rig_out: Literal["auto", "skeletal", "vertex"] = Field("auto", description=(
+        "How the result is delivered: 'skeletal' as an animation of the target's own joints (a skinned glTF/GLB "
+        "target: rotation keys on its joints, translation on its root, corrective morph targets where skinning "
+        "does not reach the solved surface), 'vertex' as one morph target per frame, 'auto' skeletal for a "
+        "skinned target and vertex otherwise. The .npz, .zip and .usdc results hold the delivered frames."))
+    corrective_tolerance: float = Field(0.001, gt=0, le=0.1, description=(
+        "A skeletal result's correctives bring 99 % of the delivered vertices within this distance (metres, "
+        "glTF's unit) of the solved frames."))
     warm_start: bool = Field(True, description=(
         "Start frame k from frame k-1's result carried by the source's per-part rigid motion "
         "(false: every frame starts cold from its source frame, with the full iteration budget)."))

@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial import cKDTree
 
 import cli
@@ -38,6 +39,8 @@ def test_the_result_is_on_the_targets_own_vertices(delivered):
     V, _ = read_mesh(STUDIO / target)
     assert frames.shape == (24, len(V), 3)
     assert report["target_fit"]["seam_split"] and report["source_read"]["parts_from"] == "joint names (mixamo)"
+    rig = report["rig"]  # on the target's own skeleton (rig_out auto), within the corrective tolerance
+    assert rig["joints"] == 52 and rig["delivered_max_mm"] <= 1.0 + 1e-6
 
 
 def test_pieces_stay_rigid_and_nothing_is_inside_anything(delivered):
@@ -105,9 +108,20 @@ def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, 
     client.delete(f"/v1/jobs/{still.json()['id']}")  # a cancel: only its status was to see
     done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
     assert done["status"] == "finished", done
-    result = client.get(done["links"]["result_glb"])
+    result = client.get(done["links"]["result_glb"])  # on the thin character's own skeleton (rig_out auto)
+    assert [a["name"] for a in json.loads(result.content[20:20 + int.from_bytes(result.content[12:16], "little")])
+            ["animations"]] == ["retargeted"]
     frames = read_sequence(result.content, "result.glb").frames
     assert frames.shape == (4, len(read_mesh(STUDIO / "character.glb")[0]), 3)
+    vertex = read_sequence(client.get(done["links"]["result_glb"] + "?rig=vertex").content, "vertex.glb").frames
+    assert np.abs(vertex - frames).max() < 1e-4  # the same delivered frames, as morph targets (the page's)
+    rig = done["quality"]["rig"]
+    assert rig["joints"] == 52 and rig["delivered_max_mm"] <= 1.0 + 1e-6 and rig["skeletal_max_mm"] > 1.0
+    plain_glb = trimesh.Trimesh(*read_mesh(STUDIO / "character.glb"), process=False).export(file_type="glb")
+    plain = {**files, "target_rest": ("plain.glb", plain_glb)}
+    r = client.post("/v1/jobs", files=plain, data={"sequence": json.dumps({"rig_out": "skeletal"})})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "target_rest"
+    assert "has no skin" in r.json()["detail"]["reason"]
     r = client.post("/v1/jobs", files=files, data={"sequence": json.dumps({"animation": "Run"})})
     assert r.status_code == 422
     detail = r.json()["detail"]

@@ -1,0 +1,1 @@
+"""The target's own rig posed to fit the solved frames: joint rotations (joint_fit), sparse corrective shapes where skinning cannot reach the surface (correctives), and the frames as delivered (delivery)."""

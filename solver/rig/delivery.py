@@ -1,0 +1,192 @@
+"""The solved frames delivered on the target's own skeleton: its joints fitted (solver.rig.joint_fit), what
+skinning leaves corrected (solver.rig.correctives), and the frames a viewer will show, measured.
+
+``skeletal_result(skinned, frames, tolerance)`` fits a skinned target (solver.io.skinning.SkinnedMesh) to the
+solved frames on its welded vertices and gives the delivered frames with the residual per frame.
+``on_template(...)`` takes what delivery changed back onto the template, where the quality measures run, so
+that the report measures the frames as delivered.
+"""
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from solver.fit.carry import carry_map
+from solver.rig.correctives import Correctives, blended_skinning, corrective_shapes, skinned_points
+from solver.rig.joint_fit import JointFit, fit_joints
+
+MM = 1000.0  # glTF's unit is the metre
+
+
+@dataclass
+class SkeletalResult:
+    """A clip on the target's skeleton and what a viewer will show of it."""
+    joints: JointFit
+    correctives: Correctives
+    frames: np.ndarray          # (F, n, 3) delivered: the skeleton's skinning with the correctives, welded
+    residual: list[dict]        # per frame: skeletal and delivered distance to the solved frame (mm), corrected
+    seconds: dict               # the joint fit's and the correctives'
+
+    def report(self) -> dict:
+        """JSON-ready: joints animated, corrective shapes, the residuals' summary and per frame, the time."""
+        worst = {k: max(r[k] for r in self.residual) for k in ("skeletal_max_mm", "delivered_max_mm")}
+        means = {k: float(np.mean([r[k] for r in self.residual])) for k in ("skeletal_mean_mm", "delivered_mean_mm")}
+        frames = max(len(self.residual), 1)
+        return {"joints": int(len(self.joints.moved)), "joints_fitted": int(self.joints.moved.sum()),
+                "correctives": self.correctives.count, "corrective_vertices": int(len(self.correctives.vertices)),
+                **means, **worst, "fit_ms_per_frame": 1000 * self.seconds["joints"] / frames,
+                "seconds": self.seconds, "per_frame": self.residual}
+
+
+# surfaces that came closer than the contact radius are held only where they were this many radii apart at rest
+# (nearer at rest, they are one surface's neighbours)
+APART = 3.0
+# a vertex near the ground that moves less than this many radii sideways from one frame to the next is planted
+STILL = 0.01
+
+
+@dataclass
+class Holds:
+    """Where the solved frames touch something, in the frames' units: the ground's height along ``up`` (None: no
+    ground) and the radius within which a vertex touches the ground or another surface."""
+    up: np.ndarray
+    ground: float | None
+    radius: float
+
+
+def solve_holds(options, ground: float | None, rest: np.ndarray) -> Holds:
+    """The Holds of a solve under TransferOptions ``options`` with the ground at ``ground`` (None: none) on a
+    character at ``rest`` (n, 3): the radius within which the quality measures count a contact as kept."""
+    from solver.fit.transfer import character_height, up_vector
+    from solver.terms.contact import KEPT_FACTOR
+    up = up_vector(options.up)
+    return Holds(up, ground, KEPT_FACTOR * options.contact_threshold_ratio * character_height(rest, up))
+
+
+def held_vertices(frames: np.ndarray, rest: np.ndarray, holds: Holds) -> np.ndarray:
+    """(F, n) bool: the vertices of ``frames`` (F, n, 3) within ``holds.radius`` of a vertex that lay more than
+    APART radii from them in ``rest`` (n, 3) (a hand on a hip, an arm on a belly, thighs together), and those
+    planted: within the radius of the ground and still (under STILL radii sideways) from this frame to the next
+    or from the one before (a foot the solve locked: a millimetre there is a foot sliding)."""
+    held = np.zeros(frames.shape[:2], bool)
+    if holds.ground is not None:
+        low = frames @ holds.up - holds.ground < holds.radius
+        step = np.diff(frames, axis=0)
+        step -= (step @ holds.up)[..., None] * holds.up
+        planted = low[1:] & low[:-1] & (np.linalg.norm(step, axis=2) < STILL * holds.radius)
+        held[1:] |= planted
+        held[:-1] |= planted
+    for f, X in enumerate(frames):
+        pairs = cKDTree(X).query_pairs(holds.radius, output_type="ndarray")
+        if len(pairs):
+            apart = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1) > APART * holds.radius
+            held[f, pairs[apart].ravel()] = True
+    return held
+
+
+# a vertex with at least this weight on one joint is bound to it alone
+ONE_JOINT = 1.0 - 1e-6
+# a rigid piece's vertices count this many times a flesh vertex in its joint's fit: the solve kept the piece
+# rigid, so its bone can carry it exactly, and the flesh around it takes the correctives instead
+RIGID_EMPHASIS = 100.0
+
+
+def rigid_pieces(skinned) -> np.ndarray:
+    """(n,) the piece (connected component) of each vertex of ``skinned`` where the piece is bound whole to one
+    joint (an armour plate, an eye: skinning moves it rigidly, and a corrective must not bend it), else -1."""
+    from scipy.sparse.csgraph import connected_components
+    from solver.terms.shape import vertex_adjacency
+    W = skinned.weights.tocsr()
+    joint = np.asarray(W.argmax(axis=1)).ravel()
+    single = W.max(axis=1).toarray().ravel() >= ONE_JOINT
+    _, piece = connected_components(vertex_adjacency(skinned.faces, len(skinned.rest)), directed=False)
+    first = np.full(piece.max() + 1, -1)
+    first[piece[::-1]] = joint[::-1]          # one joint of each piece
+    whole = np.ones(piece.max() + 1, bool)
+    np.logical_and.at(whole, piece, single & (joint == first[piece]))
+    return np.where(whole[piece], piece, -1)
+
+
+def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds | None = None) -> SkeletalResult:
+    """The SkeletalResult of ``skinned`` (a SkinnedMesh, welded) fitted to ``frames`` (F, n, 3) on its welded
+    vertices, the correctives within ``tolerance`` (metres), and the vertices that touch something under
+    ``holds`` within a hundredth of it (solver.rig.correctives.HELD_SHARE)."""
+    from solver.io.skinning import skinning_matrices
+    frames = np.asarray(frames, np.float64)
+    pieces = rigid_pieces(skinned)
+    joints = fit_joints(skinned, frames, np.where(pieces >= 0, RIGID_EMPHASIS, 1.0))
+    tic = time.perf_counter()
+    blended = blended_skinning(skinned.weights, skinning_matrices(skinned, joints.trs))
+    plain = skinned_points(blended, skinned.bind)
+    held = None if holds is None else held_vertices(frames, skinned.rest, holds)
+    floor = None if holds is None or holds.ground is None else (holds.up, holds.ground)
+    correctives = corrective_shapes(blended, skinned.bind, frames, tolerance, held, pieces, floor)
+    delivered = skinned_points(blended, skinned.bind + correctives.offsets(len(skinned.bind)))
+    seconds = {"joints": joints.seconds, "correctives": time.perf_counter() - tic}
+    before = np.linalg.norm(plain - frames, axis=2) * MM
+    after = np.linalg.norm(delivered - frames, axis=2) * MM
+    moved = np.abs(correctives.offsets(len(skinned.bind))).max(axis=2) > 0
+    residual = [{"frame": k, "skeletal_mean_mm": float(before[k].mean()), "skeletal_max_mm": float(before[k].max()),
+                 "delivered_mean_mm": float(after[k].mean()), "delivered_max_mm": float(after[k].max()),
+                 "corrected_vertices": int(moved[k].sum()),
+                 "held_vertices": 0 if held is None else int(held[k].sum())} for k in range(len(frames))]
+    return SkeletalResult(joints, correctives, delivered, residual, seconds)
+
+
+def on_template(template_frames: np.ndarray, solved: np.ndarray, delivered: np.ndarray, target_rest: np.ndarray,
+                target_faces: np.ndarray, template_rest: np.ndarray) -> np.ndarray:
+    """(F, n, 3) the template's frames ``template_frames`` moved by what delivery changed on the target's own
+    mesh (``delivered`` - ``solved``, (F, k, 3) on the target's (k, 3) ``target_rest`` with ``target_faces``),
+    taken at each template vertex's closest point on the target at rest (``template_rest`` (n, 3), the
+    template fitted to it): the quality measures then measure the frames as delivered."""
+    where = carry_map(target_rest, target_faces, template_rest)
+    corners = target_faces[where.face]                       # (n, 3)
+    change = delivered - solved
+    return template_frames + np.einsum("nc,fncd->fnd", where.bary, change[:, corners])
+
+
+RIG_OUT = ("auto", "skeletal", "vertex")
+
+
+def target_skeleton(data: bytes, name: str, rig_out: str, limits=None):
+    """The skinned target (solver.io.skinning.read_skinned) a result goes onto under ``rig_out``: 'vertex' none,
+    'auto' a skinned glTF's, 'skeletal' a skinned glTF's or InputError naming ``name``."""
+    from solver.errors import InputError
+    from solver.io.gltf_scene import choose_character, open_gltf
+    from solver.io.limits import DEFAULT_LIMITS
+    from solver.io.skinning import read_skinned
+    limits = limits or DEFAULT_LIMITS
+    if rig_out == "vertex":
+        return None
+    if name.lower().endswith((".glb", ".gltf")) and choose_character(open_gltf(data, name, limits)).skin is not None:
+        return read_skinned(data, name, limits)
+    if rig_out == "skeletal":
+        raise InputError(name, "has no skin: rig_out 'skeletal' needs a skinned glTF/GLB target ('auto' writes "
+                               "this one's result as vertex animation)")
+    return None
+
+
+@dataclass
+class Delivery:
+    """What is delivered of a clip on a skinned target: the fit, and its frames on the target's own vertices
+    and on the template (where the quality is measured)."""
+    skinned: object               # the target (solver.io.skinning.SkinnedMesh)
+    skeletal: SkeletalResult
+    file_frames: np.ndarray       # (F, k, 3) the target's own vertices (its seam copies included)
+    template_frames: np.ndarray   # (F, n, 3)
+
+
+def deliver(skinned, template_frames: np.ndarray, solved: np.ndarray, target_faces: np.ndarray,
+            template_rest: np.ndarray | None, tolerance: float, holds: Holds | None = None) -> Delivery:
+    """The Delivery of the solved clip ``template_frames`` (F, n, 3), carried onto the target's own vertices as
+    ``solved`` (F, k, 3), on ``skinned``'s skeleton with correctives within ``tolerance`` (metres), the vertices
+    touching something (``holds``) kept where the solve put them.
+    ``template_rest``: the template fitted to the target (None when the target is the template's own mesh)."""
+    result = skeletal_result(skinned, skinned.weld.welded(solved), tolerance, holds)
+    file_frames = skinned.weld.unwelded(result.frames)
+    if template_rest is None:
+        return Delivery(skinned, result, file_frames, file_frames)
+    target_rest = skinned.weld.unwelded(skinned.rest)
+    return Delivery(skinned, result, file_frames, on_template(template_frames, solved, file_frames, target_rest, target_faces,
+                                                     template_rest))
