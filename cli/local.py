@@ -331,12 +331,13 @@ def rig_target(args, seq):
 
 
 def write_delivery(args, delivery, faces, fps: float, visual) -> None:
-    """--out of a skeletal delivery: a .glb is the target's own file with the clip on its joints, the other
-    formats the delivered frames."""
+    """--out of a skeletal delivery: a .glb is the target's own file with the clip on its joints, a .usdc the
+    same as UsdSkel, the other formats the delivered frames."""
     from solver.io.sequences import write_sequence
-    from solver.io.skeletal_glb import skeletal_glb
-    if args.out.suffix.lower() != ".glb":
+    from solver.rig.delivery import skeletal_file
+    suffix = args.out.suffix.lower().lstrip(".")
+    if suffix not in ("glb", "usdc"):
         write_sequence(args.out, delivery.file_frames, faces, fps, visual)
         return
-    write_bytes_atomic(args.out, skeletal_glb(args.target_rest.read_bytes(), args.target_rest.name,
-                                              delivery.skinned, delivery.skeletal, fps))
+    write_bytes_atomic(args.out, skeletal_file(suffix, args.target_rest.read_bytes(), args.target_rest.name,
+                                               delivery, fps, visual))

@@ -15,9 +15,11 @@ and writes each chunk's own frames to chunks/smoothed<index>.npy.
 moved inside (solver.sequence.solve.resolve_frames, frame by frame, as the
 local run) and measures them: chunks/finished<index>.npy and
 chunks/finished<index>.json. ``assemble(job_id)`` writes result.glb
-(animated: on the target's own skeleton for a skinned target under rig_out, solver.rig.delivery, its frames
-measured again as delivered, and then also result_vertex.glb, the page's), result.npz, result.zip, result.usdc (on the target's own mesh
-for a fitted target), report.json and energy.json, and job.json last. So a sequence job gives what
+(animated), result.npz, result.zip, result.usdc (on the target's own mesh
+for a fitted target; for a skinned target under rig_out, solver.rig.delivery,
+the GLB and the USD on its own skeleton, the frames measured again as
+delivered, and result_vertex.glb, the page's), report.json and energy.json,
+and job.json last. So a sequence job gives what
 ``shape-transfer run --source-frames`` gives, and only the filter and the
 writing run on one worker; the solve, the last step and the measures of the
 frames run on every idle one.
@@ -47,8 +49,7 @@ from solver.sequence.solve import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptio
                                    assemble_chunks, resolve_frames, sequence_template, smooth_frames, solve_chunk,
                                    with_sequence_ground)
 from solver.io.sequences import sequence_bytes
-from solver.io.skeletal_glb import skeletal_glb
-from solver.rig.delivery import deliver, solve_holds, target_skeleton
+from solver.rig.delivery import deliver, skeletal_file, solve_holds, target_skeleton
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
 from solver.fit.target import fit_target, output_frames
 from solver.fit.transfer import character_height, prepare_template, up_vector
@@ -266,14 +267,15 @@ def finish(job_id: str, index: int) -> dict:
     return run_part(job_id, f"finish {index}", work)
 
 
-def result_encodings(frames: np.ndarray, faces: np.ndarray, fps: float, visual) -> dict[str, bytes]:
-    """Every SEQUENCE_RESULT_FORMATS encoding of the (f, n, 3) frames (see sequence_bytes), side by side on
+def result_encodings(frames: np.ndarray, faces: np.ndarray, fps: float, visual,
+                     formats: tuple[str, ...] = SEQUENCE_RESULT_FORMATS) -> dict[str, bytes]:
+    """Every ``formats`` encoding of the (f, n, 3) frames (see sequence_bytes), side by side on
     threads: the assembly runs alone on one worker, and the zip's and the .npz's deflate release the GIL, so an
     idle core shortens it (60 frames of 13.7k vertices: 1.67 s on one thread, 0.91 s on two, the same CPU)."""
     def encoded(fmt: str) -> bytes:
         return sequence_bytes(frames, faces, fps, fmt, visual)
-    with ThreadPoolExecutor(min(len(SEQUENCE_RESULT_FORMATS), os.cpu_count() or 1)) as pool:
-        return dict(zip(SEQUENCE_RESULT_FORMATS, pool.map(encoded, SEQUENCE_RESULT_FORMATS)))
+    with ThreadPoolExecutor(min(len(formats), os.cpu_count() or 1)) as pool:
+        return dict(zip(formats, pool.map(encoded, formats)))
 
 
 def rig_delivery(target: tuple[bytes, str], seq: SequenceOptions, result: np.ndarray, out_frames: np.ndarray,
@@ -312,10 +314,13 @@ def assemble(job_id: str) -> dict:
         holds = solve_holds(options, record.sequence["ground"], inputs.target_rest)
         delivery = None if target is None else rig_delivery(target, seq, result, out_frames, out_faces, target_fit,
                                                             holds, settings)
-        encodings = result_encodings(out_frames if delivery is None else delivery.file_frames, out_faces, fps, visual)
-        if delivery is not None:  # the .glb on the target's own skeleton, the other formats its delivered frames
+        if delivery is None:
+            encodings = result_encodings(out_frames, out_faces, fps, visual)
+        else:  # .glb and .usdc on the target's own skeleton, the others (and the page's GLB) its delivered frames
+            encodings = result_encodings(delivery.file_frames, out_faces, fps, visual, ("glb", "npz", "zip"))
             storage.write_file(job_id, VERTEX_GLB, encodings["glb"])
-            encodings["glb"] = skeletal_glb(*target, delivery.skinned, delivery.skeletal, fps, settings.input_limits)
+            for fmt in ("glb", "usdc"):
+                encodings[fmt] = skeletal_file(fmt, *target, delivery, fps, visual, settings.input_limits)
         for fmt, data in encodings.items():
             storage.write_file(job_id, f"result.{fmt}", data)
         per_frame = [q for f in finished for q in f["quality"]]

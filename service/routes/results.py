@@ -44,7 +44,8 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
                         "on each and translation on the root, and corrective morph targets with keyed weights; "
                         "else, or with `?rig=vertex`, one mesh with the frames as morph targets and a weights "
                         "animation), at the sequence's frame rate; npz (frames, faces, fps), zip (one PLY per "
-                        "frame), usdc (USD: the mesh's points time-sampled, one time code per frame), each of the "
+                        "frame), usdc (USD: on a skeletal result UsdSkel, the same skeleton, clip and correctives as "
+                        "blend shapes; else the mesh's points time-sampled, one time code per frame), each of the "
                         "frames as delivered.",
             response_class=FileResponse,
             responses={200: {"content": {t: {} for t in MEDIA_TYPES.values()}}, **error_responses(401, 404, 409)})

@@ -22,6 +22,9 @@ SPARSE_SHARE = 0.05
 # a held vertex (on the ground, touching another surface) is delivered within this share of the tolerance: the
 # solve put it there to keep a contact or to stay out of what it touches, which a millimetre would undo
 HELD_SHARE = 0.01
+# the shapes that move a rigid piece (an affine map: 12, and a base shape where a weight changes sign); a piece
+# that needs correcting on fewer frames than this is corrected whole on each of them instead
+PIECE_SHAPES = 13
 # a delivered vertex may lie this share of the tolerance below the floor (float32 rounding of the file's keys)
 FLOOR_SLACK = 1e-4
 
@@ -63,15 +66,17 @@ def skinned_points(blended: np.ndarray, bind: np.ndarray) -> np.ndarray:
 
 def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray, tolerance: float,
                       held: np.ndarray | None = None, pieces: np.ndarray | None = None,
-                      floor: tuple[np.ndarray, float] | None = None) -> Correctives:
+                      floor: tuple[np.ndarray, float, float] | None = None) -> Correctives:
     """The Correctives that bring skinned ``bind`` (n, 3) under ``blended`` (F, n, 3, 4) onto ``frames``
     (F, n, 3) to within ``tolerance`` (the frames' units), and the ``held`` (F, n) vertices to within HELD_SHARE
     of it: the clip's shared shapes (clip_shapes), then, for every frame that still has a vertex beyond its
     bound, one shape of just those vertices keyed on that frame. ``pieces`` (n,): each vertex's rigid piece (a
     plate bound whole to one joint; -1: none); a piece is not in the shared shapes, and is corrected whole, onto
     the solved frame, on each frame where one of its vertices is beyond its bound: it stays rigid. ``floor``
-    (up (3,), ground height): a vertex that would lie lower than the ground (or than its solved frame, where
-    that is lower) is beyond its bound too (a sole within the tolerance may not sink into the floor)."""
+    (up (3,), ground height, near): a vertex that would lie lower than the ground (or than its solved frame,
+    where that is lower), or lower than its solved frame within ``near`` of the ground, is beyond its bound too:
+    a sole may not sink into the floor, nor pull down what lies on the floor between its vertices (the
+    template's vertices, where the quality is measured, sit between the target's)."""
     n_frames, n = len(frames), len(bind)
     skinned = skinned_points(blended, bind)
     residual = frames - skinned
@@ -80,17 +85,22 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
         bound[held] *= HELD_SHARE
     far = np.linalg.norm(residual, axis=2) > bound
     if floor is not None:
-        lowest = np.minimum(frames @ floor[0], floor[1]) - FLOOR_SLACK * tolerance
+        height = frames @ floor[0]
+        lowest = np.where(height < floor[1] + floor[2], height, np.minimum(height, floor[1])) - FLOOR_SLACK * tolerance
         far |= skinned @ floor[0] < lowest
     pieces = np.full(n, -1) if pieces is None else np.asarray(pieces)
     rigid = pieces >= 0
+    moved = piece_shapes(blended, bind, residual, pieces, far)
+    if moved.count:  # what the rigid pieces' shapes leave
+        residual = residual - np.einsum("fnij,fnj->fni", blended[..., :3], moved.offsets(n))
+        far[:, rigid] = np.linalg.norm(residual[:, rigid], axis=2) > bound[:, rigid]
     whole = np.zeros_like(far)
     for f in np.flatnonzero((far & rigid).any(axis=1)):
         whole[f, rigid] = np.isin(pieces[rigid], pieces[far[f] & rigid])
     far &= ~rigid
     vertices = np.flatnonzero((far | whole).any(axis=0))
     if len(vertices) == 0:
-        return Correctives([], np.zeros((n_frames, 0)))
+        return moved
     linear = blended[:, vertices, :, :3]
     deltas = np.linalg.solve(linear, residual[:, vertices, :, None])[..., 0]
     shared = deltas * ~rigid[vertices][None, :, None]
@@ -114,7 +124,34 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
         extra.append(np.eye(n_frames)[f])
     if extra:
         weights = np.concatenate([weights, np.stack(extra, axis=1)], axis=1)
-    return Correctives(out, weights)
+    return Correctives(moved.shapes + out, np.concatenate([moved.weights, weights], axis=1))
+
+
+def piece_shapes(blended: np.ndarray, bind: np.ndarray, residual: np.ndarray, pieces: np.ndarray,
+                 far: np.ndarray) -> Correctives:
+    """Correctives that move each rigid piece with a vertex ``far`` (F, n) from its ``residual`` (F, n, 3) onto
+    the solved frames: a piece bound whole to one joint has one skinning matrix A, and a rigid piece carried
+    by the solve is at T(bind) with T rigid, so its bind-space correction A^-1 T b - b is an affine function of
+    the bind position b, in every frame: 12 shapes on the piece's vertices (b's coordinates and 1, in each
+    axis), their weights the affine map's entries per frame (least squares, exact for a rigid piece). A few
+    weights a frame instead of a shape a frame, and the piece stays rigid between keys too (to first order);
+    only for a piece that needs correcting on more than PIECE_SHAPES frames."""
+    n_frames = len(residual)
+    shapes, weights = [], []
+    for piece in np.unique(pieces[(pieces >= 0) & far.any(axis=0)]):
+        at = np.flatnonzero(pieces == piece)
+        if np.count_nonzero(far[:, at].any(axis=1)) <= PIECE_SHAPES:
+            continue  # cheaper as the piece whole on the frames that need it (corrective_shapes)
+        deltas = np.linalg.solve(blended[:, at, :, :3], residual[:, at, :, None])[..., 0]   # (F, p, 3)
+        basis = np.concatenate([bind[at] - bind[at].mean(axis=0), np.ones((len(at), 1))], axis=1)   # (p, 4)
+        coefficients = np.linalg.lstsq(basis, deltas.transpose(1, 0, 2).reshape(len(at), -1), rcond=None)[0]
+        w = coefficients.reshape(4, n_frames, 3).transpose(1, 0, 2).reshape(n_frames, 12)   # (F, 4 * 3)
+        axes = np.eye(3)
+        basis_shapes = (basis.T[:, :, None, None] * axes[None, None]).transpose(0, 2, 1, 3).reshape(12, len(at), 3)
+        w, basis_shapes = non_negative(w, basis_shapes)
+        shapes += [(at, shape) for shape in basis_shapes]
+        weights.append(w)
+    return Correctives(shapes, np.concatenate(weights, axis=1) if weights else np.zeros((n_frames, 0)))
 
 
 def clip_shapes(deltas: np.ndarray, linear: np.ndarray, tolerance: float, within_elsewhere: int

@@ -120,7 +120,7 @@ def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds 
     blended = blended_skinning(skinned.weights, skinning_matrices(skinned, joints.trs))
     plain = skinned_points(blended, skinned.bind)
     held = None if holds is None else held_vertices(frames, skinned.rest, holds)
-    floor = None if holds is None or holds.ground is None else (holds.up, holds.ground)
+    floor = None if holds is None or holds.ground is None else (holds.up, holds.ground, holds.radius)
     correctives = corrective_shapes(blended, skinned.bind, frames, tolerance, held, pieces, floor)
     delivered = skinned_points(blended, skinned.bind + correctives.offsets(len(skinned.bind)))
     seconds = {"joints": joints.seconds, "correctives": time.perf_counter() - tic}
@@ -190,3 +190,19 @@ def deliver(skinned, template_frames: np.ndarray, solved: np.ndarray, target_fac
     target_rest = skinned.weld.unwelded(skinned.rest)
     return Delivery(skinned, result, file_frames, on_template(template_frames, solved, file_frames, target_rest, target_faces,
                                                      template_rest))
+
+
+def skeletal_file(fmt: str, data: bytes, name: str, delivery: Delivery, fps: float, visual=None,
+                  limits=None) -> bytes:
+    """The result file of a skeletal ``delivery`` at ``fps``: 'glb' the target's own file ``data`` (``name``) with
+    the clip (solver.rig.skeletal_glb), 'usdc' UsdSkel (solver.rig.skeletal_usd; ``visual``'s UVs where they are
+    the file's vertices')."""
+    from solver.io.limits import DEFAULT_LIMITS
+    if fmt == "glb":
+        from solver.rig.skeletal_glb import skeletal_glb
+        return skeletal_glb(data, name, delivery.skinned, delivery.skeletal, fps, limits or DEFAULT_LIMITS)
+    from solver.io.sequences import visual_uvs
+    from solver.rig.skeletal_usd import skeletal_usd
+    uvs = visual_uvs(visual)
+    return skeletal_usd(delivery.skinned, delivery.skeletal, fps,
+                        uvs if uvs is not None and len(uvs) == len(delivery.skinned.weld.of) else None)

@@ -15,6 +15,7 @@ its parent: its local rotation stays its rest's.
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
 # a joint whose total skin weight is under this carries nothing to fit (its motion is its parent's)
@@ -23,8 +24,9 @@ MIN_WEIGHT = 1e-6
 # (near) collinear and a turn about their line is unseen (the parent's motion is kept)
 MIN_SPREAD = 1e-6
 # block coordinate sweeps after the first fit (docs/sequences.md "The result on your rig": the skinned residual on
-# the studio clip 4.3 mm mean after the first fit, 2.9 after one sweep, 2.6 after two, 2.3 after four)
-REFINE_SWEEPS = 2
+# the studio clip 4.3 mm mean after the first fit, 2.9 after one sweep, 2.6 after two, 2.3 after four; a sweep
+# costs about 6 ms a frame at 15k vertices)
+REFINE_SWEEPS = 1
 
 
 @dataclass
@@ -57,6 +59,17 @@ def joint_order(parents: np.ndarray) -> np.ndarray:
     return np.argsort(depth, kind="stable")
 
 
+def descendants(parents: np.ndarray) -> sp.csr_matrix:
+    """(J, J) D[k, j] = 1 where joint k is j or below it."""
+    rows, cols = [], []
+    for k in range(len(parents)):
+        j = k
+        while j >= 0:
+            rows.append(k), cols.append(j)
+            j = parents[j]
+    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(parents),) * 2)
+
+
 def fit_joints(skinned, frames: np.ndarray, emphasis: np.ndarray | None = None) -> JointFit:
     """The JointFit of ``skinned`` (solver.io.skinning.SkinnedMesh, welded) to solved ``frames`` (F, n, 3) on its
     welded vertices, in the scene's units; ``emphasis`` (n,): each vertex's weight in the fit beside its skin
@@ -69,6 +82,9 @@ def fit_joints(skinned, frames: np.ndarray, emphasis: np.ndarray | None = None) 
     world0 = doc.world_matrices()[0]
     pivots = world0[skinned.joint_nodes][:, :3, 3]        # (J, 3) joints at rest, in the scene
     columns = W.tocsc()
+    # a joint that carries nothing itself is placed by what its subtree carries (a root or a spine bone of no
+    # weight still moves its children's pivots): the subtree's weight, all taken to move with it at first
+    below = (W @ descendants(skinned.joint_parents)).tocsc()
     moved = np.zeros(J, bool)
     motions = np.tile(np.eye(4), (n_frames, J, 1, 1))      # world motion of each joint from its rest
     known = np.zeros((J, n_frames, 3, 4))                  # the fitted joints' motions, zero for the others
@@ -76,9 +92,10 @@ def fit_joints(skinned, frames: np.ndarray, emphasis: np.ndarray | None = None) 
     for j in joint_order(skinned.joint_parents):
         p = skinned.joint_parents[j]
         parent = motions[:, p] if p >= 0 else np.tile(np.eye(4), (n_frames, 1, 1))
-        rows = columns.indices[columns.indptr[j]:columns.indptr[j + 1]]
+        weights = columns if columns[:, j].sum() > MIN_WEIGHT else below
+        rows = weights.indices[weights.indptr[j]:weights.indptr[j + 1]]
         R = None
-        if columns.data[columns.indptr[j]:columns.indptr[j + 1]].sum() > MIN_WEIGHT:
+        if weights.data[weights.indptr[j]:weights.indptr[j + 1]].sum() > MIN_WEIGHT:
             # what the fitted joints put at these vertices, and the weight left to this joint and the unfitted
             sub = W[rows]
             blend = (sub @ known.reshape(J, -1)).reshape(len(rows), n_frames, 3, 4)
@@ -86,7 +103,7 @@ def fit_joints(skinned, frames: np.ndarray, emphasis: np.ndarray | None = None) 
             left = 1.0 - sub @ fitted                      # (s,)
             target = frames[:, rows] - done                # = left · (this joint's motion of rest), where exact
             P = rest[rows]
-            rho = columns.data[columns.indptr[j]:columns.indptr[j + 1]]  # each vertex by its weight to the joint
+            rho = weights.data[weights.indptr[j]:weights.indptr[j + 1]]  # each vertex by its weight to the joint
             if emphasis is not None:
                 rho = rho * emphasis[rows]
             if p < 0:  # the root: about the weighted centroids, its translation free
@@ -155,28 +172,35 @@ def refined(skinned, frames: np.ndarray, motions: np.ndarray, pivots: np.ndarray
     root = int(np.flatnonzero(parents < 0)[0])
     R = motions[:, :, :3, :3].copy()
     q_root = np.einsum("fij,j->fi", motions[:, root, :3, :3], pivots[root]) + motions[:, root, :3, 3]
+    # vertex-major (n, F, 3): a block's rows are then one gather, and every product below one matrix product
+    target = np.ascontiguousarray(np.asarray(frames).transpose(1, 0, 2))
     blend = (W @ motions[:, :, :3, :].transpose(1, 0, 2, 3).reshape(J, -1)).reshape(len(rest), n_frames, 3, 4)
-    skinned_now = np.einsum("sfij,sj->fsi", blend[..., :3], rest) + blend[..., 3].transpose(1, 0, 2)
+    skinned_now = np.einsum("sfij,sj->sfi", blend[..., :3], rest) + blend[..., 3]
+
+    def turned(a: np.ndarray, rotations: np.ndarray) -> np.ndarray:
+        """(s, F, 3): every row of a (s, 3) by every frame's rotation (F, 3, 3)."""
+        return (a @ rotations.transpose(2, 0, 1).reshape(3, -1)).reshape(len(a), n_frames, 3)
+
     for _ in range(sweeps):
         for j in order:
             if blocks[j] is None:
                 continue
             rows, a, e = blocks[j]
-            before = a @ np.swapaxes(R[:, j], 1, 2)         # (F, s, 3) what R_j puts there now
-            b = frames[:, rows] - skinned_now[:, rows] + before
+            before = turned(a, R[:, j])                      # what R_j puts there now
+            b = target[rows] - skinned_now[rows] + before
             if j == root:  # its translation too: about the weighted centroids
-                b += q_root[:, None]
+                b += q_root[None]
                 a_mean = (e[:, None] * a).sum(0) / e.sum()
-                b_mean = np.einsum("s,fsi->fi", e, b) / e.sum()
-                H = (e[:, None] * (a - a_mean)).T @ (b - b_mean[:, None])
+                b_mean = np.einsum("s,sfi->fi", e, b) / e.sum()
+                H = ((e[:, None] * (a - a_mean)).T @ (b - b_mean[None]).reshape(len(rows), -1))
             else:
-                H = (e[:, None] * a).T @ b
-            turn, found = _kabsch(H)
+                H = (e[:, None] * a).T @ b.reshape(len(rows), -1)
+            turn, found = _kabsch(H.reshape(3, n_frames, 3).transpose(1, 0, 2))
             turn = np.where(found[:, None, None], turn, R[:, j])
-            skinned_now[:, rows] += a @ np.swapaxes(turn, 1, 2) - before
+            skinned_now[rows] += turned(a, turn) - before
             if j == root:
                 moved = np.where(found[:, None], b_mean - np.einsum("fij,j->fi", turn, a_mean), q_root)
-                skinned_now += (moved - q_root)[:, None]
+                skinned_now += (moved - q_root)[None]
                 q_root = moved
             R[:, j] = turn
     out = np.tile(np.eye(4), (n_frames, J, 1, 1))

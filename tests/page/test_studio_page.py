@@ -620,3 +620,55 @@ def test_animated_character_upload_plays_on_a_target_of_its_own_mesh(page, one_w
     assert last["result"]["texture"] == texture_size(target), last  # the texture plays with the frames
     moved = np.linalg.norm(np.subtract(last["result"]["centroid"], first["result"]["centroid"]))
     assert moved > 0.005, f"the result moved {moved:.4f} m from frame 0 to frame {frames - 1}"
+
+
+PLAY_SKELETAL = """async ({url, times}) => {
+  const THREE = await import('three');
+  const { GLTFLoader } = await import('three/addons/loaders/GLTFLoader.js');
+  const gltf = await new GLTFLoader().loadAsync(url);
+  const meshes = [];
+  gltf.scene.traverse(o => { if (o.isSkinnedMesh) meshes.push(o); });
+  const mixer = new THREE.AnimationMixer(gltf.scene);
+  mixer.clipAction(gltf.animations[0]).play();
+  const frames = [];
+  for (const t of times) {
+    mixer.setTime(t);
+    gltf.scene.updateMatrixWorld(true);
+    const points = [], v = new THREE.Vector3();
+    for (const mesh of meshes) {
+      mesh.skeleton.update();
+      for (let i = 0; i < mesh.geometry.attributes.position.count; i++) {
+        mesh.getVertexPosition(i, v);
+        v.applyMatrix4(mesh.matrixWorld);
+        points.push(v.x, v.y, v.z);
+      }
+    }
+    frames.push(points);
+  }
+  return {clips: gltf.animations.map(a => a.name), bones: meshes.map(m => m.skeleton.bones.length),
+          morphs: meshes.map(m => (m.morphTargetInfluences || []).length), frames};
+}"""
+
+
+def test_three_js_plays_a_skeletal_result_as_delivered(page, api_url):
+    """The skeletal GLB in the page's own three.js (GLTFLoader, AnimationMixer): skinned meshes on the target's
+    52 bones, the correctives as morph targets driven by the clip, and at every sampled frame the skinned
+    vertices where our reader (and Blender) put them."""
+    from service_helpers import REPO
+    from solver.io.sequences import read_sequence
+    from solver.io.skinning import read_animated_source
+    from solver.rig.delivery import skeletal_result
+    from solver.rig.skeletal_glb import skeletal_glb
+    studio = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
+    data = (studio / "target.glb").read_bytes()
+    skinned, clip, _ = read_animated_source(data, "target.glb", animation="HandOnHip")
+    wanted = clip.frames.copy()
+    wanted[10:16] *= 1.002  # what its bones cannot give: correctives on those frames
+    glb = skeletal_glb(data, "target.glb", skinned, skeletal_result(skinned, wanted, 0.001), 24.0)
+    page.route("**/skeletal-result.glb", lambda route: route.fulfill(body=glb, content_type="model/gltf-binary"))
+    frames = [0, 12, 23]
+    found = page.evaluate(PLAY_SKELETAL, {"url": f"{api_url}/skeletal-result.glb", "times": [k / 24 for k in frames]})
+    assert found["clips"] == ["retargeted"] and found["bones"] == [52, 52] and min(found["morphs"]) > 0
+    ours = read_sequence(glb, "result.glb").frames
+    for k, points in zip(frames, found["frames"]):
+        assert np.abs(np.asarray(points).reshape(-1, 3) - ours[k]).max() < 1e-4

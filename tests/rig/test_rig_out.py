@@ -1,4 +1,4 @@
-"""The result on the target's own skeleton (solver.rig, solver.io.skeletal_glb): a skinned clip's joints are
+"""The result on the target's own skeleton (solver.rig, solver.rig.skeletal_glb): a skinned clip's joints are
 found again from its frames alone, what skinning cannot reach is corrected within the tolerance, and the file
 is the target's own with one clip that validators, our reader and the frames agree on."""
 import json
@@ -9,9 +9,9 @@ import pytest
 from service_helpers import REPO, gltf_report
 from solver.errors import InputError
 from solver.io.sequences import animated_glb, read_sequence
-from solver.io.skeletal_glb import skeletal_glb
+from solver.rig.skeletal_glb import skeletal_glb
 from solver.io.skinning import read_animated_source, skin_frames, skinning_matrices
-from solver.rig.delivery import Holds, skeletal_result, target_skeleton
+from solver.rig.delivery import Holds, rigid_pieces, skeletal_result, target_skeleton
 from solver.rig.joint_fit import fit_joints
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
@@ -64,7 +64,9 @@ def test_correctives_bring_what_skinning_misses_within_the_tolerance(clip):
     assert max(r["delivered_max_mm"] for r in result.residual) <= 1000 * TOLERANCE + 1e-6
     assert np.linalg.norm(result.frames - wanted, axis=2).max() <= TOLERANCE + 1e-9
     weights = result.correctives.weights
-    assert 0 < result.correctives.count <= len(frames) + 12 and weights.min() >= 0.0 and weights.max() <= 1.0
+    pieces = len(np.unique(rigid_pieces(skinned)[rigid_pieces(skinned) >= 0]))  # the armour shells, the eyes
+    assert 0 < result.correctives.count <= len(frames) + 12 + 13 * pieces
+    assert weights.min() >= 0.0 and weights.max() <= 1.0
 
 
 def test_a_corrective_is_only_where_and_when_it_is_needed(clip):
@@ -182,3 +184,60 @@ def test_blender_imports_an_armature_with_an_action_and_plays_the_delivered_fram
     ours = skinned.weld.unwelded(result.frames[12])
     assert len(points) == len(ours)
     assert cKDTree(ours).query(points)[0].max() < 2e-5 and cKDTree(points).query(ours)[0].max() < 2e-5
+
+
+def test_anny_walks_on_the_big_bodys_own_skeleton(tmp_path):
+    """examples/skinned: the thin body's walk onto the big body rigged with anny's 104 bones (target_skinned.glb),
+    end to end: the result is the big body's own file with its joints animated, within 1 mm of the solved frames
+    with its correctives (10 mm without), and the delivered frames keep the solver's bars."""
+    import cli
+    import pygltflib
+    walk = REPO / "examples" / "skinned" / "walk_thin_to_big"
+    out, report = tmp_path / "walk.glb", tmp_path / "report.json"
+    assert cli.main(["run", "--source-animated", str(walk / "character.glb"), "--joint-parts",
+                     str(walk / "joint_parts.json"), "--target-rest", str(walk / "target_skinned.glb"), "--fps", "5",
+                     "--out", str(out), "--report", str(report), "--quiet"]) == 0
+    rep = json.loads(report.read_text())
+    rig, summary = rep["rig"], rep["quality"]["summary"]
+    assert rig["joints"] == 104 and rig["skeletal_mean_mm"] < 10.0 and rig["delivered_max_mm"] <= 1.0 + 1e-6
+    assert summary["penetration_max_depth_mm"]["worst"] <= 1.0 and summary["below_ground_vertices"]["worst"] == 0
+    assert summary["ground_kept_fraction"]["worst"] == 1.0 and rep["temporal"]["foot_sliding_mm"]["max"] <= 1.0
+    gltf = pygltflib.GLTF2.load(str(out))
+    assert [a.name for a in gltf.animations] == ["retargeted"] and len(gltf.skins[0].joints) == 104
+    assert read_sequence(out).frames.shape == (rep["frames"], 13718, 3)
+
+
+def test_the_usd_result_is_usdskel_and_skins_to_the_delivered_frames(clip, tmp_path):
+    """result.usdc of a skeletal result: a Skeleton with the target's joints, a SkelAnimation, the mesh bound to
+    it with the correctives as BlendShapes; UsdSkel's own skinning (the blend shapes applied, then
+    SkinningQuery) gives the delivered frames."""
+    from pxr import Usd, UsdGeom, UsdSkel, Vt
+    from solver.rig.skeletal_usd import skeletal_usd
+    _, skinned, frames = clip
+    result = skeletal_result(skinned, dented(skinned, frames), TOLERANCE)
+    path = tmp_path / "result.usdc"
+    path.write_bytes(skeletal_usd(skinned, result, 24.0))
+    stage = Usd.Stage.Open(str(path))
+    assert stage.GetTimeCodesPerSecond() == 24.0 and stage.GetEndTimeCode() == 23
+    cache = UsdSkel.Cache()
+    cache.Populate(UsdSkel.Root(stage.GetPrimAtPath("/Result")), Usd.PrimDefaultPredicate)
+    skeleton = UsdSkel.Skeleton(stage.GetPrimAtPath("/Result/Skeleton"))
+    assert len(skeleton.GetJointsAttr().Get()) == len(skinned.joint_names)
+    mesh = stage.GetPrimAtPath("/Result/Mesh")
+    skeleton_query, skinning = cache.GetSkelQuery(skeleton), cache.GetSkinningQuery(mesh)
+    binding = UsdSkel.BindingAPI(mesh)
+    names = list(binding.GetBlendShapesAttr().Get())
+    assert len(names) == result.correctives.count
+    to_world = np.array(UsdGeom.Xformable(skeleton.GetPrim()).ComputeLocalToWorldTransform(0)).T
+    for k in (0, 12, 23):
+        code = Usd.TimeCode(k)
+        points = np.array(UsdGeom.Mesh(mesh).GetPointsAttr().Get(), np.float64)
+        weights = np.array(skeleton_query.GetAnimQuery().ComputeBlendShapeWeights(code))
+        for name, target in zip(names, binding.GetBlendShapeTargetsRel().GetTargets()):
+            shape = UsdSkel.BlendShape(stage.GetPrimAtPath(target))
+            points[np.array(shape.GetPointIndicesAttr().Get())] += (
+                weights[names.index(name)] * np.array(shape.GetOffsetsAttr().Get()))
+        skinned_points = Vt.Vec3fArray.FromNumpy(points.astype(np.float32))
+        assert skinning.ComputeSkinnedPoints(skeleton_query.ComputeSkinningTransforms(code), skinned_points, code)
+        world = np.array(skinned_points, np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
+        assert np.abs(world - skinned.weld.unwelded(result.frames[k])).max() < 2e-5
