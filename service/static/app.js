@@ -5,6 +5,8 @@ import { drawEnergyChart, drawFrameChart } from './chart.js';
 
 const $ = (id) => document.getElementById(id);
 const FILE_FIELDS = ['source_rest', 'source_pose', 'target_rest', 'segmentation'];
+// the API keeps at most this many iteration snapshots a job (solver/options.py MAX_SNAPSHOTS)
+const MAX_SNAPSHOTS = 32;
 // an animation's upload: the frames (zip / npz / GLB morph targets, solver/io/sequences.py) instead of the pose
 const FRAME_FILE_FIELDS = ['source_rest', 'source_frames', 'target_rest', 'segmentation'];
 // a skinned, animated character (solver/io/skinning.py): its bind pose is the rest, its animation the frames,
@@ -99,9 +101,11 @@ function options() {
   if ($('max_iterations').value) out.max_iterations = Number($('max_iterations').value);
   const every = Number($('snapshot_every').value);
   if (every >= 1 && selectedKind() === 'pose') {
-    // up to the options' iteration cap: the solver keeps only the iterations it reaches
+    // up to the options' iteration cap (the solver keeps only the iterations it reaches), at most MAX_SNAPSHOTS:
+    // the first 31 every `every` iterations, where a solve changes most, and the last
     const last = out.max_iterations || 5000;
-    out.snapshot_iterations = Array.from({ length: Math.floor(last / every) + 1 }, (_, k) => k * every);
+    const count = Math.min(Math.floor(last / every) + 1, MAX_SNAPSHOTS - 1);
+    out.snapshot_iterations = Array.from({ length: count }, (_, k) => k * every);
     if (out.snapshot_iterations.at(-1) !== last) out.snapshot_iterations.push(last);
   }
   return out;

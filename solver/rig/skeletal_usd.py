@@ -9,10 +9,6 @@ UsdSkel applies blend shapes to the rest points before skinning, as glTF applies
 ``UsdSkel.SkinningQuery`` and a blend-shape query reproduce the delivered frames. Y up, metres, time codes
 0 .. F-1 at the clip's frame rate, as solver.io.usd.
 """
-import os
-import tempfile
-from pathlib import Path
-
 import numpy as np
 
 
@@ -62,79 +58,67 @@ def _matrices(M: np.ndarray):
     return Vt.Matrix4dArray([Gf.Matrix4d(*m.T.reshape(-1).tolist()) for m in M])
 
 
+def _influences(weights) -> tuple[np.ndarray, np.ndarray]:
+    """(joint indices (k, w) int32, weights (k, w) float32) of a (k, J) CSR skin-weight matrix, w its most
+    influences a vertex (unused slots joint 0, weight 0)."""
+    width = max(int(np.diff(weights.indptr).max()), 1)
+    indices, values = np.zeros((weights.shape[0], width), np.int32), np.zeros((weights.shape[0], width), np.float32)
+    slot = np.arange(weights.nnz) - np.repeat(weights.indptr[:-1], np.diff(weights.indptr))
+    row = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
+    indices[row, slot], values[row, slot] = weights.indices, weights.data
+    return indices, values
+
+
 def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> bytes:
     """.usdc bytes of ``result`` (solver.rig.delivery.SkeletalResult) on ``skinned`` (its
     solver.io.skinning.SkinnedMesh) at ``fps``; ``uvs`` (k, 2) per file vertex, if any."""
-    from pxr import Gf, Sdf, Usd, UsdGeom, UsdSkel, Vt
-    doc, weld = skinned.doc, skinned.weld
-    parents = skinned.joint_parents
-    n_frames = len(result.frames)
+    from pxr import Gf, Usd, UsdSkel, Vt
+    from solver.io.usd import define_mesh, set_clip_time, written_stage
+    doc, weld, parents = skinned.doc, skinned.weld, skinned.joint_parents
     rest_worlds = doc.world_matrices()[0][skinned.joint_nodes]                      # (J, 4, 4)
     worlds = doc.world_matrices(result.joints.trs)[:, skinned.joint_nodes]         # (F, J, 4, 4)
-    weights = skinned.weights.tocsr()[weld.of]                                      # the file's vertices
-    width = max(int(np.diff(weights.indptr).max()), 1)
-    indices, values = np.zeros((weights.shape[0], width), np.int32), np.zeros((weights.shape[0], width), np.float32)
-    for row in range(weights.shape[0]):
-        start, stop = weights.indptr[row], weights.indptr[row + 1]
-        indices[row, :stop - start], values[row, :stop - start] = weights.indices[start:stop], weights.data[start:stop]
     # the skeleton and the mesh sit under the root joint's parent node (a centimetre rig's 0.01 scale stays a
     # double-precision prim transform, not a half-precision joint scale); the points are the bind positions where
-    # the rest pose puts them (one placement C for all joints, as exporters write it), else as bound
+    # the rest pose puts them (one placement for all joints, as exporters write it), else as bound
     root = int(skinned.joint_nodes[np.flatnonzero(parents < 0)[0]])
     above = doc.world_matrices()[0][doc.parents[root]] if doc.parents[root] >= 0 else np.eye(4)
+    below = np.linalg.inv(above)
     rest_skinning = rest_worlds @ skinned.inverse_bind
     common = rest_skinning[0] if np.allclose(rest_skinning, rest_skinning[:1], atol=1e-9) else np.eye(4)
-    to_skeleton = np.linalg.inv(above) @ common
-    fd, tmp = tempfile.mkstemp(suffix=".usdc")
-    os.close(fd)
-    try:
-        stage = Usd.Stage.CreateNew(tmp)
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, 1.0)
-        stage.SetStartTimeCode(0)
-        stage.SetEndTimeCode(n_frames - 1)
-        stage.SetTimeCodesPerSecond(float(fps))
-        stage.SetFramesPerSecond(float(fps))
-        skel_root = UsdSkel.Root.Define(stage, "/Result")
-        stage.SetDefaultPrim(skel_root.GetPrim())
+    to_skeleton = below @ common
+    placed = Gf.Matrix4d(*above.T.reshape(-1).tolist())
+    names = [f"corrective_{k:02d}" for k in range(result.correctives.count)]
+
+    def build(stage) -> None:
+        set_clip_time(stage, len(result.frames), fps)
+        stage.SetDefaultPrim(UsdSkel.Root.Define(stage, "/Result").GetPrim())
         skeleton = UsdSkel.Skeleton.Define(stage, "/Result/Skeleton")
-        skeleton.AddTransformOp().Set(Gf.Matrix4d(*above.T.reshape(-1).tolist()))
+        skeleton.AddTransformOp().Set(placed)
         joints = Vt.TokenArray(joint_paths(skinned.joint_names, parents))
         skeleton.CreateJointsAttr(joints)
         skeleton.CreateBindTransformsAttr(_matrices(to_skeleton @ np.linalg.inv(skinned.inverse_bind)))
-        local = np.linalg.inv(above)
-        skeleton.CreateRestTransformsAttr(_matrices(_local_transforms(local @ rest_worlds, parents)))
+        skeleton.CreateRestTransformsAttr(_matrices(_local_transforms(below @ rest_worlds, parents)))
         anim = UsdSkel.Animation.Define(stage, "/Result/Skeleton/Anim")
         anim.CreateJointsAttr(joints)
-        t, q, s = _trs(_local_transforms(local @ worlds, parents))
-        names = [f"corrective_{k:02d}" for k in range(result.correctives.count)]
         anim.CreateBlendShapesAttr(Vt.TokenArray(names))
+        t, q, s = _trs(_local_transforms(below @ worlds, parents))
         attrs = (anim.CreateTranslationsAttr(), anim.CreateRotationsAttr(), anim.CreateScalesAttr(),
                  anim.CreateBlendShapeWeightsAttr())
-        for k in range(n_frames):
+        for k in range(len(result.frames)):
             code = Usd.TimeCode(k)
             attrs[0].Set(Vt.Vec3fArray.FromNumpy(t[k].astype(np.float32)), code)
-            attrs[1].Set(Vt.QuatfArray([Gf.Quatf(float(a), float(b), float(c), float(d)) for a, b, c, d in q[k]]), code)
+            attrs[1].Set(Vt.QuatfArray([Gf.Quatf(*map(float, x)) for x in q[k]]), code)
             attrs[2].Set(Vt.Vec3hArray.FromNumpy(s[k].astype(np.float16)), code)
             attrs[3].Set(Vt.FloatArray.FromNumpy(result.correctives.weights[k].astype(np.float32)), code)
         UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-        mesh = UsdGeom.Mesh.Define(stage, "/Result/Mesh")
-        mesh.AddTransformOp().Set(Gf.Matrix4d(*above.T.reshape(-1).tolist()))
-        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
-        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(weld.file_faces), 3, np.int32)))
-        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(weld.file_faces.astype(np.int32).reshape(-1)))
         points = weld.unwelded(skinned.bind) @ to_skeleton[:3, :3].T + to_skeleton[:3, 3]
-        mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(points.astype(np.float32)))
-        delivered = result.frames @ local[:3, :3].T + local[:3, 3]
-        extent = np.concatenate([delivered.min(axis=(0, 1)), delivered.max(axis=(0, 1))]).reshape(2, 3)
-        mesh.CreateExtentAttr(Vt.Vec3fArray([Gf.Vec3f(*e) for e in extent]))
-        if uvs is not None:
-            UsdGeom.PrimvarsAPI(mesh).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex
-                                                    ).Set(Vt.Vec2fArray.FromNumpy(np.asarray(uvs, np.float32)))
+        mesh = define_mesh(stage, "/Result/Mesh", points, weld.file_faces, uvs)
+        mesh.AddTransformOp().Set(placed)
         binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
         binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
-        binding.CreateJointIndicesPrimvar(False, width).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
-        binding.CreateJointWeightsPrimvar(False, width).Set(Vt.FloatArray.FromNumpy(values.reshape(-1)))
+        indices, values = _influences(skinned.weights.tocsr()[weld.of])
+        binding.CreateJointIndicesPrimvar(False, indices.shape[1]).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
+        binding.CreateJointWeightsPrimvar(False, values.shape[1]).Set(Vt.FloatArray.FromNumpy(values.reshape(-1)))
         binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
         targets = []
         for name, (vertices, offsets) in zip(names, result.correctives.shapes):
@@ -146,8 +130,4 @@ def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> 
             targets.append(shape.GetPath())
         binding.CreateBlendShapesAttr(Vt.TokenArray(names))
         binding.CreateBlendShapeTargetsRel().SetTargets(targets)
-        stage.GetRootLayer().Save()
-        del stage
-        return Path(tmp).read_bytes()
-    finally:
-        os.unlink(tmp)
+    return written_stage(build)

@@ -629,7 +629,10 @@ PLAY_SKELETAL = """async ({url, times}) => {
   const meshes = [];
   gltf.scene.traverse(o => { if (o.isSkinnedMesh) meshes.push(o); });
   const mixer = new THREE.AnimationMixer(gltf.scene);
-  mixer.clipAction(gltf.animations[0]).play();
+  const action = mixer.clipAction(gltf.animations[0]);
+  action.setLoop(THREE.LoopOnce, 1);  // the last key is the clip's end: held there, not wrapped to the first
+  action.clampWhenFinished = true;
+  action.play();
   const frames = [];
   for (const t of times) {
     mixer.setTime(t);
@@ -654,6 +657,7 @@ def test_three_js_plays_a_skeletal_result_as_delivered(page, api_url):
     """The skeletal GLB in the page's own three.js (GLTFLoader, AnimationMixer): skinned meshes on the target's
     52 bones, the correctives as morph targets driven by the clip, and at every sampled frame the skinned
     vertices where our reader (and Blender) put them."""
+    from scipy.spatial import cKDTree
     from service_helpers import REPO
     from solver.io.sequences import read_sequence
     from solver.io.skinning import read_animated_source
@@ -670,5 +674,7 @@ def test_three_js_plays_a_skeletal_result_as_delivered(page, api_url):
     found = page.evaluate(PLAY_SKELETAL, {"url": f"{api_url}/skeletal-result.glb", "times": [k / 24 for k in frames]})
     assert found["clips"] == ["retargeted"] and found["bones"] == [52, 52] and min(found["morphs"]) > 0
     ours = read_sequence(glb, "result.glb").frames
-    for k, points in zip(frames, found["frames"]):
-        assert np.abs(np.asarray(points).reshape(-1, 3) - ours[k]).max() < 1e-4
+    for k, points in zip(frames, found["frames"]):  # (three.js orders the meshes its own way: as point sets)
+        points = np.asarray(points).reshape(-1, 3)
+        assert len(points) == ours.shape[1]
+        assert cKDTree(ours[k]).query(points)[0].max() < 1e-4 and cKDTree(points).query(ours[k])[0].max() < 1e-4
