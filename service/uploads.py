@@ -8,6 +8,7 @@ moment one file passes ``max_upload_bytes`` (the segmentation ``max_segmentation
 ``max_form_field_bytes`` or the body passes ``max_request_bytes`` (or at once,
 when Content-Length already says so).
 """
+import unicodedata
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import parse_qsl
@@ -22,6 +23,12 @@ from service.errors import ApiError
 TEXT_FIELDS = ("options", "example", "sequence", "from_job")
 # a pose sequence instead of source_pose, a skinned animated source and its joint -> part map (jobstore.sequences)
 UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames", "source_animated", "joint_parts")
+
+
+def printable(name: str) -> str:
+    """``name`` without control and format characters (a NUL, an escape sequence, a bidi override): it is
+    stored, listed and shown on the page as the user's."""
+    return "".join(ch for ch in name if unicodedata.category(ch)[0] != "C")
 
 
 @dataclass
@@ -81,7 +88,7 @@ class _FormSink:
         if name in UPLOAD_FIELDS:
             if filename is None:
                 raise ApiError(422, "must be a file upload (a part with a filename)", field=name)
-            client_name = Path(filename.decode("utf-8", "replace").replace("\\", "/")).name or name
+            client_name = printable(Path(filename.decode("utf-8", "replace").replace("\\", "/")).name) or name
             target = stored_name(name, client_name)
             self.form.files[name], self.form.uploaded_names[name] = target, client_name
             self._out = open(self.inputs / target, "wb")

@@ -43,6 +43,27 @@ def _obj_count(data: bytes, keyword: bytes, seps=(b" ", b"\t")) -> int:
                for sep in seps)
 
 
+def _obj_face_past_the_end(data: bytes) -> str | None:
+    """Where an OBJ's first face names a vertex it does not have ('face 3 (line 12) names vertex 9, the file has
+    8 vertices'), or None (a negative index counts back from the vertices read so far, as OBJ says)."""
+    lines = [line.split() for line in data.splitlines()]
+    total = sum(1 for fields in lines if fields[:1] == [b"v"])
+    seen = faces = 0
+    for number, fields in enumerate(lines, 1):
+        if fields[:1] == [b"v"]:
+            seen += 1
+        elif fields[:1] == [b"f"]:
+            faces += 1
+            for corner in fields[1:]:
+                try:
+                    index = int(corner.split(b"/")[0])
+                except ValueError:
+                    return f"face {faces} (line {number}): '{corner.decode(errors='replace')[:40]}' is not a vertex index"
+                if index == 0 or index > total or -index > seen:
+                    return f"face {faces} (line {number}) names vertex {index}, the file has {total} vertices"
+    return None
+
+
 _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 
@@ -283,8 +304,9 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         except Exception:
             loaded = None
         if loaded is None:
-            raise InputError(name, f"not a readable {ext.upper()} mesh ({type(exc).__name__}: "
-                                   f"{str(exc)[:300]})") from None
+            where = _obj_face_past_the_end(data) if ext == "obj" and isinstance(exc, IndexError) else None
+            raise InputError(name, where or f"not a readable {ext.upper()} mesh ({type(exc).__name__}: "
+                                            f"{str(exc)[:300]})") from None
     meshes = [loaded]
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.geometry.values() if isinstance(g, trimesh.Trimesh)]

@@ -8,6 +8,9 @@ from solver.errors import InputError
 
 DEGENERATE_AREA = 1e-12   # relative to the squared bounding-box diagonal
 DEGENERATE_FRACTION = 0.01
+# a vertex this many times farther from the mesh's median point than the median vertex is a stray one (a
+# coordinate of 1e30 otherwise shows as every face degenerate, the bounding box being all of it)
+STRAY_FACTOR = 1e4
 
 
 def check_mesh(name: str, V: np.ndarray, F: np.ndarray) -> None:
@@ -30,6 +33,13 @@ def check_mesh(name: str, V: np.ndarray, F: np.ndarray) -> None:
         twice = a if a in (b, c) else b
         raise InputError(name, f"face {f} repeats vertex {twice} ({a} {b} {c}; {int(repeated.sum())} such "
                                "faces): remove the degenerate faces")
+    distance = np.linalg.norm(V - np.median(V, axis=0), axis=1)
+    typical = float(np.median(distance))
+    if typical > 0 and distance.max() > STRAY_FACTOR * typical:
+        v = int(np.argmax(distance))
+        raise InputError(name, f"vertex {v} lies at ({', '.join(f'{x:.6g}' for x in V[v])}), {distance[v]:.3g} from "
+                               f"the mesh's middle, {distance[v] / typical:.3g} times as far as its median vertex: "
+                               "a stray vertex")
     T = V[F]
     area2 = np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
     diag2 = float(np.sum((V.max(0) - V.min(0)) ** 2)) or 1.0

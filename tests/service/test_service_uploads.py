@@ -41,6 +41,20 @@ def test_mismatched_vertex_counts(client, case_files, nothing_queued):
     assert d["reason"] == f"{n} vertices, source_rest has {n - 1}"
 
 
+def test_control_characters_are_not_kept_in_a_file_name(client, case_files, nothing_queued):
+    """A NUL, a terminal escape and a bidi override in the uploaded name: the name the API stores and answers
+    with has none of them."""
+    lines = obj_lines(case_files) + [b"v 0 0 0\n"]
+    parts = upload(case_files, {"source_pose": ("po\x00se\x1b[31m\u202e.obj".encode(), b"".join(lines))})
+    body = b"".join(b'--cut\r\nContent-Disposition: form-data; name="%s"; filename="%s"\r\n\r\n%s\r\n'
+                    % (field.encode(), name if isinstance(name, bytes) else name.encode(), data)
+                    for field, (name, data) in parts.items()) + b"--cut--\r\n"  # (httpx would escape the NUL)
+    r = client.post("/v1/jobs", content=body, headers={"content-type": "multipart/form-data; boundary=cut"})
+    assert r.status_code == 422, r.text
+    d = r.json()["detail"]
+    assert d["field"] == "source_pose" and d["file"] == "pose[31m.obj"
+
+
 def test_a_non_mesh_file(client, case_files, nothing_queued):
     d = refused(client, case_files, {"target_rest": ("target.ply", b"%PDF-1.4 certainly not a mesh\n" * 20)})
     assert d["field"] == "target_rest" and d["file"] == "target.ply" and "PLY" in d["reason"]

@@ -67,6 +67,7 @@ def test_obj_with_per_corner_uvs_keeps_its_vertices():
     (b"hello, I am not a mesh", "notes.obj", "no triangle"),
     (b"glTF\x02\x00\x00\x00\xff\xff", "cut.glb", "readable GLB"),
     (b"v 0 0 0\n", "mesh.stl", "unsupported"),
+    (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 9\n", "past.obj", "face 2 (line 5) names vertex 9, the file has 3"),
 ])
 def test_unreadable_files_name_the_file(data, name, words):
     with pytest.raises(InputError) as err:
@@ -103,6 +104,10 @@ def test_nan_and_face_errors(body):
     F2[3, 0] = len(V) + 5
     with pytest.raises(InputError, match="^source_pose: face index .* out of range"):
         validate_inputs(_meshes(V, F, source_pose=(V, F2)), seg)
+    far = V.copy()
+    far[3] = [1e30, 0.0, 0.0]  # was "27420 of 27420 faces are degenerate"
+    with pytest.raises(InputError, match=r"^source_pose: vertex 3 lies at \(1e\+30, 0, 0\).*a stray vertex"):
+        validate_inputs(_meshes(V, F, source_pose=(far, F)), seg)
     F3 = F.copy()
     F3[10] = F3[11]
     with pytest.raises(InputError, match="^source_pose: face 10 differs from source_rest"):
