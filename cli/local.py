@@ -265,7 +265,7 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
     from solver.sequence.solve import retarget_sequence
     from solver.io.sequences import write_sequence
 
-    skinned = rig_target(args, seq)  # before the solve: a --rig-out skeletal onto a mesh with no skin fails now
+    rig = rig_target(args, seq, inputs, target_fit)  # before the solve: a skeletal result that cannot be fails now
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
 
     bar = None
@@ -284,14 +284,14 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
         if bar is not None:
             bar.close()
     out_frames, out_faces, visual = output_frames(result.frames, inputs, target_fit)
-    delivery = None if skinned is None else deliver(
-        skinned, result.frames, out_frames, out_faces, None if target_fit is None else target_fit.fit.vertices,
+    delivery = None if rig is None else deliver(
+        rig.skinned, result.frames, out_frames, out_faces, None if target_fit is None else target_fit.fit.vertices,
         seq.corrective_tolerance, solve_holds(options, result.ground, inputs.target_rest))
     measured_frames = result.frames
     if delivery is None:
         write_sequence(args.out, out_frames, out_faces, result.fps, visual)
     else:  # what a viewer shows is what is measured
-        write_delivery(args, delivery, out_faces, result.fps, visual)
+        write_delivery(args, rig, delivery, out_faces, result.fps, visual)
         measured_frames = delivery.template_frames
     report = {**result.report(), "target_fit": None if target_fit is None else target_fit.report(),
               "rig": None if delivery is None else delivery.skeletal.report()}
@@ -318,26 +318,32 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
               f"the solved frames, {rig['delivered_mean_mm']:.2f} mm with the correctives")
 
 
-def rig_target(args, seq):
-    """The skinned --target-rest (solver.io.skinning.SkinnedMesh) a sequence's result goes onto under its
-    rig_out, or None (vertex animation); InputError for 'skeletal' with no skinned glTF target."""
-    from solver.rig.delivery import target_skeleton
+def rig_target(args, seq, inputs: TransferInputs, target_fit):
+    """The solver.rig.delivery.RigTarget a sequence's result goes onto under its rig_out, or None (vertex
+    animation): a skinned --target-rest's own skeleton, or for 'skeletal' a bare target rigged with the
+    --source-animated skeleton, carried through the template's fit (``target_fit``; None: the target is the
+    template's mesh); InputError where there is none."""
+    from solver.rig.carried_rig import source_rig_carrier
+    from solver.rig.delivery import target_rig
     if args.target_rest is None:
         if seq.rig_out == "skeletal":
             raise InputError("--rig-out", "'skeletal' puts the result on the target's own skeleton: give "
-                                          "--target-rest, a skinned glTF/GLB")
+                                          "--target-rest, a skinned glTF/GLB or a mesh for the source's skeleton")
         return None
-    return target_skeleton(args.target_rest.read_bytes(), args.target_rest.name, seq.rig_out)
+    carry = None
+    if getattr(args, "source_animated", None) is not None:
+        carry = source_rig_carrier(args.source_animated.read_bytes(), args.source_animated.name, inputs, target_fit,
+                                   seq.mesh)
+    return target_rig(args.target_rest.read_bytes(), args.target_rest.name, seq.rig_out, carry=carry)
 
 
-def write_delivery(args, delivery, faces, fps: float, visual) -> None:
-    """--out of a skeletal delivery: a .glb is the target's own file with the clip on its joints, a .usdc the
-    same as UsdSkel, the other formats the delivered frames."""
+def write_delivery(args, rig, delivery, faces, fps: float, visual) -> None:
+    """--out of a skeletal delivery onto ``rig`` (solver.rig.delivery.RigTarget): a .glb is the rig's file with
+    the clip on its joints, a .usdc the same as UsdSkel, the other formats the delivered frames."""
     from solver.io.sequences import write_sequence
     from solver.rig.delivery import skeletal_file
     suffix = args.out.suffix.lower().lstrip(".")
     if suffix not in ("glb", "usdc"):
         write_sequence(args.out, delivery.file_frames, faces, fps, visual)
         return
-    write_bytes_atomic(args.out, skeletal_file(suffix, args.target_rest.read_bytes(), args.target_rest.name,
-                                               delivery, fps, visual))
+    write_bytes_atomic(args.out, skeletal_file(suffix, rig.data, rig.name, delivery, fps, visual))

@@ -54,7 +54,8 @@ def add_sequence_arguments(parser) -> None:
                                                     f"(default {_default('warm_max_iterations')})")
     seq.add_argument("--rig-out", choices=("auto", "skeletal", "vertex"),
                      help="the result on the target's own skeleton (skeletal: its joints animated, corrective "
-                          "morph targets where skinning misses the solved surface) or as one morph target a frame "
+                          "morph targets where skinning misses the solved surface; a target with no skin gets the "
+                          "--source-animated skeleton, carried onto its mesh) or as one morph target a frame "
                           "(vertex); auto (default): skeletal for a skinned glTF/GLB target")
     seq.add_argument("--corrective-tolerance", type=float,
                      help=f"skeletal: 99 %% of the delivered vertices within this many metres of the solved frames "

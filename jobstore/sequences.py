@@ -265,13 +265,15 @@ def target_file(folder: Path, record: JobRecord) -> tuple[bytes, str] | None:
 
 def check_rig_target(folder: Path, record: JobRecord, limits: InputLimits = DEFAULT_LIMITS) -> None:
     """InputError unless the job's target can take its result on its own skeleton (rig_out 'skeletal')."""
-    from solver.rig.delivery import target_skeleton
+    from solver.rig.delivery import target_rig
     target = target_file(folder, record)
     if target is None:
         raise InputError(f"{SEQUENCE_TEXT}.rig_out", "'skeletal' puts the result on the target's own skeleton: "
                                                      "upload target_rest, a skinned glTF/GLB")
+    if ANIMATED_FIELD in record.files:
+        return  # a target with no skin of its own takes the skinned source's, carried (solver.rig.carried_rig)
     try:
-        target_skeleton(*target, "skeletal", limits)
+        target_rig(*target, "skeletal", limits)
     except InputError as exc:
         raise renamed(exc, "target_rest") from None
 

@@ -40,8 +40,9 @@ from rq.timeouts import JobTimeoutException
 
 from jobstore.queue import LOST
 from jobstore.records import TERMINAL, JobRecord
-from jobstore.sequences import (SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB, cancel_parts, cancel_queued,
-                                load_sequence_inputs, record_chunks, stored_fit, target_file, target_fit_bytes)
+from jobstore.sequences import (ANIMATED_FIELD, SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB, cancel_parts,
+                                cancel_queued, load_sequence_inputs, record_chunks, stored_fit, target_file,
+                                target_fit_bytes)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
@@ -49,7 +50,8 @@ from solver.sequence.solve import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptio
                                    assemble_chunks, resolve_frames, sequence_template, smooth_frames, solve_chunk,
                                    with_sequence_ground)
 from solver.io.sequences import sequence_bytes
-from solver.rig.delivery import deliver, skeletal_file, solve_holds, target_skeleton
+from solver.rig.carried_rig import source_rig_carrier
+from solver.rig.delivery import deliver, skeletal_file, solve_holds, target_rig
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
 from solver.fit.target import fit_target, output_frames
 from solver.fit.transfer import character_height, prepare_template, up_vector
@@ -278,14 +280,18 @@ def result_encodings(frames: np.ndarray, faces: np.ndarray, fps: float, visual,
         return dict(zip(formats, pool.map(encoded, formats)))
 
 
-def rig_delivery(target: tuple[bytes, str], seq: SequenceOptions, result: np.ndarray, out_frames: np.ndarray,
-                 out_faces: np.ndarray, target_fit, holds, settings: Settings):
-    """The solver.rig.delivery.Delivery of a sequence job's result on its target's skeleton (rig_out), or None."""
-    skinned = target_skeleton(*target, seq.rig_out, settings.input_limits)
-    if skinned is None:
+def rig_delivery(target: tuple[bytes, str], source: tuple[bytes, str] | None, seq: SequenceOptions, inputs,
+                 result: np.ndarray, out_frames: np.ndarray, out_faces: np.ndarray, target_fit, holds,
+                 settings: Settings):
+    """(the solver.rig.delivery.RigTarget, the Delivery) of a sequence job's result on its target's skeleton, or on
+    the skinned ``source``'s carried onto a bare target (rig_out 'skeletal'), or None."""
+    carry = None if source is None else source_rig_carrier(*source, inputs, target_fit, seq.mesh,
+                                                            settings.input_limits)
+    rig = target_rig(*target, seq.rig_out, settings.input_limits, carry)
+    if rig is None:
         return None
-    return deliver(skinned, result, out_frames, out_faces, None if target_fit is None else target_fit.fit.vertices,
-                   seq.corrective_tolerance, holds)
+    return rig, deliver(rig.skinned, result, out_frames, out_faces,
+                        None if target_fit is None else target_fit.fit.vertices, seq.corrective_tolerance, holds)
 
 
 def assemble(job_id: str) -> dict:
@@ -311,16 +317,19 @@ def assemble(job_id: str) -> dict:
         seq = SequenceOptions(**record.sequence["options"])
         with storage.inputs_folder(job_id) as folder:
             target = target_file(folder, record)
+            name = record.files.get(ANIMATED_FIELD)  # a skinned source: its skeleton for a bare target
+            source = None if name is None else ((folder / "inputs" / name).read_bytes(), name)
         holds = solve_holds(options, record.sequence["ground"], inputs.target_rest)
-        delivery = None if target is None else rig_delivery(target, seq, result, out_frames, out_faces, target_fit,
-                                                            holds, settings)
+        rigged = None if target is None else rig_delivery(target, source, seq, inputs, result, out_frames, out_faces,
+                                                          target_fit, holds, settings)
+        rig, delivery = rigged or (None, None)
         if delivery is None:
             encodings = result_encodings(out_frames, out_faces, fps, visual)
         else:  # .glb and .usdc on the target's own skeleton, the others (and the page's GLB) its delivered frames
             encodings = result_encodings(delivery.file_frames, out_faces, fps, visual, ("glb", "npz", "zip"))
             storage.write_file(job_id, VERTEX_GLB, encodings["glb"])
             for fmt in ("glb", "usdc"):
-                encodings[fmt] = skeletal_file(fmt, *target, delivery, fps, visual, settings.input_limits)
+                encodings[fmt] = skeletal_file(fmt, rig.data, rig.name, delivery, fps, visual, settings.input_limits)
         for fmt, data in encodings.items():
             storage.write_file(job_id, f"result.{fmt}", data)
         per_frame = [q for f in finished for q in f["quality"]]

@@ -149,9 +149,19 @@ def on_template(template_frames: np.ndarray, solved: np.ndarray, delivered: np.n
 RIG_OUT = ("auto", "skeletal", "vertex")
 
 
-def target_skeleton(data: bytes, name: str, rig_out: str, limits=None):
-    """The skinned target (solver.io.skinning.read_skinned) a result goes onto under ``rig_out``: 'vertex' none,
-    'auto' a skinned glTF's, 'skeletal' a skinned glTF's or InputError naming ``name``."""
+@dataclass
+class RigTarget:
+    """The skeleton a result goes onto and the file it is written into."""
+    skinned: object     # solver.io.skinning.SkinnedMesh
+    data: bytes         # the target's own glTF, or its mesh rigged with the source's skeleton (carried_rig)
+    name: str
+    carried: bool       # the rig is the source's, carried onto a target that had none
+
+
+def target_rig(data: bytes, name: str, rig_out: str, limits=None, carry=None) -> RigTarget | None:
+    """The RigTarget of the target file ``data`` (``name``) under ``rig_out``: 'vertex' none; a skinned glTF its
+    own skeleton; else, for 'skeletal', the GLB ``carry()`` makes (the source's skeleton carried onto it:
+    solver.rig.carried_rig), or InputError naming ``name`` where there is none to carry; 'auto' none."""
     from solver.errors import InputError
     from solver.io.gltf_scene import choose_character, open_gltf
     from solver.io.limits import DEFAULT_LIMITS
@@ -160,11 +170,15 @@ def target_skeleton(data: bytes, name: str, rig_out: str, limits=None):
     if rig_out == "vertex":
         return None
     if name.lower().endswith((".glb", ".gltf")) and choose_character(open_gltf(data, name, limits)).skin is not None:
-        return read_skinned(data, name, limits)
-    if rig_out == "skeletal":
-        raise InputError(name, "has no skin: rig_out 'skeletal' needs a skinned glTF/GLB target ('auto' writes "
-                               "this one's result as vertex animation)")
-    return None
+        return RigTarget(read_skinned(data, name, limits), data, name, False)
+    if rig_out == "auto":
+        return None
+    if carry is None:
+        raise InputError(name, "has no skin: rig_out 'skeletal' needs a skinned glTF/GLB target, or a skinned "
+                               "source whose skeleton it carries onto it ('auto' writes this one's result as "
+                               "vertex animation)")
+    rigged, stem = carry(), name.rsplit(".", 1)[0] + ".glb"
+    return RigTarget(read_skinned(rigged, stem, limits), rigged, stem, True)
 
 
 @dataclass

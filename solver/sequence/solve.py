@@ -72,8 +72,9 @@ class SequenceOptions(BaseModel):
     rig_out: Literal["auto", "skeletal", "vertex"] = Field("auto", description=(
         "How the result is delivered: 'skeletal' as an animation of the target's own joints (a skinned glTF/GLB "
         "target: rotation keys on its joints, translation on its root, corrective morph targets where skinning "
-        "does not reach the solved surface), 'vertex' as one morph target per frame, 'auto' skeletal for a "
-        "skinned target and vertex otherwise. A skeletal .usdc is UsdSkel (the same skeleton, clip and correctives "
+        "does not reach the solved surface; a target with no skin and a skinned source: the source's skeleton "
+        "carried onto the target's mesh, which comes back rigged), 'vertex' as one morph target per frame, "
+        "'auto' skeletal for a skinned target and vertex otherwise. A skeletal .usdc is UsdSkel (the same skeleton, clip and correctives "
         "as blend shapes); the .npz and .zip results hold the delivered frames."))
     corrective_tolerance: float = Field(0.001, gt=0, le=0.1, description=(
         "A skeletal result's correctives bring 99 % of the delivered vertices within this distance (metres, "

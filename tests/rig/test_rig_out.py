@@ -11,7 +11,7 @@ from solver.errors import InputError
 from solver.io.sequences import animated_glb, read_sequence
 from solver.rig.skeletal_glb import skeletal_glb
 from solver.io.skinning import read_animated_source, skin_frames, skinning_matrices
-from solver.rig.delivery import Holds, rigid_pieces, skeletal_result, target_skeleton
+from solver.rig.delivery import Holds, rigid_pieces, skeletal_result, target_rig
 from solver.rig.joint_fit import fit_joints
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
@@ -134,24 +134,46 @@ def test_a_target_with_no_skin_cannot_take_a_skeletal_result():
     from solver.io.skinning import character_mesh
     data = trimesh.Trimesh(*character_mesh((STUDIO / "target.glb").read_bytes(), "target.glb")[:2],
                            process=False).export(file_type="glb")
-    assert target_skeleton(data, "plain.glb", "auto") is None and target_skeleton(data, "plain.glb", "vertex") is None
+    assert target_rig(data, "plain.glb", "auto") is None and target_rig(data, "plain.glb", "vertex") is None
     with pytest.raises(InputError, match="plain.glb.*has no skin"):
-        target_skeleton(data, "plain.glb", "skeletal")
+        target_rig(data, "plain.glb", "skeletal")
 
 
-def test_the_command_line_refuses_a_skeletal_result_onto_a_mesh_with_no_skin_before_solving(tmp_path, capsys):
-    import trimesh
+def test_the_command_line_refuses_a_skeletal_result_with_no_skeleton_to_put_it_on_before_solving(tmp_path, capsys):
+    """A sequence of frames (no skinned source) onto a mesh with no skin: one line naming the file, at once."""
     import cli
-    from solver.io.skinning import character_mesh
-    V, F, _ = character_mesh((STUDIO / "target.glb").read_bytes(), "target.glb")
-    plain = tmp_path / "plain.ply"
-    trimesh.Trimesh(V, F, process=False).export(plain)
-    args = ["run", "--source-animated", str(STUDIO / "character.glb"), "--target-rest", str(plain),
+    plain = REPO / "examples" / "skinned" / "walk_thin_to_big" / "target_rest.glb"
+    args = ["run", "--case", str(REPO / "examples" / "sequences" / "walk_thin_to_big"), "--target-rest", str(plain),
             "--out", str(tmp_path / "out.glb"), "--quiet"]
     assert cli.main(args + ["--rig-out", "skeletal"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "plain.ply: has no skin" in err[0]
+    assert len(err) == 1 and "target_rest.glb: has no skin" in err[0] and "skinned source" in err[0]
     assert not (tmp_path / "out.glb").exists()
+
+
+def test_a_bare_mesh_comes_back_rigged_with_the_sources_skeleton(tmp_path):
+    """anny's skinned walk onto a remeshed bare body (8,234 vertices, another mesh: fitted), --rig-out skeletal:
+    the result carries anny's 104 joints, every vertex's weights sum to 1, the skinned bind pose is the target's
+    rest, and the clip on that rig is the solved walk within the tolerance."""
+    import cli
+    from solver.io.meshes import read_mesh
+    from solver.io.skinning import read_skinned
+    walk = REPO / "examples" / "skinned" / "walk_thin_to_big"
+    target = REPO / "examples" / "targets" / "hands_on_hips_thin_to_big_remeshed.glb"
+    out, report = tmp_path / "walk.glb", tmp_path / "report.json"
+    assert cli.main(["run", "--source-animated", str(walk / "character.glb"), "--joint-parts",
+                     str(walk / "joint_parts.json"), "--target-rest", str(target), "--fps", "5", "--rig-out",
+                     "skeletal", "--out", str(out), "--report", str(report), "--quiet"]) == 0
+    rigged = read_skinned(out.read_bytes(), "walk.glb")
+    V, _ = read_mesh(target)
+    assert len(rigged.joint_names) == 104 and rigged.joint_names[:2] == read_skinned(
+        (walk / "character.glb").read_bytes(), "character.glb").joint_names[:2]
+    assert np.abs(np.asarray(rigged.weights.sum(axis=1)).ravel() - 1.0).max() < 1e-6
+    assert np.abs(rigged.weld.unwelded(rigged.rest) - V).max() < 1e-5  # bound where the target rests
+    rig = json.loads(report.read_text())["rig"]
+    assert rig["joints"] == 104 and rig["skeletal_mean_mm"] < 10.0 and rig["delivered_max_mm"] <= 1.0 + 1e-6
+    assert read_sequence(out).frames.shape[1:] == V.shape
+    assert gltf_report(out)["issues"]["numErrors"] == 0
 
 
 BLENDER = REPO / ".venv-blender" / "bin" / "python"

@@ -12,7 +12,7 @@ import cli
 from service_helpers import REPO
 from solver.io.meshes import read_mesh
 from solver.io.sequences import npz_bytes, read_sequence
-from solver.io.skinning import animated_source
+from solver.io.skinning import animated_source, read_skinned
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
 TOUCH = 0.005  # m: a hand this close to the torso (vertex to vertex) lies on it
@@ -117,11 +117,19 @@ def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, 
     assert np.abs(vertex - frames).max() < 1e-4  # the same delivered frames, as morph targets (the page's)
     rig = done["quality"]["rig"]
     assert rig["joints"] == 52 and rig["delivered_max_mm"] <= 1.0 + 1e-6 and rig["skeletal_max_mm"] > 1.0
+    r = client.post("/v1/jobs", data={"example": "walk_thin_to_big", "sequence": json.dumps({"rig_out": "skeletal"})})
+    assert r.status_code == 422 and r.json()["detail"]["field"] == "sequence.rig_out"  # no target file to rig
+    # a bare target: the skinned source's skeleton carried onto it (solver.rig.carried_rig)
     plain_glb = trimesh.Trimesh(*read_mesh(STUDIO / "character.glb"), process=False).export(file_type="glb")
     plain = {**files, "target_rest": ("plain.glb", plain_glb)}
-    r = client.post("/v1/jobs", files=plain, data={"sequence": json.dumps({"rig_out": "skeletal"})})
-    assert r.status_code == 422 and r.json()["detail"]["field"] == "target_rest"
-    assert "has no skin" in r.json()["detail"]["reason"]
+    r = client.post("/v1/jobs", files=plain, data={"options": json.dumps({**FAST, "max_iterations": 3}),
+                                                   "sequence": json.dumps({**sequence, "rig_out": "skeletal"})})
+    assert r.status_code == 202, r.text
+    done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
+    assert done["status"] == "finished", done
+    rigged = read_skinned(client.get(done["links"]["result_glb"]).content, "result.glb")
+    assert len(rigged.joint_names) == 52 and rigged.joint_names[0] == "mixamorig:Hips"
+    assert np.abs(rigged.weld.unwelded(rigged.rest) - read_mesh(STUDIO / "character.glb")[0]).max() < 1e-5
     r = client.post("/v1/jobs", files=files, data={"sequence": json.dumps({"animation": "Run"})})
     assert r.status_code == 422
     detail = r.json()["detail"]

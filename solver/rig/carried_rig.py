@@ -1,0 +1,123 @@
+"""A rig for a target that has none: the skinned source's skeleton carried onto the target's own mesh through
+the template's fit, so that a bare mesh (a scan, a sculpt, an OBJ) comes back rigged with the clip on it.
+
+- Joints: the source's tree and names; each joint's rest position moved by how the template moved when fitted
+  to the target, averaged over the vertices its subtree carries (skin weights): a joint stays inside the limb
+  it turns, however the target's girth differs. Rest rotations are the source's (world), scale 1, so the
+  carried skeleton stands in the scene's units with no node scale.
+- Weights: each target vertex takes the source's skin weights at the template point it sits on (the carry
+  map's face and barycentric coordinates; the template's own vertices where the target is the template's
+  mesh), the MAX_INFLUENCES largest kept, summing to 1.
+- The file: the target's mesh as read (its vertex order, UVs and material) with JOINTS_0/WEIGHTS_0, the
+  joint nodes, a skin whose inverse bind matrices put the bind pose exactly at the target's rest.
+"""
+import numpy as np
+import scipy.sparse as sp
+
+# influences kept per vertex (one JOINTS_0/WEIGHTS_0 set, as engines read by default)
+MAX_INFLUENCES = 4
+
+
+def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.ndarray:
+    """(J, 4, 4) world rest matrices of ``source``'s joints (solver.io.skinning.SkinnedMesh) on the target: its
+    rest rotations, its positions moved by ``fitted`` - ``template_rest`` ((n, 3), the source's welded vertices
+    and the template fitted to the target) averaged over each joint's subtree's skin weights."""
+    from solver.rig.joint_fit import descendants
+    worlds = source.doc.world_matrices()[0][source.joint_nodes]
+    below = (source.weights @ descendants(source.joint_parents)).tocsc()      # (n, J) subtree weights
+    mass = np.asarray(below.sum(axis=0)).ravel()
+    moved = (below.T @ (fitted - template_rest)) / np.maximum(mass, 1e-12)[:, None]
+    out = np.tile(np.eye(4), (len(worlds), 1, 1))
+    linear = worlds[:, :3, :3]
+    U, _, Vt = np.linalg.svd(linear)                                           # the rotations, scale dropped
+    out[:, :3, :3] = U @ Vt
+    out[:, :3, 3] = worlds[:, :3, 3] + np.where(mass[:, None] > 0, moved, 0.0)
+    return out
+
+
+def carried_weights(source_weights: sp.csr_matrix, faces: np.ndarray, where) -> sp.csr_matrix:
+    """(k, J) skin weights of the target's vertices: the source's (n, J) at the template point each sits on
+    (``where``: solver.fit.carry.CarryMap on the template's ``faces``; None: the target is the template's own
+    vertices), the MAX_INFLUENCES largest of each, rows summing to 1."""
+    if where is None:
+        weights = source_weights.tocsr()
+    else:
+        k = len(where.face)
+        corners = faces[where.face]                                             # (k, 3)
+        at = sp.csr_matrix((where.bary.reshape(-1), (np.repeat(np.arange(k), 3), corners.reshape(-1))),
+                           shape=(k, source_weights.shape[0]))
+        weights = (at @ source_weights).tocsr()
+    dense = weights.toarray()
+    keep = np.argsort(-dense, axis=1)[:, :MAX_INFLUENCES]
+    kept = np.zeros_like(dense)
+    np.put_along_axis(kept, keep, np.take_along_axis(dense, keep, axis=1), axis=1)
+    kept = np.clip(kept, 0.0, None)
+    return sp.csr_matrix(kept / kept.sum(axis=1, keepdims=True))
+
+
+def rigged_glb(mesh_glb: bytes, names: list[str], parents: np.ndarray, worlds: np.ndarray,
+               weights: sp.csr_matrix) -> bytes:
+    """The one-mesh GLB ``mesh_glb`` (its first mesh node at the scene's root, no transform) with a skin:
+    joints ``names`` under ``parents`` at world rest matrices ``worlds`` (J, 4, 4), its vertices weighted by
+    (k, J) ``weights`` (at most four a vertex), bound where they are."""
+    import pygltflib as g
+    from scipy.spatial.transform import Rotation
+    from solver.io.glb_buffer import GlbBuffer
+    gltf = g.GLTF2.load_from_bytes(mesh_glb)
+    buf = GlbBuffer.extending(gltf)
+    first = len(gltf.nodes)
+    for j, name in enumerate(names):
+        p = parents[j]
+        local = worlds[j] if p < 0 else np.linalg.inv(worlds[p]) @ worlds[j]
+        gltf.nodes.append(g.Node(name=name, translation=[float(x) for x in local[:3, 3]],
+                                 rotation=[float(x) for x in Rotation.from_matrix(local[:3, :3]).as_quat()],
+                                 children=[first + int(c) for c in np.flatnonzero(parents == j)] or None))
+    root = first + int(np.flatnonzero(parents < 0)[0])
+    gltf.scenes[gltf.scene or 0].nodes.append(root)
+    inverse_bind = np.linalg.inv(worlds).astype(np.float32).transpose(0, 2, 1).reshape(len(names), 16)
+    gltf.skins = [g.Skin(joints=list(range(first, first + len(names))), skeleton=root,
+                         inverseBindMatrices=buf.add(inverse_bind, g.MAT4, g.FLOAT))]
+    rows = weights.tocsr()
+    joints = np.zeros((rows.shape[0], 4), np.uint16)
+    values = np.zeros((rows.shape[0], 4), np.float32)
+    for v in range(rows.shape[0]):
+        start, stop = rows.indptr[v], rows.indptr[v + 1]
+        joints[v, :stop - start], values[v, :stop - start] = rows.indices[start:stop], rows.data[start:stop]
+    node = next(n for n in gltf.nodes if n.mesh is not None)
+    node.skin = 0
+    prim = gltf.meshes[node.mesh].primitives[0]
+    prim.attributes.JOINTS_0 = buf.add(joints, g.VEC4, g.UNSIGNED_SHORT, g.ARRAY_BUFFER)
+    prim.attributes.WEIGHTS_0 = buf.add(values, g.VEC4, g.FLOAT, g.ARRAY_BUFFER)
+    buf.attach(gltf)
+    return b"".join(gltf.save_to_bytes())
+
+
+def carried_rig(source, template_rest: np.ndarray, template_faces: np.ndarray, fitted: np.ndarray,
+                target_vertices: np.ndarray, target_faces: np.ndarray, where=None, visual=None) -> bytes:
+    """A GLB of the target's mesh (``target_vertices`` (k, 3), ``target_faces``, its ``visual``) rigged with
+    ``source``'s skeleton (a SkinnedMesh whose welded vertices are the template ``template_rest`` (n, 3) with
+    ``template_faces``), through ``fitted`` (n, 3), the template fitted to the target, and ``where`` (the target's
+    vertices on it; None: they are the template's)."""
+    from solver.io.meshes import mesh_bytes
+    worlds = carried_joints(source, template_rest, fitted)
+    weights = carried_weights(source.weights, template_faces, where)
+    return rigged_glb(mesh_bytes(target_vertices, target_faces, "glb", visual), source.joint_names,
+                      source.joint_parents, worlds, weights)
+
+
+def source_rig_carrier(source_data: bytes, source_name: str, inputs, target_fit, mesh: str | None = None,
+                       limits=None):
+    """What solver.rig.delivery.target_rig calls for a bare target: ``carry()``, the GLB of the target of
+    ``inputs`` (solver.fit.transfer.TransferInputs, the template the skinned source file ``source_data`` gives,
+    its character ``mesh``) rigged with that source's skeleton through ``target_fit`` (None: the target is the
+    template's mesh)."""
+    def carry() -> bytes:
+        from solver.fit.target import output_mesh
+        from solver.io.limits import DEFAULT_LIMITS
+        from solver.io.skinning import read_skinned
+        source = read_skinned(source_data, source_name, limits or DEFAULT_LIMITS, mesh)
+        fitted = inputs.target_rest if target_fit is None else target_fit.fit.vertices
+        V, F, visual = output_mesh(fitted, inputs, target_fit)
+        return carried_rig(source, inputs.source_rest, inputs.faces, fitted, V, F,
+                           None if target_fit is None else target_fit.where, visual)
+    return carry
