@@ -1,9 +1,9 @@
 """A rig for a target that has none: the skinned source's skeleton carried onto the target's own mesh through
 the template's fit, so that a bare mesh (a scan, a sculpt, an OBJ) comes back rigged with the clip on it.
 
-- Joints: the source's tree and names; each joint's rest position moved by how the template moved when fitted
-  to the target, averaged over the vertices its subtree carries (skin weights): a joint stays inside the limb
-  it turns, however the target's girth differs. Rest rotations are the source's (world), scale 1, so the
+- Joints: the source's tree and names; each joint's rest position carried by the affine map that takes the
+  template's vertices around it (weighted to it or its parent) onto the template fitted to the target: a joint
+  stays inside the limb it turns, however the target's girth, length or rest turn differs. Rest rotations are the source's (world), scale 1, so the
   carried skeleton stands in the scene's units with no node scale.
 - Weights: each target vertex takes the source's skin weights at the template point it sits on (the carry
   map's face and barycentric coordinates; the template's own vertices where the target is the template's
@@ -16,22 +16,38 @@ import scipy.sparse as sp
 
 # influences kept per vertex (one JOINTS_0/WEIGHTS_0 set, as engines read by default)
 MAX_INFLUENCES = 4
+# vertices around a joint (weighted to it or its parent), not all in a plane, for its local affine carry
+MIN_AROUND = 12
 
 
 def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.ndarray:
     """(J, 4, 4) world rest matrices of ``source``'s joints (solver.io.skinning.SkinnedMesh) on the target: its
-    rest rotations, its positions moved by ``fitted`` - ``template_rest`` ((n, 3), the source's welded vertices
-    and the template fitted to the target) averaged over each joint's subtree's skin weights."""
+    rest rotations, each position carried by the affine map that best takes the template's vertices around the
+    joint (skin-weighted to it or to its parent) from ``template_rest`` to ``fitted`` ((n, 3): the source's welded
+    vertices, the template fitted to the target), so a joint keeps its place inside a limb that the target has
+    thicker, longer or turned; a joint with too few vertices around it moves as its subtree's vertices do."""
     from solver.rig.joint_fit import descendants
     worlds = source.doc.world_matrices()[0][source.joint_nodes]
-    below = (source.weights @ descendants(source.joint_parents)).tocsc()      # (n, J) subtree weights
-    mass = np.asarray(below.sum(axis=0)).ravel()
-    moved = (below.T @ (fitted - template_rest)) / np.maximum(mass, 1e-12)[:, None]
+    parents = source.joint_parents
+    W = source.weights.tocsc()
+    below = (source.weights @ descendants(parents)).tocsc()                    # (n, J) subtree weights
+    homogeneous = np.concatenate([template_rest, np.ones((len(template_rest), 1))], axis=1)
     out = np.tile(np.eye(4), (len(worlds), 1, 1))
-    linear = worlds[:, :3, :3]
-    U, _, Vt = np.linalg.svd(linear)                                           # the rotations, scale dropped
+    U, _, Vt = np.linalg.svd(worlds[:, :3, :3])                                # the rotations, scale dropped
     out[:, :3, :3] = U @ Vt
-    out[:, :3, 3] = worlds[:, :3, 3] + np.where(mass[:, None] > 0, moved, 0.0)
+    for j in range(len(worlds)):
+        around = W[:, j] + (W[:, parents[j]] if parents[j] >= 0 else 0)
+        rows, w = around.nonzero()[0], np.asarray(around[around.nonzero()[0]].todense()).ravel()
+        p = worlds[j, :3, 3]
+        if len(rows) >= MIN_AROUND and np.linalg.matrix_rank(template_rest[rows] - template_rest[rows].mean(0),
+                                                             tol=1e-6) == 3:
+            A = np.linalg.lstsq(homogeneous[rows] * w[:, None], fitted[rows] * w[:, None], rcond=None)[0]  # (4, 3)
+            out[j, :3, 3] = np.append(p, 1.0) @ A
+            continue
+        column = below[:, j]
+        rows, w = column.nonzero()[0], np.asarray(column[column.nonzero()[0]].todense()).ravel()
+        moved = (w @ (fitted[rows] - template_rest[rows])) / w.sum() if len(rows) else 0.0
+        out[j, :3, 3] = p + moved
     return out
 
 

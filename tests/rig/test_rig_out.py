@@ -170,6 +170,10 @@ def test_a_bare_mesh_comes_back_rigged_with_the_sources_skeleton(tmp_path):
         (walk / "character.glb").read_bytes(), "character.glb").joint_names[:2]
     assert np.abs(np.asarray(rigged.weights.sum(axis=1)).ravel() - 1.0).max() < 1e-6
     assert np.abs(rigged.weld.unwelded(rigged.rest) - V).max() < 1e-5  # bound where the target rests
+    import igl
+    joints = rigged.doc.world_matrices()[0][rigged.joint_nodes][:, :3, 3]
+    inside = np.abs(igl.fast_winding_number(rigged.rest, rigged.faces, joints)) > 0.5
+    assert inside.mean() >= 0.95, [rigged.joint_names[j] for j in np.flatnonzero(~inside)]  # (102 of 104)
     rig = json.loads(report.read_text())["rig"]
     assert rig["joints"] == 104 and rig["skeletal_mean_mm"] < 10.0 and rig["delivered_max_mm"] <= 1.0 + 1e-6
     assert read_sequence(out).frames.shape[1:] == V.shape
