@@ -92,6 +92,20 @@ def _skin_sets(doc: GltfDocument, prim, n: int, J: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, J))
 
 
+def influence_sets(weights: sp.csr_matrix, width: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(joint indices (n, w) int32, weights (n, w) float32) of (n, J) skin ``weights``, the converse of
+    _skin_sets: each vertex's influences in its row's order, unused slots joint 0 with weight 0; ``w`` its most
+    influences a vertex, or ``width`` (the rows then have at most that many)."""
+    weights = weights.tocsr()
+    counts = np.diff(weights.indptr)
+    width = width or max(int(counts.max()), 1)
+    indices, values = np.zeros((weights.shape[0], width), np.int32), np.zeros((weights.shape[0], width), np.float32)
+    row = np.repeat(np.arange(weights.shape[0]), counts)
+    slot = np.arange(weights.nnz) - np.repeat(weights.indptr[:-1], counts)
+    indices[row, slot], values[row, slot] = weights.indices, weights.data
+    return indices, values
+
+
 def _skinned_by(M: np.ndarray, weights: sp.csr_matrix, V: np.ndarray) -> np.ndarray:
     """(n, 3) linear blend skinning of ``V`` by (J, 4, 4) skinning matrices ``M``."""
     blended = (weights @ M[:, :3, :].reshape(len(M), 12)).reshape(-1, 3, 4)
@@ -375,15 +389,16 @@ def skinned_sequence(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMIT
     result, a skinned animated source) on the file's own vertices, at the animation's keyframes; None for any
     other glTF (solver.io.sequences then reads its morph targets)."""
     doc = open_gltf(data, name, limits)
-    skins = [c for c in characters(doc) if c.skin is not None]
+    found = characters(doc)
+    skins = [c for c in found if c.skin is not None]
     if len(skins) != 1 or not doc.gltf.animations:
         return None
     joints = set(doc.gltf.skins[skins[0].skin].joints or [])
     if not any(c.target.node in joints and c.target.path in ("translation", "rotation", "scale")
                for c in doc.gltf.animations[0].channels):
         return None
-    skinned, frames, _ = read_animated_source(data, name, limits=limits, mesh=None if len(characters(doc)) == 1
-                                              else skins[0].label)
+    skinned, frames, _ = read_animated_source(data, name, limits=limits,
+                                              mesh=None if len(found) == 1 else skins[0].label)
     return FrameSequence(skinned.weld.unwelded(frames.frames), frames.fps, skinned.weld.file_faces, frames.read)
 
 

@@ -79,6 +79,7 @@ def rigged_glb(mesh_glb: bytes, names: list[str], parents: np.ndarray, worlds: n
     import pygltflib as g
     from scipy.spatial.transform import Rotation
     from solver.io.glb_buffer import GlbBuffer
+    from solver.io.skinning import influence_sets
     gltf = g.GLTF2.load_from_bytes(mesh_glb)
     buf = GlbBuffer.extending(gltf)
     first = len(gltf.nodes)
@@ -93,16 +94,11 @@ def rigged_glb(mesh_glb: bytes, names: list[str], parents: np.ndarray, worlds: n
     inverse_bind = np.linalg.inv(worlds).astype(np.float32).transpose(0, 2, 1).reshape(len(names), 16)
     gltf.skins = [g.Skin(joints=list(range(first, first + len(names))), skeleton=root,
                          inverseBindMatrices=buf.add(inverse_bind, g.MAT4, g.FLOAT))]
-    rows = weights.tocsr()
-    joints = np.zeros((rows.shape[0], 4), np.uint16)
-    values = np.zeros((rows.shape[0], 4), np.float32)
-    for v in range(rows.shape[0]):
-        start, stop = rows.indptr[v], rows.indptr[v + 1]
-        joints[v, :stop - start], values[v, :stop - start] = rows.indices[start:stop], rows.data[start:stop]
+    joints, values = influence_sets(weights, 4)
     node = next(n for n in gltf.nodes if n.mesh is not None)
     node.skin = 0
     prim = gltf.meshes[node.mesh].primitives[0]
-    prim.attributes.JOINTS_0 = buf.add(joints, g.VEC4, g.UNSIGNED_SHORT, g.ARRAY_BUFFER)
+    prim.attributes.JOINTS_0 = buf.add(joints.astype(np.uint16), g.VEC4, g.UNSIGNED_SHORT, g.ARRAY_BUFFER)
     prim.attributes.WEIGHTS_0 = buf.add(values, g.VEC4, g.FLOAT, g.ARRAY_BUFFER)
     buf.attach(gltf)
     return b"".join(gltf.save_to_bytes())

@@ -122,11 +122,12 @@ def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds 
     held = None if holds is None else held_vertices(frames, skinned.rest, holds)
     floor = None if holds is None or holds.ground is None else (holds.up, holds.ground, holds.radius)
     correctives = corrective_shapes(blended, skinned.bind, frames, tolerance, held, pieces, floor)
-    delivered = skinned_points(blended, skinned.bind + correctives.offsets(len(skinned.bind)))
+    offsets = correctives.offsets(len(skinned.bind))
+    delivered = skinned_points(blended, skinned.bind + offsets)
     seconds = {"joints": joints.seconds, "correctives": time.perf_counter() - tic}
     before = np.linalg.norm(plain - frames, axis=2) * MM
     after = np.linalg.norm(delivered - frames, axis=2) * MM
-    moved = np.abs(correctives.offsets(len(skinned.bind))).max(axis=2) > 0
+    moved = np.abs(offsets).max(axis=2) > 0
     residual = [{"frame": k, "skeletal_mean_mm": float(before[k].mean()), "skeletal_max_mm": float(before[k].max()),
                  "delivered_mean_mm": float(after[k].mean()), "delivered_max_mm": float(after[k].max()),
                  "corrected_vertices": int(moved[k].sum()),

@@ -58,21 +58,11 @@ def _matrices(M: np.ndarray):
     return Vt.Matrix4dArray([Gf.Matrix4d(*m.T.reshape(-1).tolist()) for m in M])
 
 
-def _influences(weights) -> tuple[np.ndarray, np.ndarray]:
-    """(joint indices (k, w) int32, weights (k, w) float32) of a (k, J) CSR skin-weight matrix, w its most
-    influences a vertex (unused slots joint 0, weight 0)."""
-    width = max(int(np.diff(weights.indptr).max()), 1)
-    indices, values = np.zeros((weights.shape[0], width), np.int32), np.zeros((weights.shape[0], width), np.float32)
-    slot = np.arange(weights.nnz) - np.repeat(weights.indptr[:-1], np.diff(weights.indptr))
-    row = np.repeat(np.arange(weights.shape[0]), np.diff(weights.indptr))
-    indices[row, slot], values[row, slot] = weights.indices, weights.data
-    return indices, values
-
-
 def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> bytes:
     """.usdc bytes of ``result`` (solver.rig.delivery.SkeletalResult) on ``skinned`` (its
     solver.io.skinning.SkinnedMesh) at ``fps``; ``uvs`` (k, 2) per file vertex, if any."""
     from pxr import Gf, Usd, UsdSkel, Vt
+    from solver.io.skinning import influence_sets
     from solver.io.usd import define_mesh, set_clip_time, written_stage
     doc, weld, parents = skinned.doc, skinned.weld, skinned.joint_parents
     rest_worlds = doc.world_matrices()[0][skinned.joint_nodes]                      # (J, 4, 4)
@@ -116,7 +106,7 @@ def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> 
         mesh.AddTransformOp().Set(placed)
         binding = UsdSkel.BindingAPI.Apply(mesh.GetPrim())
         binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
-        indices, values = _influences(skinned.weights.tocsr()[weld.of])
+        indices, values = influence_sets(skinned.weights.tocsr()[weld.of])
         binding.CreateJointIndicesPrimvar(False, indices.shape[1]).Set(Vt.IntArray.FromNumpy(indices.reshape(-1)))
         binding.CreateJointWeightsPrimvar(False, values.shape[1]).Set(Vt.FloatArray.FromNumpy(values.reshape(-1)))
         binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
