@@ -5,10 +5,10 @@ result is from the same-topology transfer of the unremeshed target.
 
 For each bundled target of examples/targets/ (tools/make_targets.py) and the case whose target it was made
 from: the same-topology transfer of the case (the baseline, in the same run), then the fit
-(solver.fit.target.fit_target) and the transfer on the fitted template, carried back onto the target's mesh.
+(solver.registration.target.fit_target) and the transfer on the fitted template, carried back onto the target's mesh.
 Times are medians of ``--repeats`` runs (the machine has 2 cores shared with other work: noisy). *pulled
 back*: the result on the target's mesh evaluated at the unremeshed target's vertices (each at its closest
-place on the remeshed target at rest, solver.fit.carry) against the same-topology result, mm; *ground
+place on the remeshed target at rest, solver.registration.carry) against the same-topology result, mm; *ground
 offset*: the mean of that difference along the ground; *placed*: the distance with it removed. Then each
 target the fit must refuse (REFUSED: a T-pose) with the fit's time and the FitError's reason.
 """
@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 
 from solver.evaluation.metrics import measure, metric_setup
-from solver.fit.carry import carried, carry_map
-from solver.fit.target import FitError, fit_target, output_mesh
-from solver.fit.transfer import transfer
+from solver.registration.carry import carried, carry_map
+from solver.registration.target import FitError, fit_target, output_mesh
+from solver.solve.transfer import transfer
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.io.meshes import read_trimesh
 

@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 
 from solver.io.cases import case_inputs, case_options, list_cases, load_case  # noqa: E402
 from solver.evaluation.metrics import evaluate_case, metric_setup  # noqa: E402
-from solver.fit.transfer import transfer  # noqa: E402
+from solver.solve.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 HEADER = ["case", "cold s", "re-solve s", "ratio", "iterations cold / re-solve", "dropped", "kept before → after",

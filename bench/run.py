@@ -35,10 +35,10 @@ import numpy as np
 from bench.render import BASE_COLOR, render_views
 from cli.evaluate import COLUMNS, format_table, summary_row
 from solver.io.cases import Case, case_inputs, case_options, list_cases, load_case
-from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.solve.deformation_transfer import deformation_transfer
 from solver.evaluation.metrics import counted_penetrations, evaluate_case, kept_contacts, metric_setup
 from solver.options import PRESETS
-from solver.fit.transfer import transfer
+from solver.solve.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 RED, GREEN, ORANGE = np.array([0.85, 0.1, 0.1]), np.array([0.1, 0.7, 0.2]), np.array([0.95, 0.55, 0.1])

@@ -44,7 +44,7 @@ from solver.sequence.solve import (LOCK_RADIUS_RATIO, SequenceOptions, finish_fr
                              second_difference, sequence_template, smooth_frames)
 from solver.io.sequences import list_sequence_cases, load_sequence_case, npz_bytes
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
-from solver.fit.transfer import prepare_template, solve_pose
+from solver.solve.transfer import prepare_template, solve_pose
 
 ROOT = Path(__file__).resolve().parents[1]
 SEQUENCES = ROOT / "examples" / "sequences"

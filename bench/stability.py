@@ -4,7 +4,7 @@
 
 For each case with intended contacts: the transfer onto target_rest, and onto target_rest with every vertex
 moved by ``--noise-mm`` in a seeded random direction (the size of a fit's or a scan's error). A pose the
-contacts do not determine should be held by the least-change prior (solver.fit.pose.prior_metric), so the two
+contacts do not determine should be held by the least-change prior (solver.solve.pose.prior_metric), so the two
 results should differ by about the noise; where they differ by much more, the solve follows the noise along a
 direction nothing holds. Printed per case: mean and max displacement between the two results (mm); the
 length of their mean difference (the whole body shifted, mm); the uniform scale that best takes the clean
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.evaluation.metrics import evaluate_case, metric_setup
-from solver.fit.transfer import transfer
+from solver.solve.transfer import transfer
 from solver.io.cases import case_inputs, case_options, list_cases, load_case
 
 ROOT = Path(__file__).resolve().parents[1]

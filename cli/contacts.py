@@ -14,7 +14,7 @@ from cli.local import inputs_from_args, is_sequence_case, options_from_args
 from solver.errors import InputError
 from solver.io.meshes import write_bytes_atomic
 from solver.options import PRESETS
-from solver.fit.transfer import list_contact_groups
+from solver.solve.transfer import list_contact_groups
 
 
 def register(sub) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.io.cases import case_inputs, case_options, load_case
-from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.solve.deformation_transfer import deformation_transfer
 from solver.io.meshes import read_mesh, write_bytes_atomic
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.errors import InputError

@@ -11,8 +11,9 @@ from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.io.meshes import WRITE_FORMATS, mesh_arrays, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
 from solver.options import PRESETS, TransferOptions, preset_options
-from solver.fit.target import fit_target, output_frames, output_mesh
-from solver.fit.transfer import TransferInputs, load_inputs, transfer, validate_inputs
+from solver.registration.target import fit_target, output_frames, output_mesh
+from solver.io.inputs import TransferInputs, load_inputs, validate_inputs
+from solver.solve.transfer import transfer
 from solver.io.validate import check_mesh, check_same_template
 
 
@@ -130,7 +131,7 @@ def cmd_run(args) -> int:
                                           "of its own (solve it again without --from-result)")
     inputs, target_fit = fit_target(inputs, options)
     start = None if args.from_result is None else earlier_result(args.from_result, inputs)
-    # a warm start runs under the solver's re-solve cap (solver.fit.transfer.transfer)
+    # a warm start runs under the solver's re-solve cap (solver.solve.transfer.transfer)
     bar, update = _progress_bar(options.max_iterations if start is None else options.restart_max_iterations,
                                 args.quiet)
     try:
@@ -153,8 +154,9 @@ def cmd_run(args) -> int:
 def cmd_run_sequence(args) -> int:
     """``run --source-frames`` (or ``--source-animated``, or ``--case`` of a bundled sequence): retarget a pose
     sequence (solver.sequence.solve) and write it animated; a target of another topology is fitted once
-    (solver.fit.target) and every frame carried onto its own mesh."""
-    from solver.io.sequences import WRITE_SEQUENCE_FORMATS, FrameSequence, load_sequence_case
+    (solver.registration.target) and every frame carried onto its own mesh."""
+    from solver.io.sequences import WRITE_SEQUENCE_FORMATS, load_sequence_case
+    from solver.io.frames import FrameSequence
 
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
@@ -260,7 +262,7 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
     """Retarget ``frames`` (solver.io.sequences's frames, fps) onto ``inputs``' target (the template fitted to it
     for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report (with ``read``,
     what was read of a skinned source, as ``source_read``)."""
-    from solver.fit.transfer import prepare_template
+    from solver.solve.transfer import prepare_template
     from solver.rig.delivery import deliver, solve_holds
     from solver.sequence.solve import retarget_sequence
     from solver.io.sequences import write_sequence

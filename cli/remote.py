@@ -14,7 +14,7 @@ import httpx
 
 from cli.sequences import add_sequence_arguments, sequence_flags_given, sequence_options
 from solver.errors import InputError
-from solver.io.limits import loads_json
+from solver.limits import loads_json
 from solver.io.sequences import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")

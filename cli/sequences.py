@@ -12,7 +12,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from solver.errors import InputError
-from solver.io.limits import loads_json
+from solver.limits import loads_json
 from solver.sequence.solve import SequenceOptions
 
 # flag (its argparse dest) -> the SequenceOptions field it sets

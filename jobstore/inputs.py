@@ -16,10 +16,10 @@ from pydantic import ValidationError
 from solver.io.cases import case_inputs, load_case
 from solver.errors import InputError
 from solver.io.meshes import mesh_arrays, mesh_bytes, read_mesh, read_trimesh
-from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
+from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
-from solver.fit.transfer import TransferInputs, validate_inputs
+from solver.io.inputs import TransferInputs, validate_inputs
 
 from jobstore.records import MESH_FIELDS, JobRecord
 
@@ -100,7 +100,7 @@ def rerun_defaults(earlier: dict, options_json: str | None) -> dict:
 
 def iteration_cap(record: JobRecord) -> int | None:
     """The iteration cap the solver runs the job under: options.restart_max_iterations for a re-solve from an
-    earlier job's result (solver.fit.transfer caps a warm start so), options.max_iterations otherwise."""
+    earlier job's result (solver.solve.transfer caps a warm start so), options.max_iterations otherwise."""
     return record.options.get("restart_max_iterations" if record.from_job else "max_iterations")
 
 

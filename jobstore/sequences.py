@@ -40,21 +40,21 @@ import numpy as np
 from pydantic import ValidationError
 from rq import Callback, Retry
 from rq.job import Dependency, Job
-from rq.exceptions import NoSuchJobError
 
 from solver.errors import InputError
-from solver.fit.carry import CarryMap
-from solver.fit.registration import TemplateFit
-from solver.fit.target import TargetFit, own_pieces
-from solver.fit.transfer import TransferInputs, validate_inputs
+from solver.registration.carry import CarryMap
+from solver.registration.template_fit import TemplateFit
+from solver.registration.target import TargetFit, own_pieces
+from solver.io.inputs import TransferInputs, validate_inputs
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
-from solver.io.sequences import (FrameSequence, animated_glb, check_sequence_template, load_sequence_case,
-                                 read_sequence)
+from solver.io.frames import FrameSequence
+from solver.io.sequences import animated_glb, check_sequence_template, load_sequence_case, read_sequence
 from solver.io.validate import check_mesh
-from solver.io.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
+from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
 from jobstore.inputs import example_dir
+from jobstore.queue import cancel_queued
 from jobstore.records import JobRecord
 
 FRAMES_FIELD = "source_frames"
@@ -132,7 +132,7 @@ def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, li
                          fps: float | None = None) -> tuple[TransferInputs, FrameSequence]:
     """(inputs, frames) of a stored sequence job: its inputs/, validated (TransferInputs with frame 0 as
     source_pose; a target of another topology has target_rest None and its own mesh in ``target``: fit it with
-    solver.fit.target.fit_target, or read the job's stored fit, stored_fit), or its bundled sequence example
+    solver.registration.target.fit_target, or read the job's stored fit, stored_fit), or its bundled sequence example
     (examples/sequences/<name>/, made consistent by tools/make_sequences.py). ``limits``: the deployment's
     (Settings.input_limits), checked before each file is decoded. ``fps``: the rate a source_animated file is
     sampled at (default: the record's sequence options' fps, else its keyframes)."""
@@ -188,7 +188,7 @@ def _animated_source(folder: Path, record: JobRecord, limits: InputLimits, fps: 
 
 
 def target_fit_bytes(target_fit: TargetFit) -> bytes:
-    """TARGET_FIT_FILE's content: a sequence job's fit of the template to its target (solver.fit.target), for
+    """TARGET_FIT_FILE's content: a sequence job's fit of the template to its target (solver.registration.target), for
     every chunk and the assembly to read (stored_fit) instead of fitting again."""
     buf = io.BytesIO()
     w = target_fit.where
@@ -310,16 +310,6 @@ def enqueue_sequence(queue, record: JobRecord) -> Job:
     return q.enqueue(ASSEMBLE_FUNCTION, record.id, job_id=record.id, description=f"shape transfer {record.id} assembly",
                      depends_on=Dependency(jobs=finishes, enqueue_at_front=True),
                      on_failure=Callback(ASSEMBLE_FAILURE_CALLBACK), **common)
-
-
-def cancel_queued(redis, rq_id: str) -> None:
-    """Cancel RQ job ``rq_id`` if it has not started (queued, deferred on its dependencies, scheduled)."""
-    try:
-        job = Job.fetch(rq_id, connection=redis)
-    except NoSuchJobError:
-        return
-    if job.get_status() in ("queued", "deferred", "scheduled"):
-        job.cancel()
 
 
 def cancel_parts(redis, record: JobRecord) -> None:

@@ -12,7 +12,7 @@ from typing import Annotated, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from solver.io.limits import DEFAULT_LIMITS, InputLimits
+from solver.limits import DEFAULT_LIMITS, InputLimits
 
 MiB = 1024 * 1024
 
@@ -117,7 +117,7 @@ class Settings(BaseSettings):
 
     @property
     def input_limits(self) -> InputLimits:
-        """The solver readers' limits (solver.io.limits.InputLimits) of this deployment."""
+        """The solver readers' limits (solver.limits.InputLimits) of this deployment."""
         return InputLimits(max_vertices=self.max_vertices, max_faces=self.max_faces, max_frames=self.max_frames,
                            max_decompressed_bytes=self.max_decompressed_bytes,
                            max_member_bytes=self.max_upload_bytes)

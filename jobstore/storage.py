@@ -199,14 +199,5 @@ class Storage:
         return sorted((p.name for p in self.jobs.iterdir() if is_job_id(p.name)), reverse=True)
 
 
-def open_storage(settings) -> Storage:
-    """The Storage that ``settings.storage`` names: the local folder storage_dir, or the S3 bucket (then
-    storage_dir holds only this machine's staged uploads and scratch copies)."""
-    if settings.storage == "s3":
-        from jobstore.s3 import S3Storage  # boto3 is imported only by deployments that use it
-        return S3Storage.from_settings(settings)
-    return Storage(settings.storage_dir)
-
-
 def utcnow() -> datetime:
     return datetime.now(timezone.utc)

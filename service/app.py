@@ -14,7 +14,7 @@ from fastapi.staticfiles import StaticFiles
 
 from jobstore.queue import JobQueue
 from jobstore.settings import Settings, get_settings
-from jobstore.storage import open_storage
+from jobstore.backends import open_storage
 from service.errors import documented_errors, install_error_handlers
 from service.jobs import Jobs
 from service.routes import events, examples, health, jobs, results, views

@@ -6,7 +6,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
 from solver.errors import InputError
-from solver.io.limits import LimitError
+from solver.limits import LimitError
 
 from service.schemas import ErrorDetail, ErrorResponse
 

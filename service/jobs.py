@@ -15,7 +15,8 @@ from starlette.requests import Request
 
 from solver.errors import InputError
 from solver.options import TransferOptions
-from solver.fit.transfer import TransferInputs, list_contact_groups
+from solver.io.inputs import TransferInputs
+from solver.solve.transfer import list_contact_groups
 
 from jobstore.index import JobIndex
 from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find_example, input_mesh_glb,

@@ -145,7 +145,7 @@ class TransferOptions(BaseModel):
         3.0, ge=0,
         description="Weight of the pull of every joint back to its turn in source_pose (relative to its parent; "
                     "in the world for a part a contact chain carries but does not need), as dear as the mean "
-                    "squared displacement the turn causes to the parts on no contact chain (solver.fit.pose."
+                    "squared displacement the turn causes to the parts on no contact chain (solver.solve.pose."
                     "prior_metric), against the contact energy; 0: none (the paper).")
     pose_prior_contact_joints: float = Field(
         0.0, ge=0, le=1,
@@ -157,7 +157,7 @@ class TransferOptions(BaseModel):
         description="How little a contact chain joint's turn must move what holds the chain (its held pairs, its "
                     "repulsions), against the mean squared displacement it causes to the body, for pose_prior to "
                     "hold it to the source's turn: in full well below this ratio, half at it, fading above "
-                    "(solver.fit.pose.free_turn_prior: the elbow's swing about a held hand's line to the "
+                    "(solver.solve.pose.free_turn_prior: the elbow's swing about a held hand's line to the "
                     "shoulder); 0: only the step's damping holds such turns.")
     pose_translation_damping: float = Field(
         0.0, ge=0,
@@ -182,7 +182,7 @@ class TransferOptions(BaseModel):
         True, description="Let the whole body translate so the feet can stay on the ground when heights differ.")
     fit_threshold_ratio: float = Field(
         0.01, gt=0, le=0.2,
-        description="A target of another topology than the source's (solver.fit.registration): the distance, in "
+        description="A target of another topology than the source's (solver.registration.template_fit): the distance, in "
                     "target heights, beyond which a target vertex counts as not fitted by the template.")
     fit_max_fraction: float = Field(
         0.01, ge=0, le=1,

@@ -17,8 +17,9 @@ from scipy.spatial import cKDTree
 
 from solver.bvh import TriangleTree, triangle_tree
 from solver.errors import InputError
-from solver.io.limits import loads_json
-from solver.terms.shape import vertex_adjacency
+from solver.limits import loads_json
+from solver.part_sums import part_moments
+from solver.mesh import vertex_adjacency
 
 
 @dataclass(frozen=True)
@@ -355,3 +356,30 @@ def joints(V: np.ndarray, seg: Segmentation, geo: PartGeometry) -> np.ndarray:
         idx = geo.seam_vertices[p] if seg.parent[p] >= 0 else np.flatnonzero(seg.labels == p)
         out[p] = V[idx].mean(0)
     return out
+
+
+def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t.
+
+    All parts at once: the cross-covariances from per-part sums (Σ a bᵀ − N c_a c_bᵀ, about each part's
+    first vertex so that nothing cancels far from the origin) and one batched SVD.
+    """
+    origin = np.zeros((n_parts, 3))
+    first = np.full(n_parts, len(labels))
+    np.minimum.at(first, labels, np.arange(len(labels)))
+    present = first < len(labels)
+    origin[present] = a[first[present]]
+    a0 = a - origin[labels]
+    b0 = b - origin[labels]
+    count, sa, sb, sab = part_moments(a0, b0, labels, n_parts)
+    N = np.maximum(count, 1)[:, None]
+    ca, cb = sa / N, sb / N
+    H = sab - count[:, None, None] * ca[:, :, None] * cb[:, None, :]
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)))
+    Vt[:, 2] *= d[:, None]
+    R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)
+    R[count < 3] = np.eye(3)
+    t = (cb + origin) - np.einsum("kij,kj->ki", R, ca + origin)
+    t[count == 0] = 0.0
+    return R, t

@@ -4,7 +4,7 @@ from functools import lru_cache
 from solver.options import preset_options
 from solver.segmentation import load_segmentation
 from solver.io.sequences import load_sequence_case
-from solver.fit.transfer import prepare_template
+from solver.solve.transfer import prepare_template
 
 from service_helpers import REPO
 

@@ -5,7 +5,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from solver.io.cases import case_inputs, case_options, load_case
-from solver.fit.transfer import transfer
+from solver.solve.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

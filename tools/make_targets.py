@@ -34,7 +34,7 @@ from scipy.spatial.transform import Rotation
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver.fit.transfer import up_vector  # noqa: E402
+from solver.units import up_vector
 from solver.io.cases import case_inputs, case_options, load_case  # noqa: E402
 from solver.segmentation import joints, part_geometry  # noqa: E402
 

@@ -7,7 +7,7 @@ with the numbers in the report.
 """
 import numpy as np
 
-from solver.terms.contact import heights
+from solver.units import heights
 from solver.terms.inside import DEPTH_TOLERANCE
 from solver.evaluation.metrics import MetricSetup, counted_penetrations, kept_contacts
 

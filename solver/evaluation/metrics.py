@@ -35,17 +35,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from solver.io.cases import Case, case_inputs
-from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, heights, kept_flags, record_contacts,
-                            seam_free_pairs)
+from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, kept_flags,
+                                  record_contacts, seam_free_pairs)
+from solver.units import character_height, ground_height, heights, up_vector
 from solver.terms.contact_groups import (ContactGroup, chosen_groups, group_summaries, held_contacts,
                                          held_part_pairs, surface_retreat)
 from solver.terms.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
-from solver.fit.pieces import rigid_pieces
-from solver.fit.pose import part_motions
-from solver.segmentation import PartGeometry, Segmentation, part_geometry
-from solver.terms.shape import edge_lengths
-from solver.fit.transfer import TransferInputs, character_height, ground_height, up_vector
+from solver.terms.pieces import rigid_pieces
+from solver.segmentation import PartGeometry, Segmentation, part_geometry, part_motions
+from solver.mesh import edge_lengths
+from solver.io.inputs import TransferInputs
 from solver.terms.volume import part_volumes
 
 INSIDE_TEST = "winding"
@@ -63,7 +63,7 @@ class MetricSetup:
     options hold; contacts: the held ones; up (3,);
     ground height or None, the character's height, contact threshold t and
     seam margin, in input units; target_edges (e,) and target_volumes (k,) of
-    target_rest; piece_edges: the indices of each rigid piece's edges among them (solver.fit.pieces).
+    target_rest; piece_edges: the indices of each rigid piece's edges among them (solver.terms.pieces).
     """
     faces: np.ndarray
     labels: np.ndarray
@@ -87,7 +87,7 @@ class MetricSetup:
 
 
 def piece_edges(F: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """Each rigid piece's edges (solver.fit.pieces), as indices into edge_lengths' edges of F."""
+    """Each rigid piece's edges (solver.terms.pieces), as indices into edge_lengths' edges of F."""
     E = igl.edges(F)
     return tuple(np.flatnonzero(np.isin(E, p).all(axis=1)) for p in rigid_pieces(F, n))
 

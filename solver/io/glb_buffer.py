@@ -1,8 +1,8 @@
 """Writing a GLB's binary chunk: arrays appended 4-byte aligned, each with its buffer view and accessor."""
 import numpy as np
 
-# Components per element of a glTF accessor type (the types this project writes and reads in sequences).
-ACCESSOR_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+# Components per element of each glTF accessor type.
+ACCESSOR_WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
 class GlbBuffer:

@@ -22,8 +22,8 @@ from scipy.spatial.transform import Rotation
 
 from solver.errors import InputError
 from solver.io.glb_buffer import ACCESSOR_WIDTH
-from solver.io.limits import DEFAULT_LIMITS, InputLimits
-from solver.io.meshes import check_gltf
+from solver.limits import DEFAULT_LIMITS, InputLimits
+from solver.io.gltf_checks import check_gltf
 
 _COMPONENTS = {5120: np.int8, 5121: np.uint8, 5122: np.int16, 5123: np.uint16, 5125: np.uint32, 5126: np.float32}
 _CAUGHT = (IndexError, KeyError, TypeError, ValueError, AttributeError, OverflowError)

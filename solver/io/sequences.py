@@ -36,21 +36,16 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from solver.errors import InputError
+from solver.io.frames import FrameSequence
 from solver.io.glb_buffer import GlbBuffer
 from solver.io.gltf_scene import load_gltf, read_accessor
-from solver.io.meshes import READ_FORMATS, read_mesh, write_bytes_atomic
-from solver.io.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_limit
+from solver.io.meshes import READ_FORMATS, mesh_bytes, read_mesh, write_bytes_atomic
+from solver.io.skinning import skinned_sequence
+from solver.limits import DEFAULT_LIMITS, InputLimits, LimitError, check_frame_count, check_limit
+from solver.mesh import vertex_normals
 
 SEQUENCE_FORMATS = ("zip", "npz", "glb", "gltf")
 WRITE_SEQUENCE_FORMATS = ("glb", "npz", "zip", "usdc")
-
-
-@dataclass
-class FrameSequence:
-    frames: np.ndarray          # (F, n, 3) float64
-    fps: float | None = None
-    faces: np.ndarray | None = None
-    read: dict | None = None    # a skinned source's: what was read of its file (solver.io.skinning), warnings too
 
 
 def sequence_format(name: str) -> str:
@@ -80,18 +75,6 @@ def read_sequence(path, name: str | None = None, limits: InputLimits = DEFAULT_L
     seq = reader(data, name, limits)
     seq.frames = _checked(seq.frames, name, limits)
     return seq
-
-
-def check_frame_count(name: str, n_frames: int, n_vertices: int, limits: InputLimits) -> None:
-    """LimitError if n_frames frames of n_vertices vertices are over max_frames, max_vertices, or decode
-    (float64) to more than max_decompressed_bytes."""
-    check_limit(name, "has frames:", n_frames, limits, "max_frames")
-    check_limit(name, "has vertices per frame:", n_vertices, limits, "max_vertices")
-    decoded = n_frames * n_vertices * 3 * 8
-    if decoded > limits.max_decompressed_bytes:
-        raise LimitError(name, f"{n_frames} frames of {n_vertices} vertices decode to {decoded} bytes, over the "
-                               f"limit of {limits.max_decompressed_bytes} (max_decompressed_bytes)",
-                         "max_decompressed_bytes")
 
 
 def _checked(frames, name: str, limits: InputLimits = DEFAULT_LIMITS) -> np.ndarray:
@@ -275,7 +258,6 @@ def encode_frame_deltas(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- glTF -----------------------------------------------------------------------------------
 
 def _read_gltf(data: bytes, name: str, limits: InputLimits = DEFAULT_LIMITS) -> FrameSequence:
-    from solver.io.skinning import skinned_sequence  # (which reads its frames into this module's FrameSequence)
     skinned = skinned_sequence(data, name, limits)
     if skinned is not None:
         return skinned
@@ -349,7 +331,6 @@ def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """solver.terms.shape.vertex_normals (libigl's, a fifth of the CPU time of summing face normals with
     np.add.at: most of an animated GLB's writing), +Y where a vertex has none (in no face, or only degenerate
     ones), so that every glTF normal is a unit vector."""
-    from solver.terms.shape import vertex_normals
     vn = vertex_normals(V, F)
     return np.where(np.isfinite(vn).all(axis=1, keepdims=True), vn, np.array([0.0, 1.0, 0.0]))
 
@@ -383,7 +364,6 @@ def animated_glb(frames: np.ndarray, faces: np.ndarray, fps: float, normals: boo
             primitive.attributes.NORMAL = buf.add(base_normals, g.VEC3, g.FLOAT, g.ARRAY_BUFFER)
     else:
         import trimesh
-        from solver.io.meshes import mesh_bytes
         gltf = g.GLTF2.load_from_bytes(mesh_bytes(base, faces64, "glb", visual))
         buf = GlbBuffer.extending(gltf)
         primitive = gltf.meshes[0].primitives[0]
@@ -437,7 +417,6 @@ def npz_bytes(frames: np.ndarray, faces: np.ndarray, fps: float, **extra) -> byt
 
 def zip_bytes(frames: np.ndarray, faces: np.ndarray, fmt: str = "ply", prefix: str = "frame") -> bytes:
     """A zip of one mesh per frame, frame_0000.<fmt> ..., in frame order."""
-    from solver.io.meshes import mesh_bytes
     buf = io.BytesIO()
     # deflate level 1: a third of the default's CPU time on PLY frames, and no bigger (60 walk frames of 13.7k
     # vertices: 0.62 s and 16.8 MB against 1.87 s and 17.2 MB), in the sequence assembly no worker shares

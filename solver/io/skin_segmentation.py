@@ -2,21 +2,15 @@
 naming scheme of its skeleton, or by the hierarchy), each vertex to the part whose joints hold most of its
 weight, each part one region, the part tree from the joint tree.
 
-Every function takes a solver.io.skinning.SkinnedMesh (its rest, faces, weights, joint names and parents).
+Every function takes a solver.io.skinned_mesh.SkinnedMesh (its rest, faces, weights, joint names and parents).
 """
-from __future__ import annotations
-
-from typing import TYPE_CHECKING
-
 import numpy as np
 import scipy.sparse as sp
 
 from solver.errors import InputError
 from solver.io.joint_names import recognised_joint_parts
+from solver.io.skinned_mesh import SkinnedMesh
 from solver.segmentation import connected_labels, part_adjacency
-
-if TYPE_CHECKING:
-    from solver.io.skinning import SkinnedMesh
 
 # the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
 # parts, each within one of the bundled 17 for 99.5 % of its vertices (2 %: 23 parts, 96.5 %; 3 %: 16, 90 %)

@@ -25,48 +25,20 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation, Slerp
 
 from solver.errors import InputError
-from solver.io.limits import DEFAULT_LIMITS, InputLimits
-from solver.io.gltf_scene import (Character, GltfDocument, animation_index, characters, choose_character,
+from solver.limits import DEFAULT_LIMITS, InputLimits, check_frame_count, loads_json
+from solver.io.gltf_scene import (GltfDocument, animation_index, characters, choose_character,
                                   local_trs, malformed, open_gltf, primitive_arrays, scene_geometry,
                                   transform_points)
 from solver.io.joint_names import recognised_joint_parts
-from solver.io.sequences import FrameSequence, check_frame_count
+from solver.io.frames import FrameSequence
 from solver.io.skin_segmentation import weight_segmentation
-from solver.io.weld import Weld, weld_seams
-from solver.terms.shape import vertex_adjacency
+from solver.io.skinned_mesh import SkinnedMesh
+from solver.io.weld import weld_seams
+from solver.segmentation import load_segmentation
 
-
-
-@dataclass
-class SkinnedMesh:
-    """The skinned character of a glTF file and what animating it needs, its seams welded (solver.io.weld)."""
-    name: str                       # the file, for errors
-    rest: np.ndarray                # (n, 3) bind pose in the scene's units (node transforms and scale applied)
-    faces: np.ndarray               # (m, 3) int64, welded
-    weights: sp.csr_matrix          # (n, J) skin weights, rows summing to 1
-    joint_names: list[str]          # (J,) node names (``joint_<k>`` for unnamed nodes)
-    joint_parents: np.ndarray       # (J,) index of the parent joint, -1 for the root
-    inverse_bind: np.ndarray        # (J, 4, 4) inverse bind matrices
-    joint_nodes: np.ndarray         # (J,) node index of each joint
-    bind: np.ndarray                # (n, 3) the positions the skinning matrices G_j IBM_j apply to (POSITION)
-    weld: Weld                      # the file's vertices (all primitives, in order) <-> the welded ones
-    character: Character            # which meshes of the file these are
-    doc: GltfDocument               # the document (nodes, animations, buffers)
-
-    def summary(self) -> dict:
-        """JSON-ready: what was read (meshes, vertices before and after welding, pieces, size, joints)."""
-        count, _ = connected_components(vertex_adjacency(self.faces, len(self.rest)), directed=False)
-        extent = np.ptp(self.rest, axis=0)
-        return {"file": self.name, "character": self.character.label,
-                "meshes": list(dict.fromkeys(p.label for p in self.character.primitives)),
-                "ignored_meshes": self.character.ignored, "file_vertices": int(len(self.weld.of)),
-                "vertices": int(len(self.rest)), "seam_copies_welded": int(self.weld.seams),
-                "faces": int(len(self.faces)), "pieces": int(count), "joints": len(self.joint_names),
-                "extent": [round(float(x), 6) for x in extent]}
 
 
 def _skin_sets(doc: GltfDocument, prim, n: int, J: int) -> sp.csr_matrix:
@@ -424,8 +396,6 @@ def animated_source(data: bytes, name: str, fps: float | None = None, segmentati
     segmentation JSON if given (labels for the file's vertices or the welded ones), else the skin weights' parts
     grouped by ``joint_parts`` (JSON {joint: part}), the skeleton's naming scheme or the hierarchy
     (weight_segmentation). ``mesh``, ``animation``: see read_animated_source."""
-    from solver.io.limits import loads_json
-    from solver.segmentation import load_segmentation
     if segmentation is not None and joint_parts is not None:
         raise InputError(joint_parts_source, f"give a {segmentation_source} or a joint -> part map, not both")
     skinned, frames, read = read_animated_source(data, name, fps, limits, mesh, animation)

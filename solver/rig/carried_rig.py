@@ -21,7 +21,7 @@ MIN_AROUND = 12
 
 
 def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.ndarray:
-    """(J, 4, 4) world rest matrices of ``source``'s joints (solver.io.skinning.SkinnedMesh) on the target: its
+    """(J, 4, 4) world rest matrices of ``source``'s joints (solver.io.skinned_mesh.SkinnedMesh) on the target: its
     rest rotations, each position carried by the affine map that best takes the template's vertices around the
     joint (skin-weighted to it or to its parent) from ``template_rest`` to ``fitted`` ((n, 3): the source's welded
     vertices, the template fitted to the target), so a joint keeps its place inside a limb that the target has
@@ -53,7 +53,7 @@ def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.
 
 def carried_weights(source_weights: sp.csr_matrix, faces: np.ndarray, where) -> sp.csr_matrix:
     """(k, J) skin weights of the target's vertices: the source's (n, J) at the template point each sits on
-    (``where``: solver.fit.carry.CarryMap on the template's ``faces``; None: the target is the template's own
+    (``where``: solver.registration.carry.CarryMap on the template's ``faces``; None: the target is the template's own
     vertices), the MAX_INFLUENCES largest of each, rows summing to 1."""
     if where is None:
         weights = source_weights.tocsr()
@@ -120,12 +120,12 @@ def carried_rig(source, template_rest: np.ndarray, template_faces: np.ndarray, f
 def source_rig_carrier(source_data: bytes, source_name: str, inputs, target_fit, mesh: str | None = None,
                        limits=None):
     """What solver.rig.delivery.target_rig calls for a bare target: ``carry()``, the GLB of the target of
-    ``inputs`` (solver.fit.transfer.TransferInputs, the template the skinned source file ``source_data`` gives,
+    ``inputs`` (solver.io.inputs.TransferInputs, the template the skinned source file ``source_data`` gives,
     its character ``mesh``) rigged with that source's skeleton through ``target_fit`` (None: the target is the
     template's mesh)."""
     def carry() -> bytes:
-        from solver.fit.target import output_mesh
-        from solver.io.limits import DEFAULT_LIMITS
+        from solver.registration.target import output_mesh
+        from solver.limits import DEFAULT_LIMITS
         from solver.io.skinning import read_skinned
         source = read_skinned(source_data, source_name, limits or DEFAULT_LIMITS, mesh)
         fitted = inputs.target_rest if target_fit is None else target_fit.fit.vertices

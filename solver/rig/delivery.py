@@ -1,7 +1,7 @@
 """The solved frames delivered on the target's own skeleton: its joints fitted (solver.rig.joint_fit), what
 skinning leaves corrected (solver.rig.correctives), and the frames a viewer will show, measured.
 
-``skeletal_result(skinned, frames, tolerance)`` fits a skinned target (solver.io.skinning.SkinnedMesh) to the
+``skeletal_result(skinned, frames, tolerance)`` fits a skinned target (solver.io.skinned_mesh.SkinnedMesh) to the
 solved frames on its welded vertices and gives the delivered frames with the residual per frame.
 ``on_template(...)`` takes what delivery changed back onto the template, where the quality measures run, so
 that the report measures the frames as delivered.
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from solver.fit.carry import carry_map
+from solver.registration.carry import carry_map
 from solver.rig.correctives import Correctives, blended_skinning, corrective_shapes, skinned_points
 from solver.rig.joint_fit import JointFit, fit_joints
 
@@ -58,7 +58,7 @@ class Holds:
 def solve_holds(options, ground: float | None, rest: np.ndarray) -> Holds:
     """The Holds of a solve under TransferOptions ``options`` with the ground at ``ground`` (None: none) on a
     character at ``rest`` (n, 3): the radius within which the quality measures count a contact as kept."""
-    from solver.fit.transfer import character_height, up_vector
+    from solver.units import character_height, up_vector
     from solver.terms.contact import KEPT_FACTOR
     up = up_vector(options.up)
     return Holds(up, ground, KEPT_FACTOR * options.contact_threshold_ratio * character_height(rest, up))
@@ -96,7 +96,7 @@ def rigid_pieces(skinned) -> np.ndarray:
     """(n,) the piece (connected component) of each vertex of ``skinned`` where the piece is bound whole to one
     joint (an armour plate, an eye: skinning moves it rigidly, and a corrective must not bend it), else -1."""
     from scipy.sparse.csgraph import connected_components
-    from solver.terms.shape import vertex_adjacency
+    from solver.mesh import vertex_adjacency
     W = skinned.weights.tocsr()
     joint = np.asarray(W.argmax(axis=1)).ravel()
     single = W.max(axis=1).toarray().ravel() >= ONE_JOINT
@@ -153,7 +153,7 @@ RIG_OUT = ("auto", "skeletal", "vertex")
 @dataclass
 class RigTarget:
     """The skeleton a result goes onto and the file it is written into."""
-    skinned: object     # solver.io.skinning.SkinnedMesh
+    skinned: object     # solver.io.skinned_mesh.SkinnedMesh
     data: bytes         # the target's own glTF, or its mesh rigged with the source's skeleton (carried_rig)
     name: str
     carried: bool       # the rig is the source's, carried onto a target that had none
@@ -165,7 +165,7 @@ def target_rig(data: bytes, name: str, rig_out: str, limits=None, carry=None) ->
     solver.rig.carried_rig), or InputError naming ``name`` where there is none to carry; 'auto' none."""
     from solver.errors import InputError
     from solver.io.gltf_scene import choose_character, open_gltf
-    from solver.io.limits import DEFAULT_LIMITS
+    from solver.limits import DEFAULT_LIMITS
     from solver.io.skinning import read_skinned
     limits = limits or DEFAULT_LIMITS
     if rig_out == "vertex":
@@ -186,7 +186,7 @@ def target_rig(data: bytes, name: str, rig_out: str, limits=None, carry=None) ->
 class Delivery:
     """What is delivered of a clip on a skinned target: the fit, and its frames on the target's own vertices
     and on the template (where the quality is measured)."""
-    skinned: object               # the target (solver.io.skinning.SkinnedMesh)
+    skinned: object               # the target (solver.io.skinned_mesh.SkinnedMesh)
     skeletal: SkeletalResult
     file_frames: np.ndarray       # (F, k, 3) the target's own vertices (its seam copies included)
     template_frames: np.ndarray   # (F, n, 3)
@@ -212,7 +212,7 @@ def skeletal_file(fmt: str, data: bytes, name: str, delivery: Delivery, fps: flo
     """The result file of a skeletal ``delivery`` at ``fps``: 'glb' the target's own file ``data`` (``name``) with
     the clip (solver.rig.skeletal_glb), 'usdc' UsdSkel (solver.rig.skeletal_usd; ``visual``'s UVs where they are
     the file's vertices')."""
-    from solver.io.limits import DEFAULT_LIMITS
+    from solver.limits import DEFAULT_LIMITS
     if fmt == "glb":
         from solver.rig.skeletal_glb import skeletal_glb
         return skeletal_glb(data, name, delivery.skinned, delivery.skeletal, fps, limits or DEFAULT_LIMITS)

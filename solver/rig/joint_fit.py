@@ -71,7 +71,7 @@ def descendants(parents: np.ndarray) -> sp.csr_matrix:
 
 
 def fit_joints(skinned, frames: np.ndarray, emphasis: np.ndarray | None = None) -> JointFit:
-    """The JointFit of ``skinned`` (solver.io.skinning.SkinnedMesh, welded) to solved ``frames`` (F, n, 3) on its
+    """The JointFit of ``skinned`` (solver.io.skinned_mesh.SkinnedMesh, welded) to solved ``frames`` (F, n, 3) on its
     welded vertices, in the scene's units; ``emphasis`` (n,): each vertex's weight in the fit beside its skin
     weight (a rigid piece's vertices, which must follow their bone exactly, above the flesh's)."""
     import time

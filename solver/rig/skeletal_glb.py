@@ -11,7 +11,7 @@ import numpy as np
 from solver.errors import InputError
 from solver.io.glb_buffer import GlbBuffer
 from solver.io.gltf_scene import load_gltf
-from solver.io.limits import DEFAULT_LIMITS, InputLimits
+from solver.limits import DEFAULT_LIMITS, InputLimits
 
 CLIP_NAME = "retargeted"
 # bytes a vertex of a morph target costs stored sparse (index and offset) and dense (offset)

@@ -60,7 +60,7 @@ def _matrices(M: np.ndarray):
 
 def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> bytes:
     """.usdc bytes of ``result`` (solver.rig.delivery.SkeletalResult) on ``skinned`` (its
-    solver.io.skinning.SkinnedMesh) at ``fps``; ``uvs`` (k, 2) per file vertex, if any."""
+    solver.io.skinned_mesh.SkinnedMesh) at ``fps``; ``uvs`` (k, 2) per file vertex, if any."""
     from pxr import Gf, Usd, UsdSkel, Vt
     from solver.io.skinning import influence_sets
     from solver.io.usd import define_mesh, set_clip_time, written_stage

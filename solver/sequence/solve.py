@@ -33,12 +33,13 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from solver.terms.contact import checked_pairs, heights
+from solver.terms.contact import checked_pairs
+from solver.units import heights, up_vector
 from solver.errors import InputError
 from solver.options import TransferOptions
-from solver.fit.pose import part_motions
-from solver.terms.shape import vertex_adjacency
-from solver.fit.transfer import Progress, Template, resolve_pose, solve_pose, up_vector
+from solver.segmentation import part_motions
+from solver.mesh import vertex_adjacency
+from solver.solve.transfer import Progress, Template, resolve_pose, solve_pose
 
 DEFAULT_FPS = 30.0
 # Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
@@ -461,7 +462,7 @@ def smooth_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: 
 
 def resolve_frames(template: Template, source: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """Frames (F, n, 3) with whatever the filter moved inside another part or below the ground pushed
-    out again: the last step of a single transfer (solver.fit.resolve) on every filtered frame, so that the
+    out again: the last step of a single transfer (solver.solve.resolve) on every filtered frame, so that the
     animation that is delivered, not only each raw frame, has nothing inside anything. Input units;
     template with the sequence's numeric ground (see sequence_template)."""
     o, s = template.options, template.scale

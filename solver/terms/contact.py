@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from solver.units import heights
 from solver.terms.inside import Penetrations, boxed_candidates, closest_on_part, find_penetrations, fitted_part
 from solver.segmentation import PartGeometry, Segmentation
 
@@ -129,11 +130,6 @@ def smallest_per_vertex(vertex: np.ndarray, cost: np.ndarray) -> np.ndarray:
     """Indices of the entry of least ``cost`` (m,) for every distinct ``vertex`` (m,), sorted by vertex."""
     order = np.lexsort((cost, vertex))
     return order[np.r_[True, vertex[order][1:] != vertex[order][:-1]]] if len(order) else order
-
-
-def heights(V: np.ndarray, up: np.ndarray) -> np.ndarray:
-    """(n,) coordinate of each vertex along the unit ``up`` vector."""
-    return V @ up
 
 
 def record_contacts(V: np.ndarray, geo: PartGeometry, testable: np.ndarray, t: float, up: np.ndarray,

@@ -29,12 +29,11 @@ from scipy.sparse.csgraph import connected_components
 
 from solver.terms.contact import SourceContacts
 from solver.errors import InputError
-from solver.fit.pose import part_motions
+from solver.segmentation import PartGeometry, Segmentation, part_motions
 from solver.terms.inside import closest_on_part, fitted_part, inside_part
 from solver.options import TransferOptions
 from solver.rows import squared_norms
-from solver.segmentation import PartGeometry, Segmentation
-from solver.terms.shape import vertex_adjacency, vertex_normals
+from solver.mesh import vertex_adjacency, vertex_normals
 
 ContactKind = Literal["pose", "morphology", "ground"]
 GROUND = "ground"

@@ -5,9 +5,10 @@ the fixed neighbour that orients each frame are computed once for the template.
 """
 from dataclasses import dataclass
 
-import igl
 import numpy as np
 import scipy.sparse as sp
+
+from solver.mesh import vertex_adjacency, vertex_normals
 
 
 @dataclass(frozen=True)
@@ -52,20 +53,6 @@ def shape_operator(F: np.ndarray, reference: np.ndarray) -> ShapeOperator:
     return ShapeOperator(faces=F, mean=mean.tocsr(), neighbour=neighbour)
 
 
-def vertex_adjacency(F: np.ndarray, n: int) -> sp.csr_matrix:
-    """(n, n) symmetric 0/1 matrix of the mesh edges of faces F (m, 3); unreferenced trailing vertices
-    get empty rows."""
-    A = igl.adjacency_matrix(F).tocsr().astype(np.float64)
-    A.resize((n, n))
-    A.data[:] = 1.0
-    return A
-
-
-def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(n, 3) unit area-weighted vertex normals."""
-    return igl.per_vertex_normals(V, F, igl.PER_VERTEX_NORMALS_WEIGHTING_TYPE_AREA)
-
-
 def local_frames(V: np.ndarray, op: ShapeOperator, normals: np.ndarray | None = None) -> np.ndarray:
     """(n, 3, 3) frames: [:, 0] unit normal f1, [:, 1] fixed neighbour projected f2, [:, 2] f1 × f2."""
     f1 = vertex_normals(V, op.faces) if normals is None else normals
@@ -93,12 +80,6 @@ def desired_positions(V: np.ndarray, op: ShapeOperator, omega: np.ndarray, frame
 def shape_energy(V: np.ndarray, desired: np.ndarray) -> float:
     """E_shape = Σ |v − d(v)|²."""
     return float(np.sum((V - desired) ** 2))
-
-
-def edge_lengths(V: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """(e,) length of each unique undirected edge of F, in a fixed order."""
-    E = igl.edges(F)
-    return np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
 
 
 @dataclass(frozen=True)

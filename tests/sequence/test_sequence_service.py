@@ -11,7 +11,7 @@ from solver.options import preset_options
 from solver.segmentation import load_segmentation
 from solver.sequence.solve import SequenceOptions, retarget_sequence
 from solver.io.sequences import npz_bytes, read_sequence
-from solver.fit.transfer import prepare_template
+from solver.solve.transfer import prepare_template
 from service_helpers import gltf_report
 
 SEQ = dict(chunk_frames=3, chunk_overlap=1, chunk_blend=1, warm_max_iterations=2, warm_min_iterations=1)

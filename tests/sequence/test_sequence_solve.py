@@ -5,7 +5,7 @@ import pytest
 from sequence_helpers import SWAY, bundled, bundled_template, walk, walk_template
 from solver.sequence.solve import (SequenceOptions, carry_forward, chunk_plan, lowpass, pin_drift, retarget_sequence,
                              seam_weights, second_difference, sequence_ground, sequence_template, solve_frames)
-from solver.fit.transfer import solve_pose
+from solver.solve.transfer import solve_pose
 
 UP = np.array([0.0, 1.0, 0.0])
 

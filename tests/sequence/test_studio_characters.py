@@ -139,8 +139,8 @@ def test_the_service_takes_a_studio_character_and_its_animation_by_name(client, 
 def test_an_a_posed_walk_onto_the_t_posed_armoured_character(tmp_path):
     """anny's A-posed skinned walk (examples/skinned) onto the big studio character: another mesh (seams,
     armour), another rest pose (T), another skeleton. The target is turned to the source's rest pose and fitted
-    (solver.fit.unpose); its armour, which the source's template does not have, comes back rigid."""
-    from solver.fit.pieces import mesh_pieces
+    (solver.registration.unpose); its armour, which the source's template does not have, comes back rigid."""
+    from solver.terms.pieces import mesh_pieces
     walk = REPO / "examples" / "skinned" / "walk_thin_to_big" / "character.glb"
     out, report = tmp_path / "walk.glb", tmp_path / "report.json"
     assert cli.main(["run", "--source-animated", str(walk), "--target-rest", str(STUDIO / "target.glb"),

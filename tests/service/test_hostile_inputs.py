@@ -4,7 +4,7 @@ sequence options past their caps. Every file is made here, in memory, a few hund
 Through the real API each must answer 4xx with the usual error body within seconds while the API's memory
 (its peak RSS, /proc/<pid>/status VmHWM after resetting it; the fixtures serve the API in a thread of this
 test process, so <pid> is ours) grows by less than 512 MiB; the readers refuse the same files on their own
-(solver.io.limits.InputLimits), and the command line exits 2.
+(solver.limits.InputLimits), and the command line exits 2.
 """
 import io
 import json
@@ -25,7 +25,7 @@ from service_helpers import REPO, upload
 from solver.errors import InputError
 from solver.io.meshes import read_mesh
 from solver.io.sequences import npz_bytes, read_sequence
-from solver.io.limits import InputLimits, LimitError, loads_json
+from solver.limits import InputLimits, LimitError, loads_json
 from solver.segmentation import load_segmentation
 from solver.sequence.solve import SequenceOptions, chunk_plan
 

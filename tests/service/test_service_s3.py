@@ -111,7 +111,8 @@ def test_job_through_the_bucket_with_no_shared_folder(s3_deployment, case_files)
 
 def test_sequence_chunks_and_retention_through_the_bucket(s3_deployment):
     from jobstore.queue import JobQueue
-    from jobstore.storage import open_storage, utcnow
+    from jobstore.backends import open_storage
+    from jobstore.storage import utcnow
     from service.jobs import Jobs
     settings, url, worker_dir, s3, prefix = s3_deployment
     c = walk()

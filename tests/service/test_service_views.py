@@ -38,7 +38,7 @@ def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
 
     wait_status(client, job["id"], {"finished"}, 60)
     # the ground the solver used ('auto': the source pose's lowest point), for the viewer's grid
-    from solver.fit.transfer import ground_height, up_vector
+    from solver.units import ground_height, up_vector
     status = client.get(links["self"]).json()
     assert status["ground"] == ground_height(case.meshes["source_pose"], up_vector("y"), "auto")
     h = client.get(links["highlights"]).json()

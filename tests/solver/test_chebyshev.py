@@ -3,8 +3,8 @@ import numpy as np
 
 from bench.scaling import longest_split
 from solver.evaluation.metrics import evaluate_case, metric_setup
-from solver.fit.chebyshev import Chebyshev
-from solver.fit.transfer import transfer
+from solver.solve.chebyshev import Chebyshev
+from solver.solve.transfer import transfer
 from solver.io.cases import case_options
 from solver_cases import case, inputs, solved
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from solver.io.cases import case_inputs, case_options, load_case
-from solver.evaluation.deformation_transfer import deformation_transfer
+from solver.solve.deformation_transfer import deformation_transfer
 from solver.evaluation.metrics import evaluate_case
-from solver.fit.transfer import TransferInputs
+from solver.io.inputs import TransferInputs
 from solver_cases import EXAMPLES
 
 

@@ -1,5 +1,5 @@
 """A solve whose iterates stop being finite stops at once with one clear SolveError naming the iteration and the
-step (solver.fit.transfer.solve_pose), on the command line as one line (exit 2), instead of a traceback from
+step (solver.solve.transfer.solve_pose), on the command line as one line (exit 2), instead of a traceback from
 whatever the NaN reached next or a NaN result written."""
 import dataclasses
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from solver.errors import SolveError
-from solver.fit.transfer import prepare_template, solve_pose
+from solver.solve.transfer import prepare_template, solve_pose
 from solver.io.cases import case_options
 from solver_cases import case, inputs
 

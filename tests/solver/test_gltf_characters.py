@@ -1,7 +1,7 @@
 """Characters as exporters write them (solver/io/gltf_scene.py, weld.py, joint_names.py, skinning.py): seams
 welded, every mesh of a skin read under its node scale, unused meshes ignored, several characters or animations
 chosen by name, joint names of the field's skeletons mapped to parts, a still animation warned about; and rigid
-pieces placed exactly (solver/fit/pieces.py). On the bundled studio-like character (tools/make_studio.py)."""
+pieces placed exactly (solver/terms/pieces.py). On the bundled studio-like character (tools/make_studio.py)."""
 import copy
 import json
 
@@ -14,13 +14,13 @@ from scipy.spatial.transform import Rotation
 
 from service_helpers import REPO
 from solver.errors import InputError
-from solver.fit.pieces import place_rigidly, rigid_pieces
+from solver.terms.pieces import place_rigidly, rigid_pieces
 from solver.io.joint_names import recognised_joint_parts, scheme_part
 from solver.io.meshes import read_mesh, read_trimesh
 from solver.io.skin_segmentation import weight_segmentation
 from solver.io.skinning import animated_source, read_animated_source
 from solver.io.weld import weld_seams
-from solver.terms.shape import vertex_adjacency
+from solver.mesh import vertex_adjacency
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
 CHARACTER, TARGET = STUDIO / "character.glb", STUDIO / "target.glb"

@@ -9,9 +9,10 @@ import trimesh
 
 from service_helpers import gltf_report
 from solver.evaluation.metrics import evaluate_case, metric_setup
-from solver.fit.carry import carried, carry_map
-from solver.fit.target import FitError, fit_target, output_mesh, seam_split_template
-from solver.fit.transfer import transfer, up_vector
+from solver.registration.carry import carried, carry_map
+from solver.registration.target import FitError, fit_target, output_mesh, seam_split_template
+from solver.solve.transfer import transfer
+from solver.units import up_vector
 from solver.io.cases import case_inputs, case_options
 from solver.io.meshes import read_trimesh
 from solver_cases import EXAMPLES, case, inputs, run, solved
@@ -93,7 +94,7 @@ def t_posed():
 
 def test_a_t_pose_target_is_turned_to_the_sources_rest_pose_before_the_fit():
     """Arms level against the source's A-pose: the first fit covers the target but turns the template's arms;
-    the target is turned back along the part tree (solver.fit.unpose) and fitted again, so that the transfer
+    the target is turned back along the part tree (solver.registration.unpose) and fitted again, so that the transfer
     takes its shape and not its pose."""
     options = case_options(case(REMESHED))
     _, target_fit, _ = t_posed()

@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from solver.fit.transfer import pose_contacts, prepare_template
+from solver.solve.transfer import pose_contacts, prepare_template
 from solver.io.cases import case_options
 from solver.terms.arap import (apply_arap_step, constrained_step, pair_springs, rotated_spokes, spring_volume,
                                volume_constraint)

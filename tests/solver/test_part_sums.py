@@ -1,8 +1,8 @@
-"""The compiled per-part sums (solver.fit.part_sums) against numpy, the reference, on a real posed body."""
+"""The compiled per-part sums (solver.part_sums) against numpy, the reference, on a real posed body."""
 import numpy as np
 
-from solver.fit.part_sums import part_moments
-from tests.solver_cases import inputs
+from solver.part_sums import part_moments
+from solver_cases import inputs
 
 
 def test_part_moments_are_numpys_sums_part_by_part():

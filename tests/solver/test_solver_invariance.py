@@ -4,7 +4,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from solver.options import preset_options
-from solver.fit.transfer import TransferInputs, transfer
+from solver.io.inputs import TransferInputs
+from solver.solve.transfer import transfer
 from solver_cases import inputs
 
 CASE = "hands_on_hips_thin_to_big"

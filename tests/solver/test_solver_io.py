@@ -7,7 +7,7 @@ import pytest
 
 from solver.errors import InputError
 from solver.io.meshes import mesh_bytes, read_mesh, write_mesh
-from solver.fit.transfer import load_inputs, validate_inputs
+from solver.io.inputs import load_inputs, validate_inputs
 from solver_cases import case
 
 
@@ -112,7 +112,7 @@ def test_nan_and_face_errors(body):
     F3[10] = F3[11]
     with pytest.raises(InputError, match="^source_pose: face 10 differs from source_rest"):
         validate_inputs(_meshes(V, F, source_pose=(V, F3)), seg)
-    # target_rest may have faces of its own: it is fitted first (solver.fit.target), so it waits as its own mesh
+    # target_rest may have faces of its own: it is fitted first (solver.registration.target), so it waits as its own mesh
     other = validate_inputs(_meshes(V, F, target_rest=(V, F3)), seg)
     assert other.other_topology and other.target_rest is None and np.array_equal(other.target.faces, F3)
 

@@ -6,8 +6,8 @@ from scipy.linalg import eigh
 from solver.terms.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
                             seam_free_pairs)
 from solver.terms.inside import empty_penetrations, find_penetrations
-from solver.fit.pose import (RotationBounds, apply_pose, displacement_metric, free_turn_prior, held_rows,
-                             pose_deviation, pose_model, pose_step, prior_metric, residual_jacobian)
+from solver.solve.pose import (RotationBounds, apply_pose, displacement_metric, free_turn_prior, held_rows,
+                               pose_deviation, pose_model, pose_step, prior_metric, residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 

@@ -12,7 +12,8 @@ import pytest
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.segmentation import joints, part_geometry
-from solver.fit.transfer import TransferInputs, transfer
+from solver.io.inputs import TransferInputs
+from solver.solve.transfer import transfer
 from solver.options import preset_options
 from solver_cases import case, inputs, solved
 

@@ -3,7 +3,7 @@ import numpy as np
 
 from solver.io.cases import case_options
 from solver.evaluation.metrics import counted_penetrations, evaluate_case, metric_setup
-from solver.fit.resolve import resolve_penetrations
+from solver.solve.resolve import resolve_penetrations
 from solver_cases import case, inputs, solved
 
 NAME = "hand_on_belly"  # the hand pressed on the belly: the iteration leaves a few vertices inside

@@ -11,9 +11,9 @@ import numpy as np
 from numba import boolean, float64, int64
 from scipy.spatial.transform import Rotation
 
-from solver.fit.part_sums import part_moments
+from solver.segmentation import Segmentation, part_motions
+from solver.part_sums import part_moments
 from solver.terms.contact import Residuals
-from solver.segmentation import Segmentation
 
 
 @dataclass(frozen=True)
@@ -42,33 +42,6 @@ def pose_model(seg: Segmentation, root_rotation: bool, root_translation: bool) -
     return PoseModel(rotating=rotating, parent=np.asarray(seg.parent, np.int64), ancestors=anc,
                      labels=np.ascontiguousarray(seg.labels, dtype=np.int64), order=seg.order(),
                      translate=root_translation)
-
-
-def part_motions(a: np.ndarray, b: np.ndarray, labels: np.ndarray, n_parts: int) -> tuple[np.ndarray, np.ndarray]:
-    """Best rigid motion of every part from a to b (both (n, 3)), Kabsch: R (k, 3, 3), t (k, 3), b ≈ R a + t.
-
-    All parts at once: the cross-covariances from per-part sums (Σ a bᵀ − N c_a c_bᵀ, about each part's
-    first vertex so that nothing cancels far from the origin) and one batched SVD.
-    """
-    origin = np.zeros((n_parts, 3))
-    first = np.full(n_parts, len(labels))
-    np.minimum.at(first, labels, np.arange(len(labels)))
-    present = first < len(labels)
-    origin[present] = a[first[present]]
-    a0 = a - origin[labels]
-    b0 = b - origin[labels]
-    count, sa, sb, sab = part_moments(a0, b0, labels, n_parts)
-    N = np.maximum(count, 1)[:, None]
-    ca, cb = sa / N, sb / N
-    H = sab - count[:, None, None] * ca[:, :, None] * cb[:, None, :]
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)))
-    Vt[:, 2] *= d[:, None]
-    R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)
-    R[count < 3] = np.eye(3)
-    t = (cb + origin) - np.einsum("kij,kj->ki", R, ca + origin)
-    t[count == 0] = 0.0
-    return R, t
 
 
 def pose_deviation(V: np.ndarray, rest: np.ndarray, turns: np.ndarray, labels: np.ndarray, model: PoseModel,

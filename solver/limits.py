@@ -83,3 +83,15 @@ def renamed(exc: InputError, source: str) -> InputError:
     if isinstance(exc, LimitError):
         return LimitError(source, exc.reason, exc.limit)
     return InputError(source, exc.reason)
+
+
+def check_frame_count(name: str, n_frames: int, n_vertices: int, limits: InputLimits) -> None:
+    """LimitError if n_frames frames of n_vertices vertices are over max_frames, max_vertices, or decode
+    (float64) to more than max_decompressed_bytes."""
+    check_limit(name, "has frames:", n_frames, limits, "max_frames")
+    check_limit(name, "has vertices per frame:", n_vertices, limits, "max_vertices")
+    decoded = n_frames * n_vertices * 3 * 8
+    if decoded > limits.max_decompressed_bytes:
+        raise LimitError(name, f"{n_frames} frames of {n_vertices} vertices decode to {decoded} bytes, over the "
+                               f"limit of {limits.max_decompressed_bytes} (max_decompressed_bytes)",
+                         "max_decompressed_bytes")

@@ -26,10 +26,10 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
-from solver.fit.pose import part_motions
+from solver.segmentation import part_motions
 from solver.sparse_solve import factor_spd, nested_dissection
-from solver.terms.contact import heights
-from solver.terms.shape import vertex_adjacency, vertex_normals
+from solver.units import heights
+from solver.mesh import vertex_adjacency, vertex_normals
 
 # Stiffness schedule of the non-rigid ICP (weight of the displacement Laplacian against unit-weight matches,
 # the Laplacian's rows scaled to the mean edge length) and ICP steps per stiffness. Measured on a thin source
@@ -170,7 +170,7 @@ def part_fit_errors(fitted: np.ndarray, F: np.ndarray, Vt: np.ndarray, labels: n
 def part_turns(template: np.ndarray, fitted: np.ndarray, labels: np.ndarray, parent: np.ndarray) -> np.ndarray:
     """(k,) degrees each part turned from the template (n, 3) to the fitted template (n, 3), relative to its
     parent part (``parent`` (k,), -1 for the root, whose own turn is 0): best-fit part rotations
-    (solver.fit.pose.part_motions), so a body fitted in the template's rest pose turns a few degrees, an arm
+    (solver.segmentation.part_motions), so a body fitted in the template's rest pose turns a few degrees, an arm
     raised from an A-pose to a T-pose tens."""
     R, _ = part_motions(template, fitted, labels, len(parent))
     relative = np.swapaxes(R[np.maximum(parent, 0)], 1, 2) @ R

@@ -11,7 +11,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
 from solver.io.weld import weld_seams
-from solver.terms.shape import vertex_adjacency
+from solver.mesh import vertex_adjacency
 
 RIGID_TOLERANCE = 1e-9  # of a piece's size: closer to its shape than this, a piece is left as it is
 

@@ -19,9 +19,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from solver.terms.shape import vertex_adjacency
+from solver.mesh import vertex_adjacency
 from solver.sparse_solve import factor_spd
-from solver.fit.transfer import TransferInputs
+from solver.io.inputs import TransferInputs
 
 
 def frame_matrices(V: np.ndarray, F: np.ndarray) -> np.ndarray:

@@ -2,9 +2,9 @@
 the template fitted to it is turned back to the source's rest pose along the part tree, so that the transfer
 takes the target's shape and not its pose.
 
-The fit (solver.fit.registration) follows the target's surface whatever its pose; its parts then sit turned
+The fit (solver.registration.template_fit) follows the target's surface whatever its pose; its parts then sit turned
 from the source's rest (part_turns: an arm raised from an A- to a T-pose, 45°). Each part's turn relative to its
-parent (best-fit rotations, solver.fit.pose.part_motions) is undone about the part's joint (its seam with its
+parent (best-fit rotations, solver.segmentation.part_motions) is undone about the part's joint (its seam with its
 parent, solver.segmentation.joints), composed down the tree so that a limb keeps its length and place; the
 vertices blend the parts' motions by soft part weights (the one-hot labels diffused a few rings across each
 seam), as linear blend skinning does, so the shoulder bends instead of tearing. The result on the template
@@ -15,10 +15,9 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
-from solver.fit.pose import part_motions
-from solver.segmentation import Segmentation, joints, part_geometry
+from solver.segmentation import Segmentation, joints, part_geometry, part_motions
 from solver.sparse_solve import factor_spd
-from solver.terms.shape import vertex_adjacency
+from solver.mesh import vertex_adjacency
 
 LEAST_TURN_DEG = 5.0  # the turns a fit in the source's own rest pose shows (docs/method.md): not undone
 # (I + s L) W = labels, L the uniform graph Laplacian: the blend across a seam spreads over about sqrt(s) rings
@@ -42,7 +41,7 @@ def limb_rotations(source_rest: np.ndarray, fitted: np.ndarray, faces: np.ndarra
     """(k, 3, 3) each part's rotation from ``source_rest`` to ``fitted`` (both (n, 3)): a limb segment's (a part
     with one child) the least rotation that turns its bone, from its joint to its child's, onto the fitted one
     (a best fit of its skin underrates a raised arm, whose shoulder the fit shears: 31 of 45 degrees on a
-    T-pose); any other part's the best fit of its vertices (Kabsch, solver.fit.pose.part_motions)."""
+    T-pose); any other part's the best fit of its vertices (Kabsch, solver.segmentation.part_motions)."""
     R, _ = part_motions(source_rest, fitted, seg.labels, seg.n_parts)
     before = joints(source_rest, seg, part_geometry(faces, seg, source_rest))
     after = joints(fitted, seg, part_geometry(faces, seg, fitted))
@@ -85,7 +84,7 @@ def unposed_target(target: np.ndarray, fitted: np.ndarray, source_rest: np.ndarr
                    seg: Segmentation, face: np.ndarray, bary: np.ndarray) -> np.ndarray:
     """(k, 3) the target's own vertices ``target`` turned back to the source's rest pose with the fitted template
     ``fitted`` (part_unposing), each blending the motions as the point of the template it sits on does (its
-    face (k,) and barycentric coordinates bary (k, 3) there: solver.fit.carry's map)."""
+    face (k,) and barycentric coordinates bary (k, 3) there: solver.registration.carry's map)."""
     M, t = part_unposing(fitted, source_rest, faces, seg)
     W = soft_part_weights(faces, seg.labels, seg.n_parts)
     return blended(target, np.einsum("kc,kcp->kp", bary, W[faces[face]]), M, t)

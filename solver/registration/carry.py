@@ -1,7 +1,7 @@
 """Carrying a deformation of one mesh onto the vertices of another that lies on its surface.
 
 A target of another topology is solved on the template fitted to it
-(solver.fit.registration); the result goes back onto the target's own
+(solver.registration.template_fit); the result goes back onto the target's own
 vertices: each target vertex keeps its place on the fitted template (the
 closest point: a face and barycentric coordinates) and its small offset from
 it, in the face's own frame, both re-evaluated on the result's faces. At rest

@@ -6,64 +6,40 @@ the result does not depend on whether the meshes are in metres or centimetres.
 """
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 import igl
 import numpy as np
-import trimesh
 
+from solver.io.inputs import TransferInputs
+from solver.units import character_height, ground_height, heights, up_vector
 from solver.terms.arap import arap_shape, pair_springs
 from solver.terms.components import component_bridges
-from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals, heights, kept_flags,
-                            record_contacts, seam_free_pairs)
+from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, ContactWeights, checked_pairs, contact_residuals,
+                                  kept_flags, record_contacts, seam_free_pairs)
 from solver.terms.contact_groups import (chosen_groups, group_summaries, held_contacts, held_part_pairs,
                                          surface_retreat)
 from solver.errors import InputError, SolveError
 from solver.terms.inside import DEPTH_TOLERANCE, find_penetrations, near_pairs, rest_overlaps
-from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.options import TransferOptions
-from solver.fit.chebyshev import Chebyshev
-from solver.fit.pose import (PoseModel, RotationBounds, apply_pose, free_turn_prior, held_rows, part_motions,
-                             pose_deviation, pose_model, pose_step, prior_metric)
-from solver.fit.pieces import place_rigidly, rigid_pieces
-from solver.fit.resolve import resolve_penetrations
+from solver.solve.chebyshev import Chebyshev
+from solver.solve.pose import (PoseModel, RotationBounds, apply_pose, free_turn_prior, held_rows, pose_deviation,
+                               pose_model, pose_step, prior_metric)
+from solver.segmentation import PartGeometry, Segmentation, joints, part_geometry, part_motions
+from solver.terms.pieces import place_rigidly, rigid_pieces
+from solver.solve.resolve import resolve_penetrations
 from solver.rows import squared_norms
-from solver.segmentation import PartGeometry, Segmentation, joints, load_segmentation, part_geometry
 from solver.terms.shape import laplacian_shape
-from solver.io.validate import check_mesh, check_same_template
+from solver.io.validate import check_same_template
 from solver.terms.volume import VolumeGap, part_volume_gradients, part_volumes, volume_energy
 
 TERMS = ("shape", "volume", "repulsion", "attraction", "total")
 # An energy this small (in character heights squared) counts as zero for the convergence test,
 # so that a pose already at its optimum (the identity transfer) stops instead of chasing round-off.
 ENERGY_FLOOR = 1e-12
-INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
 # The last step's clearance beyond a surface a vertex was inside, and the radius of the dent around it,
 # in contact thresholds t: just outside (float32 result files keep it outside), a dent ~2 cm wide.
 RESOLVE_CLEARANCE, RESOLVE_RADIUS = 0.05, 2.0
-
-
-@dataclass
-class TransferInputs:
-    """Validated inputs: three (n, 3) meshes sharing faces (m, 3), and a segmentation.
-
-    target: the target's own mesh as read (trimesh.Trimesh, its visual kept) when the result goes onto it: a
-    target of another topology than the source's, whose target_rest is None until solver.fit.target.fit_target
-    puts the template fitted to it there, or a target with a texture or colours to carry on; else None.
-    """
-    source_rest: np.ndarray
-    source_pose: np.ndarray
-    target_rest: np.ndarray | None
-    faces: np.ndarray
-    segmentation: Segmentation
-    target: trimesh.Trimesh | None = None
-
-    @property
-    def other_topology(self) -> bool:
-        """Whether the target has a mesh of its own (not the source's vertices and faces)."""
-        return self.target is not None and not shares_template(self.target.vertices, self.target.faces,
-                                                               self.source_rest, self.faces)
 
 
 @dataclass
@@ -101,73 +77,6 @@ class TransferResult:
                 "snapshot_iterations": sorted(self.snapshots)}
 
 
-def shares_template(V: np.ndarray, F: np.ndarray, V_ref: np.ndarray, F_ref: np.ndarray) -> bool:
-    """Whether (V, F) has the vertex count and the very faces of (V_ref, F_ref)."""
-    return len(V) == len(V_ref) and F.shape == F_ref.shape and bool(np.all(F == F_ref))
-
-
-def validate_inputs(meshes: dict[str, tuple[np.ndarray, np.ndarray]], segmentation,
-                    segmentation_name: str = "segmentation.json",
-                    target: trimesh.Trimesh | None = None) -> TransferInputs:
-    """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation.
-
-    source_rest and source_pose share one template; target_rest may have a mesh of its own (any vertex count
-    and faces: solver.fit.target fits the template to it). ``target``: target_rest as read with its visual
-    (read_trimesh), kept for the output when it has one.
-    """
-    for name, (V, F) in meshes.items():
-        check_mesh(name, V, F)
-    (sr_name, (V_sr, F)), (sp_name, (V_sp, F_sp)), (_, (V_tr, F_tr)) = meshes.items()
-    check_same_template({sr_name: (V_sr, F), sp_name: (V_sp, F_sp)})
-    seg = load_segmentation(segmentation, len(V_sr), F, source=segmentation_name)
-    same = shares_template(V_tr, F_tr, V_sr, F)
-    textured = target is not None and target.visual is not None and target.visual.defined
-    if same and not textured:
-        return TransferInputs(V_sr, V_sp, V_tr, F, seg)
-    own = target if textured else trimesh.Trimesh(V_tr, F_tr, process=False)
-    return TransferInputs(V_sr, V_sp, V_tr if same else None, F, seg, own)
-
-
-def load_inputs(source_rest, source_pose, target_rest, segmentation) -> TransferInputs:
-    """Read and validate the three mesh files and the segmentation JSON file (target_rest with its visual)."""
-    meshes, target = {}, None
-    for key, path in zip(INPUT_NAMES, (source_rest, source_pose, target_rest)):
-        if not Path(path).exists():
-            raise InputError(str(path), "no such file")
-        name = Path(path).name if Path(path).name not in meshes else key
-        if key == "target_rest":
-            target = read_trimesh(path)
-            meshes[name] = mesh_arrays(target)
-        else:
-            meshes[name] = read_mesh(path)
-    seg_path = Path(segmentation)
-    if not seg_path.exists():
-        raise InputError(str(segmentation), "no such file")
-    return validate_inputs(meshes, seg_path.read_bytes(), seg_path.name, target)
-
-
-def up_vector(axis: str) -> np.ndarray:
-    """Unit vector of an axis name such as 'y' or '-z'."""
-    v = np.zeros(3)
-    v["xyz".index(axis[-1])] = -1.0 if axis.startswith("-") else 1.0
-    return v
-
-
-def character_height(V: np.ndarray, up: np.ndarray) -> float:
-    """Extent of V along ``up``: the length every ratio option refers to."""
-    h = heights(V, up)
-    return float(h.max() - h.min())
-
-
-def ground_height(source_pose: np.ndarray, up: np.ndarray, ground) -> float | None:
-    """Ground height along ``up`` in input units, or None for no ground."""
-    if ground == "none":
-        return None
-    if ground == "auto":
-        return float(heights(source_pose, up).min())
-    return float(ground)
-
-
 class _Clock:
     """Accumulates wall time by phase."""
 
@@ -191,7 +100,7 @@ class Template:
     target_overlap (k, n): how deep each of them is inside its part in
     target_rest (solver.terms.inside.rest_overlaps), the depth no pose has to undo;
     retreat (n,): how much thinner the target is at each vertex (solver.terms.contact_groups.surface_retreat),
-    what tells a pose's girth contacts; pieces: the rigid pieces' vertices (solver.fit.pieces).
+    what tells a pose's girth contacts; pieces: the rigid pieces' vertices (solver.terms.pieces).
     """
     options: TransferOptions
     faces: np.ndarray
@@ -258,7 +167,7 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
     o = options or TransferOptions()
     if inputs.target_rest is None:
         raise InputError("target_rest", "has a mesh of its own: fit the template to it first "
-                                        "(solver.fit.target.fit_target)")
+                                        "(solver.registration.target.fit_target)")
     if start is not None:
         check_same_template({"source_pose": (inputs.source_pose, inputs.faces),
                              "start": (np.asarray(start, float), inputs.faces)})
@@ -272,7 +181,7 @@ def transfer(inputs: TransferInputs, options: TransferOptions | None = None,
 def pose_transfer_start(template: Template, source_pose: np.ndarray) -> np.ndarray:
     """(n, 3) deformation transfer of source_pose onto the target (input units): the start of a pose
     with no contact, where it carries the target's own rest-pose convention (limb directions)."""
-    from solver.evaluation.deformation_transfer import deformation_transfer  # it builds on this module's inputs
+    from solver.solve.deformation_transfer import deformation_transfer
     s = template.scale
     return deformation_transfer(TransferInputs(template.source_rest * s, source_pose,
                                                template.target_rest * s, template.faces, template.segmentation))
@@ -308,9 +217,9 @@ def finite(V: np.ndarray, iteration: int, step: str) -> None:
 
 
 def resolve_pose(template: Template, V: np.ndarray, testable: np.ndarray, ground: float | None):
-    """The last step of a transfer (solver.fit.resolve) on V (n, 3) in height units, with the pose's testable
+    """The last step of a transfer (solver.solve.resolve) on V (n, 3) in height units, with the pose's testable
     (part, vertex) pairs and ground height (height units or None): (V, the penetrations left). The rigid
-    pieces are put back to their shape first (solver.fit.pieces) and stay there: what is inside one moves out."""
+    pieces are put back to their shape first (solver.terms.pieces) and stay there: what is inside one moves out."""
     t = template.options.contact_threshold_ratio
     V = place_rigidly(V, template.target_rest, template.pieces)
     fixed = np.zeros(len(V), bool)
@@ -446,7 +355,7 @@ def solve_pose(template: Template, source_pose: np.ndarray, progress: Callable[[
     bounds = RotationBounds(len(model.rotating), o.pose_max_angle, o.pose_adaptive_bounds)
 
     # Least change: every joint is pulled back to its turn in source_pose, as dear as the body it moves that
-    # no contact asked to move (solver.fit.pose.prior_metric), and a chain's own turns as far as they move
+    # no contact asked to move (solver.solve.pose.prior_metric), and a chain's own turns as far as they move
     # none of its contacts (free_turn_prior). The chains join the parts of the held contacts
     # and, from the iteration they first do, any two parts not adjacent that sink into each other.
     turns, _ = part_motions(tp.source_rest, pose, seg.labels, seg.n_parts)

@@ -2,8 +2,8 @@
 result back onto the target's own mesh.
 
 The solver runs on the source's template fitted to the target
-(solver.fit.registration), exactly as for a same-topology target; the result
-then goes onto the target's own vertices (solver.fit.carry), so it comes back
+(solver.registration.template_fit), exactly as for a same-topology target; the result
+then goes onto the target's own vertices (solver.registration.carry), so it comes back
 with the target's vertex count, faces and visual (UVs, material, texture).
 """
 from collections.abc import Callable
@@ -12,11 +12,12 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from solver.errors import InputError
-from solver.fit.carry import CarryMap, carried, carry_map
-from solver.fit.pieces import mesh_pieces, place_rigidly
-from solver.fit.registration import TemplateFit, fit_template, part_fit_errors, part_turns
-from solver.fit.transfer import TransferInputs, up_vector
-from solver.fit.unpose import unposed_target
+from solver.registration.carry import CarryMap, carried, carry_map
+from solver.terms.pieces import mesh_pieces, place_rigidly
+from solver.registration.template_fit import TemplateFit, fit_template, part_fit_errors, part_turns
+from solver.io.inputs import TransferInputs
+from solver.units import up_vector
+from solver.registration.unpose import unposed_target
 
 # a target in another rest pose is turned to the source's and fitted again until no part turns more than
 # fit_max_turn_deg, at most this often (one round on a T-pose; a second turned the hands by what the fit left
@@ -41,7 +42,7 @@ class TargetFit:
     where: CarryMap
     faces: np.ndarray  # (l, 3) the target's own faces
     rest: np.ndarray | None = None  # (k, 3) the target's own vertices, where its rigid pieces' shapes are
-    pieces: tuple = ()  # the target's own rigid pieces (solver.fit.pieces.mesh_pieces), kept rigid when carried
+    pieces: tuple = ()  # the target's own rigid pieces (solver.terms.pieces.mesh_pieces), kept rigid when carried
 
     def report(self) -> dict:
         """JSON-ready: the fit error (input units), the largest part turn (degrees, and which part), the fit's
@@ -105,7 +106,7 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
                check: Callable[[], None] | None = None) -> tuple[TransferInputs, TargetFit | None]:
     """(inputs on the template, the fit or None): for a target of another topology, the template fitted to it
     as target_rest (FitError if it does not fit); other inputs come back as they are. ``check``: see
-    solver.fit.registration.fit_template."""
+    solver.registration.template_fit.fit_template."""
     if not inputs.other_topology:
         return inputs, None
     V_t = np.asarray(inputs.target.vertices, np.float64)

@@ -14,10 +14,11 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 from scipy.spatial import cKDTree
 
-from solver.terms.contact import heights, smallest_per_vertex
+from solver.units import heights
+from solver.terms.contact import smallest_per_vertex
 from solver.terms.inside import Penetrations, find_penetrations
 from solver.segmentation import PartGeometry
-from solver.terms.shape import vertex_adjacency
+from solver.mesh import vertex_adjacency
 
 ROUNDS = 4  # displacement rounds; each re-tests, since a dent can leave a neighbour just inside
 
@@ -98,7 +99,7 @@ def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testab
     Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
     depth (inside a part or below the ground) that counts as touching, not inside;
     allowed (k, n): depths the pairs may have (solver.terms.inside.rest_overlaps); fixed (n,) bool: vertices
-    that keep their place (rigid pieces, solver.fit.pieces): what is inside one moves out of it, and the
+    that keep their place (rigid pieces, solver.terms.pieces): what is inside one moves out of it, and the
     surface one is inside of moves back past it (yielding_surfaces).
     """
     adjacency = vertex_adjacency(F, len(V))
