@@ -31,6 +31,9 @@ from jobstore.settings import Settings
 JOB_FUNCTION = "worker.jobs.run_transfer"
 FAILURE_CALLBACK = "worker.jobs.record_abandoned"
 CANCEL_KEY = "shape-transfer:cancel:{}"
+# RQ's states of a job that has not started: waiting its turn, on its dependencies (a sequence's stages), or a
+# retry's delay; a cancel drops such a job outright, and a reader reports it queued
+WAITING_STATES = frozenset({"queued", "deferred", "scheduled"})
 LOST = "the queue has no record of this unfinished job (Redis was reset or its record expired); submit it again"
 # the API's client fails fast (1 s to connect, 3 tries: a 503 and /readyz within 5 s) but does retry: after a
 # Redis restart the pool's first connection is dead
@@ -41,6 +44,16 @@ ASYNC_CONNECTIONS = 32  # Redis connections of the API's event loop (status read
 def cancel_key(job_id: str) -> str:
     """Redis key whose existence asks the job to stop."""
     return CANCEL_KEY.format(job_id)
+
+
+def cancel_queued(redis: Redis, rq_id: str) -> None:
+    """Cancel RQ job ``rq_id`` if it has not started (WAITING_STATES); a running one stops on its cancel flag."""
+    try:
+        job = Job.fetch(rq_id, connection=redis)
+    except NoSuchJobError:
+        return
+    if job.get_status() in WAITING_STATES:
+        job.cancel()
 
 
 class JobQueue:
@@ -105,9 +118,7 @@ class JobQueue:
     def request_cancel(self, job_id: str) -> None:
         """Raise the cancel flag (seen by the running job) and drop the job if it is still queued."""
         self.redis.set(cancel_key(job_id), 1, ex=self.settings.job_timeout_s + 3600)
-        job = self.fetch(job_id)
-        if job is not None and job.get_status() in ("queued", "deferred", "scheduled"):
-            job.cancel()
+        cancel_queued(self.redis, job_id)
 
     def cancel_requested(self, job_id: str) -> bool:
         return bool(self.redis.exists(cancel_key(job_id)))

@@ -14,15 +14,14 @@ from rq.exceptions import NoSuchJobError
 from rq.job import Job
 
 from jobstore.inputs import NAIVE_FIELD, iteration_cap
-from jobstore.queue import LOST
+from jobstore.queue import LOST, WAITING_STATES
 from jobstore.records import MESH_FIELDS, TERMINAL, JobRecord, ProgressMeta
 from jobstore.sequences import smooth_job_id
 from jobstore.storage import Storage, utcnow
 from service.schemas import JobLinks, JobStatus, Progress
 
-_RQ_TO_STATUS = {"queued": "queued", "deferred": "queued", "scheduled": "queued", "started": "running",
-                 "finished": "finished", "failed": "failed", "stopped": "cancelled", "canceled": "cancelled"}
-_WAITING = ("queued", "deferred", "scheduled")
+_RQ_TO_STATUS = {**dict.fromkeys(WAITING_STATES, "queued"), "started": "running", "finished": "finished",
+                 "failed": "failed", "stopped": "cancelled", "canceled": "cancelled"}
 
 
 def job_links(job_id: str, naive: bool = False) -> JobLinks:
@@ -60,7 +59,7 @@ def settle(storage: Storage, record: JobRecord, status: str, error: str | None) 
 def live_status(record: JobRecord, rq_state: str | None) -> str:
     """The status of a job whose record is not terminal, from RQ's state of it: a job RQ has queued again
     after a worker took it is ``retrying``; RQ's ``finished`` counts once job.json (written first) says so."""
-    if rq_state in _WAITING:
+    if rq_state in WAITING_STATES:
         return "retrying" if record.status in ("running", "retrying") else "queued"
     status = _RQ_TO_STATUS.get(rq_state or "", "queued")
     return "running" if status == "finished" else status

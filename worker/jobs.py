@@ -6,80 +6,52 @@ bounded-rate progress callback, and writes result.glb/.obj/.ply/.usdc, energy.js
 report.json, highlights.json (per-vertex flags for the studio's viewer) and
 snapshots/<iteration>.glb (when options.snapshot_iterations asked for them)
 atomically, then job.json last (its ``finished`` is the
-commit point). Errors of its own are final: it zeroes the RQ job's
-``retries_left`` before re-raising, so RQ retries only a job whose worker
-died (see record_abandoned).
+commit point). It runs under worker.running.run_job_safely: errors of its
+own are final, so RQ retries only a job whose worker died (see
+record_abandoned).
 """
-import logging
-
-from rq import get_current_job
 from rq.exceptions import AbandonedJobError
 from rq.job import Job
-from rq.timeouts import JobTimeoutException
 
 from jobstore.inputs import TEMPLATE_RESULT, iteration_cap, load_job_inputs, load_job_start
-from jobstore.queue import LOST
-from jobstore.records import RESULT_FORMATS, TERMINAL
-from jobstore.sequences import cancel_parts, cancel_queued, sequence_part
-from jobstore.settings import get_settings
-from jobstore.storage import Storage, open_storage, utcnow
+from jobstore.records import RESULT_FORMATS, JobRecord
+from jobstore.sequences import sequence_part
+from jobstore.settings import Settings, get_settings
+from jobstore.storage import Storage, utcnow
+from jobstore.backends import open_storage
 from solver.io.meshes import mesh_bytes
 from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup
 from solver.options import TransferOptions
-from solver.fit.target import TargetFit, carried_ids, fit_target, output_mesh
-from solver.fit.transfer import TransferInputs, TransferResult, transfer
-from worker.progress import JobCancelled, JobLost, ProgressReporter
-
-log = logging.getLogger(__name__)
-
-
-def open_job(job_id: str):
-    """(settings, storage, current RQ job, job record) of stored job ``job_id``, for a job function."""
-    settings = get_settings()
-    storage = open_storage(settings)
-    record = storage.read_record(job_id)
-    if record is None:
-        raise RuntimeError(f"job {job_id} has no job.json in {storage.where} (does this worker use the API's "
-                           "storage settings?)")
-    return settings, storage, get_current_job(), record
+from solver.registration.target import TargetFit, carried_ids, fit_target, output_mesh
+from solver.io.inputs import TransferInputs
+from solver.solve.transfer import TransferResult, transfer
+from worker.progress import ProgressReporter
+from worker.running import fail_record, fail_sequence, open_job, run_job_safely, started
 
 
 def run_transfer(job_id: str) -> dict:
     """Run the transfer of stored job ``job_id``; returns a small summary (RQ keeps it as the job's result)."""
-    settings, storage, job, record = open_job(job_id)
-    record = storage.update_record(job_id, status="running", attempts=record.attempts + 1, started_at=utcnow(),
-                                   worker=job.worker_name, error=None)
-    if record.status in TERMINAL:  # cancelled while queued, or a late retry of a job already settled
-        return {"status": record.status}
-    reporter = ProgressReporter(job, storage, job_id, settings.progress_interval_s, record.attempts)
-    try:
-        reporter.phase("loading", iteration_cap(record))
-        with storage.inputs_folder(job_id) as folder:
-            inputs = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
-            start = load_job_start(folder, record, settings.input_limits)
-        options = TransferOptions(**record.options)
-        if inputs.other_topology:
-            reporter.phase("fitting", iteration_cap(record))
-        inputs, target_fit = fit_target(inputs, options, check=reporter.poll)  # a cancel stops the fit too
-        result = transfer(inputs, options, progress=reporter, start=start)
-        reporter.phase("writing")
-        write_results(storage, job_id, inputs, result, options, record.from_job, target_fit)
-    except JobCancelled:
-        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
-        log.info("job %s cancelled", job_id)
-        return {"status": "cancelled"}
-    except JobLost:
-        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=LOST)
-        log.warning("job %s failed: Redis lost it while it ran", job_id)
-        return {"status": "failed"}
-    except Exception as exc:
-        job.retries_left = 0  # deterministic: running it again would fail again
-        reason = (f"timed out after {settings.job_timeout_s} s (job_timeout_s)"
-                  if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
-        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=reason)
-        raise
-    record = storage.update_record(job_id, status="finished", finished_at=utcnow(), iterations=result.iterations,
+    opened = open_job(job_id)
+    return run_job_safely(started(opened, opened.record.attempts + 1), "", solve_transfer, fail_record)
+
+
+def solve_transfer(settings: Settings, storage: Storage, job: Job, record: JobRecord) -> dict:
+    """The transfer of a started job (run_transfer): its inputs loaded, the target fitted if need be, the solve,
+    its results written, then its record finished."""
+    reporter = ProgressReporter(job, storage, record.id, settings.progress_interval_s, record.attempts)
+    reporter.phase("loading", iteration_cap(record))
+    with storage.inputs_folder(record.id) as folder:
+        inputs = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        start = load_job_start(folder, record, settings.input_limits)
+    options = TransferOptions(**record.options)
+    if inputs.other_topology:
+        reporter.phase("fitting", iteration_cap(record))
+    inputs, target_fit = fit_target(inputs, options, check=reporter.poll)  # a cancel stops the fit too
+    result = transfer(inputs, options, progress=reporter, start=start)
+    reporter.phase("writing")
+    write_results(storage, record.id, inputs, result, options, record.from_job, target_fit)
+    record = storage.update_record(record.id, status="finished", finished_at=utcnow(), iterations=result.iterations,
                                    converged=result.converged)
     return {"status": record.status, "iterations": result.iterations, "converged": result.converged}
 
@@ -149,13 +121,9 @@ def record_failed_attempt(job: Job, cause: str, retried: bool) -> None:
         return
     attempt = f"attempt {record.attempts}" + (f" of {record.max_attempts}" if record.max_attempts else "")
     if part:
-        if not retried:
-            cancel_parts(job.connection, record)  # the stages after it would wait for ever
-            storage.update_record(job_id, status="failed", finished_at=utcnow(),
-                                  error=f"{job.id}: {cause}; no retries left")
-            cancel_queued(job.connection, job_id)
+        if not retried:  # the stages after it would wait for ever
+            fail_sequence(storage, job.connection, record, f"{job.id}: {cause}; no retries left")
     elif retried:
         storage.update_record(job_id, status="retrying", error=f"{attempt} stopped: {cause}; retrying")
     else:
-        storage.update_record(job_id, status="failed", finished_at=utcnow(),
-                              error=f"{attempt} stopped: {cause}; no retries left")
+        fail_record(storage, job.connection, record, f"{attempt} stopped: {cause}; no retries left")

@@ -15,7 +15,7 @@ from rq.job import Job
 from jobstore.queue import cancel_key
 from jobstore.records import ProgressMeta
 from jobstore.storage import Storage
-from solver.fit.transfer import Progress
+from solver.solve.transfer import Progress
 
 
 log = logging.getLogger(__name__)
@@ -50,41 +50,59 @@ def publish(job: Job, progress: dict, cancel_id: str) -> None:
         raise JobCancelled(cancel_id)
 
 
-class ProgressReporter:
-    """Callable passed as ``transfer(progress=...)`` for one RQ job."""
+class ThrottledProgress:
+    """A job's progress in its job.meta (publish): ``meta``, written at most every ``interval_s`` however fast the
+    solver calls; each write checks the cancel flag of stored job ``job_id`` (a part's: its sequence's)."""
+
+    def __init__(self, job: Job, job_id: str, interval_s: float, meta: dict):
+        self.job, self.job_id, self.interval_s, self.meta = job, job_id, interval_s, meta
+        self._last_flush = 0.0
+
+    def record_step(self, p) -> None:
+        """The solver's iteration ``p`` (a Progress, or a sequence's SequenceProgress) in ``meta``."""
+        self.meta.update(iteration=p.iteration, max_iterations=p.max_iterations, elapsed_s=p.elapsed,
+                         energies={k: float(v) for k, v in p.energies.items()})
+
+    def due(self) -> bool:
+        """Whether interval_s has passed since the last write."""
+        return time.monotonic() - self._last_flush >= self.interval_s
+
+    def poll(self) -> None:
+        """flush() if due: also the target fit's check between its ICP steps."""
+        if self.due():
+            self.flush()
+
+    def flush(self) -> None:
+        """Write ``meta`` to job.meta now and stop the job if a cancel was requested (see publish)."""
+        self._last_flush = time.monotonic()
+        publish(self.job, dict(self.meta), self.job_id)
+
+
+class ProgressReporter(ThrottledProgress):
+    """The one-pose job's progress, passed as ``transfer(progress=...)``: ProgressMeta's fields, and with each
+    write of an iteration the energy curves so far as a partial energy.json (the job's energy endpoint
+    serves it while it runs)."""
 
     def __init__(self, job: Job, storage: Storage, job_id: str, interval_s: float, attempt: int):
-        self.job, self.storage, self.job_id, self.interval_s = job, storage, job_id, interval_s
-        self.meta = ProgressMeta(attempt=attempt)
+        super().__init__(job, job_id, interval_s, ProgressMeta(attempt=attempt).model_dump())
+        self.storage = storage
         self.iterations: list[int] = []
         self.curves: dict[str, list[float]] = {}
-        self._last_flush = 0.0
 
     def phase(self, name: str, max_iterations: int | None = None) -> None:
         """Publish a phase change (loading, solving, writing) now."""
-        self.meta.phase = name
+        self.meta["phase"] = name
         if max_iterations is not None:
-            self.meta.max_iterations = max_iterations
+            self.meta["max_iterations"] = max_iterations
         self.flush()
 
     def __call__(self, p: Progress) -> None:
         self.iterations.append(p.iteration)
         for term, value in p.energies.items():
             self.curves.setdefault(term, []).append(float(value))
-        self.meta = self.meta.model_copy(update={"phase": "solving", "iteration": p.iteration,
-                                                 "max_iterations": p.max_iterations, "elapsed_s": p.elapsed,
-                                                 "energies": {k: float(v) for k, v in p.energies.items()}})
-        if p.iteration == p.max_iterations or time.monotonic() - self._last_flush >= self.interval_s:
+        self.meta["phase"] = "solving"
+        self.record_step(p)
+        if p.iteration == p.max_iterations or self.due():
             self.flush()
             self.storage.write_json(self.job_id, "energy.json",
                                     {"iterations": self.iterations, "terms": self.curves, "complete": False})
-
-    def poll(self) -> None:
-        """flush() at most every interval_s: the target fit's check between its ICP steps."""
-        if time.monotonic() - self._last_flush >= self.interval_s:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write the progress to job.meta and stop the solve if a cancel was requested (see publish)."""
-        self._last_flush = time.monotonic()
-        publish(self.job, self.meta.model_dump(), self.job_id)

@@ -24,8 +24,10 @@ and job.json last. So a sequence job gives what
 writing run on one worker; the solve, the last step and the measures of the
 frames run on every idle one.
 
-A part's own error fails the whole job at once (job.json ``failed``, the
-stages after it cancelled); a part whose worker died is retried by RQ like any job.
+Every part runs under worker.running.run_job_safely with the sequence's
+failure policy (fail_sequence): a part's own error fails the whole job at once
+(job.json ``failed``, the stages after it cancelled); a part whose worker died
+is retried by RQ like any job.
 """
 import io
 import json
@@ -33,16 +35,12 @@ import logging
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from typing import Callable
 
 import numpy as np
-from rq.timeouts import JobTimeoutException
 
-from jobstore.queue import LOST
-from jobstore.records import TERMINAL, JobRecord
-from jobstore.sequences import (ANIMATED_FIELD, SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB, cancel_parts,
-                                cancel_queued, load_sequence_inputs, record_chunks, stored_fit, target_file,
-                                target_fit_bytes)
+from jobstore.records import JobRecord
+from jobstore.sequences import (ANIMATED_FIELD, SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB,
+                                load_sequence_inputs, record_chunks, stored_fit, target_file, target_fit_bytes)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
@@ -53,37 +51,29 @@ from solver.io.sequences import sequence_bytes
 from solver.rig.carried_rig import source_rig_carrier
 from solver.rig.delivery import deliver, skeletal_file, solve_holds, target_rig
 from solver.sequence.metrics import frame_quality, summarise, temporal_quality
-from solver.fit.target import fit_target, output_frames
-from solver.fit.transfer import character_height, prepare_template, up_vector
-from worker.jobs import open_job, record_abandoned
-from worker.progress import JobCancelled, JobLost, publish
+from solver.registration.target import fit_target, output_frames
+from solver.units import character_height, up_vector
+from solver.solve.transfer import prepare_template
+from worker.jobs import record_abandoned
+from worker.progress import ThrottledProgress, publish
+from worker.running import Work, fail_sequence, open_job, run_job_safely, started
 
 log = logging.getLogger(__name__)
 
 
-class ChunkProgress:
-    """Progress callback of a chunk: frames done in job.meta at most every progress_interval_s; cancel checks."""
+class ChunkProgress(ThrottledProgress):
+    """Progress callback of a chunk of sequence job ``parent_id``: its frames done (service.status.sequence_status
+    sums them over the chunks), the frame and its iteration; the sequence's cancel flag stops it."""
 
     def __init__(self, job, parent_id: str, chunk_first: int, interval_s: float):
-        self.job, self.parent_id, self.first, self.interval_s = job, parent_id, chunk_first, interval_s
-        self._last = 0.0
-        self.meta = {"frames_done": 0, "frame": chunk_first, "iteration": 0, "max_iterations": 0, "elapsed_s": 0.0}
+        super().__init__(job, parent_id, interval_s, {"frames_done": 0, "frame": chunk_first, "iteration": 0,
+                                                      "max_iterations": 0, "elapsed_s": 0.0})
+        self.first = chunk_first
 
     def __call__(self, p: SequenceProgress) -> None:
-        self.meta.update(frames_done=p.done - self.first, frame=p.frame, iteration=p.iteration,
-                         max_iterations=p.max_iterations, elapsed_s=p.elapsed,
-                         energies={k: float(v) for k, v in p.energies.items()})
-        if time.monotonic() - self._last >= self.interval_s:
-            self.flush()
-
-    def poll(self) -> None:
-        """flush() at most every interval_s: the target fit's check between its ICP steps."""
-        if time.monotonic() - self._last >= self.interval_s:
-            self.flush()
-
-    def flush(self) -> None:
-        self._last = time.monotonic()
-        publish(self.job, dict(self.meta), self.parent_id)
+        self.meta.update(frames_done=p.done - self.first, frame=p.frame)
+        self.record_step(p)
+        self.poll()
 
 
 def npy_bytes(array: np.ndarray) -> bytes:
@@ -96,41 +86,20 @@ def read_npy(storage: Storage, job_id: str, name: str) -> np.ndarray:
     return np.load(io.BytesIO(storage.read_bytes(job_id, name)))
 
 
-def run_part(job_id: str, label: str, work: Callable[[Settings, Storage, object, JobRecord], dict]) -> dict:
-    """Run ``work(settings, storage, rq_job, record)``, one part of sequence job ``job_id`` (``label``: "chunk 2",
-    "smoothing", "finish 2"), timed: its result dict gets ``seconds`` and ``cpu_seconds``. A record already
-    final (failed or cancelled by another part) skips it; the part's own error fails the whole job at once."""
-    settings, storage, job, record = open_job(job_id)
-    if record.status == "queued":
-        record = storage.update_record(job_id, status="running", started_at=utcnow(), attempts=1,
-                                       worker=job.worker_name, error=None)
-    if record.status in TERMINAL:  # failed or cancelled by another part meanwhile
-        return {"status": record.status}
-    tic, cpu = time.perf_counter(), time.process_time()
-    try:
+def run_part(job_id: str, label: str, work: Work) -> dict:
+    """Run ``work``, one part of sequence job ``job_id`` (``label``: "chunk 2", "smoothing", "finish 2") under
+    run_job_safely, timed in the log; its result dict gets ``status``. The first part to run starts the job."""
+    opened = open_job(job_id)
+    if opened.record.status == "queued":
+        opened = started(opened, 1)
+
+    def timed(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+        tic, cpu = time.perf_counter(), time.process_time()
         out = work(settings, storage, job, record)
-    except JobCancelled:
-        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
-        return {"status": "cancelled"}
-    except JobLost:
-        _fail(storage, job, record, f"{label}: {LOST}")
-        return {"status": "failed"}
-    except Exception as exc:
-        job.retries_left = 0
-        reason = (f"{label} timed out after {settings.job_timeout_s} s (job_timeout_s)"
-                  if isinstance(exc, JobTimeoutException) else f"{label}: {type(exc).__name__}: {exc}")
-        _fail(storage, job, record, reason)
-        raise
-    log.info("job %s %s: %.2f s, %.2f s of CPU", job_id, label, time.perf_counter() - tic, time.process_time() - cpu)
-    return {"status": "finished", **out}
-
-
-def _fail(storage: Storage, job, record: JobRecord, reason: str) -> None:
-    """Fail sequence job ``record`` for ``reason``: the parts not started dropped first (whoever reads the job
-    failed finds them so), then the record, then the assembly (it would wait for ever)."""
-    cancel_parts(job.connection, record)
-    storage.update_record(record.id, status="failed", finished_at=utcnow(), error=reason)
-    cancel_queued(job.connection, record.id)
+        log.info("job %s %s: %.2f s, %.2f s of CPU", job_id, label, time.perf_counter() - tic,
+                 time.process_time() - cpu)
+        return {"status": "finished", **out}
+    return run_job_safely(opened, label, timed, fail_sequence)
 
 
 def _timed(tic: float, cpu: float, job) -> dict:
@@ -142,25 +111,18 @@ def _timed(tic: float, cpu: float, job) -> dict:
 def fit_sequence_target(job_id: str) -> dict:
     """Fit the template to the target of another topology of sequence job ``job_id``, once for all its chunks:
     jobstore.sequences.TARGET_FIT_FILE. The record stays queued (its first chunk starts it, as without a fit);
-    the job's status shows the ``fitting`` phase while this runs (service.status.sequence_status)."""
-    settings, storage, job, record = open_job(job_id)
-    if record.status in TERMINAL:
-        return {"status": record.status}
-    try:
-        with storage.inputs_folder(job_id) as folder:
-            inputs, _ = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
-        check = ChunkProgress(job, record.id, 0, settings.progress_interval_s).poll  # a cancel stops the fit
-        _, target_fit = fit_target(inputs, TransferOptions(**record.options), check=check)
-        storage.write_file(job_id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
-    except JobCancelled:  # the API has dropped the chunks waiting for it
-        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
-        return {"status": "cancelled"}
-    except Exception as exc:  # a FitError's message carries the fit error
-        job.retries_left = 0
-        reason = (f"target fit timed out after {settings.job_timeout_s} s (job_timeout_s)"
-                  if isinstance(exc, JobTimeoutException) else f"{type(exc).__name__}: {exc}")
-        _fail(storage, job, record, reason)
-        raise
+    the job's status shows the ``fitting`` phase while this runs (service.status.sequence_status). A target
+    the template does not fit fails the job: a FitError's message carries the fit error."""
+    return run_job_safely(open_job(job_id), "target fit", fit_once, fail_sequence)
+
+
+def fit_once(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+    """The fit of fit_sequence_target, stored; its error measures."""
+    with storage.inputs_folder(record.id) as folder:
+        inputs, _ = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+    check = ChunkProgress(job, record.id, 0, settings.progress_interval_s).poll  # a cancel stops the fit
+    _, target_fit = fit_target(inputs, TransferOptions(**record.options), check=check)
+    storage.write_file(record.id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
     return {"status": "fitted", **target_fit.fit.error}
 
 
@@ -295,95 +257,89 @@ def rig_delivery(target: tuple[bytes, str], source: tuple[bytes, str] | None, se
 
 
 def assemble(job_id: str) -> dict:
-    """Write the result of sequence job ``job_id`` (its finish jobs have all finished), then its record."""
-    settings, storage, job, record = open_job(job_id)
-    if record.status in ("cancelled", "failed", "finished"):  # finished: a retry after the chunks were removed
-        return {"status": record.status}
+    """Write the result of sequence job ``job_id`` (its finish jobs have all finished), then its record (a retry
+    after that, the chunks removed, runs nothing: run_job_safely)."""
+    return run_job_safely(open_job(job_id), "assembly", write_sequence_result, fail_sequence)
+
+
+def write_sequence_result(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
+    """The assembly's work: result files, report.json and energy.json, then the record finished and the
+    chunks' raw results discarded."""
+    job_id = record.id
 
     def phase(name: str) -> None:
         publish(job, {"phase": name}, job_id)
-    try:
-        tic, cpu = time.perf_counter(), time.process_time()
-        phase("writing")
-        inputs, frames, target_fit = sequence_inputs(settings, storage, record)
-        options = TransferOptions(**record.options)
-        plan = record_chunks(record)
-        raw, pinned, loaded = _raw_frames(storage, record)
-        solved = [s for s, _ in loaded]
-        result = np.concatenate([read_npy(storage, job_id, f"chunks/finished{c.index}.npy") for c in plan])
-        finished = [storage.read_json(job_id, f"chunks/finished{c.index}.json") for c in plan]
-        fps = record.sequence["fps"]
-        out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
-        seq = SequenceOptions(**record.sequence["options"])
-        with storage.inputs_folder(job_id) as folder:
-            target = target_file(folder, record)
-            name = record.files.get(ANIMATED_FIELD)  # a skinned source: its skeleton for a bare target
-            source = None if name is None else ((folder / "inputs" / name).read_bytes(), name)
-        holds = solve_holds(options, record.sequence["ground"], inputs.target_rest)
-        rigged = None if target is None else rig_delivery(target, source, seq, inputs, result, out_frames, out_faces,
-                                                          target_fit, holds, settings)
-        rig, delivery = rigged or (None, None)
-        if delivery is None:
-            encodings = result_encodings(out_frames, out_faces, fps, visual)
-        else:  # .glb and .usdc on the target's own skeleton, the others (and the page's GLB) its delivered frames
-            encodings = result_encodings(delivery.file_frames, out_faces, fps, visual, ("glb", "npz", "zip"))
-            storage.write_file(job_id, VERTEX_GLB, encodings["glb"])
-            for fmt in ("glb", "usdc"):
-                encodings[fmt] = skeletal_file(fmt, rig.data, rig.name, delivery, fps, visual, settings.input_limits)
-        for fmt, data in encodings.items():
-            storage.write_file(job_id, f"result.{fmt}", data)
-        per_frame = [q for f in finished for q in f["quality"]]
-        measured = result
-        if delivery is not None:  # what a viewer shows is what is measured: the frames the finish jobs measured
-            phase("measuring")
-            measured = delivery.template_frames
-            per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
-                                      inputs.segmentation.to_json(), frames.frames, measured,
-                                      with_sequence_ground(options, record.sequence["ground"]),
-                                      [q["frame"] for q in per_frame])
-        reports = [r.__dict__ for s in solved for r in s.reports]
-        warm = [r for r in reports if r["warm"]]
-        cold = [r for r in reports if not r["warm"]]
-        smoothing = storage.read_json(job_id, "chunks/smoothed.json")
-        parts = ([p for _, p in loaded] + [smoothing] + finished)
-        assembly = _timed(tic, cpu, job)
-        report = {
-            "frames": len(result), "fps": fps, "ground": record.sequence["ground"],
-            "seconds": sum(p["seconds"] for p in parts) + assembly["seconds"],
-            "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop, "worker": p["worker"],
-                        "seconds": s.seconds} for c, (s, p) in zip(plan, loaded)],
-            # every part's wall and CPU seconds and worker: what runs on one worker (smoothing, assembly) and
-            # what on all (chunks, finish)
-            "stages": {"chunks": [p for _, p in loaded], "smoothing": smoothing,
-                       "finish": [{k: v for k, v in f.items() if k != "quality"} for f in finished],
-                       "assembly": assembly},
-            "seconds_per_frame": {"cold_mean": float(np.mean([r["seconds"] for r in cold])) if cold else None,
-                                  "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
-            "per_frame": reports,
-            "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
-                        "temporal": temporal_quality(frames.frames, measured, pinned, options.up, raw)},
-            "options": record.options, "sequence_options": record.sequence["options"],
-            "target_fit": None if target_fit is None else target_fit.report(),
-            "rig": None if delivery is None else delivery.skeletal.report()}
-        if target_fit is not None:  # the job's status shows the quality: the fit error with it
-            report["quality"]["target_fit"] = target_fit.report()
-        if delivery is not None:  # and how close the target's skeleton came to the solved frames
-            report["quality"]["rig"] = {k: v for k, v in report["rig"].items() if k != "per_frame"}
-        storage.write_json(job_id, "report.json", report)
-        owned = [r for c, s in zip(plan, solved) for r in s.reports if r.frame >= c.start]  # one per frame
-        storage.write_json(job_id, "energy.json", {"iterations": [r.frame for r in owned],
-                                                   "terms": {"total": [r.final_energy for r in owned]},
-                                                   "complete": True})
-    except JobCancelled:
-        storage.update_record(job_id, status="cancelled", finished_at=utcnow())
-        return {"status": "cancelled"}
-    except JobLost:
-        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=LOST)
-        return {"status": "failed"}
-    except Exception as exc:
-        job.retries_left = 0
-        storage.update_record(job_id, status="failed", finished_at=utcnow(), error=f"{type(exc).__name__}: {exc}")
-        raise
+    tic, cpu = time.perf_counter(), time.process_time()
+    phase("writing")
+    inputs, frames, target_fit = sequence_inputs(settings, storage, record)
+    options = TransferOptions(**record.options)
+    plan = record_chunks(record)
+    raw, pinned, loaded = _raw_frames(storage, record)
+    solved = [s for s, _ in loaded]
+    result = np.concatenate([read_npy(storage, job_id, f"chunks/finished{c.index}.npy") for c in plan])
+    finished = [storage.read_json(job_id, f"chunks/finished{c.index}.json") for c in plan]
+    fps = record.sequence["fps"]
+    out_frames, out_faces, visual = output_frames(result, inputs, target_fit)
+    seq = SequenceOptions(**record.sequence["options"])
+    with storage.inputs_folder(job_id) as folder:
+        target = target_file(folder, record)
+        name = record.files.get(ANIMATED_FIELD)  # a skinned source: its skeleton for a bare target
+        source = None if name is None else ((folder / "inputs" / name).read_bytes(), name)
+    holds = solve_holds(options, record.sequence["ground"], inputs.target_rest)
+    rigged = None if target is None else rig_delivery(target, source, seq, inputs, result, out_frames, out_faces,
+                                                      target_fit, holds, settings)
+    rig, delivery = rigged or (None, None)
+    if delivery is None:
+        encodings = result_encodings(out_frames, out_faces, fps, visual)
+    else:  # .glb and .usdc on the target's own skeleton, the others (and the page's GLB) its delivered frames
+        encodings = result_encodings(delivery.file_frames, out_faces, fps, visual, ("glb", "npz", "zip"))
+        storage.write_file(job_id, VERTEX_GLB, encodings["glb"])
+        for fmt in ("glb", "usdc"):
+            encodings[fmt] = skeletal_file(fmt, rig.data, rig.name, delivery, fps, visual, settings.input_limits)
+    for fmt, data in encodings.items():
+        storage.write_file(job_id, f"result.{fmt}", data)
+    per_frame = [q for f in finished for q in f["quality"]]
+    measured = result
+    if delivery is not None:  # what a viewer shows is what is measured: the frames the finish jobs measured
+        phase("measuring")
+        measured = delivery.template_frames
+        per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
+                                  inputs.segmentation.to_json(), frames.frames, measured,
+                                  with_sequence_ground(options, record.sequence["ground"]),
+                                  [q["frame"] for q in per_frame])
+    reports = [r.__dict__ for s in solved for r in s.reports]
+    warm = [r for r in reports if r["warm"]]
+    cold = [r for r in reports if not r["warm"]]
+    smoothing = storage.read_json(job_id, "chunks/smoothed.json")
+    parts = ([p for _, p in loaded] + [smoothing] + finished)
+    assembly = _timed(tic, cpu, job)
+    report = {
+        "frames": len(result), "fps": fps, "ground": record.sequence["ground"],
+        "seconds": sum(p["seconds"] for p in parts) + assembly["seconds"],
+        "chunks": [{"index": c.index, "first": c.first, "start": c.start, "stop": c.stop, "worker": p["worker"],
+                    "seconds": s.seconds} for c, (s, p) in zip(plan, loaded)],
+        # every part's wall and CPU seconds and worker: what runs on one worker (smoothing, assembly) and
+        # what on all (chunks, finish)
+        "stages": {"chunks": [p for _, p in loaded], "smoothing": smoothing,
+                   "finish": [{k: v for k, v in f.items() if k != "quality"} for f in finished],
+                   "assembly": assembly},
+        "seconds_per_frame": {"cold_mean": float(np.mean([r["seconds"] for r in cold])) if cold else None,
+                              "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
+        "per_frame": reports,
+        "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
+                    "temporal": temporal_quality(frames.frames, measured, pinned, options.up, raw)},
+        "options": record.options, "sequence_options": record.sequence["options"],
+        "target_fit": None if target_fit is None else target_fit.report(),
+        "rig": None if delivery is None else delivery.skeletal.report()}
+    if target_fit is not None:  # the job's status shows the quality: the fit error with it
+        report["quality"]["target_fit"] = target_fit.report()
+    if delivery is not None:  # and how close the target's skeleton came to the solved frames
+        report["quality"]["rig"] = {k: v for k, v in report["rig"].items() if k != "per_frame"}
+    storage.write_json(job_id, "report.json", report)
+    owned = [r for c, s in zip(plan, solved) for r in s.reports if r.frame >= c.start]  # one per frame
+    storage.write_json(job_id, "energy.json", {"iterations": [r.frame for r in owned],
+                                               "terms": {"total": [r.final_energy for r in owned]},
+                                               "complete": True})
     record = storage.update_record(job_id, status="finished", finished_at=utcnow(),
                                    iterations=int(sum(r["iterations"] for r in reports)),
                                    converged=all(r["converged"] for r in reports))
