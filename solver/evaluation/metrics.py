@@ -16,8 +16,9 @@ the solver optimised (or failed to):
   already does it. A vertex inside an ADJACENT part counts only away from
   their shared seam (beyond the margin, on source_rest) and where source_pose
   is not already inside it: such folds (a bent knee) are part of the pose.
-- contacts: solver.terms.contact.record_contacts on source_pose with t, between
-  non-adjacent parts (adjacent parts touch at their joint's fold). A pair
+- contacts: solver.terms.contact_setup on source_pose with t, as the solver records
+  and holds them: between non-adjacent parts (adjacent parts touch at their joint's
+  fold) unless options.adjacent_contacts. A pair
   (vertex i, closest vertex j) is kept when i is within 2t of the surface
   point it touched in source_pose (the same barycentric point of the same
   face, followed into the result: the point the solver's attraction holds it
@@ -35,11 +36,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from solver.io.cases import Case, case_inputs
-from solver.terms.contact import (KEPT_FACTOR, SUNK_VERTICES, SourceContacts, checked_pairs, kept_flags,
-                                  record_contacts, seam_free_pairs)
+from solver.terms.contact import KEPT_FACTOR, SUNK_VERTICES, SourceContacts, kept_flags, seam_free_pairs
 from solver.units import character_height, ground_height, heights, up_vector
-from solver.terms.contact_groups import (ContactGroup, chosen_groups, group_summaries, held_contacts,
-                                         held_part_pairs, surface_retreat)
+from solver.terms.contact_groups import ContactGroup, group_summaries, held_part_pairs, surface_retreat
+from solver.terms.contact_setup import contact_setup
 from solver.terms.inside import DEPTH_TOLERANCE, Penetrations, find_penetrations, rest_overlaps
 from solver.options import TransferOptions
 from solver.terms.pieces import rigid_pieces
@@ -100,14 +100,14 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
     seg, F = inputs.segmentation, inputs.faces
     geo = part_geometry(F, seg, inputs.source_rest)
     ground = ground_height(inputs.source_pose, up, options.ground)
-    testable = checked_pairs(seam_free_pairs(inputs.source_rest, F, seg, geo, margin), inputs.source_pose, seg,
-                             geo, INSIDE_TEST)
-    recorded = record_contacts(inputs.source_pose, geo, testable, t, up, ground, seg.labels)
-    groups = chosen_groups(recorded, inputs.source_rest, geo, seg, F, t, options,
-                           surface_retreat(inputs.source_rest, inputs.target_rest, F, seg.labels, seg.n_parts, up))
+    found = contact_setup(inputs.source_rest, inputs.source_pose, F, seg, geo,
+                          seam_free_pairs(inputs.source_rest, F, seg, geo, margin), options, ground,
+                          surface_retreat(inputs.source_rest, inputs.target_rest, F, seg.labels, seg.n_parts, up),
+                          height, INSIDE_TEST)
+    testable, recorded, groups = found
     return MetricSetup(faces=F, labels=seg.labels, parts=seg.parts, segmentation=seg, geo=geo, testable=testable,
                        target_overlap=rest_overlaps(inputs.target_rest, geo, testable, INSIDE_TEST),
-                       source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=held_contacts(recorded, groups),
+                       source_pose=inputs.source_pose, recorded=recorded, groups=groups, contacts=found.held,
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
                        target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts),

@@ -11,6 +11,7 @@ import numpy as np
 from numba import boolean, float64, int64
 from scipy.spatial.transform import Rotation
 
+from solver.options import TransferOptions
 from solver.segmentation import Segmentation, part_motions
 from solver.part_sums import part_moments
 from solver.terms.contact import Residuals
@@ -228,25 +229,49 @@ class RotationBounds:
         self.previous[moved] = rot[moved]
 
 
-def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndarray, model: PoseModel,
-              method: str, learning_rate: float, damping: float, bounds: RotationBounds,
-              max_shift: float, deviation: np.ndarray | None = None,
-              prior: np.ndarray | None = None, translation_damping: float = 0.0) -> np.ndarray:
-    """(n_vars,) one step on the pose variables: plain gradient descent or damped Gauss-Newton.
+@dataclass(frozen=True)
+class PoseStepOptions:
+    """How a pose step is taken (TransferOptions' pose_* fields): method 'gauss-newton' or 'gradient';
+    learning_rate: the gradient step (height units); damping: the Gauss-Newton step's Levenberg damping;
+    max_shift: the largest root translation of a step (height units); translation_damping: the translation's
+    Levenberg damping relative to the rotations' (0: undamped)."""
+    method: str = "gauss-newton"
+    learning_rate: float = 0.01
+    damping: float = 0.1
+    max_shift: float = 0.02
+    translation_damping: float = 0.0
+
+    @classmethod
+    def of(cls, options: TransferOptions) -> "PoseStepOptions":
+        return cls(options.pose_step, options.pose_learning_rate, options.pose_damping, options.pose_max_shift,
+                   options.pose_translation_damping)
+
+
+@dataclass(frozen=True)
+class PosePrior:
+    """The pull of the joints back to the source's turns: deviation (r, 3) (see pose_deviation) and its
+    weights metric (3r, 3r) (see prior_metric)."""
+    deviation: np.ndarray
+    metric: np.ndarray
+
+
+def pose_step(res: Residuals, V: np.ndarray, joints: np.ndarray, model: PoseModel, bounds: RotationBounds,
+              step: PoseStepOptions, prior: PosePrior | None = None) -> np.ndarray:
+    """(n_vars,) one step on the pose variables of V (n, 3) about ``joints`` (k, 3): plain gradient descent
+    or damped Gauss-Newton (step.method).
 
     Each part's rotation is clamped to its bound in ``bounds`` (radians) and the
-    translation to ``max_shift`` (solver units), so the linearisation holds.
-    deviation (r, 3) (see pose_deviation) and prior (3r, 3r) (see prior_metric):
-    the Gauss-Newton step also lowers (d + δ)ᵀ prior (d + δ), so that a joint
-    turns away from the source's turn only as far as a contact needs it to. translation_damping: the translation's Levenberg damping
-    relative to the rotations' (0: undamped).
+    translation to step.max_shift (solver units), so the linearisation holds.
+    With a ``prior`` the Gauss-Newton step also lowers (d + δ)ᵀ P (d + δ) (d its deviation, P its metric), so
+    that a joint turns away from the source's turn only as far as a contact needs it to.
     """
-    pulled = deviation is not None and prior is not None and method == "gauss-newton"
+    labels = model.labels
+    pulled = prior is not None and step.method == "gauss-newton"
     if len(res.a) == 0 and not pulled:
         return np.zeros(model.n_vars)
     grad, J = pose_gradient(res, V, labels, joints, model)
-    if method == "gradient":
-        delta = -learning_rate * grad
+    if step.method == "gradient":
+        delta = -step.learning_rate * grad
     else:
         H = J.T @ (res.weight[:, None] * J)
         # Levenberg damping by how much of the body each rotation moves: among the rotations that
@@ -256,24 +281,24 @@ def pose_step(res: Residuals, V: np.ndarray, labels: np.ndarray, joints: np.ndar
         D = np.zeros_like(H)
         k = 3 * len(model.rotating)
         if pulled:
-            H[:k, :k] += prior
+            H[:k, :k] += prior.metric
             grad = grad.copy()
-            grad[:k] += 2.0 * prior @ deviation.ravel()
+            grad[:k] += 2.0 * prior.metric @ prior.deviation.ravel()
         D[:k, :k] = M * (np.trace(H) / max(np.trace(M), 1e-300))
         if model.translate:
             # Undamped (translation_damping 0), moving the whole body changes no joint angle, so when both
             # could lower a floating foot the step prefers it to bending a leg. Damped, a shift costs what a
             # rotation moving every vertex by as much does.
-            scale = translation_damping * len(V) * np.trace(H) / max(np.trace(M), 1e-300)
+            scale = step.translation_damping * len(V) * np.trace(H) / max(np.trace(M), 1e-300)
             D[k:, k:] = np.eye(3) * max(scale, 1e-12 * (np.trace(H) / len(H) + 1e-12))
-        delta = -np.linalg.solve(H + damping * D + 1e-12 * np.eye(len(H)), 0.5 * grad)
+        delta = -np.linalg.solve(H + step.damping * D + 1e-12 * np.eye(len(H)), 0.5 * grad)
     rot = delta[:3 * len(model.rotating)].reshape(-1, 3)
     angle = np.linalg.norm(rot, axis=1, keepdims=True)
     rot *= np.minimum(1.0, bounds.limits(rot)[:, None] / np.maximum(angle, 1e-300))
     bounds.taken(rot)
     if model.translate:
         shift = np.linalg.norm(delta[-3:])
-        delta[-3:] *= min(1.0, max_shift / max(shift, 1e-300))
+        delta[-3:] *= min(1.0, step.max_shift / max(shift, 1e-300))
     return delta
 
 

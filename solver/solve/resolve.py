@@ -9,6 +9,8 @@ harmonic interpolation of those displacements, zero on the neighbourhood's borde
 where the two surfaces meet, like soft tissue pressed together. The contact is kept (the vertex
 ends on the surface it touched) and nothing else moves.
 """
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
@@ -88,26 +90,38 @@ def harmonic_spread(adjacency: sp.csr_matrix, region: np.ndarray, seeds: np.ndar
     return D
 
 
-def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray, method: str,
-                         clearance: float, radius: float, up: np.ndarray, ground: float | None,
-                         tolerance: float = 0.0, allowed: np.ndarray | None = None,
+@dataclass(frozen=True)
+class ResolveOptions:
+    """How the last step pushes vertices out, lengths in the vertices' units: method: the inside test
+    ('winding' or 'ray'); clearance: how far beyond the surface (or above the ground) a vertex ends; radius: how
+    far from it its neighbours follow; up (3,) and ground (its height, or None): the ground; tolerance: the depth
+    (inside a part or below the ground) that counts as touching, not inside."""
+    method: str
+    clearance: float
+    radius: float
+    up: np.ndarray
+    ground: float | None
+    tolerance: float = 0.0
+
+
+def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testable: np.ndarray,
+                         settings: ResolveOptions, allowed: np.ndarray | None = None,
                          fixed: np.ndarray | None = None) -> tuple[np.ndarray, Penetrations]:
-    """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or
-    below ``ground``, moved ``clearance`` outside, its neighbours within ``radius`` following; and the
+    """(n, 3) V with every vertex inside a testable (part, vertex) pair of ``testable`` (k, n), or below the
+    ground, moved settings.clearance outside, its neighbours within settings.radius following; and the
     penetrations left at it (none unless ROUNDS did not suffice).
 
-    Lengths in V's units; method: the inside test ('winding' or 'ray'); tolerance:
-    depth (inside a part or below the ground) that counts as touching, not inside;
     allowed (k, n): depths the pairs may have (solver.terms.inside.rest_overlaps); fixed (n,) bool: vertices
     that keep their place (rigid pieces, solver.terms.pieces): what is inside one moves out of it, and the
     surface one is inside of moves back past it (yielding_surfaces).
     """
     adjacency = vertex_adjacency(F, len(V))
     for round_ in range(ROUNDS + 1):
-        pens = find_penetrations(V, geo, testable, method, allowed).deeper_than(tolerance)
-        seeds, moves = outward_displacements(V, pens, clearance, up, ground, tolerance)
+        pens = find_penetrations(V, geo, testable, settings.method, allowed).deeper_than(settings.tolerance)
+        seeds, moves = outward_displacements(V, pens, settings.clearance, settings.up, settings.ground,
+                                             settings.tolerance)
         if fixed is not None and fixed[seeds].any():
-            corners, backs = yielding_surfaces(V, pens, fixed, clearance)
+            corners, backs = yielding_surfaces(V, pens, fixed, settings.clearance)
             keep = ~fixed[seeds]
             seeds, moves = np.concatenate([seeds[keep], corners]), np.concatenate([moves[keep], backs])
             first = smallest_per_vertex(seeds, -np.linalg.norm(moves, axis=1))
@@ -115,5 +129,5 @@ def resolve_penetrations(V: np.ndarray, F: np.ndarray, geo: PartGeometry, testab
         if len(seeds) == 0 or round_ == ROUNDS:
             return V, pens
         deepest = float(np.linalg.norm(moves, axis=1).max())
-        region = neighbourhood(adjacency, V, seeds, radius + 2 * deepest)
+        region = neighbourhood(adjacency, V, seeds, settings.radius + 2 * deepest)
         V = V + harmonic_spread(adjacency, region, seeds, moves)

@@ -8,7 +8,8 @@ import pytest
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from solver.solve.transfer import pose_contacts, prepare_template
+from solver.solve.transfer import prepare_template
+from solver.terms.contact_setup import contact_setup as pose_contacts
 from solver.io.cases import case_options
 from solver.terms.arap import (apply_arap_step, constrained_step, pair_springs, rotated_spokes, spring_volume,
                                volume_constraint)

@@ -6,8 +6,9 @@ from scipy.linalg import eigh
 from solver.terms.contact import (ContactWeights, SourceContacts, checked_pairs, contact_residuals, record_contacts,
                             seam_free_pairs)
 from solver.terms.inside import empty_penetrations, find_penetrations
-from solver.solve.pose import (RotationBounds, apply_pose, displacement_metric, free_turn_prior, held_rows,
-                               pose_deviation, pose_model, pose_step, prior_metric, residual_jacobian)
+from solver.solve.pose import (PosePrior, PoseStepOptions, RotationBounds, apply_pose, displacement_metric,
+                               free_turn_prior, held_rows, pose_deviation, pose_model, pose_step, prior_metric,
+                               residual_jacobian)
 from solver.segmentation import joints, part_geometry
 from solver_cases import case, inputs
 
@@ -82,8 +83,8 @@ def test_one_step_lowers_the_contact_energy(setup, method, rate):
     c = joints(V, seg, geo)
     before = sum(res.energies(V))
     bounds = RotationBounds(len(model.rotating), 0.05, adaptive=True)
-    after = sum(res.energies(apply_pose(V, pose_step(res, V, seg.labels, c, model, method, rate or 1.0, 1e-3, bounds,
-                                                     0.005), c, model)))
+    step = PoseStepOptions(method, rate or 1.0, 1e-3, 0.005)
+    after = sum(res.energies(apply_pose(V, pose_step(res, V, c, model, bounds, step), c, model)))
     assert after < before
 
 
@@ -122,8 +123,8 @@ def test_prior_turns_a_free_joint_back(setup):
     before = pose_deviation(turned, V, _no_turns(seg), seg.labels, model, held)
     c = joints(turned, seg, geo)
     prior = prior_metric(turned, seg.labels, c, model, np.zeros(seg.n_parts, bool), 1.0, 0.0)
-    step = pose_step(none, turned, seg.labels, c, model, "gauss-newton", 1.0, 0.1,
-                     RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.005, before, prior)
+    step = pose_step(none, turned, c, model, RotationBounds(len(model.rotating), 0.05, adaptive=False),
+                     PoseStepOptions("gauss-newton", 1.0, 0.1, 0.005), PosePrior(before, prior))
     after = pose_deviation(apply_pose(turned, step, c, model), V, _no_turns(seg), seg.labels, model, held)
     assert np.linalg.norm(after[k]) < np.linalg.norm(before[k]) - 0.04
 
@@ -153,8 +154,8 @@ def test_damped_translation_shifts_the_body_less(setup):
     c = joints(V, seg, geo)
 
     def step(damping):
-        return pose_step(res, V, seg.labels, c, model, "gauss-newton", 1.0, 0.1,
-                         RotationBounds(len(model.rotating), 0.05, adaptive=False), 0.02, translation_damping=damping)
+        return pose_step(res, V, c, model, RotationBounds(len(model.rotating), 0.05, adaptive=False),
+                         PoseStepOptions("gauss-newton", 1.0, 0.1, 0.02, translation_damping=damping))
     free, damped = step(0.0), step(1.0)
     assert np.linalg.norm(free[-3:]) > 1e-4
     assert np.linalg.norm(damped[-3:]) < 0.5 * np.linalg.norm(free[-3:])

@@ -3,7 +3,7 @@ import numpy as np
 
 from solver.io.cases import case_options
 from solver.evaluation.metrics import counted_penetrations, evaluate_case, metric_setup
-from solver.solve.resolve import resolve_penetrations
+from solver.solve.resolve import ResolveOptions, resolve_penetrations
 from solver_cases import case, inputs, solved
 
 NAME = "hand_on_belly"  # the hand pressed on the belly: the iteration leaves a few vertices inside
@@ -18,8 +18,8 @@ def test_pressed_contact_is_resolved_without_losing_it():
     assert before["penetration"]["below_ground"]["vertices"] > 0
     pens, _ = counted_penetrations(pressed, setup)
     clearance, radius = 0.05 * setup.t, 2.0 * setup.t
-    V, left = resolve_penetrations(pressed, setup.faces, setup.geo, setup.testable, "winding", clearance, radius,
-                                   setup.up, setup.ground)
+    V, left = resolve_penetrations(pressed, setup.faces, setup.geo, setup.testable,
+                                   ResolveOptions("winding", clearance, radius, setup.up, setup.ground))
     assert len(left) == 0
     after = evaluate_case(case(NAME), V, options, setup)
     assert after["penetration"]["non_adjacent"]["vertices"] == 0
@@ -44,6 +44,7 @@ def test_pressed_contact_is_resolved_without_losing_it():
 def test_nothing_to_resolve_changes_nothing():
     setup = metric_setup(inputs(NAME), case_options(case(NAME)))
     V = case(NAME).meshes["target_rest"]
-    out, left = resolve_penetrations(V, setup.faces, setup.geo, setup.testable, "winding", 1e-4, 0.02, setup.up, None)
+    out, left = resolve_penetrations(V, setup.faces, setup.geo, setup.testable,
+                                     ResolveOptions("winding", 1e-4, 0.02, setup.up, None))
     assert len(left) == 0
     assert np.array_equal(out, V)
