@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from solver.io.cases import case_inputs, case_options, load_case
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -28,7 +28,7 @@ import scipy.sparse as sp
 from bench.run import _resident_kib
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.segmentation import Segmentation
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import transfer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -9,7 +9,7 @@ import sys
 
 from pydantic import ValidationError
 
-from solver.errors import InputError
+from solver.errors import InputError, field_error
 
 EXIT_INVALID = 2
 
@@ -27,10 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _one_line(exc: BaseException) -> str:
-    if isinstance(exc, ValidationError):
-        err = exc.errors()[0]
-        field = ".".join(str(x) for x in err["loc"]) or "options"
-        return f"options: {field}: {err['msg']}"
+    if isinstance(exc, ValidationError):  # the solver's options, from --options and the flags
+        exc = field_error(exc, "options", sep=": ")
     return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
 
 

@@ -6,15 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
-from cli.sequences import add_sequence_arguments, json_file, sequence_flags_given, sequence_options
-from solver.io.cases import case_inputs, load_case
+from cli.inputs import args_input_kind, flag, input_files
+from cli.sequences import add_sequence_arguments, json_file, sequence_options
 from solver.errors import InputError
-from solver.io.meshes import WRITE_FORMATS, mesh_arrays, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
+from solver.io.inputs import example_inputs, file_at, input_kind, read_inputs
+from solver.io.meshes import WRITE_FORMATS, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
+from solver.io.transfer_inputs import TransferInputs
+from solver.io.validate import check_mesh, check_same_template
 from solver.options import PRESETS, TransferOptions, preset_options
 from solver.registration.target import fit_target, output_frames, output_mesh
-from solver.io.inputs import TransferInputs, load_inputs, validate_inputs
 from solver.solve.transfer import transfer
-from solver.io.validate import check_mesh, check_same_template
 
 
 def register(sub) -> None:
@@ -46,21 +47,18 @@ def register(sub) -> None:
 
 
 def inputs_from_args(args, target: bool = True) -> TransferInputs:
-    """TransferInputs from --case or the input files. Without ``target`` (listing the source pose's contacts
-    needs no target) there is no --target-rest: source_rest stands in for it."""
+    """TransferInputs from --case (with --target-rest instead of its target) or the input files. Without
+    ``target`` (listing the source pose's contacts needs no target) there is no --target-rest: source_rest stands
+    in for it."""
     if args.case is not None:
-        if target and args.target_rest is not None:  # the case's source on a target of one's own
-            if not args.target_rest.exists():
-                raise InputError(str(args.target_rest), "no such file")
-            return case_inputs(load_case(args.case), read_trimesh(args.target_rest))
-        return case_inputs(load_case(args.case))
-    needed = ("source_rest", "source_pose", "target_rest", "segmentation") if target else \
-        ("source_rest", "source_pose", "segmentation")
-    missing = [f"--{k.replace('_', '-')}" for k in needed if getattr(args, k) is None]
-    if missing:
-        raise InputError("command line", f"missing {', '.join(missing)} (or give --case)")
-    return load_inputs(args.source_rest, args.source_pose, args.target_rest if target else args.source_rest,
-                       args.segmentation)
+        own = target and args.target_rest is not None  # the case's source on a target of one's own
+        return example_inputs(args.case, read_trimesh(file_at(args.target_rest).data) if own else None)[0]
+    leave_out = () if target else ("target_rest",)
+    files = input_files(args, leave_out)
+    if not target:
+        files["target_rest"] = files.get("source_rest")
+    input_kind([*files], spell=flag, where="command line", alternative=" (or give --case)")
+    return read_inputs(files)[0]
 
 
 def options_from_args(args, up: str | None = None) -> TransferOptions:
@@ -112,16 +110,20 @@ def is_sequence_case(path: Path | None) -> bool:
     return path is not None and (path / "sequence.npz").exists()
 
 
+def case_kind(path: Path | None) -> str | None:
+    """The kind of the bundled example folder ``path`` (solver.io.inputs.example_inputs): 'sequence' or 'pose'."""
+    return None if path is None else "sequence" if is_sequence_case(path) else "pose"
+
+
 def cmd_run(args) -> int:
-    if args.source_frames is not None or args.source_animated is not None or is_sequence_case(args.case):
+    # which flags go together: solver.io.inputs.INPUT_KINDS (--target-rest with --case: a target of one's own)
+    kind = args_input_kind(args, case_kind(args.case), "--case", ("target_rest",) if args.case else ())
+    if kind != "pose":
         if args.from_result is not None:
             raise InputError("--from-result", "re-solves one pose, not a sequence (--source-frames, "
                                               "--source-animated or a sequence --case): give --source-pose or a "
                                               "case folder")
         return cmd_run_sequence(args)
-    if sequence_flags_given(args):
-        raise InputError(", ".join(sequence_flags_given(args)), "only with --source-frames, --source-animated (or "
-                                                                "a sequence --case)")
     if args.out.suffix.lower().lstrip(".") not in WRITE_FORMATS:
         raise InputError(str(args.out), f"output must end in one of {', '.join('.' + f for f in WRITE_FORMATS)}")
     options = options_from_args(args)
@@ -156,105 +158,36 @@ def cmd_run_sequence(args) -> int:
     sequence (solver.sequence.solve) and write it animated; a target of another topology is fitted once
     (solver.registration.target) and every frame carried onto its own mesh."""
     from solver.io.sequences import WRITE_SEQUENCE_FORMATS, load_sequence_case
-    from solver.io.frames import FrameSequence
 
     if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
         raise InputError(str(args.out), "a sequence's output must end in one of "
                                         + ", ".join("." + f for f in WRITE_SEQUENCE_FORMATS))
-    given = [flag for flag, value in (("--source-frames", args.source_frames), ("--source-animated",
-                                                                                args.source_animated),
-                                      ("--case", args.case), ("--source-pose", args.source_pose)) if value is not None]
-    if len(given) > 1:
-        raise InputError("command line", f"give one of --source-frames, --source-animated, --case, --source-pose, "
-                                         f"not {' and '.join(given)}")
-    for flag in ("joint_parts", "mesh", "animation"):
-        if getattr(args, flag) is not None and args.source_animated is None:
-            raise InputError(f"--{flag.replace('_', '-')}", "only with --source-animated (a skinned file's "
-                                                            "joints, characters and animations)")
     seq = sequence_options(args)
     read = None
     case = None if args.case is None else load_sequence_case(args.case)
     options = options_from_args(args, None if case is None else case.info.get("up"))
     if case is not None:  # the case's target, or --target-rest instead of it
-        frames = FrameSequence(case.frames, case.fps, case.faces)
-        target = None if args.target_rest is None else sequence_target(args.target_rest)
-        meshes = {"source_rest": (case.source_rest, case.faces), "source_frames": (case.frames[0], case.faces),
-                  "target_rest": (case.target_rest, case.faces) if target is None else mesh_arrays(target)}
-        inputs = validate_inputs(meshes, case.segmentation, f"{case.path}/segmentation.json", target)
-    elif args.source_animated is not None:
-        inputs, frames, read = animated_files(args, seq)
+        target = None if args.target_rest is None else read_trimesh(file_at(args.target_rest).data)
+        inputs, frames = example_inputs(args.case, target)
     else:
-        inputs, frames = sequence_files(args)
+        inputs, frames = read_inputs(input_files(args), fps=seq.fps, mesh=seq.mesh, animation=seq.animation)
+        if args.source_animated is not None:
+            read = frames.read
+            print_read(args.source_animated.name, read)
     inputs, target_fit = fit_target(inputs, options)
     print_fit(target_fit)
     run_sequence(args, inputs, target_fit, frames, options, seq, read)
     return 0
 
 
-def sequence_target(path: Path):
-    """--target-rest of a sequence, read with its visual (read_trimesh)."""
-    if not path.exists():
-        raise InputError(str(path), "no such file")
-    return read_trimesh(path)
-
-
-def sequence_files(args) -> tuple[TransferInputs, object]:
-    """The inputs (frame 0 as source_pose; the target with its visual, of any topology) and the frames of
-    ``run --source-frames`` from the input files."""
-    from solver.io.sequences import check_sequence_template, read_sequence
-
-    missing = [f"--{k.replace('_', '-')}" for k in ("source_rest", "target_rest", "segmentation")
-               if getattr(args, k) is None]
-    if missing:
-        raise InputError("command line", f"missing {', '.join(missing)} (or give --case)")
-    for path in (args.source_rest, args.segmentation):
-        if not path.exists():
-            raise InputError(str(path), "no such file")
-    target = sequence_target(args.target_rest)
-    V_sr, F = read_mesh(args.source_rest)
-    check_mesh(args.source_rest.name, V_sr, F)
-    frames = read_sequence(args.source_frames)
-    check_sequence_template(frames, len(V_sr), F, args.source_frames.name)
-    names = [args.source_rest.name, args.source_frames.name, args.target_rest.name]
-    names = [name if name not in names[:k] else key
-             for k, (name, key) in enumerate(zip(names, ("source_rest", "source_frames", "target_rest")))]
-    meshes = dict(zip(names, ((V_sr, F), (frames.frames[0], F), mesh_arrays(target))))
-    return validate_inputs(meshes, args.segmentation.read_bytes(), args.segmentation.name, target), frames
-
-
-def animated_files(args, seq) -> tuple[TransferInputs, object, dict]:
-    """The inputs, the frames and what was read of ``run --source-animated``: the skinned file's bind pose and
-    skinned animation (solver.io.skinning; the SequenceOptions ``seq``'s mesh and animation), its segmentation
-    (--segmentation, --joint-parts or the skin weights'), the target from --target-rest (with its visual, of any
-    topology). Prints one line of what was read, and its warnings on stderr."""
-    from solver.io.skinning import animated_source
-
-    if args.source_rest is not None:
-        raise InputError("--source-rest", "not with --source-animated: its bind pose is the source's rest")
-    if args.target_rest is None:
-        raise InputError("command line", "missing --target-rest")
-    for path in (args.source_animated, args.target_rest, args.segmentation, args.joint_parts):
-        if path is not None and not path.exists():
-            raise InputError(str(path), "no such file")
-    name = args.source_animated.name
-    source = animated_source(
-        args.source_animated.read_bytes(), name, args.fps,
-        None if args.segmentation is None else args.segmentation.read_bytes(),
-        None if args.joint_parts is None else args.joint_parts.read_bytes(),
-        segmentation_source=args.segmentation.name if args.segmentation else "segmentation",
-        joint_parts_source=args.joint_parts.name if args.joint_parts else "joint_parts",
-        mesh=seq.mesh, animation=seq.animation)
-    read = source.read
+def print_read(name: str, read: dict) -> None:
+    """One line of what was read of a skinned --source-animated file (solver.io.skinning), its warnings on
+    stderr."""
     print(f"{name}: '{read['character']}', {len(read['meshes'])} mesh(es), {read['vertices']} vertices "
           f"({read['seam_copies_welded']} seam copies welded), {read['pieces']} piece(s), {read['joints']} joints, "
           f"parts from {read['parts_from']}, animation '{read['animation']}' ({read['frames']} frames)")
     for warning in read["warnings"]:
         print(f"shape-transfer: warning: {warning}", file=sys.stderr)
-    target = sequence_target(args.target_rest)
-    V_sr, F, frames = source.rest, source.faces, source.frames
-    meshes = {name: (V_sr, F), f"{name} frame 0": (frames.frames[0], F),
-              args.target_rest.name if args.target_rest.name != name else "target_rest": mesh_arrays(target)}
-    return validate_inputs(meshes, source.segmentation.to_json(), "segmentation", target), frames, read
 
 
 def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,

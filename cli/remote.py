@@ -12,15 +12,14 @@ from pathlib import Path
 
 import httpx
 
+from cli.inputs import args_input_kind, input_files
 from cli.sequences import add_sequence_arguments, sequence_flags_given, sequence_options
 from solver.errors import InputError
 from solver.limits import loads_json
 from solver.io.sequences import sequence_format
 
 FIELDS = ("source_rest", "source_pose", "target_rest", "segmentation")
-SEQUENCE_FIELDS = ("source_rest", "target_rest", "segmentation", "source_frames")  # --source-frames
 RECONNECT_S = 2.0  # --wait: pause before following a job again after its events stream ended with a Redis outage
-ANIMATED_FIELDS = ("target_rest", "source_animated")  # --source-animated; --segmentation, --joint-parts optional
 
 
 def register(sub) -> None:
@@ -93,10 +92,6 @@ def _unreachable(args, exc: httpx.TransportError) -> SystemExit:
     return SystemExit(f"shape-transfer: error: cannot reach the service at {args.url} ({exc})")
 
 
-def _flag(field: str) -> str:
-    return f"--{field.replace('_', '-')}"
-
-
 def submission(args) -> tuple[dict, dict]:
     """(data, files) of the POST /v1/jobs form from the arguments: one pose (--source-pose), a pose sequence
     (--source-frames and the sequence flags, sent as the ``sequence`` field), a bundled --example, or a re-solve
@@ -111,48 +106,17 @@ def submission(args) -> tuple[dict, dict]:
     if args.fit_tolerance is not None:
         options["fit_max_fraction"] = args.fit_tolerance
     data = {"options": json.dumps(options)}
-    flags = sequence_flags_given(args)
-    given = [_flag(f) for f in (*FIELDS, "source_frames", "source_animated") if getattr(args, f) is not None]
-    if args.from_job:
-        others = given + flags + (["--example"] if args.example else [])
-        if others:
-            raise InputError("--from-job", f"reuses that job's inputs: give no {', '.join(others)} with it")
+    # which flags go together: solver.io.inputs.INPUT_KINDS (the service tells an example's kind)
+    kind = args_input_kind(args, "any" if args.example else None, "--example", from_job=bool(args.from_job))
+    if kind == "from_job":
         return {**data, "from_job": args.from_job}, {}
-    animated = args.source_animated is not None
-    if flags and args.source_frames is None and not animated and args.example is None:
-        raise InputError(", ".join(flags), "only with --source-frames, --source-animated (or a sequence --example)")
-    for flag in ("joint_parts", "mesh", "animation"):
-        if getattr(args, flag) is not None and not animated:
-            raise InputError(f"--{flag.replace('_', '-')}", "only with --source-animated (a skinned file's "
-                                                            "joints, characters and animations)")
-    if flags:
+    if sequence_flags_given(args):
         data["sequence"] = json.dumps(sequence_options(args).model_dump(mode="json", exclude_unset=True))
     if args.example:
-        if given:
-            raise InputError("command line", f"give --example or the files ({', '.join(given)}), not both")
         return {**data, "example": args.example}, {}
-    if args.source_frames is not None and args.source_pose is not None:
-        raise InputError("command line", "give --source-frames (a sequence) or --source-pose (one pose), not both")
-    if animated:
-        clash = [_flag(f) for f in ("source_rest", "source_pose", "source_frames") if getattr(args, f) is not None]
-        if clash:
-            raise InputError("command line", f"give --source-animated or {', '.join(clash)}, not both: its bind pose "
-                                             "is the source's rest and its animation the frames")
-    fields = ANIMATED_FIELDS if animated else FIELDS if args.source_frames is None else SEQUENCE_FIELDS
-    missing = [_flag(f) for f in fields if getattr(args, f) is None]
-    if missing:
-        raise InputError("command line", f"missing {', '.join(missing)} (or give --example)")
-    if animated:
-        fields += tuple(f for f in ("segmentation", "joint_parts") if getattr(args, f) is not None)
-    files = {}
-    for field in fields:
-        path = getattr(args, field)
-        if not path.exists():
-            raise InputError(str(path), "no such file")
-        files[field] = (path.name, path.read_bytes())
     if args.source_frames is not None:
         sequence_format(str(args.source_frames))  # refuse .txt before uploading
-    return data, files
+    return data, {field: (file.name, file.read_bytes()) for field, file in input_files(args).items()}
 
 
 def follow(http: httpx.Client, job: dict, quiet: bool) -> dict:

@@ -6,12 +6,11 @@ first, then the flags over it. An invalid value is an InputError naming the
 flag (``--cutoff: Input should be greater than 0``) or, for a value from the
 file, the file and the option.
 """
-import json
 from pathlib import Path
 
 from pydantic import ValidationError
 
-from solver.errors import InputError
+from solver.errors import InputError, field_error
 from solver.limits import loads_json
 from solver.sequence.solve import SequenceOptions
 
@@ -85,8 +84,6 @@ def sequence_flags_given(args) -> list[str]:
         given.append("--no-filter")
     if args.sequence_options is not None:
         given.append("--sequence-options")
-    if args.joint_parts is not None:
-        given.append("--joint-parts")
     return given
 
 
@@ -105,9 +102,4 @@ def sequence_options(args) -> SequenceOptions:
     try:
         return SequenceOptions(**values)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        field = ".".join(str(x) for x in err["loc"])
-        if field in flags:
-            raise InputError(flags[field], err["msg"]) from None
-        raise InputError(f"{args.sequence_options}: {field}" if field else str(args.sequence_options),
-                         err["msg"]) from None
+        raise field_error(exc, str(args.sequence_options), flags, sep=": ") from None

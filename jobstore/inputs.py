@@ -1,9 +1,9 @@
 """A job's inputs as the solver sees them: stored uploads or a bundled example, its options (and the
 iteration cap they set), and the start of a re-solve (from_job: the earlier job's result).
 
-The API calls these before queueing (so a bad upload is refused with the
-solver's own reason) and the worker calls them again to run the job; every
-InputError they raise names a form field (``source_pose``, ``segmentation``,
+The API calls these before queueing (so a bad upload, or a contact group the pose does not have, is refused
+with the solver's own reason: the API itself runs no geometry) and the worker calls them again to run the job;
+every InputError they raise names a form field (``source_pose``, ``segmentation``,
 ``example``, ``options.max_iterations``) as its ``source``.
 """
 import json
@@ -13,15 +13,18 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from solver.io.cases import case_inputs, load_case
-from solver.errors import InputError
-from solver.io.meshes import mesh_arrays, mesh_bytes, read_mesh, read_trimesh
-from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
+from solver.io.cases import load_case
+from solver.errors import InputError, field_error
+from solver.io.frames import FrameSequence
+from solver.io.inputs import FILE_FIELDS, InputFile, example_inputs, input_kind, read_inputs  # noqa: F401 (FILE_FIELDS, input_kind: the API's too)
+from solver.io.meshes import mesh_bytes, read_mesh, read_trimesh
+from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json
 from solver.options import TransferOptions, preset_options
 from solver.io.sequences import load_sequence_case
-from solver.io.inputs import TransferInputs, validate_inputs
+from solver.io.transfer_inputs import TransferInputs
+from solver.solve.transfer import list_contact_groups
 
-from jobstore.records import MESH_FIELDS, JobRecord
+from jobstore.records import JobRecord
 
 _EXAMPLE_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
 # a from_job job's copy of the earlier job's result, in its inputs/: the vertices it starts from
@@ -72,9 +75,7 @@ def resolve_options(options_json: str | None, defaults: dict | None = None) -> T
     try:
         return preset_options(preset, **values)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"])
-        raise InputError(f"options.{where}" if where else "options", err["msg"]) from None
+        raise field_error(exc, "options") from None
     except (ValueError, TypeError) as exc:
         raise InputError("options.preset", str(exc)) from None
 
@@ -112,25 +113,34 @@ def load_job_start(folder: Path, record: JobRecord, limits: InputLimits = DEFAUL
     return read_mesh(folder / "inputs" / START_FILE, limits=limits)[0]
 
 
-def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path,
-                    limits: InputLimits = DEFAULT_LIMITS) -> TransferInputs:
-    """Read and validate the inputs of the job stored in ``folder`` (its inputs/ or its example); ``limits``:
-    the deployment's (Settings.input_limits), checked before each file is parsed."""
+def job_files(folder: Path, record: JobRecord) -> dict[str, InputFile]:
+    """The uploaded files of the job stored in ``folder`` (its inputs/), each named in errors by its form field.
+    Their bytes, never their paths: an uploaded OBJ's material library is not looked for beside it."""
+    return {field: InputFile((folder / "inputs" / name).read_bytes(), name, field)
+            for field, name in record.files.items()}
+
+
+def load_job_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS,
+                    fps: float | None = None) -> tuple[TransferInputs, FrameSequence | None]:
+    """(inputs, frames) of the job stored in ``folder``, read and validated (solver.io.inputs.read_inputs: frames
+    None for a one-pose job), or of its bundled example; ``limits``: the deployment's (Settings.input_limits),
+    checked before each file is decoded. ``fps``: the rate a source_animated file is sampled at (default: the
+    record's sequence options' fps, else its keyframes); its sequence options' mesh and animation choose what of
+    it is read. A target of another topology has target_rest None and its own mesh in ``target``: fit it with
+    solver.registration.target.fit_target, or read a sequence job's stored fit (jobstore.sequences.stored_fit)."""
     if record.example is not None:
-        return case_inputs(load_case(example_dir(examples_dir, record.example)))
-    meshes, target = {}, None
-    for field in MESH_FIELDS:
-        name = record.files[field]
-        try:
-            if field == "target_rest":  # with its visual: a textured target's result keeps its texture
-                target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
-                meshes[field] = mesh_arrays(target)
-            else:
-                meshes[field] = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
-        except InputError as exc:
-            raise renamed(exc, field) from None
-    segmentation = (folder / "inputs" / record.files["segmentation"]).read_bytes()
-    return validate_inputs(meshes, segmentation, "segmentation", target)
+        return example_inputs(example_dir(examples_dir, record.example))
+    chosen = (record.sequence or {}).get("options") or {}
+    return read_inputs(job_files(folder, record), limits, fps if fps is not None else chosen.get("fps"),
+                       chosen.get("mesh"), chosen.get("animation"))
+
+
+def listed_contact_groups(folder: Path, record: JobRecord, examples_dir: Path, options: TransferOptions,
+                          limits: InputLimits = DEFAULT_LIMITS) -> list[dict]:
+    """The contact groups of the stored one-pose job's source pose (solver.solve.transfer.list_contact_groups,
+    each with its vertex_ids) under ``options``: what the API answers before the result has its own."""
+    inputs, _ = load_job_inputs(folder, record, examples_dir, limits)
+    return list_contact_groups(inputs, options, vertex_ids=True)
 
 
 def input_mesh_glb(folder: Path, record: JobRecord, examples_dir: Path, field: str,

@@ -41,19 +41,16 @@ from pydantic import ValidationError
 from rq import Callback, Retry
 from rq.job import Dependency, Job
 
-from solver.errors import InputError
+from solver.errors import InputError, field_error
 from solver.registration.carry import CarryMap
 from solver.registration.template_fit import TemplateFit
 from solver.registration.target import TargetFit, own_pieces
-from solver.io.inputs import TransferInputs, validate_inputs
-from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
+from solver.io.transfer_inputs import TransferInputs
 from solver.sequence.solve import Chunk, SequenceOptions, chunk_plan, sequence_ground
-from solver.io.frames import FrameSequence
-from solver.io.sequences import animated_glb, check_sequence_template, load_sequence_case, read_sequence
-from solver.io.validate import check_mesh
+from solver.io.sequences import animated_glb
 from solver.limits import DEFAULT_LIMITS, InputLimits, loads_json, renamed
 
-from jobstore.inputs import example_dir
+from jobstore.inputs import load_job_inputs
 from jobstore.queue import cancel_queued
 from jobstore.records import JobRecord
 
@@ -61,8 +58,6 @@ FRAMES_FIELD = "source_frames"
 ANIMATED_FIELD = "source_animated"
 JOINT_PARTS_FIELD = "joint_parts"
 SEQUENCE_TEXT = "sequence"
-SEQUENCE_FILE_FIELDS = ("source_rest", "target_rest", "segmentation", FRAMES_FIELD)
-ANIMATED_FILE_FIELDS = ("target_rest", ANIMATED_FIELD)  # segmentation, joint_parts optional
 CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
 SMOOTH_FUNCTION = "worker.sequence_jobs.smooth"
 FINISH_FUNCTION = "worker.sequence_jobs.finish"
@@ -123,68 +118,7 @@ def resolve_sequence_options(text: str | None) -> SequenceOptions:
     try:
         return SequenceOptions(**values)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        where = ".".join(str(x) for x in err["loc"])
-        raise InputError(f"{SEQUENCE_TEXT}.{where}" if where else SEQUENCE_TEXT, err["msg"]) from None
-
-
-def load_sequence_inputs(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS,
-                         fps: float | None = None) -> tuple[TransferInputs, FrameSequence]:
-    """(inputs, frames) of a stored sequence job: its inputs/, validated (TransferInputs with frame 0 as
-    source_pose; a target of another topology has target_rest None and its own mesh in ``target``: fit it with
-    solver.registration.target.fit_target, or read the job's stored fit, stored_fit), or its bundled sequence example
-    (examples/sequences/<name>/, made consistent by tools/make_sequences.py). ``limits``: the deployment's
-    (Settings.input_limits), checked before each file is decoded. ``fps``: the rate a source_animated file is
-    sampled at (default: the record's sequence options' fps, else its keyframes)."""
-    if record.example is not None:
-        case = load_sequence_case(example_dir(examples_dir, record.example))
-        meshes = {"source_rest": (case.source_rest, case.faces), "source_frames": (case.frames[0], case.faces),
-                  "target_rest": (case.target_rest, case.faces)}
-        return (validate_inputs(meshes, case.segmentation, "example"),
-                FrameSequence(case.frames, case.fps, case.faces))
-    if ANIMATED_FIELD in record.files:
-        animated = _animated_source(folder, record, limits, fps)
-        V_sr, F, frames = animated.rest, animated.faces, animated.frames
-        segmentation, source = animated.segmentation.to_json(), ANIMATED_FIELD
-    else:
-        name = record.files["source_rest"]
-        try:
-            V_sr, F = read_mesh((folder / "inputs" / name).read_bytes(), name, limits)
-        except InputError as exc:
-            raise renamed(exc, "source_rest") from None
-        check_mesh("source_rest", V_sr, F)
-        name = record.files[FRAMES_FIELD]
-        try:
-            frames = read_sequence((folder / "inputs" / name).read_bytes(), name, limits)
-            check_sequence_template(frames, len(V_sr), F, name)
-        except InputError as exc:
-            raise renamed(exc, FRAMES_FIELD) from None
-        segmentation, source = (folder / "inputs" / record.files["segmentation"]).read_bytes(), "source_rest"
-    name = record.files["target_rest"]
-    try:  # with its visual: a textured target's result keeps its texture
-        target = read_trimesh((folder / "inputs" / name).read_bytes(), name, limits)
-    except InputError as exc:
-        raise renamed(exc, "target_rest") from None
-    meshes = {source: (V_sr, F), f"{FRAMES_FIELD} frame 0": (frames.frames[0], F),
-              "target_rest": mesh_arrays(target)}
-    return validate_inputs(meshes, segmentation, "segmentation", target), frames
-
-
-def _animated_source(folder: Path, record: JobRecord, limits: InputLimits, fps: float | None):
-    """The source_animated job's skinned file as the solver takes it (solver.io.skinning.animated_source), at
-    ``fps`` or its sequence options' (fps, mesh, animation)."""
-    from solver.io.skinning import animated_source
-    chosen = (record.sequence or {}).get("options") or {}
-    inputs = folder / "inputs"
-    name = record.files[ANIMATED_FIELD]
-    optional = {f: (inputs / record.files[f]).read_bytes() if f in record.files else None
-                for f in ("segmentation", JOINT_PARTS_FIELD)}
-    try:
-        return animated_source((inputs / name).read_bytes(), name, fps if fps is not None else chosen.get("fps"),
-                               optional["segmentation"], optional[JOINT_PARTS_FIELD], limits,
-                               mesh=chosen.get("mesh"), animation=chosen.get("animation"))
-    except InputError as exc:
-        raise (renamed(exc, ANIMATED_FIELD) if exc.source == name else exc) from None
+        raise field_error(exc, SEQUENCE_TEXT) from None
 
 
 def target_fit_bytes(target_fit: TargetFit) -> bytes:
@@ -199,7 +133,7 @@ def target_fit_bytes(target_fit: TargetFit) -> bytes:
 
 
 def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, TargetFit | None]:
-    """fit_target's answer for a stored sequence job's ``inputs`` (load_sequence_inputs) from the fit its fit
+    """fit_target's answer for a stored sequence job's ``inputs`` (jobstore.inputs.load_job_inputs) from the fit its fit
     job stored in ``folder`` (TARGET_FIT_FILE); inputs of a target on the template come back as they are."""
     if not inputs.other_topology:
         return inputs, None
@@ -213,35 +147,21 @@ def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, Ta
 def source_frames_glb(folder: Path, record: JobRecord, examples_dir: Path, limits: InputLimits = DEFAULT_LIMITS) -> bytes:
     """The source frames of a stored sequence job as an animated GLB (frame 0 the base, frame k morph target k-1,
     at the job's fps: what result.glb is for the result), for a viewer to play the two in step."""
-    inputs, frames = load_sequence_inputs(folder, record, examples_dir, limits)
+    inputs, frames = load_job_inputs(folder, record, examples_dir, limits)
     return animated_glb(frames.frames, inputs.faces, record.sequence["fps"])
 
 
 def sequence_record(job_id: str, staging: Path, form, owner, options, created_at, examples_dir: Path,
                     example: str | None = None, limits: InputLimits = DEFAULT_LIMITS) -> JobRecord:
-    """The validated JobRecord of a sequence submission, uploaded or ``example`` (a bundled sequence's name);
-    InputError naming the field otherwise."""
-    if "source_pose" in form.files:
-        raise InputError("source_pose", "give source_frames (a sequence) or source_pose (one pose), not both")
-    animated = ANIMATED_FIELD in form.files
-    if animated:
-        clash = [f for f in ("source_rest", FRAMES_FIELD) if f in form.files]
-        if clash:
-            raise InputError(clash[0], f"not with {ANIMATED_FIELD}: its bind pose is the source's rest and its "
-                                       "animation the frames")
-    elif JOINT_PARTS_FIELD in form.files:
-        raise InputError(JOINT_PARTS_FIELD, f"only with {ANIMATED_FIELD} (it groups a skin's joints into parts)")
-    fields = ANIMATED_FILE_FIELDS if animated else SEQUENCE_FILE_FIELDS
-    missing = [f for f in fields if f not in form.files] if example is None else []
-    if missing:
-        raise InputError(missing[0], f"missing file field(s): {', '.join(missing)}")
+    """The validated JobRecord of a sequence submission (its files of one solver.io.inputs.INPUT_KINDS kind, or
+    ``example``, a bundled sequence's name); InputError naming the field otherwise."""
     seq = resolve_sequence_options(form.text.get(SEQUENCE_TEXT))
     record = JobRecord(id=job_id, owner=owner, created_at=created_at, example=example, files=form.files,
                        uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"),
                        kind="sequence", sequence={"options": seq.model_dump(mode="json")})  # read as the job will
     if seq.rig_out == "skeletal":  # refused now, not after the solve
         check_rig_target(staging, record, limits)
-    inputs, frames = load_sequence_inputs(staging, record, examples_dir, limits, seq.fps)
+    inputs, frames = load_job_inputs(staging, record, examples_dir, limits, seq.fps)
     ground = sequence_ground(frames.frames, options)
     fps = float(seq.fps or frames.fps or 30.0)
     plan = chunk_plan(len(frames.frames), seq)

@@ -5,7 +5,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import compile_path
 
-from solver.errors import InputError
+from solver.errors import InputError, field_error
 from solver.limits import LimitError
 
 from service.schemas import ErrorDetail, ErrorResponse
@@ -58,10 +58,8 @@ def install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def _validation_error(request: Request, exc: RequestValidationError):
-        err = exc.errors()[0]
-        loc = [str(x) for x in err.get("loc", ()) if x not in ("query", "path", "body", "header")]
-        detail = ErrorDetail(code="invalid_input", field=".".join(loc) or None,
-                             reason=err.get("msg", "invalid request"))
+        error = field_error(exc, skip=("query", "path", "body", "header"))
+        detail = ErrorDetail(code="invalid_input", field=error.source or None, reason=error.reason)
         return error_response(422, detail)
 
 

@@ -15,15 +15,13 @@ from starlette.requests import Request
 
 from solver.errors import InputError
 from solver.options import TransferOptions
-from solver.io.inputs import TransferInputs
-from solver.solve.transfer import list_contact_groups
 
 from jobstore.index import JobIndex
-from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find_example, input_mesh_glb,
-                             load_job_inputs, rerun_defaults, resolve_options)
+from jobstore.inputs import (START_FILE, TEMPLATE_RESULT, example_defaults, find_example, input_kind, input_mesh_glb,
+                             listed_contact_groups, rerun_defaults, resolve_options)
 from jobstore.queue import JobQueue
-from jobstore.records import FILE_FIELDS, RESULT_FORMATS, TERMINAL, JobRecord
-from jobstore.sequences import (ANIMATED_FIELD, FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, VERTEX_GLB, cancel_parts, enqueue_sequence,
+from jobstore.records import RESULT_FORMATS, TERMINAL, JobRecord
+from jobstore.sequences import (FRAMES_FIELD, SEQUENCE_RESULT_FORMATS, VERTEX_GLB, cancel_parts, enqueue_sequence,
                                 sequence_record, source_frames_glb)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
@@ -70,32 +68,23 @@ class Jobs:
         return self._status(record)
 
     def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
-        examples_dir = self.settings.examples_dir
-        if form.text.get("from_job"):
-            return self._rerun_record(job_id, staging, form, owner)
+        examples_dir, limits = self.settings.examples_dir, self.settings.input_limits
         example = form.text.get("example") or None
-        if example is not None and form.files:
-            raise ApiError(422, "give either the files or an example, not both", field="example")
         try:
-            if example:
-                kind = find_example(examples_dir, example)[0]  # a bundled case or a bundled sequence
-            else:
-                kind = "sequence" if FRAMES_FIELD in form.files or ANIMATED_FIELD in form.files else "pose"
-            if kind == "pose" and form.text.get("sequence"):
-                raise InputError("sequence", "sequence options need a source_frames file or a sequence example")
-            missing = [f for f in FILE_FIELDS if f not in form.files] if kind == "pose" and not example else []
-            if missing:
-                raise InputError(missing[0], f"missing file field(s): {', '.join(missing)} (or give example=<name>)")
-            defaults = example_defaults(examples_dir, example) if example else {}
-            options = resolve_options(form.text.get("options"), defaults)
-            if kind == "sequence":
-                return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example,
-                                       self.settings.input_limits)
+            # which fields go together: solver.io.inputs.INPUT_KINDS (a bundled example's kind from its folder)
+            example_kind = None if example is None else "any" if form.files or form.text.get("from_job") else \
+                find_example(examples_dir, example)[0]
+            kind = input_kind(form.files, example_kind, [f for f in ("sequence",) if form.text.get(f)],
+                              from_job=bool(form.text.get("from_job")), alternative=" (or give example=<name>)")
+            if kind == "from_job":
+                return self._rerun_record(job_id, staging, form, owner)
+            options = resolve_options(form.text.get("options"), example_defaults(examples_dir, example) if example
+                                      else {})
+            if kind != "pose":
+                return sequence_record(job_id, staging, form, owner, options, utcnow(), examples_dir, example, limits)
             record = JobRecord(id=job_id, owner=owner, created_at=utcnow(), example=example, files=form.files,
                                uploaded_names=form.uploaded_names, options=options.model_dump(mode="json"))
-            self._store_contact_groups(staging, record,
-                                       load_job_inputs(staging, record, examples_dir, self.settings.input_limits),
-                                       options)
+            self._store_contact_groups(staging, record, options)
         except InputError as exc:
             raise ApiError.from_input_error(exc, form.uploaded_names) from None
         return record
@@ -105,10 +94,6 @@ class Jobs:
         ``staging``, so either job's folder can go without breaking the other), its options with the form's
         over them, and its result as the start (inputs/START_FILE)."""
         from_job = form.text["from_job"]
-        if form.files or form.text.get("example") or form.text.get("sequence"):
-            given = [*form.files, *(f for f in ("example", "sequence") if form.text.get(f))]
-            raise ApiError(422, f"from_job reuses that job's inputs: give no {', '.join(given)} with it",
-                           field="from_job")
         earlier = self.record(from_job, owner, field="from_job")
         if earlier.kind == "sequence":
             raise ApiError(422, f"job '{from_job}' is a sequence job: only one-pose jobs are re-solved from a result",
@@ -128,21 +113,19 @@ class Jobs:
                                files=earlier.files, uploaded_names=earlier.uploaded_names,
                                options=options.model_dump(mode="json"), from_job=from_job)
             # the inputs again: the example may have been removed since, and the groups follow the new options
-            self._store_contact_groups(staging, record, load_job_inputs(staging, record, self.settings.examples_dir,
-                                                                        self.settings.input_limits),
-                                       options)
+            self._store_contact_groups(staging, record, options)
         except InputError as exc:
             raise ApiError.from_input_error(exc, earlier.uploaded_names) from None
         return record
 
-    def _store_contact_groups(self, staging: Path, record: JobRecord, inputs: TransferInputs,
-                              options: TransferOptions) -> None:
-        """List the source pose's contact groups with the job's options (what GET .../contacts answers until
-        the result has its own), each with its vertex_ids, into the staging folder;
-        InputError('options.contacts.drop'/'.keep') for a group or part pair the pose does not have, so that
+    def _store_contact_groups(self, staging: Path, record: JobRecord, options: TransferOptions) -> None:
+        """The source pose's contact groups with the job's options (what GET .../contacts answers until the result
+        has its own), each with its vertex_ids, into the staging folder; InputError for an input the solver
+        refuses, or 'options.contacts.drop'/'.keep' for a group or part pair the pose does not have, so that
         nothing is queued."""
-        self.storage.write_json(record.id, "contacts.json", list_contact_groups(inputs, options, vertex_ids=True),
-                                folder=staging)
+        groups = listed_contact_groups(staging, record, self.settings.examples_dir, options,
+                                       self.settings.input_limits)
+        self.storage.write_json(record.id, "contacts.json", groups, folder=staging)
 
     # -- read -----------------------------------------------------------------
     def record(self, job_id: str, owner: str | None, field: str | None = None) -> JobRecord:

@@ -9,7 +9,7 @@ from typing import Literal
 from pydantic import BaseModel, Field
 
 from jobstore.records import JobKind, JobStatusName
-from solver.terms.contact_groups import ContactKind
+from solver.options import ContactKind
 
 
 

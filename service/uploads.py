@@ -16,13 +16,13 @@ from urllib.parse import parse_qsl
 from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
-from jobstore.records import FILE_FIELDS
+from jobstore.inputs import FILE_FIELDS
 from jobstore.settings import Settings
 from service.errors import ApiError
 
+# the file fields are every kind of inputs' (solver.io.inputs.INPUT_KINDS), the text fields the options and the
+# other ways of giving inputs
 TEXT_FIELDS = ("options", "example", "sequence", "from_job")
-# a pose sequence instead of source_pose, a skinned animated source and its joint -> part map (jobstore.sequences)
-UPLOAD_FIELDS = (*FILE_FIELDS, "source_frames", "source_animated", "joint_parts")
 
 
 def printable(name: str) -> str:
@@ -79,13 +79,13 @@ class _FormSink:
         _, params = parse_options_header(self._headers.get(b"content-disposition", b""))
         name = params.get(b"name", b"").decode("utf-8", "replace")
         filename = params.get(b"filename")
-        if name not in UPLOAD_FIELDS and name not in TEXT_FIELDS:
-            raise ApiError(400, f"unknown form field '{name}' (expected {', '.join(UPLOAD_FIELDS + TEXT_FIELDS)})",
+        if name not in FILE_FIELDS and name not in TEXT_FIELDS:
+            raise ApiError(400, f"unknown form field '{name}' (expected {', '.join(FILE_FIELDS + TEXT_FIELDS)})",
                            field=name or None)
         if name in self.form.files or name in self.form.text:
             raise ApiError(400, f"form field '{name}' given twice", field=name)
         self._name, self._size = name, 0
-        if name in UPLOAD_FIELDS:
+        if name in FILE_FIELDS:
             if filename is None:
                 raise ApiError(422, "must be a file upload (a part with a filename)", field=name)
             client_name = printable(Path(filename.decode("utf-8", "replace").replace("\\", "/")).name) or name

@@ -14,6 +14,9 @@ PresetName = Literal["default", "paper"]
 
 MAX_SNAPSHOTS = 32  # a 300-entry list wrote 145 MB of snapshots for one job
 
+# what made a contact group: the pose, the two bodies' shapes (already touching at rest), or the ground
+ContactKind = Literal["pose", "morphology", "ground"]
+
 
 class ContactChoice(BaseModel):
     """Contact groups (solver.terms.contact_groups) to drop or keep, by id ("belly~hand_l:0") or part pair

@@ -24,7 +24,7 @@ from solver.evaluation.highlights import highlights
 from solver.evaluation.metrics import measure, metric_setup
 from solver.options import TransferOptions
 from solver.registration.target import TargetFit, carried_ids, fit_target, output_mesh
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import TransferResult, transfer
 from worker.progress import ProgressReporter
 from worker.running import fail_record, fail_sequence, open_job, run_job_safely, started
@@ -42,7 +42,7 @@ def solve_transfer(settings: Settings, storage: Storage, job: Job, record: JobRe
     reporter = ProgressReporter(job, storage, record.id, settings.progress_interval_s, record.attempts)
     reporter.phase("loading", iteration_cap(record))
     with storage.inputs_folder(record.id) as folder:
-        inputs = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        inputs, _ = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
         start = load_job_start(folder, record, settings.input_limits)
     options = TransferOptions(**record.options)
     if inputs.other_topology:

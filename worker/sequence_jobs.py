@@ -38,9 +38,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from jobstore.inputs import load_job_inputs
 from jobstore.records import JobRecord
 from jobstore.sequences import (ANIMATED_FIELD, SEQUENCE_RESULT_FORMATS, TARGET_FIT_FILE, VERTEX_GLB,
-                                load_sequence_inputs, record_chunks, stored_fit, target_file, target_fit_bytes)
+                                record_chunks, stored_fit, target_file, target_fit_bytes)
 from jobstore.settings import Settings
 from jobstore.storage import Storage, utcnow
 from solver.options import TransferOptions
@@ -119,7 +120,7 @@ def fit_sequence_target(job_id: str) -> dict:
 def fit_once(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
     """The fit of fit_sequence_target, stored; its error measures."""
     with storage.inputs_folder(record.id) as folder:
-        inputs, _ = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        inputs, _ = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
     check = ChunkProgress(job, record.id, 0, settings.progress_interval_s).poll  # a cancel stops the fit
     _, target_fit = fit_target(inputs, TransferOptions(**record.options), check=check)
     storage.write_file(record.id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
@@ -127,10 +128,10 @@ def fit_once(settings: Settings, storage: Storage, job, record: JobRecord) -> di
 
 
 def sequence_inputs(settings: Settings, storage: Storage, record: JobRecord):
-    """(inputs, frames, target_fit) of a stored sequence job: load_sequence_inputs with the fit its fit job
+    """(inputs, frames, target_fit) of a stored sequence job: load_job_inputs with the fit its fit job
     stored (stored_fit; target_fit None for a target on the template)."""
     with storage.inputs_folder(record.id) as folder:
-        inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        inputs, frames = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
         inputs, target_fit = stored_fit(folder, inputs)
     return inputs, frames, target_fit
 
@@ -190,7 +191,7 @@ def smooth(job_id: str) -> dict:
         tic, cpu = time.perf_counter(), time.process_time()
         publish(job, {"phase": "writing"}, job_id)
         with storage.inputs_folder(job_id) as folder:  # no fit needed: the source's frames and height
-            inputs, frames = load_sequence_inputs(folder, record, settings.examples_dir, settings.input_limits)
+            inputs, frames = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
         options = TransferOptions(**record.options)
         raw, pinned, _ = _raw_frames(storage, record)
         # the lock radius of solver.sequence.solve.finish_frames: a fraction of the template's scale

@@ -45,7 +45,7 @@ from solver.options import TransferOptions
 from solver.terms.pieces import rigid_pieces
 from solver.segmentation import PartGeometry, Segmentation, part_geometry, part_motions
 from solver.mesh import edge_lengths
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.terms.volume import part_volumes
 
 INSIDE_TEST = "winding"

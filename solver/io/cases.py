@@ -17,7 +17,7 @@ import trimesh
 
 from solver.errors import InputError
 from solver.options import TransferOptions, preset_options
-from solver.io.inputs import TransferInputs, validate_inputs
+from solver.io.transfer_inputs import TransferInputs, validate_inputs
 from solver.io.meshes import mesh_arrays
 
 MESH_KEYS = ("source_rest", "source_pose", "target_rest", "target_pose_naive")

@@ -15,7 +15,7 @@ from solver.errors import InputError
 from solver.registration.carry import CarryMap, carried, carry_map
 from solver.terms.pieces import mesh_pieces, place_rigidly
 from solver.registration.template_fit import TemplateFit, fit_template, part_fit_errors, part_turns
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.units import up_vector
 from solver.registration.unpose import unposed_target
 

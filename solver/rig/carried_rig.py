@@ -120,7 +120,7 @@ def carried_rig(source, template_rest: np.ndarray, template_faces: np.ndarray, f
 def source_rig_carrier(source_data: bytes, source_name: str, inputs, target_fit, mesh: str | None = None,
                        limits=None):
     """What solver.rig.delivery.target_rig calls for a bare target: ``carry()``, the GLB of the target of
-    ``inputs`` (solver.io.inputs.TransferInputs, the template the skinned source file ``source_data`` gives,
+    ``inputs`` (solver.io.transfer_inputs.TransferInputs, the template the skinned source file ``source_data`` gives,
     its character ``mesh``) rigged with that source's skeleton through ``target_fit`` (None: the target is the
     template's mesh)."""
     def carry() -> bytes:

@@ -13,7 +13,7 @@ from solver.evaluation.metrics import MM, measure, metric_setup
 from solver.options import TransferOptions
 from solver.sequence.solve import ground_contacts, pin_drift, second_difference
 from solver.units import character_height, up_vector
-from solver.io.inputs import validate_inputs
+from solver.io.transfer_inputs import validate_inputs
 
 # (name, path in the measure() dict, worst = max or min)
 HEADLINES = (

@@ -21,7 +21,7 @@ from scipy.sparse.csgraph import connected_components
 
 from solver.mesh import vertex_adjacency
 from solver.sparse_solve import factor_spd
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 
 
 def frame_matrices(V: np.ndarray, F: np.ndarray) -> np.ndarray:

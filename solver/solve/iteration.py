@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 
 from solver.errors import SolveError
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.rows import squared_norms
 from solver.segmentation import joints, part_motions
 from solver.solve.chebyshev import Chebyshev

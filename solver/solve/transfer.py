@@ -14,7 +14,7 @@ import igl
 import numpy as np
 
 from solver.errors import InputError
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.io.validate import check_same_template
 from solver.options import TransferOptions
 from solver.solve.iteration import (Clock, PoseIteration, PoseTerms, pose_terms, pose_transfer_start,

@@ -21,7 +21,6 @@ largest first), so an animator can drop or keep one group by id, or every
 group of a pair by ``"<part>~<part>"``.
 """
 from dataclasses import dataclass, replace
-from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,11 +30,10 @@ from solver.terms.contact import SourceContacts
 from solver.errors import InputError
 from solver.segmentation import PartGeometry, Segmentation, part_motions
 from solver.terms.inside import closest_on_part, fitted_part, inside_part
-from solver.options import TransferOptions
+from solver.options import ContactKind, TransferOptions
 from solver.rows import squared_norms
 from solver.mesh import vertex_adjacency, vertex_normals
 
-ContactKind = Literal["pose", "morphology", "ground"]
 GROUND = "ground"
 
 

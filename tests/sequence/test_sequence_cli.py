@@ -206,5 +206,5 @@ def test_run_case_of_a_bundled_sequence_solves_the_whole_sequence(tmp_path, caps
     assert rep["frames"] == len(source) and rep["options"]["up"] == walk().info.get("up", "y")
     assert rep["iterations_per_frame"]["warm_mean"] == 1 and rep["temporal"]["foot_sliding_mm"]["max"] < 5
     assert cli.main(["run", "--case", str(WALK), "--source-frames", str(out), "--out", str(out)]) == 2
-    assert "give one of --source-frames, --source-animated, --case, --source-pose, not --source-frames and --case" \
+    assert "give --case or the files (--source-frames), not both" \
         in capsys.readouterr().err

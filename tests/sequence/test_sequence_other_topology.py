@@ -17,7 +17,7 @@ import cli
 from sequence_helpers import FAST, walk
 from service_helpers import REPO, gltf_report, wait_for, wait_status
 from solver.registration.target import fit_target, output_frames
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import prepare_template
 from solver.io.meshes import mesh_bytes, read_mesh, read_trimesh
 from solver.io.sequences import npz_bytes, read_sequence

@@ -5,7 +5,7 @@ import pytest
 from solver.io.cases import case_options
 from solver.errors import InputError
 from solver.evaluation.metrics import metric_setup
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import list_contact_groups, transfer
 from solver.terms.contact_groups import choose_groups, group_contacts, morphology_pairs
 from solver_cases import case, inputs, solved

@@ -6,7 +6,7 @@ import pytest
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.solve.deformation_transfer import deformation_transfer
 from solver.evaluation.metrics import evaluate_case
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver_cases import EXAMPLES
 
 

@@ -7,7 +7,7 @@ import pytest
 
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.metrics import evaluate_case, measure, metric_setup, quality_report
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver_cases import EXAMPLES
 
 

@@ -4,7 +4,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from solver.options import preset_options
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import transfer
 from solver_cases import inputs
 

@@ -7,7 +7,8 @@ import pytest
 
 from solver.errors import InputError
 from solver.io.meshes import mesh_bytes, read_mesh, write_mesh
-from solver.io.inputs import load_inputs, validate_inputs
+from solver.io.inputs import file_at, read_inputs
+from solver.io.transfer_inputs import validate_inputs
 from solver_cases import case
 
 
@@ -83,8 +84,9 @@ def test_vertex_count_mismatch_message(tmp_path, body):
     write_mesh(tmp_path / "target_rest.ply", V, F)
     (tmp_path / "seg.json").write_text(json.dumps(seg))
     with pytest.raises(InputError) as err:
-        load_inputs(tmp_path / "source_rest.ply", tmp_path / "source_pose.ply", tmp_path / "target_rest.ply",
-                    tmp_path / "seg.json")
+        read_inputs({field: file_at(tmp_path / name) for field, name in (
+            ("source_rest", "source_rest.ply"), ("source_pose", "source_pose.ply"),
+            ("target_rest", "target_rest.ply"), ("segmentation", "seg.json"))})
     assert str(err.value) == f"source_pose.ply: {len(V) - 1} vertices, source_rest.ply has {len(V)}"
 
 

@@ -12,7 +12,7 @@ import pytest
 from solver.io.cases import case_inputs, case_options, load_case
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.segmentation import joints, part_geometry
-from solver.io.inputs import TransferInputs
+from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import transfer
 from solver.options import preset_options
 from solver_cases import case, inputs, solved
