@@ -123,11 +123,22 @@ def cli(args, env, cwd):
                           timeout=120)
 
 
+def require_node(*packages: str) -> str:
+    """The node binary; fails at once, naming the fix, when it or one of ``packages`` (npm packages of
+    package.json) is not installed, rather than letting what needs them time out."""
+    missing = [p for p in packages if not (REPO / "node_modules" / p / "package.json").is_file()]
+    if missing:
+        pytest.fail(f"{', '.join(missing)} not installed in node_modules: run `npm ci` in the repository",
+                    pytrace=False)
+    node = shutil.which("node")
+    if node is None:
+        pytest.fail("no `node` on PATH: install Node.js, then `npm ci` in the repository", pytrace=False)
+    return node
+
+
 def gltf_report(path) -> dict:
     """The Khronos glTF validator's report on ``path`` (tests/js/gltf_validate.mjs), as a dict."""
-    node = shutil.which("node")
-    if node is None or not (REPO / "node_modules" / "gltf-validator").exists():
-        pytest.fail("the glTF validator is not installed: run `npm ci` in the repository")
+    node = require_node("gltf-validator")
     out = subprocess.run([node, str(REPO / "tests" / "js" / "gltf_validate.mjs"), str(path)], capture_output=True,
                          check=True, timeout=60)
     return json.loads(out.stdout)

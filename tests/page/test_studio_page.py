@@ -22,7 +22,7 @@ from urllib.parse import urlparse
 import numpy as np
 import pytest
 
-from service_helpers import gltf_report, wait_for
+from service_helpers import gltf_report, require_node, wait_for
 
 CHROMIUM = Path(os.environ.get("STUDIO_CHROMIUM", "/usr/bin/chromium"))
 # Software WebGL (SwiftShader) so three.js renders without a GPU; nothing phones home.
@@ -32,11 +32,24 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
 EXAMPLE = "hands_on_hips_thin_to_big"  # it has contacts: the highlight toggle has green to show
 ITERATIONS = 30
 
-sync_api = pytest.importorskip("playwright.sync_api", reason="pip install -e '.[dev]' (playwright)")
-if not CHROMIUM.exists() and os.environ.get("CI"):
-    pytest.fail(f"no Chromium at {CHROMIUM}: .ci/run installs it", pytrace=False)
+
+def unavailable(reason: str) -> None:
+    """Skip the module where a tool is missing locally; fail it under CI (.ci/run sets CI=1), which installs
+    every tool, so that there a missing one cannot pass as a skip."""
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI is set)", pytrace=False)
+    pytest.skip(reason, allow_module_level=True)
+
+
+try:
+    from playwright import sync_api
+except ImportError:
+    unavailable("no playwright: pip install -e '.[dev]'")
 if not CHROMIUM.exists():
-    pytest.skip(f"no Chromium at {CHROMIUM} (apt-get install chromium; .ci/run does)", allow_module_level=True)
+    unavailable(f"no Chromium at {CHROMIUM}: apt-get install chromium (.ci/run does)")
+# the page imports three.js from node_modules (served at /vendor/three): without it every test would wait out its
+# 30 s time-out on a viewer that never loads, so one failure here, whether CI is set or not (`make test` runs npm ci)
+require_node("three", "gltf-validator")
 
 
 @pytest.fixture(scope="module")

@@ -44,7 +44,7 @@ def test_zip_round_trip_in_natural_order_and_bad_frame_named(tmp_path):
             z.writestr(f"f{k:02d}.obj", mesh_bytes(V, F, "obj"))
     with pytest.raises(InputError) as err:
         read_sequence(buf.getvalue(), "walk.zip")
-    assert "walk.zip: frame 3 (f03.obj)" in err.value.source and "7 vertices" in err.value.reason
+    assert "walk.zip: frame 3 (f03.obj)" in err.value.source and f"{len(V0) + 1} vertices" in err.value.reason
 
 
 def test_template_mismatch_and_garbage_are_input_errors():
@@ -86,18 +86,16 @@ def test_glb_morph_targets_without_animation_give_one_frame_per_target():
 
 
 def test_animated_glb_plays_in_three_js(tmp_path):
-    import shutil
     import subprocess
 
-    from service_helpers import REPO
-    if shutil.which("node") is None or not (REPO / "node_modules" / "three").exists():
-        pytest.fail("three.js is not installed: run `npm ci` in the repository")
+    from service_helpers import REPO, require_node
+    node = require_node("three")
     path = tmp_path / "anim.glb"
     write_sequence(path, FRAMES, F, 12.0)
-    out = subprocess.run(["node", str(REPO / "tests" / "js" / "three_play.mjs"), str(path), "0", str(0.5 / 12), "0.25"],
+    out = subprocess.run([node, str(REPO / "tests" / "js" / "three_play.mjs"), str(path), "0", str(0.5 / 12), "0.25"],
                          capture_output=True, text=True, check=True, timeout=60, cwd=REPO)
     played = json.loads(out.stdout)
-    assert abs(played["duration"] - 6 / 12) < 1e-6 and played["vertices"] == 6
+    assert abs(played["duration"] - 6 / 12) < 1e-6 and played["vertices"] == len(V0)
     assert set(played["morphAttributes"]) == {"position", "normal"}
     w0, w_half, w3 = (np.array(w) for w in played["influences"])
     assert not w0.any()  # frame 0 is the base mesh

@@ -18,15 +18,19 @@ SEQ = dict(chunk_frames=3, chunk_overlap=1, chunk_blend=1, warm_max_iterations=2
 
 
 @pytest.fixture
-def two_workers(one_worker, settings):
+def two_workers(one_worker, settings) -> set[str]:
+    """The names of two live workers, both idle when the test starts (so each can take a chunk)."""
     from rq import Worker
 
     from jobstore.queue import JobQueue
-    name = one_worker.start("w-extra")
+    names = {one_worker.main, one_worker.start("w-extra")}
     queue = JobQueue(settings)
-    wait_for(lambda: Worker.find_by_key(Worker.redis_worker_namespace_prefix + name, connection=queue.redis), 30,
-             what=f"{name} to register")
-    return one_worker
+
+    def idle():
+        found = [Worker.find_by_key(Worker.redis_worker_namespace_prefix + n, connection=queue.redis) for n in names]
+        return all(w is not None and w.get_state() == "idle" for w in found)
+    wait_for(idle, 30, what=f"{sorted(names)} to register and be idle")
+    return names
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +60,7 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
     done = wait_for(progressed, 120, interval=0.2, what="the sequence job to finish")
     assert done["status"] == "finished", done
     assert done["progress"]["frames"] == 7 and done["progress"]["fraction"] == 1.0  # 6 frames + 1 overlap
-    assert seen == sorted(seen)
+    assert seen and seen == sorted(seen)  # progress read while it ran, never going back
 
     glb = client.get(f"/v1/jobs/{job_id}/result.glb")
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
@@ -76,6 +80,9 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
     assert len(stages["chunks"]) == len(stages["finish"]) == 2
     parts = stages["chunks"] + stages["finish"] + [stages["smoothing"], stages["assembly"]]
     assert all(0 < p["cpu_seconds"] and p["worker"] for p in parts), parts
+    # two chunks queued at once for two idle workers: one each
+    assert {p["worker"] for p in stages["chunks"]} == two_workers, stages["chunks"]
+    assert {p["worker"] for p in parts} <= two_workers
     assert done["quality"]["summary"]["penetrating_vertices"]["worst_frame"] in range(6)
     assert done["quality"]["temporal"]["foot_sliding_mm"]["max"] < 5.0
 

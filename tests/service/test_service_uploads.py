@@ -9,18 +9,33 @@ import pytest
 from service_helpers import upload
 
 
-@pytest.fixture
-def nothing_queued(settings):
-    """Asserts after the test that no job was queued, registered or stored."""
+def job_traces(settings) -> dict[str, set[str]]:
+    """Every job id the deployment holds, by where: RQ's job records, queue and started registry, the job
+    list's index, the job folders, and the upload folders being staged."""
     from rq.registry import StartedJobRegistry
 
+    from jobstore.index import JobIndex
     from jobstore.queue import JobQueue
     from jobstore.storage import Storage
     queue, storage = JobQueue(settings), Storage(settings.storage_dir)
-    before = (queue.queue.count, StartedJobRegistry(queue=queue.queue).count, storage.job_ids())
+    redis, prefix = queue.redis, JobIndex(queue.redis, settings.queue_name).prefix
+    return {"rq jobs": {k.decode().split(":")[2] for k in redis.scan_iter("rq:job:*")},
+            "queued": set(queue.queue.get_job_ids()),
+            "started": set(StartedJobRegistry(queue=queue.queue).get_job_ids()),
+            "index": {m.decode() for k in redis.scan_iter(f"{prefix}:owner:*") for m in redis.zrange(k, 0, -1)},
+            "job folders": set(storage.job_ids()),
+            "uploads": {p.name for p in storage.incoming.iterdir()} if storage.incoming.exists() else set()}
+
+
+@pytest.fixture
+def nothing_queued(settings):
+    """Asserts after the test that its own submissions left no job anywhere: the ids that appeared during the
+    test, not global counts, which an earlier test's job (still moving from queue to worker to finished, or
+    its folder removed by retention) changes whatever this test did."""
+    before = set().union(*job_traces(settings).values())  # (a job moving between places is no new one)
     yield
-    assert (queue.queue.count, StartedJobRegistry(queue=queue.queue).count, storage.job_ids()) == before
-    assert not any(storage.incoming.iterdir()) if storage.incoming.exists() else True
+    after = job_traces(settings)
+    assert {where: ids - before for where, ids in after.items() if ids - before} == {}
 
 
 def obj_lines(files, field="source_pose") -> list[bytes]:

@@ -18,6 +18,11 @@ def glb_vertices(data: bytes) -> np.ndarray:
 def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
     from solver.io.cases import load_case
     case = load_case(REPO / "examples" / EXAMPLE)
+    # the one worker busy with a long job ahead (cancelled below): this one is read while surely queued
+    r = client.post("/v1/jobs", data={"example": "step_contact_free",
+                                      "options": json.dumps({"max_iterations": 5000, "min_iterations": 5000})})
+    assert r.status_code == 202, r.text
+    ahead = r.json()["id"]
     options = {"max_iterations": 4, "min_iterations": 4, "snapshot_iterations": [0, 2, 4, 99]}
     r = client.post("/v1/jobs", data={"example": EXAMPLE, "options": json.dumps(options)})
     assert r.status_code == 202, r.text
@@ -34,9 +39,14 @@ def test_inputs_highlights_and_snapshots_of_a_finished_job(client, one_worker):
     # a bundled case's naive transfer, for a viewer to lay over the result
     naive = client.get(links["inputs"]["target_pose_naive"])
     np.testing.assert_allclose(glb_vertices(naive.content), case.meshes["target_pose_naive"], atol=1e-6)
-    assert client.get(links["highlights"]).status_code in (409, 200)
+    wait_status(client, ahead, {"running"}, 60)
+    assert client.get(links["self"]).json()["status"] == "queued"
+    r = client.get(links["highlights"])
+    assert r.status_code == 409 and r.json()["detail"]["reason"].startswith("job is queued"), r.text
+    assert client.delete(f"/v1/jobs/{ahead}").status_code == 202  # (running: asked to stop)
 
     wait_status(client, job["id"], {"finished"}, 60)
+    assert client.get(f"/v1/jobs/{ahead}").json()["status"] == "cancelled"
     # the ground the solver used ('auto': the source pose's lowest point), for the viewer's grid
     from solver.units import ground_height, up_vector
     status = client.get(links["self"]).json()

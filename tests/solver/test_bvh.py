@@ -9,7 +9,7 @@ import pytest
 
 from solver.bvh import WINDING_EXACT_BAND, closest, refit, triangle_tree, winding_numbers
 from solver.segmentation import part_geometry
-from tests.solver_cases import inputs
+from solver_cases import inputs
 
 
 @pytest.fixture(scope="module")

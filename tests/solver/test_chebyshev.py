@@ -1,7 +1,13 @@
 """The Chebyshev acceleration of a cold solve: its weights, and what it buys on a real body."""
+import sys
+
 import numpy as np
 
-from bench.scaling import longest_split
+from service_helpers import REPO
+
+# bench/ is no installed package: the checkout's root on the path, however pytest was started
+sys.path.append(str(REPO))
+from bench.scaling import longest_split  # noqa: E402
 from solver.evaluation.metrics import evaluate_case, metric_setup
 from solver.solve.chebyshev import Chebyshev
 from solver.solve.transfer import transfer

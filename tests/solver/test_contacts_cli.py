@@ -3,9 +3,10 @@ import json
 
 import numpy as np
 
+from solver.solve.transfer import list_contact_groups
+from solver.io.cases import case_options
 from solver.io.meshes import write_mesh
-from solver_cases import EXAMPLES, case
-from solver_cases import run
+from solver_cases import EXAMPLES, case, inputs, run
 
 CASE = "hand_on_belly"
 GROUPS = ["belly~forearm_l:0", "belly~hand_l:0", "foot_l~ground:0", "foot_r~ground:0"]
@@ -16,7 +17,13 @@ def test_contacts_lists_the_groups_of_a_bundled_case(tmp_path):
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert [line.split()[0] for line in lines] == GROUPS
-    assert lines[1].split()[1:3] == ["pose", "held"] and " 62 vertices" in lines[1]
+    assert lines[1].split()[1:3] == ["pose", "held"]
+    # each line's count is its group's, found on the case's own meshes: distinct vertices of the pair's parts
+    found = list_contact_groups(inputs(CASE), case_options(case(CASE)), vertex_ids=True)
+    assert [line.split()[line.split().index("vertices") - 1] for line in lines] == [str(g["vertices"]) for g in found]
+    labels, parts = inputs(CASE).segmentation.labels, inputs(CASE).segmentation.parts
+    hand = found[1]["vertex_ids"]
+    assert len(hand) == found[1]["vertices"] > 0 and {parts[p] for p in labels[hand]} == {"belly", "hand_l"}
     groups = json.loads((tmp_path / "groups.json").read_text())
     assert [g["id"] for g in groups] == GROUPS and groups[1]["parts"] == ["belly", "hand_l"]
     assert 1.0 < groups[1]["centroid"][1] < 1.3  # the hand on the belly, metres above the ground

@@ -6,7 +6,7 @@ import trimesh
 from solver.terms.arap import arap_step, fit_rotations, pose_residual_references, rotated_spokes
 from solver.terms.components import component_bridges
 from solver.terms.local_step import local_step_spokes
-from tests.solver_cases import inputs
+from solver_cases import inputs
 
 
 @pytest.fixture(scope="module")
