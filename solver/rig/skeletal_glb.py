@@ -14,8 +14,20 @@ from solver.io.gltf_scene import load_gltf
 from solver.limits import DEFAULT_LIMITS, InputLimits
 
 CLIP_NAME = "retargeted"
-# bytes a vertex of a morph target costs stored sparse (index and offset) and dense (offset)
-SPARSE_BYTES, DENSE_BYTES = 16, 12
+# bytes a vertex of a morph target costs stored dense (its offset)
+DENSE_BYTES = 12
+
+
+def index_type(count: int) -> tuple[type, int]:
+    """(numpy dtype, glTF componentType) of the sparse indices into ``count`` vertices: the narrowest that holds
+    them (a 16-bit index saves an eighth of a corrective on a character of under 65,536 vertices)."""
+    import pygltflib as g
+    return (np.uint16, g.UNSIGNED_SHORT) if count <= 1 << 16 else (np.uint32, g.UNSIGNED_INT)
+
+
+def sparse_bytes(count: int) -> int:
+    """Bytes a vertex of a morph target on ``count`` vertices costs stored sparse (its index and offset)."""
+    return np.dtype(index_type(count)[0]).itemsize + DENSE_BYTES
 
 
 def _zeros_accessor(count: int):
@@ -29,9 +41,10 @@ def _sparse_accessor(buf: GlbBuffer, count: int, indices: np.ndarray, values: np
     import pygltflib as g
     dense_min = np.minimum(values.min(axis=0), 0.0) if len(indices) < count else values.min(axis=0)
     dense_max = np.maximum(values.max(axis=0), 0.0) if len(indices) < count else values.max(axis=0)
+    dtype, component = index_type(count)
     sparse = g.Sparse(count=int(len(indices)),
-                      indices=g.AccessorSparseIndices(bufferView=buf.view(indices.astype(np.uint32)),
-                                                      componentType=g.UNSIGNED_INT),
+                      indices=g.AccessorSparseIndices(bufferView=buf.view(indices.astype(dtype)),
+                                                      componentType=component),
                       values=g.AccessorSparseValues(bufferView=buf.view(values.astype(np.float32))))
     return g.Accessor(componentType=g.FLOAT, count=count, type=g.VEC3, sparse=sparse, byteOffset=None,
                       min=[float(x) for x in dense_min], max=[float(x) for x in dense_max])
@@ -107,7 +120,7 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
                     of = welded[p]
                     at = np.flatnonzero(np.isin(of, vertices))
                     shape = values[np.searchsorted(vertices, of[at])]
-                    if len(at) * SPARSE_BYTES >= count * DENSE_BYTES:  # dense is smaller
+                    if len(at) * sparse_bytes(count) >= count * DENSE_BYTES:  # dense is smaller
                         dense = np.zeros((count, 3), np.float32)
                         dense[at] = shape
                         targets.append({"POSITION": buf.add(dense, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)})
