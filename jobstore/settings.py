@@ -41,6 +41,9 @@ class Settings(BaseSettings):
     s3_access_key_id: str | None = Field(None, description=(
         "Access key of the object store; unset: boto3's own chain (AWS_ACCESS_KEY_ID, ~/.aws, instance role)."))
     s3_secret_access_key: SecretStr | None = Field(None, description="Secret key paired with s3_access_key_id.")
+    storage_retry_s: float = Field(300, ge=0, description=(
+        "How long a worker waits out an outage of the object store (storage=s3), retrying a read, a result "
+        "write or a record update with backoff, before the job fails; the API never waits (503 not_ready)."))
     examples_dir: Path = Field(Path("examples"), description="Folder of bundled examples (`example=` submissions): cases in <name>/, pose sequences in sequences/<name>/.")
     max_upload_bytes: int = Field(64 * MiB, gt=0, description="Largest accepted size of one uploaded file, enforced while streaming.")
     max_request_bytes: int = Field(200 * MiB, gt=0, description="Largest accepted multipart request body, enforced while streaming.")

@@ -51,6 +51,12 @@ def is_job_id(value: str) -> bool:
     return bool(_ID.match(value))
 
 
+class StorageUnavailable(Exception):
+    """The job store did not answer (a connection refused, reset or timed out; a 5xx): an outage that may end,
+    unlike a missing file. The API answers it 503 not_ready; a worker skips a progress write and waits out the
+    outage for anything else (jobstore.s3.S3Storage raises it)."""
+
+
 class Storage:
     """The storage directory of one deployment."""
 
@@ -67,6 +73,16 @@ class Storage:
     def ensure_ready(self) -> None:
         """Create what the jobs need before an API's first submission: nothing here (folders appear with the
         first job); S3Storage creates its bucket if it does not exist."""
+
+    def check(self) -> str | None:
+        """Why jobs cannot be read or written now, for /readyz; None when they can. The folder always can: a
+        failing disk is not an outage to wait out. S3Storage asks its bucket."""
+        return None
+
+    def best_effort(self) -> "Storage":
+        """This storage for writes that a later one supersedes (the partial energy.json): each tried once and
+        quickly, never waiting out an outage. The folder's writes are so already."""
+        return self
 
     def job_dir(self, job_id: str) -> Path:
         if not is_job_id(job_id):

@@ -8,6 +8,7 @@ from starlette.routing import compile_path
 from solver.errors import InputError, field_error
 from solver.limits import LimitError
 
+from jobstore.storage import StorageUnavailable
 from service.schemas import ErrorDetail, ErrorResponse
 
 _CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "method_not_allowed",
@@ -36,16 +37,29 @@ class ApiError(Exception):
         return cls(422, exc.reason, code=code, field=field, file=uploaded_names.get(field))
 
 
+def api_error(exc: ApiError | StorageUnavailable) -> ApiError:
+    """``exc`` as the ApiError it is answered with: a job store that does not answer is 503 ``not_ready``, as an
+    unreachable Redis is (the request may succeed once it is back: the client tries again later)."""
+    if isinstance(exc, StorageUnavailable):
+        return ApiError(503, f"the job store is unavailable ({exc})")
+    return exc
+
+
 def error_response(status: int, detail: ErrorDetail, headers: dict | None = None) -> JSONResponse:
     return JSONResponse(ErrorResponse(detail=detail).model_dump(), status_code=status, headers=headers)
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Make ApiError, Starlette's HTTP errors and FastAPI's validation errors all answer ErrorResponse."""
+    """Make ApiError, Starlette's HTTP errors, FastAPI's validation errors and an outage of the job store (from
+    whichever route read or wrote it: one handler, no try in each) all answer ErrorResponse."""
 
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError):
         return error_response(exc.status, exc.detail, exc.headers)
+
+    @app.exception_handler(StorageUnavailable)
+    async def _store_unavailable(request: Request, exc: StorageUnavailable):
+        return await _api_error(request, api_error(exc))
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException):

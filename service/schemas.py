@@ -231,7 +231,10 @@ class Health(BaseModel):
 
 
 class Readiness(BaseModel):
-    ready: bool
+    """GET /readyz: whether jobs can be submitted and run now, and if not, why."""
+    ready: bool = Field(description="Redis and the job store answer, and a worker is alive.")
     redis: bool
+    storage: bool = Field(description="The job store answers: always with storage=local; with storage=s3 a HEAD of "
+                                      "the bucket within about 2 s (checked at most once a second).")
     workers: int = Field(description="Workers on the queue with a recent heartbeat.")
-    reason: str | None = None
+    reason: str | None = Field(None, description="Why not ready: each failing check's reason, joined by '; '.")

@@ -4,7 +4,8 @@ The solver calls it after every iteration. Redis and the file system are
 touched at most every ``progress_interval_s`` (and on the last iteration), so
 progress costs the solver nothing measurable and readers pay Redis reads only.
 A progress write is also where a job notices a Redis outage (the write is
-skipped, the solve goes on) and a Redis that forgot it (``JobLost``).
+skipped, the solve goes on) and a Redis that forgot it (``JobLost``); the
+partial energy.json is skipped likewise while the job store is down.
 """
 import logging
 import time
@@ -14,7 +15,7 @@ from rq.job import Job
 
 from jobstore.queue import cancel_key
 from jobstore.records import ProgressMeta
-from jobstore.storage import Storage
+from jobstore.storage import Storage, StorageUnavailable
 from solver.solve.transfer import Progress
 
 
@@ -81,11 +82,11 @@ class ThrottledProgress:
 class ProgressReporter(ThrottledProgress):
     """The one-pose job's progress, passed as ``transfer(progress=...)``: ProgressMeta's fields, and with each
     write of an iteration the energy curves so far as a partial energy.json (the job's energy endpoint
-    serves it while it runs)."""
+    serves it while it runs), through ``storage``'s best effort: tried once, never waited for."""
 
     def __init__(self, job: Job, storage: Storage, job_id: str, interval_s: float, attempt: int):
         super().__init__(job, job_id, interval_s, ProgressMeta(attempt=attempt).model_dump())
-        self.storage = storage
+        self.storage = storage.best_effort()
         self.iterations: list[int] = []
         self.curves: dict[str, list[float]] = {}
 
@@ -104,5 +105,13 @@ class ProgressReporter(ThrottledProgress):
         self.record_step(p)
         if p.iteration == p.max_iterations or self.due():
             self.flush()
+            self.write_partial_energies()
+
+    def write_partial_energies(self) -> None:
+        """energy.json with the curves so far (``complete: false``), or, while the job store is down, nothing but a
+        warning: the next write replaces it, and the finished job's complete curves replace them all."""
+        try:
             self.storage.write_json(self.job_id, "energy.json",
                                     {"iterations": self.iterations, "terms": self.curves, "complete": False})
+        except StorageUnavailable as exc:
+            log.warning("job %s: partial energies not written, the job store is unavailable (%s)", self.job_id, exc)

@@ -44,7 +44,7 @@ Work = Callable[[Settings, Storage, Job, JobRecord], dict]
 def open_job(job_id: str) -> OpenJob:
     """Stored job ``job_id`` opened for the job function RQ runs now."""
     settings = get_settings()
-    storage = open_storage(settings)
+    storage = open_storage(settings, patient=True)  # a store outage is waited out, not the job's failure
     record = storage.read_record(job_id)
     if record is None:
         raise RuntimeError(f"job {job_id} has no job.json in {storage.where} (does this worker use the API's "

@@ -17,9 +17,10 @@ from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from jobstore.records import TERMINAL
+from jobstore.storage import StorageUnavailable
 from service import deps
 from service.auth import caller
-from service.errors import ApiError, error_responses
+from service.errors import ApiError, api_error, error_responses
 from service.jobs import Jobs
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -45,8 +46,8 @@ async def events(job_id: str, request: Request, owner: str | None = Depends(call
         while True:
             try:
                 status = await run_in_threadpool(jobs.status, job_id, owner)
-            except ApiError as exc:  # Redis unavailable (503), or the job purged meanwhile (404)
-                yield sse("error", exc.detail.model_dump())
+            except (ApiError, StorageUnavailable) as exc:  # Redis or the store unavailable (503), or purged (404)
+                yield sse("error", api_error(exc).detail.model_dump())
                 return
             if status.status in TERMINAL:
                 yield sse("done", status.model_dump(mode="json"))
