@@ -105,6 +105,8 @@ class S3Storage(Storage):
     """The jobs of one deployment in ``bucket`` under ``prefix``; ``root`` is this machine's local folder
     (incoming/ for uploads being staged, scratch/ for inputs downloaded for a reader)."""
 
+    local = False
+
     def __init__(self, root: Path, client, bucket: str, prefix: str = "", redis: Redis | None = None,
                  lock_prefix: str = "shape-transfer", probe=None, patience_s: float = 0.0):
         """``probe``: a client of one quick attempt (check, best_effort; default ``client``); ``patience_s``: how

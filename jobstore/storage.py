@@ -60,6 +60,9 @@ class StorageUnavailable(Exception):
 class Storage:
     """The storage directory of one deployment."""
 
+    # its reads are this machine's file reads, quick enough for the API's event loop (an S3 store's are not)
+    local = True
+
     def __init__(self, root: Path):
         self.root = Path(root)
         self.jobs = self.root / "jobs"

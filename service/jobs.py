@@ -28,7 +28,7 @@ from jobstore.storage import Storage, is_job_id, job_id_time, new_job_id, utcnow
 from service.errors import ApiError
 from service.schemas import ContactGroups, EnergyCurves, Highlights, JobList, JobStatus, SnapshotList
 from service.status import job_status, sequence_status
-from service.uploads import ReceivedForm, receive_form
+from service.uploads import ReceivedForm, discard_staging, receive_form
 
 
 class Jobs:
@@ -50,7 +50,7 @@ class Jobs:
             self.storage.write_record(record, staging)
             self.storage.commit(job_id)
         except BaseException:
-            self.storage.discard(job_id)
+            await discard_staging(self.storage, job_id)
             raise
         try:
             self.index.add(record)
@@ -143,7 +143,10 @@ class Jobs:
         """status() for GET /v1/jobs/{id}, the read every poller repeats: a running one-pose job (the common
         case under load) is answered on the event loop, its record read from disk and its RQ job and cancel
         flag in one redis.asyncio round trip; a terminal one from its record; anything else (queued,
-        sequences, a reap due, a state change to record) by _status in the threadpool, as before."""
+        sequences, a reap due, a state change to record) by _status in the threadpool, as before. A store that
+        is not this machine's disk (S3) is read in the threadpool: a slow or dead store holds no other request."""
+        if not self.storage.local:
+            return await run_in_threadpool(self.status, job_id, owner)
         record = self.record(job_id, owner)
         if record.kind == "pose" and record.status in TERMINAL:
             return job_status(record, None, self.storage)
