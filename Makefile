@@ -22,8 +22,9 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -c "import solver"  # compiles the numba kernels once (15-20 s; cached beside them), not in the first worker
 	touch $@
 
-# Blender as a Python module, in a venv of its own (a 300 MB wheel with its own numpy): tests/rig checks a skeletal
-# result with Blender's own glTF importer when it is there
+# Blender as a Python module, in a venv of its own (a 300 MB wheel with its own numpy): FBX in and out goes through
+# it (solver/io/fbx.py, SHAPE_TRANSFER_BLENDER_PYTHON), and tests/rig checks a skeletal result with Blender's own
+# glTF and FBX importers when it is there
 blender: .venv-blender/.installed
 
 .venv-blender/.installed:

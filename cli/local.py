@@ -1,5 +1,6 @@
 """Local commands: ``run`` solves one transfer (or a pose sequence, --source-frames) on this machine, cold or
-warm from an earlier result (--from-result)."""
+warm from an earlier result (--from-result). An .fbx in (--source-animated, --target-rest) or out (--out, a
+skeletal result) goes through Blender (solver.io.fbx)."""
 import json
 import sys
 from pathlib import Path
@@ -9,7 +10,8 @@ import numpy as np
 from cli.inputs import args_input_kind, flag, input_files
 from cli.sequences import add_sequence_arguments, json_file, sequence_options
 from solver.errors import InputError
-from solver.io.inputs import example_inputs, file_at, input_kind, read_inputs
+from solver.io.fbx import check_fbx_out, glb_to_fbx
+from solver.io.inputs import InputFile, example_inputs, file_at, input_kind, read_file, read_inputs
 from solver.io.meshes import WRITE_FORMATS, read_mesh, read_trimesh, write_bytes_atomic, write_mesh
 from solver.io.transfer_inputs import TransferInputs
 from solver.io.validate import check_mesh, check_same_template
@@ -25,10 +27,12 @@ def register(sub) -> None:
     run.add_argument("--source-rest", type=Path)
     run.add_argument("--source-pose", type=Path)
     run.add_argument("--target-rest", type=Path, help="the target's rest mesh: the source's template or a mesh of "
-                                                       "its own (fitted first; with --case, instead of the case's)")
+                                                       "its own (fitted first; with --case, instead of the case's); "
+                                                       "a skinned .fbx is read through Blender")
     run.add_argument("--segmentation", type=Path)
     run.add_argument("--out", type=Path, required=True,
-                     help="result mesh (.ply, .obj, .glb or .usdc); for a sequence .glb, .npz, .zip or .usdc")
+                     help="result mesh (.ply, .obj, .glb or .usdc); for a sequence .glb, .npz, .zip or .usdc, and "
+                          ".fbx for one on the target's skeleton (written by Blender)")
     run.add_argument("--report", type=Path, help="write a JSON report here")
     run.add_argument("--preset", choices=sorted(PRESETS), default="default")
     run.add_argument("--up", choices=["x", "y", "z", "-x", "-y", "-z"])
@@ -52,7 +56,7 @@ def inputs_from_args(args, target: bool = True) -> TransferInputs:
     in for it."""
     if args.case is not None:
         own = target and args.target_rest is not None  # the case's source on a target of one's own
-        return example_inputs(args.case, read_trimesh(file_at(args.target_rest).data) if own else None)[0]
+        return example_inputs(args.case, read_file(file_at(args.target_rest), read_trimesh) if own else None)[0]
     leave_out = () if target else ("target_rest",)
     files = input_files(args, leave_out)
     if not target:
@@ -159,24 +163,27 @@ def cmd_run_sequence(args) -> int:
     (solver.registration.target) and every frame carried onto its own mesh."""
     from solver.io.sequences import WRITE_SEQUENCE_FORMATS, load_sequence_case
 
-    if args.out.suffix.lower().lstrip(".") not in WRITE_SEQUENCE_FORMATS:
+    formats = (*WRITE_SEQUENCE_FORMATS, "fbx")
+    if args.out.suffix.lower().lstrip(".") not in formats:
         raise InputError(str(args.out), "a sequence's output must end in one of "
-                                        + ", ".join("." + f for f in WRITE_SEQUENCE_FORMATS))
+                                        + ", ".join("." + f for f in formats))
     seq = sequence_options(args)
     read = None
     case = None if args.case is None else load_sequence_case(args.case)
     options = options_from_args(args, None if case is None else case.info.get("up"))
     if case is not None:  # the case's target, or --target-rest instead of it
-        target = None if args.target_rest is None else read_trimesh(file_at(args.target_rest).data)
+        files = {} if args.target_rest is None else {"target_rest": file_at(args.target_rest)}
+        target = read_file(files["target_rest"], read_trimesh) if files else None
         inputs, frames = example_inputs(args.case, target)
     else:
-        inputs, frames = read_inputs(input_files(args), fps=seq.fps, mesh=seq.mesh, animation=seq.animation)
+        files = input_files(args)
+        inputs, frames = read_inputs(files, fps=seq.fps, mesh=seq.mesh, animation=seq.animation)
         if args.source_animated is not None:
             read = frames.read
             print_read(args.source_animated.name, read)
     inputs, target_fit = fit_target(inputs, options)
     print_fit(target_fit)
-    run_sequence(args, inputs, target_fit, frames, options, seq, read)
+    run_sequence(args, files, inputs, target_fit, frames, options, seq, read)
     return 0
 
 
@@ -190,17 +197,23 @@ def print_read(name: str, read: dict) -> None:
         print(f"shape-transfer: warning: {warning}", file=sys.stderr)
 
 
-def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
+def run_sequence(args, files: dict[str, InputFile], inputs: TransferInputs, target_fit, frames, options, seq,
                  read: dict | None = None) -> None:
     """Retarget ``frames`` (solver.io.sequences's frames, fps) onto ``inputs``' target (the template fitted to it
-    for a ``target_fit``, the frames then carried onto its own mesh); write --out and --report (with ``read``,
-    what was read of a skinned source, as ``source_read``)."""
+    for a ``target_fit``, the frames then carried onto its own mesh; ``files``, the InputFiles read: the
+    skinned ones give the rig); write --out and --report (with ``read``, what was read of a skinned source, as
+    ``source_read``)."""
     from solver.solve.transfer import prepare_template
     from solver.rig.delivery import deliver, solve_holds
-    from solver.sequence.solve import retarget_sequence
+    from solver.sequence.solve import DEFAULT_FPS, retarget_sequence
     from solver.io.sequences import write_sequence
 
-    rig = rig_target(args, seq, inputs, target_fit)  # before the solve: a skeletal result that cannot be fails now
+    rig = rig_target(args, files, seq, inputs, target_fit)  # before the solve: a result that cannot be fails now
+    if args.out.suffix.lower() == ".fbx":
+        if rig is None:
+            raise InputError(str(args.out), "an .fbx result is animation of the target's skeleton: give a skinned "
+                                            "--target-rest (or --rig-out skeletal with a skinned --source-animated)")
+        check_fbx_out(str(args.out), float(seq.fps or frames.fps or DEFAULT_FPS))  # the rate the solve takes
     template = prepare_template(inputs.source_rest, inputs.target_rest, inputs.faces, inputs.segmentation, options)
 
     bar = None
@@ -253,11 +266,12 @@ def run_sequence(args, inputs: TransferInputs, target_fit, frames, options, seq,
               f"the solved frames, {rig['delivered_mean_mm']:.2f} mm with the correctives")
 
 
-def rig_target(args, seq, inputs: TransferInputs, target_fit):
+def rig_target(args, files: dict[str, InputFile], seq, inputs: TransferInputs, target_fit):
     """The solver.rig.delivery.RigTarget a sequence's result goes onto under its rig_out, or None (vertex
     animation): a skinned --target-rest's own skeleton, or for 'skeletal' a bare target rigged with the
     --source-animated skeleton, carried through the template's fit (``target_fit``; None: the target is the
-    template's mesh); InputError where there is none."""
+    template's mesh); InputError where there is none. Read from ``files`` (an .fbx's converted GLB)."""
+    from functools import partial
     from solver.rig.carried_rig import source_rig_carrier
     from solver.rig.delivery import target_rig
     if args.target_rest is None:
@@ -266,19 +280,21 @@ def rig_target(args, seq, inputs: TransferInputs, target_fit):
                                           "--target-rest, a skinned glTF/GLB or a mesh for the source's skeleton")
         return None
     carry = None
-    if getattr(args, "source_animated", None) is not None:
-        carry = source_rig_carrier(args.source_animated.read_bytes(), args.source_animated.name, inputs, target_fit,
-                                   seq.mesh)
-    return target_rig(args.target_rest.read_bytes(), args.target_rest.name, seq.rig_out, carry=carry)
+    if "source_animated" in files:
+        source = files["source_animated"]
+        carry = source_rig_carrier(source.read_bytes(), source.name, inputs, target_fit, seq.mesh)
+    return read_file(files["target_rest"], partial(target_rig, rig_out=seq.rig_out, carry=carry), as_bytes=True)
 
 
 def write_delivery(args, rig, delivery, faces, fps: float, visual) -> None:
     """--out of a skeletal delivery onto ``rig`` (solver.rig.delivery.RigTarget): a .glb is the rig's file with
-    the clip on its joints, a .usdc the same as UsdSkel, the other formats the delivered frames."""
+    the clip on its joints, a .usdc the same as UsdSkel, an .fbx that GLB as Blender exports it, the other
+    formats the delivered frames."""
     from solver.io.sequences import write_sequence
     from solver.rig.delivery import skeletal_file
     suffix = args.out.suffix.lower().lstrip(".")
-    if suffix not in ("glb", "usdc"):
+    if suffix not in ("glb", "usdc", "fbx"):
         write_sequence(args.out, delivery.file_frames, faces, fps, visual)
         return
-    write_bytes_atomic(args.out, skeletal_file(suffix, rig.data, rig.name, delivery, fps, visual))
+    data = skeletal_file("usdc" if suffix == "usdc" else "glb", rig.data, rig.name, delivery, fps, visual)
+    write_bytes_atomic(args.out, glb_to_fbx(data, fps, str(args.out)) if suffix == "fbx" else data)

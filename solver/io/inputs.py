@@ -6,6 +6,8 @@ the worker.
 - ``input_kind(files, ...)``: the kind the fields given make, or InputError naming the field that does not fit.
 - ``read_inputs(files, limits, ...)``: (TransferInputs, FrameSequence or None) from those files.
 - ``example_inputs(folder, target)``: the same of a bundled example (a case or a sequence).
+- ``file_at(path)``: a file given by path (an .fbx converted to GLB on the way in); ``read_file``: a reader of one,
+  its errors named by the file's label.
 """
 from collections.abc import Callable, Collection
 from dataclasses import dataclass
@@ -15,6 +17,7 @@ import trimesh
 
 from solver.errors import InputError
 from solver.io.cases import case_inputs, load_case
+from solver.io.fbx import fbx_to_glb
 from solver.io.frames import FrameSequence
 from solver.io.meshes import mesh_arrays, read_mesh, read_trimesh
 from solver.io.sequences import check_sequence_template, load_sequence_case, read_sequence
@@ -105,14 +108,19 @@ class InputFile:
 
 
 def file_at(path: Path, label: str | None = None) -> InputFile:
-    """The InputFile of ``path`` (labelled by its name), or InputError naming it if there is none."""
+    """The InputFile of ``path`` (labelled by its name), or InputError naming it if there is none. An .fbx is
+    the GLB Blender makes of it (solver.io.fbx), named ``NAME.fbx.glb`` and labelled as the .fbx, so that the
+    glTF readers read it and their errors name the file given."""
     path = Path(path)
     if not path.is_file():
         raise InputError(str(path), "no such file")
-    return InputFile(path, path.name, label or path.name)
+    label = label or path.name
+    if path.suffix.lower() == ".fbx":
+        return InputFile(fbx_to_glb(path, label), f"{path.name}.glb", label)
+    return InputFile(path, path.name, label)
 
 
-def _read(file: InputFile, reader, *args, as_bytes: bool = False):
+def read_file(file: InputFile, reader, *args, as_bytes: bool = False):
     """``reader(file.data, file.name, *args)`` (the file's bytes ``as_bytes``, for a reader that takes no path), its
     errors about the file (or a member of it: a zip's frame) named by the file's label."""
     try:
@@ -139,27 +147,27 @@ def read_inputs(files: dict[str, InputFile], limits: InputLimits = DEFAULT_LIMIT
     animation at ``fps`` or its keyframes, its character ``mesh`` and its ``animation``: solver.io.skinning). The
     target is read with its visual, of any topology; ``limits`` are checked before each file is decoded."""
     kind = input_kind(files)
-    target = _read(files["target_rest"], read_trimesh, limits)
+    target = read_file(files["target_rest"], read_trimesh, limits)
     if kind == "animated":
         name = files["source_animated"].label
         seg, parts = files.get("segmentation"), files.get("joint_parts")
-        source = _read(files["source_animated"], animated_source, fps, seg and seg.read_bytes(),
-                       parts and parts.read_bytes(), limits, seg.label if seg else "segmentation",
-                       parts.label if parts else "joint_parts", mesh, animation, as_bytes=True)
+        source = read_file(files["source_animated"], animated_source, fps, seg and seg.read_bytes(),
+                           parts and parts.read_bytes(), limits, seg.label if seg else "segmentation",
+                           parts.label if parts else "joint_parts", mesh, animation, as_bytes=True)
         V_sr, F, frames = source.rest, source.faces, source.frames
         pose = (frames.frames[0], F)
         segmentation, seg_label = source.segmentation.to_json(), "segmentation"
         labels = [name, f"{name} frame 0", files["target_rest"].label if files["target_rest"].label != name
                   else "target_rest"]
     else:
-        V_sr, F = _read(files["source_rest"], read_mesh, limits)
+        V_sr, F = read_file(files["source_rest"], read_mesh, limits)
         check_mesh(files["source_rest"].label, V_sr, F)
         if kind == "frames":
-            frames = _read(files["source_frames"], read_sequence, limits)
+            frames = read_file(files["source_frames"], read_sequence, limits)
             check_sequence_template(frames, len(V_sr), F, files["source_frames"].label)
             pose = (frames.frames[0], F)
         else:
-            frames, pose = None, _read(files["source_pose"], read_mesh, limits)
+            frames, pose = None, read_file(files["source_pose"], read_mesh, limits)
         segmentation, seg_label = files["segmentation"].read_bytes(), files["segmentation"].label
         labels = _labels(files, ("source_rest", "source_frames" if frames is not None else "source_pose",
                                  "target_rest"))
