@@ -65,7 +65,20 @@ class Settings(BaseSettings):
         "Most bytes a zip's members or an .npz's arrays declare in all, and the most the decoded frames "
         "(float64) may take; checked from the headers before decompressing (413 naming "
         "`max_decompressed_bytes`). One zip member is held to max_upload_bytes, like an uploaded mesh."))
+    upload_idle_timeout_s: float = Field(30.0, gt=0, description=(
+        "An upload (POST /v1/jobs) whose body sends no byte for this long is answered 408 `timeout` with "
+        "`Connection: close` and its staging folder removed, so a stalled client holds neither past it."))
+    max_uploads_per_client: int = Field(8, ge=1, description=(
+        "Most uploads (POST /v1/jobs, from its headers to its answer) one client has in flight in one API "
+        "process: per API key where keys are set, else per client address (as uvicorn gives it: the proxy's "
+        "X-Forwarded-For with --proxy-headers). Past it 429 `too_many_uploads`, with Retry-After."))
+    max_uploads: int = Field(64, ge=1, description=(
+        "Most uploads in flight in one API process, all clients together. Past it 503 `busy`, with "
+        "Retry-After."))
     job_timeout_s: int = Field(3600, gt=0, description="A job running longer than this is killed and failed (RQ job timeout).")
+    load_timeout_s: float = Field(300.0, gt=0, description=(
+        "A job still loading its inputs (fetching, reading and validating them) after this long fails with "
+        "'loading took longer than N s (load_timeout_s)'; a cancel stops the loading too."))
     result_ttl_s: int = Field(7 * 86400, gt=0, description=(
         "How long Redis keeps a finished job's RQ record; the results stay in storage_dir after it expires."))
     failure_ttl_s: int = Field(7 * 86400, gt=0, description="How long Redis keeps a failed job's RQ record and traceback.")
@@ -104,6 +117,10 @@ class Settings(BaseSettings):
     three_dir: Path | None = Field(None, description=(
         "Folder of the `three` npm package (three.js, its GLTFLoader), served at /vendor/three for the studio "
         "page's 3D viewer; unset: node_modules/three of the project (after `npm ci`) if it exists."))
+    loading_min_s: float = Field(0.0, ge=0, description=(
+        "A test hook, 0 in a deployment: a job's loading lasts at least this long, its inputs read again and "
+        "again until it has (real reading work, no sleep), so that tests can cancel a job while it loads and "
+        "run one past load_timeout_s."))
 
     @field_validator("api_keys", mode="before")
     @classmethod

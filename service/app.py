@@ -3,6 +3,7 @@
 Run it with ``uvicorn --factory service.app:create_app`` (``make up`` does).
 """
 import asyncio
+import gc
 import logging
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -18,6 +19,7 @@ from jobstore.backends import open_storage
 from service.errors import documented_errors, install_error_handlers
 from service.jobs import Jobs
 from service.routes import events, examples, health, jobs, results, views
+from service.uploads import UploadGate
 
 DEFAULT_STATIC = Path(__file__).parent / "static"
 # staging folders older than this at start-up were left by an API that died mid-upload
@@ -42,6 +44,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.jobs = Jobs(settings, storage, JobQueue(settings))
     install_error_handlers(app)
+    app.add_middleware(UploadGate, settings=settings)  # uploads in flight capped per client and in all
     for module in (health, examples, jobs, events, results, views):
         app.include_router(module.router)
     mount_vendor(app, settings.three_dir or DEFAULT_THREE)  # before "/": the page's mount would catch it
@@ -56,10 +59,20 @@ async def maintenance(app: FastAPI):
     that lost its data), then the retention sweep every retention_sweep_interval_s. Both run here, in the
     API, not in a worker: the API owns the job folders' life (it creates and purges them and keeps the
     index), and it sweeps whether or not a worker runs. Several APIs on one storage folder each sweep;
-    removing a job twice is harmless."""
+    removing a job twice is harmless. First, the heap of the start-up out of the collector's way (settle_heap)."""
+    settle_heap()
     task = asyncio.create_task(_maintain(app.state.jobs))
     yield
     task.cancel()
+
+
+def settle_heap() -> None:
+    """Whatever is alive once the app starts (the modules of the solver and the web stack, about 190,000 objects,
+    there for the life of the process) frozen out of the garbage collector's full collections: each scanned them
+    all, 0.1-0.2 s with the event loop stopped, and a burst of requests (2,000 stalled uploads) set one off
+    every thousand or so. The garbage of the start-up is collected first."""
+    gc.collect()
+    gc.freeze()
 
 
 async def _maintain(jobs: Jobs) -> None:

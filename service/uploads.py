@@ -6,23 +6,53 @@ streaming parser: file parts go straight to the job's staging folder chunk
 by chunk, text parts stay in memory, and the request is refused with 413 the
 moment one file passes ``max_upload_bytes`` (the segmentation ``max_segmentation_bytes``), a text field passes
 ``max_form_field_bytes`` or the body passes ``max_request_bytes`` (or at once,
-when Content-Length already says so).
+when Content-Length already says so), with 408 once no byte arrived for
+``upload_idle_timeout_s``.
+
+Uploads in flight are capped (UploadGate) per client and in all, so that
+clients stalling their bodies hold a bounded number of connections and staging
+folders, each for at most the idle timeout; a refused upload's folder is
+removed off the event loop (discard_staging). uvicorn has neither: its
+``--timeout-keep-alive`` only closes idle connections between requests, and
+``--limit-concurrency`` counts every connection and answers a plain-text 503
+to every request past it, /healthz included.
 """
+import asyncio
+import math
 import unicodedata
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import parse_qsl
 
+from fastapi.security.utils import get_authorization_scheme_param
 from python_multipart.multipart import MultipartParser, parse_options_header
+from starlette.datastructures import Headers
 from starlette.requests import Request
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from jobstore.inputs import FILE_FIELDS
 from jobstore.settings import Settings
-from service.errors import ApiError
+from jobstore.storage import Storage
+from service.auth import owner_of
+from service.errors import ApiError, error_response
 
+# one thread removes the staging folders of refused uploads, off the event loop: removing one can take
+# milliseconds on a busy disk (6 ms, an ext4 mounted with discard, against 0.26 ms quiet), and a pool of threads
+# would only contend for the GIL with the loop (removals in one folder, incoming/, run one at a time anyway):
+# behind 256 uploads timing out together, /healthz waited up to 0.9 s with the API's thread pool removing them,
+# under 0.06 s with this one thread
+_DISCARDS = ThreadPoolExecutor(1, thread_name_prefix="discard-staging")
 # the file fields are every kind of inputs' (solver.io.inputs.INPUT_KINDS), the text fields the options and the
 # other ways of giving inputs
 TEXT_FIELDS = ("options", "example", "sequence", "from_job")
+
+
+async def discard_staging(storage: Storage, job_id: str) -> None:
+    """The staging folder of refused submission ``job_id`` removed (on _DISCARDS); shielded, so that a request
+    cancelled meanwhile (a server shutting down) still has it removed."""
+    await asyncio.shield(asyncio.get_running_loop().run_in_executor(_DISCARDS, storage.discard, job_id))
 
 
 def printable(name: str) -> str:
@@ -134,23 +164,38 @@ class _FormSink:
             self._out.close()
 
 
-async def _capped_body(request: Request, limit: int):
-    """The body's chunks, refusing with 413 once more than ``limit`` bytes arrived (or are announced)."""
+async def _capped_body(request: Request, limit: int, idle_s: float):
+    """The body's chunks, refusing with 413 once more than ``limit`` bytes arrived (or are announced), and with
+    408 once none arrived for ``idle_s`` seconds (_next_chunk)."""
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
         raise ApiError(413, f"request body of {declared} bytes is larger than the {limit}-byte limit")
     received = 0
-    async for chunk in request.stream():
+    chunks = request.stream()
+    while (chunk := await _next_chunk(chunks, idle_s)) is not None:
         received += len(chunk)
         if received > limit:
             raise ApiError(413, f"request body is larger than the {limit}-byte limit")
         yield chunk
 
 
+async def _next_chunk(chunks, idle_s: float) -> bytes | None:
+    """The body's next chunk (None after its last), or 408 ``timeout`` after ``idle_s`` seconds with none: a
+    stalled client would hold its connection and staging folder for ever (UploadGate closes the connection)."""
+    try:
+        async with asyncio.timeout(idle_s):
+            return await anext(chunks)
+    except StopAsyncIteration:
+        return None
+    except TimeoutError:
+        raise ApiError(408, f"no part of the request body arrived for {idle_s:g} s (upload_idle_timeout_s)",
+                       code="timeout") from None
+
+
 async def _urlencoded_form(request: Request, settings: Settings) -> ReceivedForm:
     """A text-only submission (``example=...&options=...``), as HTML forms and ``curl -d`` send it."""
     limit = len(TEXT_FIELDS) * settings.max_form_field_bytes
-    body = b"".join([chunk async for chunk in _capped_body(request, limit)])
+    body = b"".join([chunk async for chunk in _capped_body(request, limit, settings.upload_idle_timeout_s)])
     form = ReceivedForm()
     for name, value in parse_qsl(body.decode("utf-8", "replace"), keep_blank_values=True):
         if name not in TEXT_FIELDS:
@@ -170,7 +215,7 @@ async def receive_form(request: Request, inputs: Path, settings: Settings) -> Re
     sink = _FormSink(inputs, settings)
     parser = MultipartParser(params[b"boundary"], sink.callbacks())
     try:
-        async for chunk in _capped_body(request, settings.max_request_bytes):
+        async for chunk in _capped_body(request, settings.max_request_bytes, settings.upload_idle_timeout_s):
             parser.write(chunk)
         parser.finalize()
     except ApiError:
@@ -182,3 +227,81 @@ async def receive_form(request: Request, inputs: Path, settings: Settings) -> Re
     if sink.incomplete:
         raise ApiError(400, "multipart body ended in the middle of a part")
     return sink.form
+
+
+class UploadGate:
+    """ASGI middleware: at most ``max_uploads_per_client`` uploads (POST /v1/jobs) of one client and
+    ``max_uploads`` in all in flight, each from its headers to its answer. Past them the request is answered at
+    once, before its body is read or a staging folder made: 429 ``too_many_uploads`` (that client's), 503
+    ``busy`` (everyone's), with Retry-After (by then every stalled upload holding a slot has timed out). Any
+    upload answered before its body has all arrived (refused, timed out, 401, 413) has its connection closed
+    (closing_if_unread)."""
+
+    def __init__(self, app: ASGIApp, settings: Settings):
+        self.app, self.settings = app, settings
+        self.held: Counter[str] = Counter()
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "POST" or route_path(scope) != "/v1/jobs":
+            return await self.app(scope, receive, send)
+        receive, send = closing_if_unread(receive, send)
+        client = upload_client(scope, keyed=bool(self.settings.api_keys))
+        refusal = self.refusal(client)
+        if refusal is not None:
+            return await error_response(refusal.status, refusal.detail, refusal.headers)(scope, receive, send)
+        self.held[client] += 1
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.held[client] -= 1
+            if not self.held[client]:
+                del self.held[client]
+
+    def refusal(self, client: str) -> ApiError | None:
+        """Why ``client`` may not start another upload now, if it may not."""
+        retry = {"Retry-After": str(math.ceil(self.settings.upload_idle_timeout_s))}
+        per_client, total = self.settings.max_uploads_per_client, self.settings.max_uploads
+        if self.held[client] >= per_client:
+            return ApiError(429, f"this client already has {per_client} uploads in flight, the most it may have "
+                                 "(max_uploads_per_client)", code="too_many_uploads", headers=retry)
+        if self.held.total() >= total:
+            return ApiError(503, f"the API already has {total} uploads in flight, the most it takes (max_uploads)",
+                            code="busy", headers=retry)
+        return None
+
+
+def route_path(scope: Scope) -> str:
+    """The request's path as the routes see it: behind uvicorn's --root-path, the scope's path starts with it."""
+    return scope["path"].removeprefix(scope.get("root_path", ""))
+
+
+def closing_if_unread(receive: Receive, send: Send) -> tuple[Receive, Send]:
+    """(receive, send) of a request whose answer says ``Connection: close`` when it starts before the body has
+    all arrived: the rest is never read, and uvicorn would keep a silent client's connection open for another
+    --timeout-keep-alive (5 s) after the answer."""
+    whole = False
+
+    async def receiving() -> Message:
+        nonlocal whole
+        message = await receive()
+        whole = whole or (message["type"] == "http.request" and not message.get("more_body", False))
+        return message
+
+    async def sending(message: Message) -> None:
+        if message["type"] == "http.response.start" and not whole:
+            message = {**message, "headers": [*message.get("headers", []), (b"connection", b"close")]}
+        await send(message)
+    return receiving, sending
+
+
+def upload_client(scope: Scope, keyed: bool) -> str:
+    """Whom an upload counts against: the API key it presents where keys are set (as its owner hash: the key
+    itself is kept nowhere; an invalid one is answered 401 before any body is read), else its client address."""
+    if keyed:
+        headers = Headers(scope=scope)
+        scheme, token = get_authorization_scheme_param(headers.get("authorization"))
+        key = headers.get("x-api-key") or (token if scheme.lower() == "bearer" else None)
+        if key:
+            return "key " + owner_of(key)
+    client = scope.get("client")
+    return "address " + (client[0] if client else "")

@@ -8,8 +8,11 @@ snapshots/<iteration>.glb (when options.snapshot_iterations asked for them)
 atomically, then job.json last (its ``finished`` is the
 commit point). It runs under worker.running.run_job_safely: errors of its
 own are final, so RQ retries only a job whose worker died (see
-record_abandoned).
+record_abandoned). Its loading (under load_timeout_s), fit and solve run
+watched (worker.running.watched), so a cancel stops any of them within
+progress_interval_s, the stretches with no progress callback included.
 """
+import numpy as np
 from rq.exceptions import AbandonedJobError
 from rq.job import Job
 
@@ -27,7 +30,7 @@ from solver.registration.target import TargetFit, carried_ids, fit_target, outpu
 from solver.io.transfer_inputs import TransferInputs
 from solver.solve.transfer import TransferResult, transfer
 from worker.progress import ProgressReporter
-from worker.running import fail_record, fail_sequence, open_job, run_job_safely, started
+from worker.running import fail_record, fail_sequence, load_watched, open_job, run_job_safely, started, watched
 
 
 def run_transfer(job_id: str) -> dict:
@@ -41,19 +44,35 @@ def solve_transfer(settings: Settings, storage: Storage, job: Job, record: JobRe
     its results written, then its record finished."""
     reporter = ProgressReporter(job, storage, record.id, settings.progress_interval_s, record.attempts)
     reporter.phase("loading", iteration_cap(record))
-    with storage.inputs_folder(record.id) as folder:
-        inputs, _ = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
-        start = load_job_start(folder, record, settings.input_limits)
+    inputs, start = load_watched(settings, lambda: stored_inputs(settings, storage, record), reporter.poll)
     options = TransferOptions(**record.options)
-    if inputs.other_topology:
-        reporter.phase("fitting", iteration_cap(record))
-    inputs, target_fit = fit_target(inputs, options, check=reporter.poll)  # a cancel stops the fit too
-    result = transfer(inputs, options, progress=reporter, start=start)
+    # watched: a cancel also stops the solver's set-up (factorizations, METIS), which calls no progress callback
+    inputs, target_fit, result = watched(lambda: solved(inputs, options, start, reporter, record), reporter.poll,
+                                         settings.progress_interval_s)
     reporter.phase("writing")
     write_results(storage, record.id, inputs, result, options, record.from_job, target_fit)
     record = storage.update_record(record.id, status="finished", finished_at=utcnow(), iterations=result.iterations,
                                    converged=result.converged)
     return {"status": record.status, "iterations": result.iterations, "converged": result.converged}
+
+
+def stored_inputs(settings: Settings, storage: Storage, record: JobRecord) -> tuple[TransferInputs, np.ndarray | None]:
+    """(inputs, start) of the stored one-pose job: its inputs read and validated, and the result a re-solve
+    starts from (None for a cold start)."""
+    with storage.inputs_folder(record.id) as folder:
+        inputs, _ = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        return inputs, load_job_start(folder, record, settings.input_limits)
+
+
+def solved(inputs: TransferInputs, options: TransferOptions, start: np.ndarray | None, reporter: ProgressReporter,
+           record: JobRecord) -> tuple[TransferInputs, TargetFit | None, TransferResult]:
+    """(inputs on the fitted template, the fit, the solve's result) of a loaded job: the target fitted if it has
+    a mesh of its own (phase ``fitting``), then the solve (phase ``solving`` from its set-up on)."""
+    if inputs.other_topology:
+        reporter.phase("fitting", iteration_cap(record))
+    inputs, target_fit = fit_target(inputs, options, check=reporter.poll)  # a cancel stops the fit too
+    reporter.phase("solving")
+    return inputs, target_fit, transfer(inputs, options, progress=reporter, start=start)
 
 
 def write_results(storage: Storage, job_id: str, inputs: TransferInputs, result: TransferResult,

@@ -6,9 +6,16 @@ A job's own error is final: run_job_safely zeroes the RQ job's ``retries_left`` 
 retries only a job whose worker died (worker.jobs.record_abandoned). How a failure is written is the job's
 policy (FailurePolicy): a one-pose job fails its record (fail_record), a part of a sequence (the fit, a chunk,
 the smoothing, a finish job, the assembly) the whole sequence (fail_sequence).
+
+Work that may not return for minutes (reading a big or pathological mesh, a compiled kernel) runs ``watched``:
+on a thread of its own while the job's thread polls for a cancel and, for the loading (load_watched), its
+time limit, so neither waits for the work to get back to a progress callback.
 """
 import logging
-from typing import Callable, NamedTuple
+import threading
+import time
+from concurrent.futures import Future, wait
+from typing import Callable, NamedTuple, TypeVar
 
 from redis import Redis
 from rq import get_current_job
@@ -39,6 +46,12 @@ class OpenJob(NamedTuple):
 
 # a job's work: its summary (RQ keeps it as the job's result), given the job opened
 Work = Callable[[Settings, Storage, Job, JobRecord], dict]
+T = TypeVar("T")
+
+
+class Overrun(Exception):
+    """A job part ran past a time limit of the deployment's own (load_timeout_s); its message is the job's
+    error as stored, naming the setting."""
 
 
 def open_job(job_id: str) -> OpenJob:
@@ -83,6 +96,8 @@ def failure_reason(exc: Exception, label: str, timeout_s: int) -> str:
     """job.json's error for job part ``label``'s own exception: a timeout names the setting that ended it."""
     if isinstance(exc, JobTimeoutException):  # "chunk 2 timed out after ...": no colon, as ever
         return f"{label} timed out after {timeout_s} s (job_timeout_s)".lstrip()
+    if isinstance(exc, Overrun):
+        return labelled(label, str(exc))
     return labelled(label, f"{type(exc).__name__}: {exc}")
 
 
@@ -109,3 +124,49 @@ def run_job_safely(opened: OpenJob, label: str, work: Work, on_failure: FailureP
         job.retries_left = 0
         on_failure(storage, job.connection, record, failure_reason(exc, label, settings.job_timeout_s))
         raise
+
+
+def watched(work: Callable[[], T], check: Callable[[], None], interval_s: float) -> T:
+    """``work()``'s value (or its exception), computed on a thread of its own while this thread calls ``check``
+    every ``interval_s`` until it is done; ``check`` raising (a cancel: JobCancelled, a limit: Overrun) ends the
+    wait at once. A check inside ``work`` would wait for it to get back to one: a reader parsing a huge file,
+    METIS on a pathological mesh. The thread left behind ends with the work horse, which exits after every
+    job (RQ's os._exit); a daemon, so that no interpreter exit waits for it either. This thread keeps the
+    signals: RQ's job timeout (SIGALRM) interrupts the wait."""
+    done: Future = Future()
+    threading.Thread(target=_settle, args=(done, work), name="watched", daemon=True).start()
+    while not wait((done,), timeout=interval_s).done:
+        check()
+    return done.result()
+
+
+def _settle(done: Future, work: Callable[[], T]) -> None:
+    """``done`` resolved with ``work()``'s value or exception (watched's thread)."""
+    try:
+        done.set_result(work())
+    except BaseException as exc:
+        done.set_exception(exc)
+
+
+def load_watched(settings: Settings, load: Callable[[], T], poll: Callable[[], None]) -> T:
+    """``load()`` (a job's loading: fetching, reading and validating its inputs) watched: ``poll`` (its
+    progress publisher's: a cancel raises JobCancelled) every progress_interval_s, and Overrun once it has
+    taken longer than load_timeout_s; the loading phase has no progress callback of its own to check them."""
+    limit = settings.load_timeout_s
+    deadline = time.monotonic() + limit
+
+    def check() -> None:
+        poll()
+        if time.monotonic() > deadline:
+            raise Overrun(f"loading took longer than {limit:g} s (load_timeout_s)")
+    return watched(lambda: lasting(settings.loading_min_s, load), check, settings.progress_interval_s)
+
+
+def lasting(seconds: float, load: Callable[[], T]) -> T:
+    """``load()``'s value, ``load`` called again until ``seconds`` have passed since the first call: the
+    loading_min_s test hook, which makes a loading slow with the loading's own work (0: called once)."""
+    start = time.monotonic()
+    value = load()
+    while time.monotonic() - start < seconds:
+        value = load()
+    return value
