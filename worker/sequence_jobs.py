@@ -57,7 +57,7 @@ from solver.units import character_height, up_vector
 from solver.solve.transfer import prepare_template
 from worker.jobs import record_abandoned
 from worker.progress import ThrottledProgress, publish
-from worker.running import Work, fail_sequence, open_job, run_job_safely, started
+from worker.running import Work, fail_sequence, load_watched, open_job, run_job_safely, started
 
 log = logging.getLogger(__name__)
 
@@ -119,9 +119,12 @@ def fit_sequence_target(job_id: str) -> dict:
 
 def fit_once(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
     """The fit of fit_sequence_target, stored; its error measures."""
-    with storage.inputs_folder(record.id) as folder:
-        inputs, _ = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
     check = ChunkProgress(job, record.id, 0, settings.progress_interval_s).poll  # a cancel stops the fit
+
+    def load():
+        with storage.inputs_folder(record.id) as folder:
+            return load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)[0]
+    inputs = load_watched(settings, load, check)  # and the loading before it
     _, target_fit = fit_target(inputs, TransferOptions(**record.options), check=check)
     storage.write_file(record.id, TARGET_FIT_FILE, target_fit_bytes(target_fit))
     return {"status": "fitted", **target_fit.fit.error}
@@ -149,7 +152,7 @@ def run_chunk(job_id: str, index: int) -> dict:
         chunk = record_chunks(record)[index]
         reporter = ChunkProgress(job, job_id, chunk.first, settings.progress_interval_s)
         reporter.flush()
-        inputs, frames, _ = sequence_inputs(settings, storage, record)
+        inputs, frames, _ = load_watched(settings, lambda: sequence_inputs(settings, storage, record), reporter.poll)
         seq = SequenceOptions(**record.sequence["options"])
         template = job_template(inputs, TransferOptions(**record.options), record)
         solved = solve_chunk(template, frames.frames, chunk, seq, reporter)
