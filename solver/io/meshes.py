@@ -44,17 +44,28 @@ def _obj_count(data: bytes, keyword: bytes, seps=(b" ", b"\t")) -> int:
                for sep in seps)
 
 
-def _obj_face_past_the_end(data: bytes) -> str | None:
-    """Where an OBJ's first face names a vertex it does not have ('face 3 (line 12) names vertex 9, the file has
-    8 vertices'), or None (a negative index counts back from the vertices read so far, as OBJ says)."""
+_CUT = " (a file cut short?)"
+_WHITESPACE = np.frombuffer(b" \t\n\r\v\f", np.uint8)
+
+
+def _obj_bad_line(data: bytes) -> str | None:
+    """Where an OBJ's first malformed vertex or face line is, or None: a vertex with fewer than three coordinates
+    ('vertex 5 (line 6) has 1 coordinate'), a face with fewer than three corners, or naming a vertex the file does
+    not have ('face 3 (line 12) names vertex 9, the file has 8 vertices'; a negative index counts back from the
+    vertices read so far, as OBJ says). A file cut short ends in such a line; trimesh reads it as a column of
+    coordinates, drops the face, or raises IndexError."""
     lines = [line.split() for line in data.splitlines()]
     total = sum(1 for fields in lines if fields[:1] == [b"v"])
     seen = faces = 0
     for number, fields in enumerate(lines, 1):
         if fields[:1] == [b"v"]:
             seen += 1
+            if len(fields) < 4:
+                return f"vertex {seen} (line {number}) has {_count(len(fields) - 1, 'coordinate')}, not 3{_CUT}"
         elif fields[:1] == [b"f"]:
             faces += 1
+            if len(fields) < 4:
+                return f"face {faces} (line {number}) has {_count(len(fields) - 1, 'corner')}, not 3 or more{_CUT}"
             for corner in fields[1:]:
                 try:
                     index = int(corner.split(b"/")[0])
@@ -63,6 +74,28 @@ def _obj_face_past_the_end(data: bytes) -> str | None:
                 if index == 0 or index > total or -index > seen:
                     return f"face {faces} (line {number}) names vertex {index}, the file has {total} vertices"
     return None
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def _values(data: bytes, chunk: int = 1 << 20) -> int:
+    """Whitespace-separated values in ``data``, counted a MiB at a time without splitting it (a list of a million
+    bytes objects would take a hundred times the file's size, a mask of all of it several times)."""
+    count, after_space = 0, True
+    for start in range(0, len(data), chunk):
+        space = np.isin(np.frombuffer(data, np.uint8, min(chunk, len(data) - start), start), _WHITESPACE)
+        count += int(np.count_nonzero(space[:-1] & ~space[1:])) + int(after_space and not space[0])
+        after_space = bool(space[-1])
+    return count
+
+
+def _check_holds(name: str, n_vertices: int, n_faces: int, values: int, least: int) -> None:
+    """InputError where a text file holds fewer ``values`` than the ``least`` its declared counts take."""
+    if values < least:
+        raise InputError(name, f"declares {n_vertices} vertices and {n_faces} faces, which take at least {least} "
+                               f"values, but holds {values}{_CUT}")
 
 
 _PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
@@ -102,12 +135,14 @@ def _ply_header(data: bytes, name: str, limits: InputLimits) -> None:
     except (IndexError, ValueError):
         raise InputError(name, f"not a readable PLY mesh (malformed header line '{line[:80]}')") from None
     counts = {e[0]: e[1] for e in elements}
-    _check_counts(name, counts.get("vertex", 0), counts.get("face", 0), limits)
-    # the least each element takes: its fixed-size record (binary) or two characters per value (ascii)
-    least = sum(e[1] * (e[2] if fmt.startswith("binary") else 2 * e[3]) for e in elements)
-    if least > len(data) - end:
-        raise InputError(name, f"declares {counts.get('vertex', 0)} vertices and {counts.get('face', 0)} faces, "
-                               f"more than its {len(data)} bytes can hold")
+    n_vertices, n_faces = counts.get("vertex", 0), counts.get("face", 0)
+    _check_counts(name, n_vertices, n_faces, limits)
+    body = data[end + len(b"end_header"):]
+    if not fmt.startswith("binary"):  # the least each element takes: its values (ascii) or fixed-size records
+        _check_holds(name, n_vertices, n_faces, _values(body), sum(e[1] * e[3] for e in elements))
+    elif sum(e[1] * e[2] for e in elements) > len(body):
+        raise InputError(name, f"declares {n_vertices} vertices and {n_faces} faces, more than its {len(data)} "
+                               "bytes can hold")
 
 
 def _off_header(data: bytes, name: str, limits: InputLimits) -> None:
@@ -125,9 +160,8 @@ def _off_header(data: bytes, name: str, limits: InputLimits) -> None:
     if n_vertices < 0 or n_faces < 0:
         raise InputError(name, "not a readable OFF mesh (negative counts)")
     _check_counts(name, n_vertices, n_faces, limits)
-    if 6 * n_vertices + 8 * n_faces > len(data):
-        raise InputError(name, f"declares {n_vertices} vertices and {n_faces} faces, more than its {len(data)} "
-                               "bytes can hold")
+    # three coordinates a vertex, a corner count and three corners a face, after 'OFF', the counts and the edges'
+    _check_holds(name, n_vertices, n_faces, _values(data) - min(len(words), 4), 3 * n_vertices + 4 * n_faces)
 
 
 def check_mesh_header(data: bytes, ext: str, name: str, limits: InputLimits = DEFAULT_LIMITS) -> None:
@@ -213,7 +247,7 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         except Exception:
             loaded = None
         if loaded is None:
-            where = _obj_face_past_the_end(data) if ext == "obj" and isinstance(exc, IndexError) else None
+            where = _obj_bad_line(data) if ext == "obj" and isinstance(exc, IndexError) else None
             raise InputError(name, where or f"not a readable {ext.upper()} mesh ({type(exc).__name__}: "
                                             f"{str(exc)[:300]})") from None
     meshes = [loaded]
@@ -224,6 +258,8 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
         loaded = meshes[0]
     if ext in ("glb", "gltf"):  # the file's character, node transforms and skin applied (solver.io.gltf_scene)
         loaded = _character_trimesh(data, name, limits, meshes)
+    if ext == "obj":
+        _check_obj_read(data, name, loaded)
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise InputError(name, "contains no triangle faces")
     check_limit(name, "has vertices:", len(loaded.vertices), limits, "max_vertices")
@@ -234,6 +270,17 @@ def read_trimesh(path, name: str | None = None, limits: InputLimits = DEFAULT_LI
             raise InputError(name, f"{in_file} vertices in the file but {len(loaded.vertices)} after loading "
                                    "(per-corner UVs or normals split them); export without UVs/normals")
     return loaded
+
+
+def _check_obj_read(data: bytes, name: str, loaded) -> None:
+    """InputError naming the line where trimesh's reading of an OBJ lost something: vertices not (n, 3) or
+    fewer faces than face lines (a polygon gives more), which a file cut short in its last line reads as."""
+    if not isinstance(loaded, trimesh.Trimesh):
+        return
+    short = np.shape(loaded.vertices)[1:] != (3,) or len(loaded.faces) < _obj_count(data, b"f")
+    where = _obj_bad_line(data) if short else None
+    if where:
+        raise InputError(name, where)
 
 
 def _character_trimesh(data: bytes, name: str, limits: InputLimits, meshes: list) -> trimesh.Trimesh:
