@@ -11,17 +11,43 @@ from service.schemas import JobList, JobStatus, JobSubmitForm
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
+# the ways of giving a job's inputs, each (its fields, the fields it may also take) and no other field: which
+# files go together is solver.io.inputs.input_kind's (INPUT_KINDS), an example or a re-solve takes no file
+# (tests/service/test_service_schemathesis.py holds each against input_kind)
+SUBMIT_WAYS = {
+    "one pose": (("source_rest", "source_pose", "target_rest", "segmentation"), ("options",)),
+    "a sequence of mesh frames": (("source_rest", "source_frames", "target_rest", "segmentation"),
+                                  ("options", "sequence")),
+    "a skinned, animated source": (("source_animated", "target_rest"),
+                                   ("segmentation", "joint_parts", "options", "sequence")),
+    "a bundled example": (("example",), ("options", "sequence")),
+    "a re-solve of a finished job": (("from_job",), ("options",)),
+}
+
+
+def _way(title: str, required: tuple[str, ...], optional: tuple[str, ...]) -> dict:
+    """One branch of the form's oneOf: ``required`` given, ``optional`` allowed, each a file (binary) or a
+    non-empty text (an empty one counts as not given), any other field refused."""
+    binary = {"type": "string", "format": "binary"}
+    kind = {name: binary if (field.json_schema_extra or {}).get("format") == "binary" else
+            {"type": "string", "minLength": 1} for name, field in JobSubmitForm.model_fields.items()}
+    return {"title": title, "required": list(required), "properties": {f: kind[f] for f in required + optional},
+            "additionalProperties": False}
+
+
 _FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {
-    "schema": JobSubmitForm.model_json_schema(),
+    "schema": {**JobSubmitForm.model_json_schema(),
+               "oneOf": [_way(title, *fields) for title, fields in SUBMIT_WAYS.items()]},
     "encoding": {"options": {"contentType": "application/json"}}}}}}
 
 
 @router.post("", status_code=202, response_model=JobStatus, summary="Submit a transfer",
              description="Multipart upload of `source_rest`, `source_pose` (or `source_frames`: a pose sequence), "
-                         "`target_rest` and `segmentation`, or `example=<name>` (a bundled case, or a bundled "
-                         "sequence), plus an optional `options` JSON object (and `sequence` for a sequence). "
-                         "Everything is validated before the job is queued; a refusal names the field and the "
-                         "reason.",
+                         "`target_rest` and `segmentation`, or `source_animated` and `target_rest`, or "
+                         "`example=<name>` (a bundled case, or a bundled sequence), or `from_job=<id>`, plus an "
+                         "optional `options` JSON object (and `sequence` for a sequence). The body's `oneOf` "
+                         "lists these ways: exactly one, with no field of another. Everything is validated "
+                         "before the job is queued; a refusal names the field and the reason.",
              openapi_extra=_FORM, responses=error_responses(400, 401, 404, 409, 413, 415, 422, 503))
 async def submit(request: Request, response: Response, owner: str | None = Depends(caller),
                  jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
