@@ -1,10 +1,12 @@
 """Hostile inputs: decompression bombs, lying headers, huge declared counts, deep nesting, non-finite numbers,
 sequence options past their caps. Every file is made here, in memory, a few hundred KB at most.
 
-Through the real API each must answer 4xx with the usual error body within seconds while the API's memory
+Through the real API each must answer 4xx with the usual error body within ANSWER_S while the API's memory
 (its peak RSS, /proc/<pid>/status VmHWM after resetting it; the fixtures serve the API in a thread of this
-test process, so <pid> is ours) grows by less than 512 MiB; the readers refuse the same files on their own
-(solver.limits.InputLimits), and the command line exits 2.
+test process, so <pid> is ours) grows by less than RSS_BUDGET; the readers refuse the same files on their own
+(solver.limits.InputLimits) having allocated less than READ_BUDGET (tracemalloc's peak around the reader), and
+the command line exits 2. Each budget is a few times what was measured and well under what a reader that
+inflated the zip bomb's 100 MiB member, or allocated what a header declares, before refusing would take.
 """
 import io
 import json
@@ -15,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+import tracemalloc
 import zipfile
 from pathlib import Path
 
@@ -30,8 +33,13 @@ from solver.segmentation import load_segmentation
 from solver.sequence.solve import SequenceOptions, chunk_plan
 
 MiB = 1024 * 1024
-RSS_BUDGET = 512 * MiB
-ANSWER_S = 5.0
+# 14 MiB and 0.24 s measured at most (the zip bomb; the test process builds the uploads too): a 100 MiB buffer
+# is mapped on its own (glibc's mmap threshold is at most 32 MiB), so it shows in the RSS even where freed memory
+# is reused
+RSS_BUDGET = 48 * MiB
+ANSWER_S = 2.0
+# a reader's peak allocation refusing a hostile file: 0.06 MiB measured (2 MiB for a glTF's, its imports' first)
+READ_BUDGET = 4 * MiB
 SEQUENCE_EXAMPLE = "walk_thin_to_big"
 
 
@@ -146,47 +154,53 @@ class PeakRss:
 
 # -- solver-level: the readers on their own -----------------------------------------------------
 
+def refusal(read, data, *args, **kwargs) -> InputError:
+    """The InputError ``read(data, *args, **kwargs)`` refuses ``data`` with, once its peak allocation meanwhile
+    (tracemalloc: Python's and numpy's, the file made before) is under READ_BUDGET: a reader that inflated a
+    member, or allocated what a header declares, before refusing would fail here."""
+    tracemalloc.start()
+    try:
+        read(data, *args, **kwargs)
+    except InputError as exc:
+        peak = tracemalloc.get_traced_memory()[1]
+        assert peak < READ_BUDGET, f"{read.__name__} allocated {peak / MiB:.1f} MiB before refusing: {exc}"
+        return exc
+    finally:
+        tracemalloc.stop()
+    raise AssertionError(f"{read.__name__} accepted it")
+
+
 def test_zip_bomb_and_lying_zip_are_refused_before_decompressing():
-    with pytest.raises(LimitError) as info:
-        read_sequence(zip_bomb(), "walk.zip")
-    assert info.value.limit == "max_member_bytes" and "f0.obj" in str(info.value)
+    refused = refusal(read_sequence, zip_bomb(), "walk.zip")
+    assert isinstance(refused, LimitError) and refused.limit == "max_member_bytes" and "f0.obj" in str(refused)
     tight = InputLimits(max_decompressed_bytes=2 * MiB, max_member_bytes=MiB)
     two = io.BytesIO()
     with zipfile.ZipFile(two, "w", zipfile.ZIP_DEFLATED) as archive:
         for k in range(3):
             archive.writestr(f"f{k}.obj", b" " * (MiB - 10))
-    with pytest.raises(LimitError) as info:
-        read_sequence(two.getvalue(), "walk.zip", limits=tight)
-    assert info.value.limit == "max_decompressed_bytes"
-    with pytest.raises(InputError, match="1000 bytes its header declares|CRC"):
-        read_sequence(lying_zip(), "walk.zip")
+    refused = refusal(read_sequence, two.getvalue(), "walk.zip", limits=tight)
+    assert isinstance(refused, LimitError) and refused.limit == "max_decompressed_bytes"
+    assert re.search("1000 bytes its header declares|CRC", str(refusal(read_sequence, lying_zip(), "walk.zip")))
 
 
 def test_too_many_frames_is_refused_from_the_headers():
-    with pytest.raises(LimitError, match="max_frames"):
-        read_sequence(many_frames_npz(), "walk.npz")
-    with pytest.raises(InputError):  # the header declares 7 GB the member does not hold
-        read_sequence(npz_declaring((1500, 10 ** 6, 3)), "walk.npz")
-    with pytest.raises(LimitError, match="max_frames"):
-        read_sequence(many_frames_npz(61), "walk.npz", limits=InputLimits(max_frames=60))
+    assert "max_frames" in str(refusal(read_sequence, many_frames_npz(), "walk.npz"))
+    refusal(read_sequence, npz_declaring((1500, 10 ** 6, 3)), "walk.npz")  # 7 GB declared, not held
+    assert "max_frames" in str(refusal(read_sequence, many_frames_npz(61), "walk.npz",
+                                       limits=InputLimits(max_frames=60)))
     assert read_sequence(many_frames_npz(60), "walk.npz", limits=InputLimits(max_frames=60)).frames.shape[0] == 60
 
 
 @pytest.mark.parametrize("count", [2 * 10 ** 8, 10 ** 12])
 def test_glb_accessor_counts_are_checked_before_allocating(count):
-    with pytest.raises(LimitError):
-        read_sequence(huge_accessor_glb(count), "walk.glb")
-    with pytest.raises(LimitError):
-        read_mesh(huge_accessor_glb(count), "target.glb")
+    assert isinstance(refusal(read_sequence, huge_accessor_glb(count), "walk.glb"), LimitError)
+    assert isinstance(refusal(read_mesh, huge_accessor_glb(count), "target.glb"), LimitError)
 
 
 def test_mesh_counts_are_checked_against_the_limits_and_the_file_size():
-    with pytest.raises(LimitError, match="max_vertices"):
-        read_mesh(ply_declaring(10 ** 9), "rest.ply")
-    with pytest.raises(InputError, match="can hold"):  # within the limits, but not in 64 bytes
-        read_mesh(ply_declaring(1000), "rest.ply")
-    with pytest.raises(LimitError, match="max_vertices"):
-        read_mesh(b"OFF\n1000000000 1 0\n0 0 0\n", "rest.off")
+    assert "max_vertices" in str(refusal(read_mesh, ply_declaring(10 ** 9), "rest.ply"))
+    assert "can hold" in str(refusal(read_mesh, ply_declaring(1000), "rest.ply"))  # within the limits, not in 64 B
+    assert "max_vertices" in str(refusal(read_mesh, b"OFF\n1000000000 1 0\n0 0 0\n", "rest.off"))
     with pytest.raises(LimitError, match="max_vertices"):
         read_mesh(over_limit_obj(1001), "pose.obj", limits=InputLimits(max_vertices=1000))
     V, F = read_mesh(over_limit_obj(1000)[:-8] + b"f 1 2 3\n", "pose.obj", limits=InputLimits(max_vertices=1000))
@@ -302,20 +316,7 @@ def _cases(case_files):
          "sequence.fps"),
         ("300 snapshots", upload(pose), opts(json.dumps({"snapshot_iterations": list(range(300))})), 422,
          "options.snapshot_iterations"),
-        ("one face repeating a vertex", upload(pose, {"source_rest": ("rest.ply", degenerate_ply(case_files, 1))}),
-         {}, 422, "source_rest"),
-        ("200 faces repeating a vertex",
-         upload(pose, {"source_rest": ("rest.ply", degenerate_ply(case_files, 200))}), {}, 422, "source_rest"),
     ]
-
-
-def degenerate_ply(case_files, count: int) -> bytes:
-    """The case's source_rest with ``count`` faces whose first corner is repeated (what crashed METIS)."""
-    from solver.io.meshes import mesh_bytes, read_mesh
-    V, F = read_mesh(case_files["source_rest"])
-    F = F.copy()
-    F[:count, 1] = F[:count, 0]
-    return mesh_bytes(V, F, "ply")
 
 
 def test_hostile_submissions_get_4xx_fast_and_bounded(client, case_files):

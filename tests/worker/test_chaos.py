@@ -8,11 +8,13 @@ says the truth within 5 s; a killed work horse is
 ``retrying`` (attempt 1 of 2) and then ``failed`` with the signal in job.json.
 """
 import json
+import math
 import os
 import shutil
 import signal
 import threading
 import time
+from datetime import datetime, timezone
 
 import httpx
 import pytest
@@ -25,9 +27,13 @@ from service_helpers import WorkerPool, children, free_port, serve, submit, wait
 
 RANK = {"queued": 0, "running": 1, "retrying": 1, "finished": 2, "failed": 2, "cancelled": 2}
 READY_WITHIN_S = 5.0
-# a job that outlasts a 3 s outage begun at its second iteration (about 0.13 s an iteration here, more on a loaded
-# machine): one that finished during it would rightly be answered from job.json, and show no outage at all
-OUTLASTING_ITERATIONS = 40
+DOWN_S = 3.0  # longer than the worker's own command retries
+# a job that outlasts the outage begun at its second iteration: one that finished during it would rightly be
+# answered from job.json, and show no outage at all (a fixed 40 iterations did, on a faster machine); its
+# iterations take three outages at the pace a calibration job of this worker measured, so a machine of any
+# speed, or one a load leaves midway, is still iterating when Redis is back
+OUTLAST_S = 3 * DOWN_S
+CALIBRATION_ITERATIONS = 10
 
 
 class OwnRedis:
@@ -160,6 +166,20 @@ def one_worker(chaos) -> str:
     return name
 
 
+@pytest.fixture(scope="module")
+def outlasting_iterations(chaos, case_files) -> int:
+    """Iterations that take OUTLAST_S on this deployment's worker, from a calibration job's own report: its
+    solve's seconds past the set-up over its iterations (the last step among them: the pace it gives is, if
+    anything, slower than the iterations')."""
+    client = chaos["client"]
+    one_worker(chaos)
+    job = submit(client, case_files, max_iterations=CALIBRATION_ITERATIONS, min_iterations=CALIBRATION_ITERATIONS)
+    assert wait_status(client, job["id"], {"finished", "failed"}, timeout=120)["status"] == "finished"
+    report = Storage(chaos["settings"].storage_dir).read_json(job["id"], "report.json")
+    pace = (report["seconds"] - report["timings"]["setup"]) / report["iterations"]
+    return 2 + math.ceil(OUTLAST_S / pace)
+
+
 def running(client, job_id: str, iteration: int = 2, attempt: int = 1) -> dict:
     """The job's status once attempt ``attempt`` runs (job.json says so: the work horse writes it as it starts)
     and the progress has reached ``iteration`` (a retry's progress can be the earlier attempt's for a while)."""
@@ -178,13 +198,13 @@ def seconds_until(predicate, timeout: float) -> float:
     return time.monotonic() - t0
 
 
-def test_redis_restart_under_a_running_job(chaos, case_files):
+def test_redis_restart_under_a_running_job(chaos, case_files, outlasting_iterations):
     """A persistent Redis down for 3 s while a job runs (longer than the worker's command retries): the worker
-    works on, the job finishes once, /events ends with an error event, /readyz says not ready during the outage
-    and ready again within 5 s."""
+    works on, the job finishes once, after the outage (its record's finished_at says so), /events ends with an
+    error event, /readyz says not ready during the outage and ready again within 5 s."""
     client, redis, pool = chaos["client"], chaos["redis"], chaos["pool"]
     name = one_worker(chaos)
-    job = submit(client, case_files, max_iterations=OUTLASTING_ITERATIONS, min_iterations=OUTLASTING_ITERATIONS)
+    job = submit(client, case_files, max_iterations=outlasting_iterations, min_iterations=outlasting_iterations)
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     events = EventsLog(chaos["url"], job["id"])
@@ -201,15 +221,17 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
         r = client.get("/readyz")
         assert r.status_code == 503 and r.json()["redis"] is False, r.text
     down = time.monotonic()
-    redis.restart(persist=True, down_s=3, while_down=not_ready)
-    up = time.monotonic()
+    redis.restart(persist=True, down_s=DOWN_S, while_down=not_ready)
+    up, back_at = time.monotonic(), datetime.now(timezone.utc)
     assert seconds_until(lambda: ready(client), READY_WITHIN_S + 1) <= READY_WITHIN_S
 
     assert assert_never_reversed(log.statuses()) == "finished", log.seen
     assert log.unavailable > 0, "the outage was never seen"
     done = client.get(f"/v1/jobs/{job['id']}").json()
-    assert done["attempts"] == 1 and done["iterations"] == OUTLASTING_ITERATIONS and done["worker"] == name
-    assert Storage(chaos["settings"].storage_dir).read_record(job["id"]).status == "finished"
+    assert done["attempts"] == 1 and done["iterations"] == outlasting_iterations and done["worker"] == name
+    record = Storage(chaos["settings"].storage_dir).read_record(job["id"])
+    assert record.status == "finished"
+    assert record.finished_at > back_at, f"the job finished {back_at - record.finished_at} before Redis was back"
     assert client.get(done["links"]["result_glb"]).status_code == 200
     assert pool.alive() == [name], "the worker must survive the restart"
     events.join(30)
@@ -221,12 +243,12 @@ def test_redis_restart_under_a_running_job(chaos, case_files):
     assert followed.get("status") == "finished", followed
 
 
-def test_redis_restart_without_persistence(chaos, case_files):
+def test_redis_restart_without_persistence(chaos, case_files, outlasting_iterations):
     """A Redis that comes back empty: the running job it forgot fails once, with the reason; the worker lives
     on, registers again and /readyz says ready within 5 s, busy or idle; the next job runs."""
     client, redis, pool = chaos["client"], chaos["redis"], chaos["pool"]
     name = one_worker(chaos)
-    job = submit(client, case_files, max_iterations=OUTLASTING_ITERATIONS, min_iterations=OUTLASTING_ITERATIONS)
+    job = submit(client, case_files, max_iterations=outlasting_iterations, min_iterations=outlasting_iterations)
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     redis.restart(persist=False, down_s=0.5)
@@ -253,13 +275,13 @@ def test_dead_worker_is_not_ready_within_5s(chaos):
     assert client.get("/readyz").json()["reason"] == "no worker is alive on the queue"
 
 
-def test_killed_work_horse_is_retried_then_failed_in_job_json(chaos, case_files):
+def test_killed_work_horse_is_retried_then_failed_in_job_json(chaos, case_files, outlasting_iterations):
     """SIGKILL of the work horse (what the OOM killer does), not of the worker: job.json says ``retrying``
     (attempt 1 of 2 lost) and then ``failed`` with the signal; the worker survives both."""
     client, pool = chaos["client"], chaos["pool"]
     storage = Storage(chaos["settings"].storage_dir)
     first = one_worker(chaos)
-    job = submit(client, case_files, max_iterations=300, min_iterations=300)
+    job = submit(client, case_files, max_iterations=outlasting_iterations, min_iterations=outlasting_iterations)
     log = StatusLog(chaos["url"], job["id"])
     running(client, job["id"])
     # a warm stop first, so that this worker does not take the retry at once and `retrying` stays visible

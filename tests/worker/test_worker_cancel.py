@@ -1,9 +1,16 @@
-"""Cancelling: a queued job never runs; a running one stops within seconds and is not retried."""
+"""Cancelling: a queued job never runs; a running one stops within a few of its own iterations and is not
+retried."""
 import time
+from datetime import datetime, timezone
 
 from rq import Worker
 
 from service_helpers import submit, wait_for, wait_status
+
+# what a cancel waits for, past the throttled progress write that reads the flag and the iteration under way:
+# one more iteration, and the record's write
+STOP_ITERATIONS = 3
+STOP_SLACK_S = 0.5
 
 
 def test_cancel_queued_and_running_jobs(client, one_worker, case_files, settings):
@@ -12,31 +19,34 @@ def test_cancel_queued_and_running_jobs(client, one_worker, case_files, settings
     running = submit(client, case_files, max_iterations=400, min_iterations=400)
     waiting = submit(client, case_files, max_iterations=400, min_iterations=400)
 
-    seen = []
+    seen = []  # (iteration, the solve's elapsed_s) as its progress says
 
     def iterating():
         body = client.get(f"/v1/jobs/{running['id']}").json()
         if body["progress"]:
-            seen.append(body["progress"]["iteration"])
+            seen.append((body["progress"]["iteration"], body["progress"]["elapsed_s"]))
         return body if body["status"] == "running" and body["progress"]["iteration"] >= 5 else None
     wait_for(iterating, 60, interval=0.05, what="the first job to iterate")
     assert len(set(seen)) >= 2 and seen == sorted(seen)  # progress observed increasing while it ran
+    (first, first_s), (last, last_s) = seen[0], seen[-1]
+    pace = (last_s - first_s) / (last - first)  # seconds an iteration, on the job's own clock
 
     queued = client.get(f"/v1/jobs/{waiting['id']}").json()
     assert queued["status"] == "queued" and queued["queue_position"] == 0
     r = client.delete(f"/v1/jobs/{waiting['id']}")
     assert r.status_code == 200 and r.json()["status"] == "cancelled"
 
-    start = time.monotonic()
+    asked = datetime.now(timezone.utc)
     r = client.delete(f"/v1/jobs/{running['id']}")
     assert r.status_code == 202 and r.json()["cancel_requested"]
-    done = wait_status(client, running["id"], {"cancelled", "finished", "failed"}, timeout=10)
+    done = wait_status(client, running["id"], {"cancelled", "finished", "failed"}, timeout=30)
     assert done["status"] == "cancelled", done
-    wait_for(lambda: Worker.find_by_key(Worker.redis_worker_namespace_prefix + one_worker.main, connection=queue.redis).get_state() == "idle", 10,
+    wait_for(lambda: Worker.find_by_key(Worker.redis_worker_namespace_prefix + one_worker.main, connection=queue.redis).get_state() == "idle", 30,
              what="the worker to be idle again")
-    stopped_after = time.monotonic() - start
-    assert stopped_after < 3, f"the worker took {stopped_after:.1f} s to stop"
-    assert done["iterations"] is None and done["finished_at"]
+    stopped_after = (datetime.fromisoformat(done["finished_at"]) - asked).total_seconds()  # its record's time
+    limit = settings.progress_interval_s + STOP_ITERATIONS * pace + STOP_SLACK_S
+    assert stopped_after < limit, f"the job stopped {stopped_after:.2f} s after the cancel ({pace:.2f} s an iteration)"
+    assert done["iterations"] is None
 
     time.sleep(2 * settings.worker_maintenance_interval_s + settings.worker_heartbeat_grace_s)
     for job in (running, waiting):
