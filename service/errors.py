@@ -12,8 +12,8 @@ from jobstore.storage import StorageUnavailable
 from service.schemas import ErrorDetail, ErrorResponse
 
 _CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "method_not_allowed",
-          409: "conflict", 413: "too_large", 415: "unsupported_media_type", 422: "invalid_input",
-          503: "not_ready"}
+          408: "timeout", 409: "conflict", 413: "too_large", 415: "unsupported_media_type", 422: "invalid_input",
+          429: "too_many_uploads", 503: "not_ready"}
 
 
 class ApiError(Exception):

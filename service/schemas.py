@@ -16,7 +16,8 @@ from solver.options import ContactKind
 class ErrorDetail(BaseModel):
     """What went wrong with a request; the same shape for every 4xx answer."""
     code: str = Field(description="Machine-readable kind: invalid_input, invalid_options, too_large, "
-                                  "not_found, conflict, unauthorized, not_ready, bad_request, method_not_allowed.")
+                                  "not_found, conflict, unauthorized, not_ready, busy, too_many_uploads, timeout, "
+                                  "bad_request, method_not_allowed.")
     field: str | None = Field(None, description="The multipart field or option at fault (e.g. source_pose, "
                                                 "options.max_iterations), if one is.")
     file: str | None = Field(None, description="The uploaded file name of that field, if it is a file.")

@@ -48,7 +48,7 @@ _FORM = {"requestBody": {"required": True, "content": {"multipart/form-data": {
                          "optional `options` JSON object (and `sequence` for a sequence). The body's `oneOf` "
                          "lists these ways: exactly one, with no field of another. Everything is validated "
                          "before the job is queued; a refusal names the field and the reason.",
-             openapi_extra=_FORM, responses=error_responses(400, 401, 404, 409, 413, 415, 422, 503))
+             openapi_extra=_FORM, responses=error_responses(400, 401, 404, 408, 409, 413, 415, 422, 429, 503))
 async def submit(request: Request, response: Response, owner: str | None = Depends(caller),
                  jobs: Jobs = Depends(deps.jobs)) -> JobStatus:
     status = await jobs.submit(request, owner)
