@@ -105,7 +105,13 @@ class ProgressReporter(ThrottledProgress):
         self.record_step(p)
         if p.iteration == p.max_iterations or self.due():
             self.flush()
+
+    def flush(self) -> None:
+        """The curves so far, then the progress: a reader told of an iteration (the page asks for the energies
+        once it is) finds them, whichever flush told it (an iteration's, or the cancel check's poll)."""
+        if self.iterations:
             self.write_partial_energies()
+        super().flush()
 
     def write_partial_energies(self) -> None:
         """energy.json with the curves so far (``complete: false``), or, while the job store is down, nothing but a

@@ -88,7 +88,7 @@ def studio(browser, api_url, path="/", strict=True):
     yield page
     context.close()
     assert not foreign, f"the page fetched outside the service: {foreign}"
-    assert not errors, f"page errors: {errors}"
+    assert not errors, f"page errors: {errors} (answers 4xx/5xx: {failed})"
     assert not (strict and failed), f"answers 4xx/5xx in a normal session: {failed}"
 
 
