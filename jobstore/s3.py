@@ -277,7 +277,7 @@ class S3Storage(Storage):
     def write_json(self, job_id: str, name: str, data, folder: Path | None = None) -> None:
         if folder is not None:
             return super().write_json(job_id, name, data, folder)
-        self._put(self.key(job_id, name), json.dumps(data, indent=1).encode())
+        self._put(self.key(job_id, name), json.dumps(data, indent=1, allow_nan=False).encode())
 
     @_store_operation
     def read_bytes(self, job_id: str, name: str) -> bytes | None:

@@ -167,7 +167,7 @@ class Storage:
 
     def write_json(self, job_id: str, name: str, data, folder: Path | None = None) -> None:
         """Write ``data`` as JSON file ``name`` of the job (into ``folder`` while it is still being staged)."""
-        write_bytes_atomic((folder or self.job_dir(job_id)) / name, json.dumps(data, indent=1).encode())
+        write_bytes_atomic((folder or self.job_dir(job_id)) / name, json.dumps(data, indent=1, allow_nan=False).encode())
 
     def read_json(self, job_id: str, name: str):
         data = self.read_bytes(job_id, name)

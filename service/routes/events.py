@@ -30,7 +30,7 @@ KEEPALIVE_S = 15.0
 
 def sse(event: str, data: dict) -> str:
     """One Server-Sent Event."""
-    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), default=str)}\n\n"
+    return f"event: {event}\ndata: {json.dumps(data, separators=(',', ':'), default=str, allow_nan=False)}\n\n"
 
 
 @router.get("/{job_id}/events", summary="Follow a job: progress and energies as they happen",

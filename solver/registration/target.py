@@ -55,6 +55,9 @@ def fit_failure(error: dict, options: TransferOptions) -> str | None:
     or None."""
     figures = (f"mean {error['mean']:.4g}, max {error['max']:.4g}, {error['fraction_beyond_threshold']:.1%} "
                f"farther than {error['threshold']:.4g}")
+    if not np.isfinite([error["mean"], error["max"], error["fraction_beyond_threshold"]]).all():
+        # a NaN passes every comparison with a limit, so it is refused before them
+        return f"the template's fit to this target diverged ({figures}): no result can be carried onto it"
     if error["fraction_beyond_threshold"] > options.fit_max_fraction:
         worst = [f"{p} {e['fraction_beyond_threshold']:.0%} of {e['vertices']}"
                  for p, e in list(error.get("parts", {}).items())[:3] if e["fraction_beyond_threshold"] > 0]

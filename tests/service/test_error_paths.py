@@ -73,3 +73,15 @@ def test_an_unknown_result_format_and_an_unknown_id(client, one_worker):
     assert_error(client.get(f"{job['links']['self']}/result.npz"), 404, "not_found", "a pose job's results are")
     unknown = "0" * len(job["id"])
     assert_error(client.delete(f"/v1/jobs/{unknown}", params={"purge": "true"}), 404, "not_found", unknown)
+
+
+def test_a_non_finite_number_is_never_written_as_json(tmp_path):
+    """NaN and Infinity are not JSON (a browser's JSON.parse refuses them): a record or report holding one is
+    refused at the write, and nothing is left half written."""
+    import pytest
+    storage = Storage(tmp_path)
+    job_id = "20261222T120000-0123456789"
+    storage.job_dir(job_id).mkdir(parents=True)
+    with pytest.raises(ValueError, match="not JSON compliant"):
+        storage.write_json(job_id, "report.json", {"energy": float("nan")})
+    assert not (storage.job_dir(job_id) / "report.json").exists()

@@ -46,3 +46,14 @@ def test_a_nan_in_the_shape_step_stops_the_solve_naming_the_iteration():
     assert info.value.iteration == 3 and info.value.source == "solve"
     # unpoisoned, the same template solves
     assert np.isfinite(solve_pose(template, inp.source_pose).vertices).all()
+
+
+@pytest.mark.parametrize("weight", ["gamma_attraction", "gamma_contact"])
+def test_an_option_at_its_edge_solves(weight):
+    """A zero contact or attraction weight, which validation allows, holds the contacts with no spring: the
+    springs' stiffness is the inverse of that weight (it made NaN, then an eigen decomposition failed)."""
+    inp = inputs(CASE)
+    result = solve_pose(prepare_template(inp.source_rest, inp.target_rest, inp.faces, inp.segmentation,
+                                         case_options(case(CASE), max_iterations=4, **{weight: 0.0})),
+                        inp.source_pose)
+    assert np.isfinite(result.vertices).all() and all(np.isfinite(v).all() for v in result.energy.values())

@@ -235,3 +235,13 @@ def test_the_template_split_along_uv_seams_is_solved_as_the_template_not_fitted(
     assert np.abs(out[:len(V)] - same).max() < 1e-12 and np.abs(out[len(V):] - same[copied]).max() < 1e-12
     V_t[-1] += 1e-3
     assert seam_split_template(V_t, F_t, F, len(V)) is None
+
+
+def test_a_fit_that_diverged_is_refused():
+    """A NaN fit error passes every comparison with a limit (NaN > limit is false): it is refused first."""
+    from solver.registration.target import fit_failure
+    from solver.options import TransferOptions
+    nan = float("nan")
+    error = {"mean": nan, "max": nan, "threshold": 0.018, "fraction_beyond_threshold": 0.0, "largest_turn_deg": 0.0}
+    assert "diverged" in fit_failure(error, TransferOptions())
+    assert fit_failure({**error, "mean": 0.001, "max": 0.004}, TransferOptions()) is None
