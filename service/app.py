@@ -15,6 +15,7 @@ from fastapi.staticfiles import StaticFiles
 
 from jobstore.queue import JobQueue
 from jobstore.settings import Settings, get_settings
+from jobstore.storage import StorageUnavailable
 from jobstore.backends import open_storage
 from service.errors import documented_errors, install_error_handlers
 from service.jobs import Jobs
@@ -79,7 +80,7 @@ async def _maintain(jobs: Jobs) -> None:
     log = logging.getLogger("shape_transfer.retention")
     try:
         await run_in_threadpool(jobs.index.ensure, jobs.storage)
-    except RedisError as exc:  # GET /v1/jobs rebuilds it once Redis answers
+    except (RedisError, StorageUnavailable) as exc:  # GET /v1/jobs rebuilds it once both answer; the sweeps go on
         log.warning("job index not rebuilt at start-up: %s", exc)
     while True:
         try:
