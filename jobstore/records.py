@@ -13,7 +13,6 @@ JobStatusName = Literal["queued", "running", "retrying", "finished", "failed", "
 JobKind = Literal["pose", "sequence"]
 TERMINAL: frozenset[str] = frozenset({"finished", "failed", "cancelled"})
 MESH_FIELDS = ("source_rest", "source_pose", "target_rest")
-FILE_FIELDS = (*MESH_FIELDS, "segmentation")
 RESULT_FORMATS = ("glb", "obj", "ply", "usdc")
 
 

@@ -56,7 +56,6 @@ from jobstore.records import JobRecord
 
 FRAMES_FIELD = "source_frames"
 ANIMATED_FIELD = "source_animated"
-JOINT_PARTS_FIELD = "joint_parts"
 SEQUENCE_TEXT = "sequence"
 CHUNK_FUNCTION = "worker.sequence_jobs.run_chunk"
 SMOOTH_FUNCTION = "worker.sequence_jobs.smooth"

@@ -2,7 +2,7 @@
 
 ``Storage`` keeps the jobs in a local folder (the embedded default); ``jobstore.s3.S3Storage`` keeps the same
 layout as objects of an S3-compatible bucket, so API and workers on many machines share no file system
-(``open_storage`` picks one from the settings). Uploads are always staged in the local folder.
+(``jobstore.backends.open_storage`` picks one from the settings). Uploads are always staged in the local folder.
 
 Layout (``storage_dir``, or ``<prefix>`` in the bucket)::
 

@@ -45,10 +45,7 @@ class Jobs:
         staging = self.storage.staging_dir(job_id)
         try:
             form = await receive_form(request, staging / "inputs", self.settings)
-            record = await run_in_threadpool(self._validated_record, job_id, staging, form, owner)
-            record.max_attempts = self.settings.retries + 1
-            self.storage.write_record(record, staging)
-            self.storage.commit(job_id)
+            record = await run_in_threadpool(self._stored_record, job_id, staging, form, owner)
         except BaseException:
             await discard_staging(self.storage, job_id)
             raise
@@ -59,13 +56,22 @@ class Jobs:
             else:
                 self.queue.enqueue(job_id)
         except RedisError as exc:
-            self.storage.remove(job_id)
+            await run_in_threadpool(self.storage.remove, job_id)
             try:
                 self.index.remove(job_id, owner)
             except RedisError:
                 pass  # the rebuild after a lost Redis starts from the folders, where the job no longer is
             raise ApiError(503, f"the job queue is unavailable ({exc})") from None
         return self._status(record)
+
+    def _stored_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
+        """The validated record of the submission, written and its folder committed (off the event loop: on S3 the
+        commit uploads every input)."""
+        record = self._validated_record(job_id, staging, form, owner)
+        record.max_attempts = self.settings.retries + 1
+        self.storage.write_record(record, staging)
+        self.storage.commit(job_id)
+        return record
 
     def _validated_record(self, job_id: str, staging: Path, form: ReceivedForm, owner: str | None) -> JobRecord:
         examples_dir, limits = self.settings.examples_dir, self.settings.input_limits

@@ -6,7 +6,6 @@ set of faces whose boundary loops are its seams with other parts (and any holes
 of the template). Those loops are closed by fans from their centroids, making
 every part a closed surface for volumes and inside tests.
 """
-import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 

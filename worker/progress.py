@@ -89,6 +89,7 @@ class ProgressReporter(ThrottledProgress):
         self.storage = storage.best_effort()
         self.iterations: list[int] = []
         self.curves: dict[str, list[float]] = {}
+        self.written = 0  # iterations in the last energy.json written
 
     def phase(self, name: str, max_iterations: int | None = None) -> None:
         """Publish a phase change (loading, solving, writing) now."""
@@ -98,9 +99,10 @@ class ProgressReporter(ThrottledProgress):
         self.flush()
 
     def __call__(self, p: Progress) -> None:
-        self.iterations.append(p.iteration)
+        # the curves before the iteration: the cancel check's poll, on another thread, may write them between
         for term, value in p.energies.items():
             self.curves.setdefault(term, []).append(float(value))
+        self.iterations.append(p.iteration)
         self.meta["phase"] = "solving"
         self.record_step(p)
         if p.iteration == p.max_iterations or self.due():
@@ -109,15 +111,17 @@ class ProgressReporter(ThrottledProgress):
     def flush(self) -> None:
         """The curves so far, then the progress: a reader told of an iteration (the page asks for the energies
         once it is) finds them, whichever flush told it (an iteration's, or the cancel check's poll)."""
-        if self.iterations:
+        if len(self.iterations) > self.written:
             self.write_partial_energies()
         super().flush()
 
     def write_partial_energies(self) -> None:
         """energy.json with the curves so far (``complete: false``), or, while the job store is down, nothing but a
         warning: the next write replaces it, and the finished job's complete curves replace them all."""
+        n = len(self.iterations)  # each curve holds at least as many (see __call__)
         try:
-            self.storage.write_json(self.job_id, "energy.json",
-                                    {"iterations": self.iterations, "terms": self.curves, "complete": False})
+            self.storage.write_json(self.job_id, "energy.json", {"iterations": self.iterations[:n], "complete": False,
+                                                                "terms": {k: v[:n] for k, v in self.curves.items()}})
+            self.written = n
         except StorageUnavailable as exc:
             log.warning("job %s: partial energies not written, the job store is unavailable (%s)", self.job_id, exc)

@@ -8,9 +8,6 @@ import trimesh
 from solver.io.validate import check_mesh, check_same_template
 from solver.segmentation import Segmentation, load_segmentation
 
-INPUT_NAMES = ("source_rest", "source_pose", "target_rest")
-
-
 @dataclass
 class TransferInputs:
     """Validated inputs: three (n, 3) meshes sharing faces (m, 3), and a segmentation.
@@ -41,7 +38,7 @@ def shares_template(V: np.ndarray, F: np.ndarray, V_ref: np.ndarray, F_ref: np.n
 def validate_inputs(meshes: dict[str, tuple[np.ndarray, np.ndarray]], segmentation,
                     segmentation_name: str = "segmentation.json",
                     target: trimesh.Trimesh | None = None) -> TransferInputs:
-    """Check the three meshes ``{name: (V, F)}`` (keys in INPUT_NAMES order) and parse the segmentation.
+    """Check the three meshes ``{name: (V, F)}`` (keys: source rest, source pose, target rest, in that order) and parse the segmentation.
 
     source_rest and source_pose share one template; target_rest may have a mesh of its own (any vertex count
     and faces: solver.registration.target fits the template to it). ``target``: target_rest as read with its visual

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-USD_FORMATS = ("usdc",)
 
 
 def written_stage(build) -> bytes:

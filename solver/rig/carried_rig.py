@@ -94,7 +94,7 @@ def rigged_glb(mesh_glb: bytes, names: list[str], parents: np.ndarray, worlds: n
     inverse_bind = np.linalg.inv(worlds).astype(np.float32).transpose(0, 2, 1).reshape(len(names), 16)
     gltf.skins = [g.Skin(joints=list(range(first, first + len(names))), skeleton=root,
                          inverseBindMatrices=buf.add(inverse_bind, g.MAT4, g.FLOAT))]
-    joints, values = influence_sets(weights, 4)
+    joints, values = influence_sets(weights, MAX_INFLUENCES)
     node = next(n for n in gltf.nodes if n.mesh is not None)
     node.skin = 0
     prim = gltf.meshes[node.mesh].primitives[0]

@@ -147,9 +147,6 @@ def on_template(template_frames: np.ndarray, solved: np.ndarray, delivered: np.n
     return template_frames + np.einsum("nc,fncd->fnd", where.bary, change[:, corners])
 
 
-RIG_OUT = ("auto", "skeletal", "vertex")
-
-
 @dataclass
 class RigTarget:
     """The skeleton a result goes onto and the file it is written into."""

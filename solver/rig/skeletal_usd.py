@@ -65,13 +65,14 @@ def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> 
     from solver.io.skinning import influence_sets
     from solver.io.usd import define_mesh, set_clip_time, written_stage
     doc, weld, parents = skinned.doc, skinned.weld, skinned.joint_parents
-    rest_worlds = doc.world_matrices()[0][skinned.joint_nodes]                      # (J, 4, 4)
+    rest = doc.world_matrices()[0]                                                  # (nodes, 4, 4)
+    rest_worlds = rest[skinned.joint_nodes]                                          # (J, 4, 4)
     worlds = doc.world_matrices(result.joints.trs)[:, skinned.joint_nodes]         # (F, J, 4, 4)
     # the skeleton and the mesh sit under the root joint's parent node (a centimetre rig's 0.01 scale stays a
     # double-precision prim transform, not a half-precision joint scale); the points are the bind positions where
     # the rest pose puts them (one placement for all joints, as exporters write it), else as bound
     root = int(skinned.joint_nodes[np.flatnonzero(parents < 0)[0]])
-    above = doc.world_matrices()[0][doc.parents[root]] if doc.parents[root] >= 0 else np.eye(4)
+    above = rest[doc.parents[root]] if doc.parents[root] >= 0 else np.eye(4)
     below = np.linalg.inv(above)
     rest_skinning = rest_worlds @ skinned.inverse_bind
     common = rest_skinning[0] if np.allclose(rest_skinning, rest_skinning[:1], atol=1e-9) else np.eye(4)

@@ -76,8 +76,7 @@ def pose_terms(template: Template, source_pose: np.ndarray, pins: tuple[np.ndarr
     held = contacts.held
     if pins is not None:
         held = held.pin(np.asarray(pins[0], np.int64), np.asarray(pins[1], float) / tp.scale, o.pin_slack * t)
-    # (a zero attraction weight pulls nothing: no springs, whose stiffness would be its infinite inverse)
-    if o.shape_term == "arap" and o.shape_contacts and len(held.pairs) and tp.weights.attraction > 0:
+    if o.shape_term == "arap" and o.shape_contacts and len(held.pairs):
         # The pairs' attraction, weighted as in the total energy against the shape's, beyond what counts as
         # kept (KEPT_FACTOR t) only: within it the rigid pose step alone places the hand, as in the paper (with
         # the threshold t itself the hand bends onto what it touches: edge error +0.1-0.2 points on hands on hips).

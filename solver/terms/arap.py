@@ -217,9 +217,12 @@ class ActiveSprings:
 
 
 def pair_springs(step: ArapStep, vertex: np.ndarray, faces: np.ndarray, bary: np.ndarray, weight: float,
-                 reach: float) -> PairSprings:
+                 reach: float) -> PairSprings | None:
     """The springs of c contact pairs of the mesh of ``step``: vertex (c,) touching the point of barycentric
-    coordinates bary (c, 3) on faces (c, 3)."""
+    coordinates bary (c, 3) on faces (c, 3); None for a ``weight`` of 0 (a spring's stiffness is its inverse, and
+    springs that pull nothing are none)."""
+    if weight <= 0:
+        return None
     c, n = len(vertex), step.first.shape[0]
     rows = np.repeat(np.arange(c), 4)
     cols = np.column_stack([vertex, faces]).ravel()
