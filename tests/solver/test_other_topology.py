@@ -58,8 +58,11 @@ def test_the_remeshed_target_comes_back_on_its_own_mesh_and_near_the_same_topolo
     # placed by its surface, the same surface on both meshes: the body stands where the same-topology result
     # stands (the pose steps' drift along the ground put them 20 mm apart on CONTACT before)
     assert np.linalg.norm(along_ground(d, name)) < 5e-3, along_ground(d, name)
-    # the issue's bar is 5 mm on both; CONTACT's 9.9 mm is mostly the hands following the hips' correspondence,
-    # which the fit slides 14 mm (12.6 mm before the arms' free swing was held: pose_free_turns)
+    # the issue's bar is 5 mm on both; CONTACT's 9.5 mm is the hands and arms (17-23 mm) going where the hip
+    # points they touch are on the fitted template, 15 mm from anny's own (21 mm for the closest). That place
+    # is anny's, not the fit's: the fit keeps the touched points at the source's height and angle around the
+    # waist (110-122 deg from the front, the source's too), anny's weight change moves them 8-10 deg forward, and
+    # even the best affine map of each part onto anny's own vertices, put on the surface, leaves them 18 mm off
     bar = 5e-3 if name == REMESHED else 11e-3
     assert np.linalg.norm(d, axis=1).mean() < bar, np.linalg.norm(d, axis=1).mean()
 
