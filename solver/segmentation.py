@@ -218,8 +218,8 @@ def load_segmentation(data, n_vertices: int, F: np.ndarray, source: str = "segme
                     raise InputError(source, f"'parents' has a cycle through '{parts[p]}'")
                 seen.add(q)
                 q = parent[q]
-        for p in range(len(parts)):
-            if parent[p] >= 0 and not adj[p, parent[p]]:
+        for p in range(len(parts)):  # a part that touches no other is separate pieces (shells), joined where nearest
+            if parent[p] >= 0 and not adj[p, parent[p]] and adj[p].any():
                 raise InputError(source, f"part '{parts[p]}' does not touch its parent '{parts[parent[p]]}'")
     if (parent == -2).any():
         raise InputError(source, f"part '{parts[int(np.argmax(parent == -2))]}' is not connected to the "
@@ -298,6 +298,19 @@ def _boundary_loops(Fp: np.ndarray) -> tuple[list[np.ndarray], np.ndarray, np.nd
     return [verts[comp == j] for j in range(n_loops)], boundary, comp[inv[:, 0]]
 
 
+# a separate piece's seam with its parent: its vertices within twice the gap between the two, plus this share of
+# the piece's size (the gap at a joint of shells is uneven: a cut's rim stands closer than its centre)
+SEAM_BAND = 0.02
+
+
+def facing_vertices(V: np.ndarray, mine: np.ndarray, theirs: np.ndarray) -> np.ndarray:
+    """The vertices of ``mine`` (indices into V (n, 3)) that face ``theirs`` across the gap between them: the seam
+    of a part of separate pieces (a robot's shell) with its parent, which shares no edge with it."""
+    d = cKDTree(V[theirs]).query(V[mine])[0]
+    size = float(np.linalg.norm(np.ptp(V[mine], axis=0)))
+    return mine[d <= 2 * d.min() + SEAM_BAND * size]
+
+
 def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeometry:
     """Faces, boundary loops, closing fans, parent seams and face trees of every part of the mesh (V, F).
 
@@ -325,9 +338,12 @@ def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeomet
     weights = np.concatenate([np.full(len(l), 1.0 / len(l)) for l in loops]) if loops else np.zeros(0)
     loop_average = sp.csr_matrix((weights, (rows, cols)), shape=(len(loops), n_vertices))
     seams = []
+    adjacency = part_adjacency(F, seg.labels, seg.n_parts)
     for p in range(seg.n_parts):
         q = seg.parent[p]
         s = np.zeros(0, np.int64) if q < 0 else np.intersect1d(part_vertices[p], part_vertices[q])
+        if q >= 0 and len(s) == 0 and not adjacency[p].any():
+            s = facing_vertices(V, part_vertices[p], part_vertices[q])
         if q >= 0 and len(s) == 0:
             raise InputError("segmentation",
                              f"part '{seg.parts[p]}' shares no seam with its parent '{seg.parts[q]}'")
@@ -341,7 +357,7 @@ def part_geometry(F: np.ndarray, seg: Segmentation, V: np.ndarray) -> PartGeomet
     local_closed = tuple(np.searchsorted(p, c) for p, c in zip(points, part_closed))
     geo = PartGeometry(face_part=fp, loop_average=loop_average, closed_faces=closed_faces,
                        closed_part=closed_part, closed_is_cap=is_cap, seam_vertices=tuple(seams),
-                       adjacency=part_adjacency(F, seg.labels, seg.n_parts), part_closed=part_closed,
+                       adjacency=adjacency, part_closed=part_closed,
                        part_surface=part_surface, part_points=tuple(points), part_local_closed=local_closed,
                        part_caps=tuple(is_cap[closed_part == p] for p in range(seg.n_parts)))
     X = geo.extended(V)

@@ -372,10 +372,12 @@ def to_cm(M: np.ndarray) -> np.ndarray:
     return out
 
 
-def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple], fps: float = FPS) -> bytes:
+def character_glb(rig: Rig, body: tuple, armour_mesh: tuple | None, clips: list[tuple], fps: float = FPS,
+                  names: tuple[str, str] = ("Body", "Skin")) -> bytes:
     """The GLB of a character bound in the T-pose: ``body`` (V_T (k, 3) m, faces, joints (k, 4), weights
-    (k, 4), uv), ``armour_mesh`` (V_T, faces, bone (a,)), with one animation per clip (poses, A-pose-relative,
-    root offsets (F, 3) m, name), keyed at ``fps``, in centimetres under a 0.01 Armature."""
+    (k, 4), uv), ``armour_mesh`` (V_T, faces, bone (a,)) or None for a character of one mesh, with one animation
+    per clip (poses, A-pose-relative, root offsets (F, 3) m, name), keyed at ``fps``, in centimetres under a
+    0.01 Armature; ``names``: the body's mesh and material."""
     import pygltflib as g
     J = len(rig.names)
     bind = rig.world(t_pose(rig))  # joint world matrices of the bind pose, metres
@@ -387,15 +389,21 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple],
                              JOINTS_0=buf.add(joints.astype(np.uint8), g.VEC4, g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
                              WEIGHTS_0=buf.add(weights.astype(np.float32), g.VEC4, g.FLOAT, g.ARRAY_BUFFER))
     body_idx = buf.add(F.astype(np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER)
-    Va, Fa, bone = armour_mesh
-    aj = np.zeros((len(Va), 4), np.uint8)
-    aj[:, 0] = bone
-    aw = np.zeros((len(Va), 4), np.float32)
-    aw[:, 0] = 1
-    armor_attr = g.Attributes(POSITION=buf.add((Va * CM).astype(np.float32), g.VEC3, g.FLOAT, g.ARRAY_BUFFER, True),
-                              JOINTS_0=buf.add(aj, g.VEC4, g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
-                              WEIGHTS_0=buf.add(aw, g.VEC4, g.FLOAT, g.ARRAY_BUFFER))
-    armor_idx = buf.add(Fa.astype(np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER)
+    meshes = [g.Mesh(name=names[0], primitives=[g.Primitive(attributes=body_attr, indices=body_idx, material=0,
+                                                            mode=g.TRIANGLES)])]
+    if armour_mesh is not None:
+        Va, Fa, bone = armour_mesh
+        aj = np.zeros((len(Va), 4), np.uint8)
+        aj[:, 0] = bone
+        aw = np.zeros((len(Va), 4), np.float32)
+        aw[:, 0] = 1
+        armor_attr = g.Attributes(POSITION=buf.add((Va * CM).astype(np.float32), g.VEC3, g.FLOAT, g.ARRAY_BUFFER,
+                                                   True),
+                                  JOINTS_0=buf.add(aj, g.VEC4, g.UNSIGNED_BYTE, g.ARRAY_BUFFER),
+                                  WEIGHTS_0=buf.add(aw, g.VEC4, g.FLOAT, g.ARRAY_BUFFER))
+        armor_idx = buf.add(Fa.astype(np.uint32).reshape(-1), g.SCALAR, g.UNSIGNED_INT, g.ELEMENT_ARRAY_BUFFER)
+        meshes.append(g.Mesh(name="Armor", primitives=[g.Primitive(attributes=armor_attr, indices=armor_idx,
+                                                                   material=1, mode=g.TRIANGLES)]))
     ibm = np.linalg.inv(to_cm(bind)).astype(np.float32)
     inverse_bind = buf.add(ibm.transpose(0, 2, 1).reshape(J, 16), g.MAT4, g.FLOAT)
 
@@ -408,9 +416,9 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple],
     nodes = [g.Node(name=f"mixamorig:{rig.names[j]}", translation=[float(x) for x in t_rest[j]],
                     rotation=[float(x) for x in q_rest[j]],
                     children=[c for c in range(J) if rig.parents[c] == j] or None) for j in range(J)]
-    nodes.append(g.Node(name="Armature", scale=[1 / CM] * 3, children=[0, J + 1, J + 2]))
-    nodes.append(g.Node(name="Body", mesh=0, skin=0))
-    nodes.append(g.Node(name="Armor", mesh=1, skin=0))
+    meshes_at = [J + 1 + k for k in range(len(meshes))]
+    nodes.append(g.Node(name="Armature", scale=[1 / CM] * 3, children=[0] + meshes_at))
+    nodes += [g.Node(name=m.name, mesh=k, skin=0) for k, m in enumerate(meshes)]
     animations = []
     for poses, offsets, clip in clips:
         times = buf.add((np.arange(len(poses)) / fps).astype(np.float32), g.SCALAR, g.FLOAT, minmax=True)
@@ -430,16 +438,13 @@ def character_glb(rig: Rig, body: tuple, armour_mesh: tuple, clips: list[tuple],
         channels.append(g.AnimationChannel(sampler=len(samplers) - 1,
                                            target=g.AnimationChannelTarget(node=0, path="translation")))
         animations.append(g.Animation(name=clip, samplers=samplers, channels=channels))
-    materials = [g.Material(name="Skin", pbrMetallicRoughness=g.PbrMetallicRoughness(
+    materials = [g.Material(name=names[1], pbrMetallicRoughness=g.PbrMetallicRoughness(
                      baseColorFactor=[0.8, 0.62, 0.52, 1.0], metallicFactor=0.0, roughnessFactor=0.7)),
                  g.Material(name="Steel", pbrMetallicRoughness=g.PbrMetallicRoughness(
                      baseColorFactor=[0.55, 0.57, 0.6, 1.0], metallicFactor=0.9, roughnessFactor=0.35))]
     gltf = g.GLTF2(asset=g.Asset(version="2.0", generator="shape-transfer tools/make_studio.py"), scene=0,
                    scenes=[g.Scene(nodes=[arm])], nodes=nodes, materials=materials,
-                   meshes=[g.Mesh(name="Body", primitives=[g.Primitive(attributes=body_attr, indices=body_idx,
-                                                                      material=0, mode=g.TRIANGLES)]),
-                           g.Mesh(name="Armor", primitives=[g.Primitive(attributes=armor_attr, indices=armor_idx,
-                                                                       material=1, mode=g.TRIANGLES)])],
+                   meshes=meshes,
                    skins=[g.Skin(name="Armature", joints=list(range(J)), inverseBindMatrices=inverse_bind,
                                  skeleton=0)],
                    animations=animations)

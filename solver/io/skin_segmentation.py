@@ -6,10 +6,12 @@ Every function takes a solver.io.skinned_mesh.SkinnedMesh (its rest, faces, weig
 """
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from solver.errors import InputError
 from solver.io.joint_names import recognised_joint_parts
 from solver.io.skinned_mesh import SkinnedMesh
+from solver.mesh import vertex_adjacency
 from solver.segmentation import connected_labels, part_adjacency
 
 # the least share of the skin's area a default part holds (hierarchy_groups): on anny's rig 1.5 % gives 26
@@ -43,6 +45,15 @@ def hierarchy_groups(parents: np.ndarray, mass: np.ndarray, min_share: float = M
         top.pop(g)
     order = {g: k for k, g in enumerate(sorted(top, key=lambda x: top[x]))}
     return np.array([order[g] for g in group])
+
+
+def joint_areas(skinned: SkinnedMesh) -> np.ndarray:
+    """(J,) the skin area (the rest's units squared) each joint carries: Σ_v w_vj a_v, a_v a third of the area
+    of the faces around vertex v."""
+    V, F = skinned.rest, skinned.faces
+    area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1) / 2
+    vertex_area = np.bincount(F.ravel(), np.repeat(area / 3, 3), minlength=len(V))
+    return np.asarray(skinned.weights.T @ vertex_area).ravel()
 
 
 def joint_part_map(skinned: SkinnedMesh, joint_parts: dict, source: str) -> tuple[np.ndarray, list[str]]:
@@ -84,6 +95,21 @@ def scheme_joint_parts(skinned: SkinnedMesh) -> dict | None:
     return mapping
 
 
+def piece_labels(labels: np.ndarray, summed: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(n,) ``labels`` (n,) of a character made only of pieces (a robot of shells: its largest component lies in
+    one part, so it is no skin), each connected component of ``faces`` (m, 3) given whole to the part that
+    carries most of its weight, ``summed`` (n, k) each vertex's weight per part. On a character with a skin
+    (its largest component spans parts) the labels are kept: connected_labels gave its pieces the part of the
+    skin nearest them, which the solve moves them with."""
+    count, comp = connected_components(vertex_adjacency(faces, len(labels)), directed=False)
+    skin = np.bincount(comp[faces[:, 0]], minlength=count).argmax()
+    if count == 1 or len(np.unique(labels[comp == skin])) > 1:
+        return labels
+    per_component = np.zeros((count, summed.shape[1]))
+    np.add.at(per_component, comp, summed)
+    return np.where(comp == skin, labels, np.argmax(per_component, axis=1)[comp])
+
+
 def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, source: str = "joint_parts",
                         min_share: float = MIN_PART_AREA) -> dict:
     """A solver segmentation {"parts", "labels", "parents", "root"} from the skin weights.
@@ -100,15 +126,12 @@ def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, s
     if joint_parts is not None:
         group, parts = joint_part_map(skinned, joint_parts, source)
     else:
-        V, F = skinned.rest, skinned.faces
-        area = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1) / 2
-        vertex_area = np.bincount(F.ravel(), np.repeat(area / 3, 3), minlength=len(V))
-        mass = np.asarray(skinned.weights.T @ vertex_area).ravel()
-        group = hierarchy_groups(skinned.joint_parents, mass, min_share)
+        group = hierarchy_groups(skinned.joint_parents, joint_areas(skinned), min_share)
         parts = [skinned.joint_names[int(np.flatnonzero(group == g)[0])] for g in range(group.max() + 1)]
     grouping = sp.csr_matrix((np.ones(J), (np.arange(J), group)), shape=(J, len(parts)))
     summed = (skinned.weights @ grouping).toarray()
-    labels = connected_labels(np.argmax(summed, axis=1), skinned.rest, skinned.faces)
+    labels = piece_labels(connected_labels(np.argmax(summed, axis=1), skinned.rest, skinned.faces), summed,
+                          skinned.faces)
     # the part tree from the joint tree: each part's parent is the part of the first joint above it in another part
     parent = {}
     for j in range(J):
@@ -135,6 +158,8 @@ def weight_segmentation(skinned: SkinnedMesh, joint_parts: dict | None = None, s
     seg = {"parts": [parts[p] for p in kept_parts], "labels": labels.tolist(), "root": parts[root],
            "parents": {parts[p]: parts[kept(parent[p])] for p in kept_parts if p != root}}
     touch = part_adjacency(skinned.faces, labels, len(kept_parts))
-    if any(not touch[compact[p], compact[kept(parent[p])]] for p in kept_parts if p != root):
+    # a part of separate pieces (a robot's shells) touches no other part: it hangs from its joint parent anyway
+    if any(not touch[compact[p], compact[kept(parent[p])]] and touch[compact[p]].any()
+           for p in kept_parts if p != root):
         del seg["parents"]  # a part apart from its joint parent: the solver infers the tree from which parts touch
     return seg

@@ -79,7 +79,7 @@ def part_volume_gradients(V: np.ndarray, geo: PartGeometry, n_parts: int) -> np.
     X = np.ascontiguousarray(geo.extended(V), dtype=np.float64)
     grad = _part_volume_gradients(X, geo.closed_faces, geo.closed_part, n_parts)
     n = len(V)
-    cap = grad[n:].reshape(len(X) - n, -1)
+    cap = grad[n:].reshape(len(X) - n, 3 * n_parts)  # no loop at all (a character of closed shells): (0, 3k)
     return grad[:n] + (geo.loop_average.T @ cap).reshape(n, 3, n_parts)
 
 
