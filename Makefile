@@ -83,4 +83,4 @@ chromium:
 
 # Rewrites docs/screenshots/studio-*.png from a real run of the page.
 screenshots: venv node_modules/.package-lock.json chromium
-	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/page/test_studio_page.py -k "example or contact or tools or sequence or textured"
+	STUDIO_SCREENSHOTS=docs/screenshots $(PY) -m pytest -q tests/page/test_studio_page.py -k "example or contact or tools or sequence or textured or skeletal"

@@ -621,9 +621,11 @@ async function loadViewer(status, withResult) {
       return;
     }
     view.result ??= (async () => {
-      // a sequence on the target's skeleton: its frames as vertex animation, which the viewer steps through
-      const glb = sequence ? `${status.links.result_glb}?rig=vertex` : status.links.result_glb;
-      if (!(await viewer.load({ result: glb }, up, current))) return;
+      // a sequence onto a skinned target: the target's own file, its clip played by the viewer's mixer on its
+      // skeleton (viewer.js loadView); any other: its frames as vertex animation, stepped on the CPU
+      if (!(await viewer.load({ result: status.links.result_glb }, up, current))) return;
+      const rig = viewer.meshes.result?.userData.rig;
+      if (rig) $('result-label').textContent = `Result · on its skeleton (${rig.joints} joints)`;
       showTextureToggle();
       $('viewer-message').textContent = '';
       showGround(status);
@@ -738,7 +740,7 @@ function frameSeries() {
 
 function drawFrames() {
   const drawn = drawFrameChart($('frame-chart'), frameSeries(), state.player.frames, state.player.frame);
-  $('frame-chart').dataset.rows = String(drawn);
+  Object.assign($('frame-chart').dataset, { rows: String(drawn), frame: String(state.player.frame) });
   $('frame-chart-caption').hidden = false;
 }
 

@@ -4,6 +4,7 @@
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { Rig, isSkeletal } from './rig.js';
 
 const BASE = new THREE.Color('#c9c2b8');
 const RED = new THREE.Color('#e02020');
@@ -64,9 +65,10 @@ export class Viewer {
   // Load GLB urls {source_pose, target_rest, result} (any subset) and frame them all. current(): whether the
   // caller still wants them once downloaded (another job opened meanwhile: they are dropped, nothing changes).
   async load(urls, up = 'y', current = () => true) {
-    const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name, await this.loadGeometry(url)]));
-    if (!current()) { for (const [, geometry] of entries) disposeGeometry(geometry); return false; }
-    for (const [name, geometry] of entries) this.setMesh(name, geometry);
+    const entries = await Promise.all(Object.entries(urls).map(async ([name, url]) => [name,
+                                                                                      await this.loadView(url)]));
+    if (!current()) { for (const [, content] of entries) disposeContent(content); return false; }
+    for (const [name, content] of entries) this.setMesh(name, content);
     if (this.frameCount()) this.showFrame(this.currentFrame);
     this.frame(up);
     return true;
@@ -74,15 +76,18 @@ export class Viewer {
 
   // Frames of the animated meshes (a sequence job's source frames and result: the same count), 0 if none.
   frameCount() {
-    return Math.max(0, ...Object.values(this.meshes).map((m) => m.geometry.userData.frames?.deltas.length + 1 || 0));
+    return Math.max(0, ...Object.values(this.meshes).map((m) => m.userData.rig?.frames ??
+                                                          (m.geometry.userData.frames?.deltas.length + 1 || 0)));
   }
 
-  // Show frame k of every animated mesh: its positions are base + delta k (k >= 1), written on the CPU so that
-  // the dots, markers and bounds follow, and the source frames and the result step together.
+  // Show frame k of every animated mesh, the source frames and the result in step. A skeletal result: its
+  // mixer at the frame's key (the GPU skins it). Vertex animation: the positions base + delta k (k >= 1),
+  // written on the CPU so that the dots, markers and bounds follow.
   showFrame(k) {
     this.currentFrame = k;
     for (const mesh of Object.values(this.meshes)) {
-      const frames = mesh.geometry.userData.frames;
+      mesh.userData.rig?.show(k);
+      const frames = mesh.geometry?.userData.frames;
       if (!frames) continue;
       const position = mesh.geometry.attributes.position;
       const j = Math.max(0, Math.min(k, frames.deltas.length));
@@ -102,17 +107,19 @@ export class Viewer {
   // What each view draws, for the tests: vertices of the mesh in its scene (0: none) and whether it is visible.
   summary() {
     return Object.fromEntries(VIEWS.map((name) => {
-      const mesh = this.meshes[name];
+      const mesh = this.meshes[name], rig = mesh?.userData.rig;
       const drawn = !!mesh && this.scenes[name].children.includes(mesh) && mesh.visible;
-      const centroid = drawn ? meanOf(mesh, Array.from({ length: mesh.geometry.attributes.position.count }, (_, i) => i))
-        .toArray() : null;
-      return [name, { vertices: drawn ? mesh.geometry.attributes.position.count : 0,
-                      marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0,
-                      shown: this.shown.includes(name), frame: mesh?.geometry.userData.frames ? this.currentFrame : null,
-                      centroid, wireframe: !!mesh?.material.wireframe, grid: !!this.grids[name]?.visible,
-                      texture: drawn && mesh.material.map?.image
-                        ? [mesh.material.map.image.width, mesh.material.map.image.height] : null,
-                      ghost: name === 'result' ? this.ghost?.name ?? null : null }];
+      const count = drawn ? vertexCount(mesh) : 0;
+      const centroid = drawn ? meanOf(mesh, Array.from({ length: count }, (_, i) => i)).toArray() : null;
+      const map = drawn ? partsOf(mesh).find((m) => m.material.map?.image)?.material.map.image : null;
+      return [name, { vertices: count, marker: !!this.markers[name]?.visible, group: this.group?.ids.length ?? 0,
+                      shown: this.shown.includes(name),
+                      frame: rig || mesh?.geometry.userData.frames ? this.currentFrame : null,
+                      centroid, wireframe: !!mesh && partsOf(mesh).every((m) => m.material.wireframe),
+                      grid: !!this.grids[name]?.visible, texture: map ? [map.width, map.height] : null,
+                      ghost: name === 'result' ? this.ghost?.name ?? null : null,
+                      // a skeletal result: its joints, its mixer's time (s) and the frame's key time
+                      rig: rig ? { joints: rig.joints, time: rig.mixer.time, key: rig.times[rig.frame] } : null }];
     }));
   }
 
@@ -155,54 +162,62 @@ export class Viewer {
         this.scenes[name].add(marker);
       }
       const where = name === 'source_pose' ? this.group.centroid : meanOf(mesh, this.group.ids);
-      mesh.geometry.computeBoundingSphere();
-      marker.scale.setScalar(mesh.geometry.boundingSphere.radius * 0.035);
+      marker.scale.setScalar(radiusOf(mesh) * 0.035);
       marker.position.copy(where);
       marker.visible = true;
     }
   }
 
-  // The first mesh of a GLB's geometry; its material, when it has a texture (a textured target's result keeps
-  // the target's UVs, material and texture), as geometry.userData.material (setMesh draws it; dispose with
-  // disposeGeometry).
-  async loadGeometry(url) {
+  // What a view draws of a GLB: a skeletal animation (a skinned mesh and a clip: a sequence's result on the
+  // target's own rig) as its own scene, a Rig; anything else as the geometry of its first mesh (loadGeometry).
+  async loadView(url) {
     const gltf = await this.loader.loadAsync(url);
-    let geometry = null, material = null;
-    gltf.scene.traverse((o) => { if (!geometry && o.isMesh) ({ geometry, material } = o); });
-    if (!geometry) throw new Error(`${url}: no mesh`);
-    if (material?.map && geometry.attributes.uv) {
-      material.side = THREE.DoubleSide;  // as the plain material: a view inside the body shows its back faces
-      material.vertexColors = false;  // the colour attribute is the plain material's (paint)
-      geometry.userData.material = material;
-    } else material?.dispose();
-    const targets = geometry.morphAttributes.position;
-    if (targets?.length) {
-      // an animated GLB (solver/io/sequences.py animated_glb): frame 0 the base, frame k morph target k-1, as
-      // deltas. Kept as arrays and applied by showFrame instead of by the GPU.
-      geometry.userData.frames = { base: geometry.attributes.position.array.slice(),
-                                   deltas: targets.map((t) => t.array) };
-      geometry.morphAttributes = {};
-    }
-    if (!geometry.attributes.normal) geometry.computeVertexNormals();
-    return geometry;
+    return isSkeletal(gltf) ? new Rig(gltf) : geometryOf(gltf, url);
   }
 
-  setMesh(name, geometry) {
+  async loadGeometry(url) {
+    return geometryOf(await this.loader.loadAsync(url), url);
+  }
+
+  // Draw ``content`` (a geometry, a Rig or null: nothing) in view ``name``, disposing what it drew before.
+  // A geometry gets the page's plain material with vertex colours (paint); each mesh of a rig the plain colour
+  // as well as its own material.
+  setMesh(name, content) {
     const scene = this.scenes[name];
     const old = this.meshes[name];
     if (old) {
       scene.remove(old);
-      old.userData.dots?.geometry.dispose();
-      old.userData.plain.dispose();
-      disposeGeometry(old.geometry);
+      if (old.userData.rig) old.userData.rig.dispose();
+      else {
+        old.userData.dots?.geometry.dispose();
+        old.userData.plain.dispose();
+        disposeGeometry(old.geometry);
+      }
     }
     delete this.meshes[name];
-    if (!geometry) return;
-    const n = geometry.attributes.position.count;
-    geometry.setAttribute('color', new THREE.BufferAttribute(new Float32Array(n * 3), 3));
+    if (!content) return;
+    if (content instanceof Rig) {
+      for (const part of content.parts) {
+        // the bind pose's normals, skinned on the GPU with the positions
+        if (!part.geometry.attributes.normal) part.geometry.computeVertexNormals();
+        // the file's own material (the target's colours, its texture if any), drawn while Texture is on;
+        // GLTFLoader made it flat-shaded for a mesh that came without normals
+        Object.assign(part.material, { side: THREE.DoubleSide, flatShading: false, needsUpdate: true });
+        part.geometry.userData.material = part.material;
+        part.userData.plain = new THREE.MeshStandardMaterial({ color: BASE, roughness: 0.8, metalness: 0.0,
+                                                               side: THREE.DoubleSide });
+      }
+      content.root.userData.rig = content;
+      this.meshes[name] = content.root;
+      scene.add(content.root);
+      this.useMaterial(name);
+      return;
+    }
+    const n = content.attributes.position.count;
+    content.setAttribute('color', new THREE.BufferAttribute(new Float32Array(n * 3), 3));
     const plain = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0.0,
                                                    side: THREE.DoubleSide });
-    const mesh = new THREE.Mesh(geometry, plain);
+    const mesh = new THREE.Mesh(content, plain);
     mesh.userData.plain = plain;
     this.meshes[name] = mesh;
     scene.add(mesh);
@@ -212,10 +227,11 @@ export class Viewer {
 
   // Whether any mesh shown has a texture of its own (the page's Texture toggle is offered then).
   hasTexture() {
-    return Object.values(this.meshes).some((m) => m.geometry.userData.material);
+    return Object.values(this.meshes).some((m) => partsOf(m).some((part) => part.geometry.userData.material));
   }
 
-  // Texture on: the meshes with a texture draw it; off, every mesh is drawn in the page's colours. A view whose
+  // Texture on: the meshes with a texture draw it, and a rig's meshes their own materials; off, every mesh is
+  // drawn in the page's colours. A view whose
   // highlights are shown (source pose, final result) draws the page's colours either way: the highlights are
   // the plain material's vertex colours (and a texture's own reds and greens would read as flags). The dots and
   // the group markers are drawn over either.
@@ -229,10 +245,12 @@ export class Viewer {
   useMaterial(name) {
     const mesh = this.meshes[name];
     if (!mesh) return;
-    const textured = mesh.geometry.userData.material;
     const flagged = this.highlightOn && (name === 'source_pose' || (name === 'result' && this.resultFlags));
-    mesh.material = textured && this.texture && !flagged ? textured : mesh.userData.plain;
-    mesh.material.wireframe = this.wireframe;
+    for (const part of partsOf(mesh)) {
+      const textured = part.geometry.userData.material;
+      part.material = textured && this.texture && !flagged ? textured : part.userData.plain;
+      part.material.wireframe = this.wireframe;
+    }
   }
 
   // Swap the result's vertex positions for those of a snapshot (same template: same count and order).
@@ -273,9 +291,11 @@ export class Viewer {
   // they win. On the source pose every contact vertex is green: those are the contacts to keep.
   // Penetrating vertices are inside another part and contact vertices face it (palms on hips, soles on the
   // ground), so the surface colour alone is mostly hidden: the flagged vertices are also drawn as dots on top.
+  // A rig's meshes are drawn in the plain material's own colour: a skeletal result is a sequence job's, which
+  // has no highlights or contact groups to paint.
   paint(name) {
     const mesh = this.meshes[name];
-    if (!mesh) return;
+    if (!mesh || mesh.userData.rig) return;
     const colours = mesh.geometry.attributes.color;
     for (let i = 0; i < colours.count; i++) colours.setXYZ(i, BASE.r, BASE.g, BASE.b);
     const h = this.highlights;
@@ -325,6 +345,7 @@ export class Viewer {
     this.up = up;
     const box = new THREE.Box3();
     for (const mesh of Object.values(this.meshes)) {
+      if (mesh.userData.rig) { box.union(mesh.userData.rig.bounds); continue; }
       box.expandByObject(mesh);
       const frames = mesh.geometry.userData.frames;
       for (const delta of frames?.deltas ?? []) {
@@ -447,10 +468,63 @@ function disposeGeometry(geometry) {
   geometry.dispose();
 }
 
+// A view's content as loadView gave it: a Rig or a geometry.
+function disposeContent(content) {
+  if (content instanceof Rig) content.dispose();
+  else disposeGeometry(content);
+}
+
+// The first mesh of a GLB's geometry; its material, when it has a texture (keepTexture). A GLB whose mesh has
+// morph targets is vertex animation: its frames as geometry.userData.frames.
+function geometryOf(gltf, url) {
+  let geometry = null, material = null;
+  gltf.scene.traverse((o) => { if (!geometry && o.isMesh) ({ geometry, material } = o); });
+  if (!geometry) throw new Error(`${url}: no mesh`);
+  keepTexture(geometry, material);
+  const targets = geometry.morphAttributes.position;
+  if (targets?.length) {
+    // an animated GLB (solver/io/sequences.py animated_glb): frame 0 the base, frame k morph target k-1, as
+    // deltas. Kept as arrays and applied by showFrame instead of by the GPU.
+    geometry.userData.frames = { base: geometry.attributes.position.array.slice(),
+                                 deltas: targets.map((t) => t.array) };
+    geometry.morphAttributes = {};
+  }
+  if (!geometry.attributes.normal) geometry.computeVertexNormals();
+  return geometry;
+}
+
+// A GLB mesh's material, when it has a texture (a textured target's result keeps the target's UVs, material
+// and texture), as geometry.userData.material (setMesh draws it; dispose with disposeGeometry); else disposed.
+function keepTexture(geometry, material) {
+  if (material?.map && geometry.attributes.uv) {
+    material.side = THREE.DoubleSide;  // as the plain material: a view inside the body shows its back faces
+    material.vertexColors = false;  // the colour attribute is the plain material's (paint)
+    geometry.userData.material = material;
+  } else material?.dispose();
+}
+
+// The meshes a view's object draws: the object itself, or a rig's meshes in its delivered vertex order.
+function partsOf(mesh) {
+  return mesh.userData.rig?.parts ?? [mesh];
+}
+
+function vertexCount(mesh) {
+  return mesh.userData.rig?.vertexCount ?? mesh.geometry.attributes.position.count;
+}
+
+// The mean position of vertices ``ids`` of a view's object as it is shown now (a rig's skinned, in world space).
 function meanOf(mesh, ids) {
-  const pos = mesh.geometry.attributes.position, out = new THREE.Vector3();
-  for (const i of ids) out.add(new THREE.Vector3(pos.getX(i), pos.getY(i), pos.getZ(i)));
+  const rig = mesh.userData.rig, out = new THREE.Vector3(), v = new THREE.Vector3();
+  const pos = mesh.geometry?.attributes.position;
+  for (const i of ids) out.add(rig ? rig.vertexPosition(i, v) : v.fromBufferAttribute(pos, i));
   return out.divideScalar(Math.max(1, ids.length));
+}
+
+// The radius of a view's object: a rig's over all its frames, a geometry's as it is now.
+function radiusOf(mesh) {
+  if (mesh.userData.rig) return mesh.userData.rig.bounds.getBoundingSphere(new THREE.Sphere()).radius;
+  mesh.geometry.computeBoundingSphere();
+  return mesh.geometry.boundingSphere.radius;
 }
 
 function makeScene() {

@@ -5,8 +5,10 @@ result rendered in the 3D viewer (pixels, not just a canvas element), downloads 
 validator accepts; and submits a bad file to see the API's reason next to its field. A finished job
 opened by link in fresh pages (and from the list) draws all three meshes with one viewer; cancelling a
 running and a queued job updates the text; dropping a contact group and re-solving gives a second job
-that does not hold it. Every request the page makes must stay on the loopback server (no CDN), and but
-for the bad-file test none may answer 4xx/5xx (a normal session logs no console error).
+that does not hold it. A sequence onto a skinned target plays its skeletal result.glb itself (AnimationMixer),
+each frame's skinned vertices those of its ``?rig=vertex`` frames. Every request the page makes must stay on the
+loopback server (no CDN), and but for the bad-file test none may answer 4xx/5xx (a normal session logs no
+console error).
 
 STUDIO_SCREENSHOTS=docs/screenshots makes the tests save the page during and after the job and the
 contact list (the PNGs docs/web.md shows).
@@ -691,3 +693,99 @@ def test_three_js_plays_a_skeletal_result_as_delivered(page, api_url):
         points = np.asarray(points).reshape(-1, 3)
         assert len(points) == ours.shape[1]
         assert cKDTree(ours[k]).query(points)[0].max() < 1e-4 and cKDTree(points).query(ours[k])[0].max() < 1e-4
+
+
+# the skeletal result as the page shows it: every delivered vertex (world space, m), its bones' world positions
+# and its skinned meshes' bounding boxes (world space, m), at the frame shown
+SKELETAL_FRAME = """async () => {
+  const THREE = await import('three');
+  const rig = studio.viewer.meshes.result.userData.rig, v = new THREE.Vector3();
+  const vertices = [];
+  for (let i = 0; i < rig.vertexCount; i++) vertices.push(...rig.vertexPosition(i, v).toArray());
+  const skinned = rig.parts.filter((m) => m.isSkinnedMesh);
+  return {vertices, bones: skinned[0].skeleton.bones.map((b) => b.getWorldPosition(v).toArray()),
+          boxes: skinned.map((m) => {
+            m.computeBoundingBox();
+            const box = m.boundingBox.clone().applyMatrix4(m.matrixWorld);
+            return [...box.min.toArray(), ...box.max.toArray()];
+          })};
+}"""
+
+
+def go_to_frame(page, k: int) -> None:
+    """Frame k by keyboard on the frame slider (Home, then k steps right)."""
+    page.focus("#frame-slider")
+    page.keyboard.press("Home")
+    for _ in range(k):
+        page.keyboard.press("ArrowRight")
+    page.wait_for_function(f"document.getElementById('timeline').dataset.frame === '{k}'")
+
+
+def test_a_skeletal_result_plays_on_the_targets_skeleton(browser, api_url, client, one_worker):
+    """The bundled studio characters (skinned source, skinned target; 4 frames at 4 fps): the result view plays
+    result.glb itself, the target's own file on its 52 joints with an AnimationMixer, stepped by the frame slider
+    and Play with the source frames and the per-frame chart; at each frame the mixer is at the frame's key, the
+    bones and the skinned meshes' bounds move, the view's pixels change, and every vertex as skinned (after the
+    correctives) is the `?rig=vertex` GLB's frame to 1 mm."""
+    from sequence_helpers import FAST
+    from service_helpers import REPO, wait_status
+    from solver.io.sequences import read_sequence
+    characters = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
+    files = {"source_animated": ("thin.glb", (characters / "character.glb").read_bytes()),
+             "target_rest": ("big.glb", (characters / "target.glb").read_bytes())}
+    sequence = {"fps": 4, "warm_max_iterations": 1, "warm_min_iterations": 1, "quality_every": 3}
+    r = client.post("/v1/jobs", files=files, data={"options": json.dumps({**FAST, "max_iterations": 3}),
+                                                   "sequence": json.dumps(sequence)})
+    assert r.status_code == 202, r.text
+    done = wait_status(client, r.json()["id"], ("finished", "failed"), timeout=180)
+    assert done["status"] == "finished", done
+    job_id, frames, fps = done["id"], done["frames"], done["fps"]
+    vertex = read_sequence(client.get(done["links"]["result_glb"] + "?rig=vertex").content, "vertex.glb").frames
+
+    with studio(browser, api_url, f"/#job={job_id}") as page:
+        plays_on_its_skeleton(page, job_id, frames, fps, vertex)
+
+
+def plays_on_its_skeleton(page, job_id: str, frames: int, fps: float, vertex: np.ndarray) -> None:
+    """The open skeletal job (``vertex``: its ``?rig=vertex`` frames, (F, n, 3)) plays on its skeleton."""
+    page.wait_for_function(f"document.getElementById('viewer').dataset.loaded === 'result' && "
+                           f"document.getElementById('viewer').dataset.job === '{job_id}'", timeout=30000)
+    summary = page.evaluate("studio.viewer.summary()")
+    assert summary["result"]["rig"]["joints"] == 52 and summary["result"]["vertices"] == vertex.shape[1], summary
+    assert summary["source_pose"]["rig"] is None  # the source frames stay vertex animation
+    assert page.inner_text("#result-label") == "Result · on its skeleton (52 joints)"
+    assert page.get_attribute("#frame-slider", "max") == str(frames - 1) and frames == len(vertex) == 4
+
+    shown = {}
+    for k in (0, frames - 1, 1):  # backwards as well as forwards
+        go_to_frame(page, k)
+        summary = page.evaluate("studio.viewer.summary()")
+        rig = summary["result"]["rig"]
+        assert summary["source_pose"]["frame"] == summary["result"]["frame"] == k, summary
+        assert abs(rig["time"] - k / fps) < 1e-6 and rig["key"] == pytest.approx(k / fps, abs=1e-6), rig
+        assert page.get_attribute("#frame-chart", "data-frame") == str(k)
+        shown[k] = {**page.evaluate(SKELETAL_FRAME), "pixels": pixels(page.locator("#viewer-canvas"))}
+        found = np.asarray(shown[k]["vertices"]).reshape(-1, 3)
+        gap = np.linalg.norm(found - vertex[k], axis=1)
+        assert gap.max() < 1e-3, \
+            f"frame {k}: skinned {gap.max() * 1000:.2f} mm from the vertex GLB's (vertex {gap.argmax()})"
+    first, last = shown[0], shown[frames - 1]
+    bone = np.linalg.norm(np.subtract(last["bones"], first["bones"]), axis=1)
+    assert bone.max() > 0.05, f"the bones moved {bone.max():.3f} m at most from frame 0 to frame {frames - 1}"
+    assert np.abs(np.subtract(last["boxes"], first["boxes"])).max() > 0.01, (first["boxes"], last["boxes"])
+    result_view = [np.array_split(s["pixels"], 3, axis=1)[2] for s in (first, last)]
+    assert np.abs(result_view[0] - result_view[1]).mean() > 0.5, "the result view did not change"
+    assert int(page.get_attribute("#frame-chart", "data-rows")) >= 1
+    # Texture on (the default) draws the target's own materials (its skin and steel colours), off the page's
+    assert page.is_enabled("#texture-toggle") and page.is_checked("#texture-toggle")
+    page.uncheck("#texture-toggle")
+    plain = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[2]
+    page.check("#texture-toggle")
+    own = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[2]
+    assert np.abs(own - plain).mean() > 0.5, "the result's own materials look as the page's colours"
+
+    # Play: the mixer follows the frames shown, in step with the source frames
+    summary = plays_in_step(page, fps=2, frames=frames, reach=2)
+    assert abs(summary["result"]["rig"]["time"] - (frames - 1) / fps) < 1e-6, summary
+    page.evaluate("document.activeElement.blur()")
+    screenshot(page, "studio-skeletal.png")
