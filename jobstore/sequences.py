@@ -138,8 +138,8 @@ def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, Ta
         return inputs, None
     with np.load(folder / TARGET_FIT_FILE, allow_pickle=False) as data:
         fit = TemplateFit(data["vertices"], json.loads(data["error"].tobytes().decode()), float(data["seconds"]))
-        target_fit = TargetFit(fit, CarryMap(data["face"], data["bary"], data["offset"]), data["faces"],
-                               *own_pieces(inputs.target))
+        where = CarryMap(data["face"], data["bary"], data["offset"])
+        target_fit = TargetFit(fit, where, data["faces"], *own_pieces(inputs, where))
     return replace(inputs, target_rest=fit.vertices), target_fit
 
 

@@ -86,10 +86,11 @@ class MetricSetup:
     piece_edges: tuple
 
 
-def piece_edges(F: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
-    """Each rigid piece's edges (solver.terms.pieces), as indices into edge_lengths' edges of F."""
+def piece_edges(F: np.ndarray, n: int, labels: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Each rigid piece's edges (solver.terms.pieces, ``labels`` (n,) the part of each vertex), as indices into
+    edge_lengths' edges of F."""
     E = igl.edges(F)
-    return tuple(np.flatnonzero(np.isin(E, p).all(axis=1)) for p in rigid_pieces(F, n))
+    return tuple(np.flatnonzero(np.isin(E, p).all(axis=1)) for p in rigid_pieces(F, n, labels))
 
 
 def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetup:
@@ -111,7 +112,7 @@ def metric_setup(inputs: TransferInputs, options: TransferOptions) -> MetricSetu
                        up=up, ground=ground, height=height, t=t, margin=margin,
                        target_edges=edge_lengths(inputs.target_rest, F),
                        target_volumes=part_volumes(inputs.target_rest, geo, seg.n_parts),
-                       piece_edges=piece_edges(F, len(inputs.source_rest)))
+                       piece_edges=piece_edges(F, len(inputs.source_rest), seg.labels))
 
 
 def _depth_summary(vertex: np.ndarray, depth: np.ndarray, n: int) -> dict:

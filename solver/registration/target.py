@@ -149,14 +149,17 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
     reason = fit_failure(fit.error, options)
     if reason is not None:
         raise FitError(reason, fit.error)
-    return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t, *own_pieces(inputs.target))
+    return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t, *own_pieces(inputs, where))
 
 
-def own_pieces(target) -> tuple[np.ndarray, tuple]:
+def own_pieces(inputs: TransferInputs, where: CarryMap) -> tuple[np.ndarray, tuple]:
     """(the target mesh's vertices (k, 3), its rigid pieces): what TargetFit keeps rigid when it carries a result
-    onto them (armour on the target that the source's template does not have)."""
-    V, F = np.asarray(target.vertices, np.float64), np.asarray(target.faces, np.int64)
-    return V, mesh_pieces(V, F)
+    onto them (armour on the target that the source's template does not have). Each target vertex is in the
+    part of the template corner ``where`` puts it nearest: a target made only of pieces has no skin
+    (solver.terms.pieces.rigid_pieces)."""
+    V, F = np.asarray(inputs.target.vertices, np.float64), np.asarray(inputs.target.faces, np.int64)
+    labels = np.asarray(inputs.segmentation.labels)[inputs.faces[where.face, np.argmax(where.bary, axis=1)]]
+    return V, mesh_pieces(V, F, labels)
 
 
 def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):

@@ -115,4 +115,4 @@ def prepare_template(source_rest: np.ndarray, target_rest: np.ndarray, faces: np
                     target_volumes=part_volumes(target, geo, seg.n_parts),
                     rest_volumes=part_volumes(rest, geo, seg.n_parts),
                     model=pose_model(seg, o.root_rotation, o.root_translation), weights=weights,
-                    pieces=rigid_pieces(faces, len(rest)), seconds=time.perf_counter() - tic)
+                    pieces=rigid_pieces(faces, len(rest), seg.labels), seconds=time.perf_counter() - tic)
