@@ -74,8 +74,8 @@ def test_the_robots_own_animation_has_no_piece_inside_another():
 
 
 def test_the_robot_as_the_source(tmp_path):
-    code, frames, report = run(tmp_path, ROBOT, HUMAN, "--options", str(tmp_path / "options.json")) \
-        if (tmp_path / "options.json").write_text(json.dumps({"fit_max_turn_deg": 25})) else None
+    (tmp_path / "options.json").write_text(json.dumps({"fit_max_turn_deg": 25}))  # its shortened shins turn 19
+    code, frames, report = run(tmp_path, ROBOT, HUMAN, "--options", str(tmp_path / "options.json"))
     assert code == 0
     assert frames.shape == (4, len(read_mesh(HUMAN)[0]), 3) and np.isfinite(frames).all()
     assert report["source_read"]["pieces"] == 17 + len(CASE["ball_joints"])
