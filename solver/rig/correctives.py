@@ -4,11 +4,16 @@ belly pushed by an arm, a limb the solve stretched), as a few morph targets with
 glTF (and every engine) applies morph targets to the bind pose, before skinning, so a frame's correction is
 the residual taken back through each vertex's blended skinning matrix: d = A_v^-1 (x_v - s_v). Over a clip
 these bind-space corrections are close to a low-rank matrix (the solve's deformations change smoothly with the
-pose), so the correctives are its first singular vectors: K shapes, each only on the vertices it moves by
-more than a small share of the tolerance, and K weights keyed per frame, each in [0, 1] (non_negative). K is
-the fewest that bring 99 % of the delivered vertex-frames within the tolerance; the last 1 % (a hand pressed into
-a hip) get a shape of their own on the frame that needs it, so that every delivered vertex is within the
-tolerance, and every held one (on the ground, on another surface) within a hundredth of it.
+pose), and each is local: a bent knee's flesh follows the knee's angle, not the elbow's. So the correctives are,
+region by region (the vertices a joint carries most), the first singular vectors of that region's corrections:
+K shapes on the region's vertices (each only where it moves a vertex by more than a small share of the
+tolerance), their K weights keyed per frame. K is the fewest that bring 99 % of the region's vertex-frames within
+the tolerance. What they leave (a hand pressed into a hip, a sole held on the floor, which must stay within a
+share of the tolerance: solver.rig.delivery.held_shares) is keyed: a shape at a key frame, blended linearly in time to the next key, and a patch
+on a frame between where the blend is not close enough (frame_shapes), so that every delivered vertex is within
+the tolerance and every held one within its share of it. Shapes on one region rather than the whole body are what
+a rigger's correctives are, and they cost what they move: over the whole body the same fidelity took twice the
+stored offsets; keys instead of a shape a frame take a third less again (bench.rig_out, 58 frames).
 """
 from dataclasses import dataclass
 
@@ -19,14 +24,17 @@ import scipy.sparse as sp
 WITHIN_SHARE = 0.99
 # a corrective's entry moving a vertex by less than this share of the tolerance, at its largest weight, is dropped
 SPARSE_SHARE = 0.05
-# a held vertex (on the ground, touching another surface) is delivered within this share of the tolerance: the
-# solve put it there to keep a contact or to stay out of what it touches, which a millimetre would undo
-HELD_SHARE = 0.01
 # the shapes that move a rigid piece (an affine map: 12, and a base shape where a weight changes sign); a piece
 # that needs correcting on fewer frames than this is corrected whole on each of them instead
 PIECE_SHAPES = 13
+# a frame between two keys may be patched on at most this share of the vertices a key moves, or it is a key
+PATCH_SHARE = 0.5
 # a delivered vertex may lie this share of the tolerance below the floor (float32 rounding of the file's keys)
 FLOOR_SLACK = 1e-4
+# a shape's offsets are stored as integers in steps of 1/quantum of its largest component (KHR_mesh_quantization;
+# the weight carries the scale): 16-bit (a third of a micrometre on a centimetre's shape, for half the bytes of
+# floats), or 8-bit where its steps are under SPARSE_SHARE of the tolerance (a quarter of the bytes)
+SHORT, BYTE = 32767, 127
 
 
 @dataclass
@@ -34,6 +42,7 @@ class Correctives:
     """Corrective shapes in the bind pose, each on the vertices it moves, and their weights per frame."""
     shapes: list[tuple[np.ndarray, np.ndarray]]  # per shape: welded vertex indices (c,) increasing, offsets (c, 3)
     weights: np.ndarray                          # (F, K) weight of each shape in each frame, in [0, 1]
+    quanta: np.ndarray                           # (K,) SHORT or BYTE: the integers each shape's offsets are on
 
     @property
     def count(self) -> int:
@@ -52,6 +61,31 @@ class Correctives:
         return out
 
 
+def shape_scale(values: np.ndarray) -> float:
+    """The largest component of a shape's offsets ``values`` (c, 3), what its integers are steps of."""
+    return float(np.abs(values).max()) or 1.0
+
+
+def on_grid(values: np.ndarray, quantum: int) -> np.ndarray:
+    """A shape's offsets ``values`` (c, 3) rounded onto ``quantum`` steps of its largest component, as the GLB
+    stores them (solver.rig.skeletal_glb): what is measured is what a viewer shows."""
+    step = shape_scale(values) / quantum
+    return np.rint(values / step) * step
+
+
+def quantum(values: np.ndarray, scale: float, tolerance: float) -> int:
+    """BYTE where rounding a shape's offsets ``values`` (c, 3) (bind units; ``scale`` of them in the frames')
+    onto 8-bit steps moves a vertex by under SPARSE_SHARE of ``tolerance``, else SHORT."""
+    worst = np.sqrt(3.0) / 2.0 * shape_scale(values) / BYTE * scale
+    return BYTE if worst <= SPARSE_SHARE * tolerance else SHORT
+
+
+def gridded(shapes: list[tuple[np.ndarray, np.ndarray]], weights: np.ndarray, quanta) -> Correctives:
+    """Correctives of ``shapes`` with their offsets on the grid of their ``quanta`` (K,)."""
+    quanta = np.asarray(quanta, int).reshape(len(shapes))
+    return Correctives([(v, on_grid(x, q)) for (v, x), q in zip(shapes, quanta)], weights, quanta)
+
+
 def blended_skinning(weights: sp.csr_matrix, matrices: np.ndarray) -> np.ndarray:
     """(F, n, 3, 4) each vertex's blended skinning matrix sum_j w_vj M_j of (F, J, 4, 4) ``matrices``."""
     J = matrices.shape[1]
@@ -65,12 +99,12 @@ def skinned_points(blended: np.ndarray, bind: np.ndarray) -> np.ndarray:
 
 
 def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray, tolerance: float,
-                      held: np.ndarray | None = None, pieces: np.ndarray | None = None,
+                      regions: np.ndarray, shares: np.ndarray | None = None, pieces: np.ndarray | None = None,
                       floor: tuple[np.ndarray, float, float] | None = None) -> Correctives:
     """The Correctives that bring skinned ``bind`` (n, 3) under ``blended`` (F, n, 3, 4) onto ``frames``
-    (F, n, 3) to within ``tolerance`` (the frames' units), and the ``held`` (F, n) vertices to within HELD_SHARE
-    of it: the clip's shared shapes (clip_shapes), then, for every frame that still has a vertex beyond its
-    bound, one shape of just those vertices keyed on that frame. ``pieces`` (n,): each vertex's rigid piece (a
+    (F, n, 3) to within ``tolerance`` (the frames' units), each vertex-frame within its ``shares`` (F, n) of it
+    (None: all of it; what touches something, less): each of the ``regions`` (n,) labels' shared shapes (clip_shapes), then keyed shapes for the vertices
+    still beyond their bound (frame_shapes). ``pieces`` (n,): each vertex's rigid piece (a
     plate bound whole to one joint; -1: none); a piece is not in the shared shapes, and is corrected whole, onto
     the solved frame, on each frame where one of its vertices is beyond its bound: it stays rigid. ``floor``
     (up (3,), ground height, near): a vertex that would lie lower than the ground (or than its solved frame,
@@ -81,8 +115,8 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
     skinned = skinned_points(blended, bind)
     residual = frames - skinned
     bound = np.full((n_frames, n), float(tolerance))
-    if held is not None:
-        bound[held] *= HELD_SHARE
+    if shares is not None:
+        bound *= shares
     far = np.linalg.norm(residual, axis=2) > bound
     if floor is not None:
         height = frames @ floor[0]
@@ -105,26 +139,96 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
     deltas = np.linalg.solve(linear, residual[:, vertices, :, None])[..., 0]
     shared = deltas * ~rigid[vertices][None, :, None]
     shared[~far.any(axis=1)] = 0.0                          # a frame within the tolerance is not corrected
-    weights, shapes = clip_shapes(shared, linear, tolerance, far.size - far[:, vertices].size)
+    weights, shapes = clip_shapes(shared, linear, tolerance, regions[vertices])
     scale = np.abs(np.linalg.det(linear)).mean() ** (1.0 / 3.0)  # of the bind space in the frames' units
-    out = []
-    for shape in shapes:  # each only where it moves a vertex by more than a small share of the tolerance
+    out, used = [], []
+    for k, (at, shape) in enumerate(shapes):  # each only where it moves a vertex by over SPARSE_SHARE of tolerance
         kept = np.linalg.norm(shape, axis=1) * scale >= SPARSE_SHARE * tolerance
-        out.append((vertices[kept], shape[kept]))
-    corrected = Correctives(out, weights)
-    left = deltas - corrected.offsets(n)[:, vertices]
+        if kept.any():
+            out.append((vertices[at[kept]], shape[kept]))
+            used.append(k)
+    corrected = gridded(out, weights[:, used], [quantum(x, scale, tolerance) for _, x in out])
+    left = deltas - corrected.offsets(n)[:, vertices]  # (its offsets as delivered: on their grid)
     beyond = np.linalg.norm(np.einsum("fnij,fnj->fni", linear, left), axis=2) > bound[:, vertices]
     if floor is not None:  # what the shared shapes leave under the floor
         below = (frames[:, vertices] - np.einsum("fnij,fnj->fni", linear, left)) @ floor[0] < lowest[:, vertices]
         beyond |= below
     beyond = (beyond & ~rigid[vertices][None]) | whole[:, vertices]
-    extra = []
-    for f in np.flatnonzero(beyond.any(axis=1)):
-        out.append((vertices[beyond[f]], left[f, beyond[f]]))
-        extra.append(np.eye(n_frames)[f])
-    if extra:
-        weights = np.concatenate([weights, np.stack(extra, axis=1)], axis=1)
-    return Correctives(moved.shapes + out, np.concatenate([moved.weights, weights], axis=1))
+
+    def within(f: int, at: np.ndarray, correction: np.ndarray) -> np.ndarray:
+        """(c,) whether ``correction`` (c, 3) brings the vertices ``at`` (into ``vertices``) of frame ``f``
+        within their bounds (and not under the floor)."""
+        gap = np.einsum("nij,nj->ni", linear[f, at], left[f, at] - correction)
+        ok = np.linalg.norm(gap, axis=1) <= bound[f, vertices[at]]
+        if floor is not None:
+            ok &= (frames[f, vertices[at]] - gap) @ floor[0] >= lowest[f, vertices[at]]
+        return ok
+
+    shapes, weights = frame_shapes(left, beyond, whole[:, vertices].any(axis=1), within)
+    keyed = gridded([(vertices[at], values) for at, values in shapes],
+                    np.stack(weights, axis=1) if weights else np.zeros((n_frames, 0)), np.full(len(shapes), SHORT))
+    return Correctives(moved.shapes + corrected.shapes + keyed.shapes,
+                       np.concatenate([moved.weights, corrected.weights, keyed.weights], axis=1),
+                       np.concatenate([moved.quanta, corrected.quanta, keyed.quanta]))
+
+
+def frame_shapes(left: np.ndarray, beyond: np.ndarray, whole: np.ndarray, within
+                 ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray]]:
+    """(shapes (indices, offsets (c, 3)), their weights (F,) each) that correct the ``beyond`` (F, a) vertices of
+    each frame by what the clip's shapes ``left`` (F, a, 3). A planted sole or a hand held on a hip needs a
+    correction that changes slowly from frame to frame, so it is keyed: a key frame's shape is its correction
+    exactly, and the frames between two keys take the two shapes blended linearly in time (what glTF's LINEAR
+    weights do between keys anyway), plus a patch of their own on the vertices the blend does not hold
+    (``within(f, at, correction)``: (c,) bool). Each key is as far from the last as the patches allow (each at
+    most PATCH_SHARE of the keys' vertices); a frame whose rigid piece is corrected whole (``whole`` (F,)) is
+    never blended: a piece is corrected onto its solved frame, not near it."""
+    n_frames, a = beyond.shape
+    needing = np.flatnonzero(beyond.any(axis=1))
+    if len(needing) == 0:
+        return [], []
+
+    def key(f: int) -> tuple[np.ndarray, np.ndarray]:
+        at = np.flatnonzero(beyond[f])
+        return at, left[f, at]
+
+    def blended(f: int, start: int, end: int) -> list | None:
+        """The patch (vertices, offsets) of frame f between keys ``start`` and ``end``, None where too big."""
+        t = (f - start) / (end - start)
+        (at0, s0), (at1, s1) = key(start), key(end)
+        correction = np.zeros((a, 3))
+        correction[at0] += (1 - t) * s0
+        correction[at1] += t * s1
+        touched = np.union1d(np.union1d(at0, at1), np.flatnonzero(beyond[f]))
+        patch = touched[~within(f, touched, correction[touched])]
+        if whole[f] or len(patch) > PATCH_SHARE * max(len(at0), len(at1), 1):
+            return None
+        return [patch, left[f, patch] - correction[patch]]
+
+    shapes, weights = [], []
+    start = int(needing[0])
+    tent = np.zeros(n_frames)
+    tent[start] = 1.0
+    while start < needing[-1]:
+        end, patches = start + 1, []
+        for later in range(start + 2, n_frames):  # the farthest next key the frames between can be blended to
+            trial = [blended(f, start, later) for f in range(start + 1, later)]
+            if any(p is None for p in trial):
+                break
+            end, patches = later, trial
+        shapes.append(key(start))
+        steps = np.arange(start, end + 1)
+        tent[steps] = 1.0 - (steps - start) / (end - start)
+        weights.append(tent)
+        tent = np.zeros(n_frames)
+        tent[steps] = (steps - start) / (end - start)
+        for f, (at, values) in zip(range(start + 1, end), patches):
+            if len(at):
+                shapes.append((at, values))
+                weights.append(np.eye(n_frames)[f])
+        start = end
+    shapes.append(key(start))
+    weights.append(tent)
+    return [(at, values) for at, values in shapes if len(at)], [w for (at, _), w in zip(shapes, weights) if len(at)]
 
 
 def piece_shapes(blended: np.ndarray, bind: np.ndarray, residual: np.ndarray, pieces: np.ndarray,
@@ -151,21 +255,37 @@ def piece_shapes(blended: np.ndarray, bind: np.ndarray, residual: np.ndarray, pi
         w, basis_shapes = non_negative(w, basis_shapes)
         shapes += [(at, shape) for shape in basis_shapes]
         weights.append(w)
-    return Correctives(shapes, np.concatenate(weights, axis=1) if weights else np.zeros((n_frames, 0)))
+    return gridded(shapes, np.concatenate(weights, axis=1) if weights else np.zeros((n_frames, 0)),
+                   np.full(len(shapes), SHORT))
 
 
-def clip_shapes(deltas: np.ndarray, linear: np.ndarray, tolerance: float, within_elsewhere: int
-                ) -> tuple[np.ndarray, np.ndarray]:
+def clip_shapes(deltas: np.ndarray, linear: np.ndarray, tolerance: float, regions: np.ndarray
+                ) -> tuple[np.ndarray, list[tuple[np.ndarray, np.ndarray]]]:
+    """(weights (F, K), K shapes (indices into the a vertices, offsets (c, 3))) of the bind-space ``deltas``
+    (F, a, 3): for each of the ``regions`` (a,) labels, the fewest singular vectors of its vertices' deltas that
+    leave WITHIN_SHARE of its vertex-frames within ``tolerance`` once taken through ``linear`` (F, a, 3, 3),
+    weights in [0, 1]."""
+    weights, shapes = [], []
+    for region in np.unique(regions):
+        at = np.flatnonzero(regions == region)
+        if not deltas[:, at].any():
+            continue
+        w, s = region_shapes(deltas[:, at], linear[:, at], tolerance)
+        weights.append(w)
+        shapes += [(at, shape) for shape in s]
+    return (np.concatenate(weights, axis=1) if weights else np.zeros((len(deltas), 0))), shapes
+
+
+def region_shapes(deltas: np.ndarray, linear: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:
     """(weights (F, K), shapes (K, a, 3)) of the fewest singular vectors of the bind-space ``deltas`` (F, a, 3)
-    that leave WITHIN_SHARE of the vertex-frames within ``tolerance`` once taken through ``linear`` (F, a, 3, 3)
-    (``within_elsewhere``: the vertex-frames outside ``deltas``, all within), weights in [0, 1]."""
+    that leave WITHIN_SHARE of the vertex-frames within ``tolerance`` once taken through ``linear`` (F, a, 3, 3),
+    weights in [0, 1]."""
     n_frames, a = deltas.shape[:2]
     U, S, Vt = np.linalg.svd(deltas.reshape(n_frames, -1), full_matrices=False)
-    total = within_elsewhere + n_frames * a
     for K in range(1, len(S) + 1):
         approx = ((U[:, :K] * S[:K]) @ Vt[:K]).reshape(n_frames, a, 3)
         left = np.linalg.norm(np.einsum("fnij,fnj->fni", linear, deltas - approx), axis=2)
-        if within_elsewhere + np.count_nonzero(left <= tolerance) >= WITHIN_SHARE * total:
+        if np.count_nonzero(left <= tolerance) >= WITHIN_SHARE * left.size:
             break
     return non_negative(U[:, :K] * S[:K], Vt[:K].reshape(K, a, 3))
 

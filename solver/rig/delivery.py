@@ -64,25 +64,33 @@ def solve_holds(options, ground: float | None, rest: np.ndarray) -> Holds:
     return Holds(up, ground, KEPT_FACTOR * options.contact_threshold_ratio * character_height(rest, up))
 
 
-def held_vertices(frames: np.ndarray, rest: np.ndarray, holds: Holds) -> np.ndarray:
-    """(F, n) bool: the vertices of ``frames`` (F, n, 3) within ``holds.radius`` of a vertex that lay more than
-    APART radii from them in ``rest`` (n, 3) (a hand on a hip, an arm on a belly, thighs together), and those
-    planted: within the radius of the ground and still (under STILL radii sideways) from this frame to the next
-    or from the one before (a foot the solve locked: a millimetre there is a foot sliding)."""
-    held = np.zeros(frames.shape[:2], bool)
+# what the solve made exact is delivered within these shares of the corrective tolerance: a vertex touching
+# another surface (a tenth of a millimetre more would be inside it), and a planted one (a foot the solve locked:
+# a tenth of a millimetre is no slide the eye or the measures see, and soles are a thousand vertices a frame)
+TOUCHING_SHARE = 0.01
+PLANTED_SHARE = 0.1
+
+
+def held_shares(frames: np.ndarray, rest: np.ndarray, holds: Holds) -> np.ndarray:
+    """(F, n) each vertex-frame's bound as a share of the corrective tolerance: TOUCHING_SHARE for the vertices of
+    ``frames`` (F, n, 3) within ``holds.radius`` of a vertex that lay more than APART radii from them in ``rest``
+    (n, 3) (a hand on a hip, an arm on a belly, thighs together), PLANTED_SHARE for those within the radius of
+    the ground and still (under STILL radii sideways) from this frame to the next or from the one before, else
+    1."""
+    shares = np.ones(frames.shape[:2])
     if holds.ground is not None:
         low = frames @ holds.up - holds.ground < holds.radius
         step = np.diff(frames, axis=0)
         step -= (step @ holds.up)[..., None] * holds.up
         planted = low[1:] & low[:-1] & (np.linalg.norm(step, axis=2) < STILL * holds.radius)
-        held[1:] |= planted
-        held[:-1] |= planted
+        shares[1:][planted] = PLANTED_SHARE
+        shares[:-1][planted] = PLANTED_SHARE
     for f, X in enumerate(frames):
         pairs = cKDTree(X).query_pairs(holds.radius, output_type="ndarray")
         if len(pairs):
             apart = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1) > APART * holds.radius
-            held[f, pairs[apart].ravel()] = True
-    return held
+            shares[f, pairs[apart].ravel()] = TOUCHING_SHARE
+    return shares
 
 
 # a vertex with at least this weight on one joint is bound to it alone
@@ -111,7 +119,7 @@ def rigid_pieces(skinned) -> np.ndarray:
 def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds | None = None) -> SkeletalResult:
     """The SkeletalResult of ``skinned`` (a SkinnedMesh, welded) fitted to ``frames`` (F, n, 3) on its welded
     vertices, the correctives within ``tolerance`` (metres), and the vertices that touch something under
-    ``holds`` within a hundredth of it (solver.rig.correctives.HELD_SHARE)."""
+    ``holds`` within a share of it (held_shares)."""
     from solver.io.skinning import skinning_matrices
     frames = np.asarray(frames, np.float64)
     pieces = rigid_pieces(skinned)
@@ -119,9 +127,10 @@ def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds 
     tic = time.perf_counter()
     blended = blended_skinning(skinned.weights, skinning_matrices(skinned, joints.trs))
     plain = skinned_points(blended, skinned.bind)
-    held = None if holds is None else held_vertices(frames, skinned.rest, holds)
+    shares = None if holds is None else held_shares(frames, skinned.rest, holds)
     floor = None if holds is None or holds.ground is None else (holds.up, holds.ground, holds.radius)
-    correctives = corrective_shapes(blended, skinned.bind, frames, tolerance, held, pieces, floor)
+    regions = np.asarray(skinned.weights.tocsr().argmax(axis=1)).ravel()  # each vertex's joint that carries it most
+    correctives = corrective_shapes(blended, skinned.bind, frames, tolerance, regions, shares, pieces, floor)
     offsets = correctives.offsets(len(skinned.bind))
     delivered = skinned_points(blended, skinned.bind + offsets)
     seconds = {"joints": joints.seconds, "correctives": time.perf_counter() - tic}
@@ -131,7 +140,8 @@ def skeletal_result(skinned, frames: np.ndarray, tolerance: float, holds: Holds 
     residual = [{"frame": k, "skeletal_mean_mm": float(before[k].mean()), "skeletal_max_mm": float(before[k].max()),
                  "delivered_mean_mm": float(after[k].mean()), "delivered_max_mm": float(after[k].max()),
                  "corrected_vertices": int(moved[k].sum()),
-                 "held_vertices": 0 if held is None else int(held[k].sum())} for k in range(len(frames))]
+                 "held_vertices": 0 if shares is None else int((shares[k] < 1).sum())}
+                for k in range(len(frames))]
     return SkeletalResult(joints, correctives, delivered, residual, seconds)
 
 

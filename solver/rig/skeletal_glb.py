@@ -3,8 +3,9 @@ materials as they are, with one animation (rotation keys on every joint, transla
 and the corrective shapes as morph targets of the skinned meshes, their weights keyed.
 
 The target's own animations are replaced by the clip (a viewer plays the first animation). A corrective is a
-sparse accessor on the primitive's vertices it moves (glTF's sparse storage: indices and values only), or an
-accessor of zeros where it moves none; existing morph targets keep their place and default weights.
+sparse accessor on the primitive's vertices it moves (glTF's sparse storage: indices and values only; the values
+8- or 16-bit integers, KHR_mesh_quantization), or an accessor of zeros where it moves none; existing morph
+targets keep their place and default weights.
 """
 import numpy as np
 
@@ -12,22 +13,19 @@ from solver.errors import InputError
 from solver.io.glb_buffer import GlbBuffer
 from solver.io.gltf_scene import load_gltf
 from solver.limits import DEFAULT_LIMITS, InputLimits
+from solver.rig.correctives import BYTE, shape_scale
 
 CLIP_NAME = "retargeted"
-# bytes a vertex of a morph target costs stored dense (its offset)
-DENSE_BYTES = 12
+# KHR_mesh_quantization: morph target offsets as normalized 8- and 16-bit integers (three.js, Blender and the Khronos
+# validator read it)
+QUANTIZATION = "KHR_mesh_quantization"
 
 
 def index_type(count: int) -> tuple[type, int]:
     """(numpy dtype, glTF componentType) of the sparse indices into ``count`` vertices: the narrowest that holds
-    them (a 16-bit index saves an eighth of a corrective on a character of under 65,536 vertices)."""
+    them (a 16-bit index saves a fifth of a corrective on a character of under 65,536 vertices)."""
     import pygltflib as g
     return (np.uint16, g.UNSIGNED_SHORT) if count <= 1 << 16 else (np.uint32, g.UNSIGNED_INT)
-
-
-def sparse_bytes(count: int) -> int:
-    """Bytes a vertex of a morph target on ``count`` vertices costs stored sparse (its index and offset)."""
-    return np.dtype(index_type(count)[0]).itemsize + DENSE_BYTES
 
 
 def _zeros_accessor(count: int):
@@ -36,18 +34,31 @@ def _zeros_accessor(count: int):
     return g.Accessor(componentType=g.FLOAT, count=count, type=g.VEC3, min=[0.0] * 3, max=[0.0] * 3, byteOffset=None)
 
 
-def _sparse_accessor(buf: GlbBuffer, count: int, indices: np.ndarray, values: np.ndarray):
-    """A VEC3 float accessor of ``count`` zeros but at ``indices`` (increasing), where it is ``values``."""
+def _sparse_accessors(buf: GlbBuffer, count: int, shapes: list[tuple[np.ndarray, np.ndarray]], quantum: int
+                      ) -> list:
+    """One VEC3 normalized integer accessor (8-bit for ``quantum`` BYTE, else 16-bit) per (indices (c,)
+    increasing, integer steps (c, 3)) of ``shapes`` on ``count`` vertices: zeros but at the indices, where it is
+    the steps (each read as steps / quantum). All the shapes' indices are one buffer view and all their values
+    another (a view per shape would cost more JSON than a small shape's offsets)."""
     import pygltflib as g
-    dense_min = np.minimum(values.min(axis=0), 0.0) if len(indices) < count else values.min(axis=0)
-    dense_max = np.maximum(values.max(axis=0), 0.0) if len(indices) < count else values.max(axis=0)
     dtype, component = index_type(count)
-    sparse = g.Sparse(count=int(len(indices)),
-                      indices=g.AccessorSparseIndices(bufferView=buf.view(indices.astype(dtype)),
-                                                      componentType=component),
-                      values=g.AccessorSparseValues(bufferView=buf.view(values.astype(np.float32))))
-    return g.Accessor(componentType=g.FLOAT, count=count, type=g.VEC3, sparse=sparse, byteOffset=None,
-                      min=[float(x) for x in dense_min], max=[float(x) for x in dense_max])
+    values, value_component = (np.int8, g.BYTE) if quantum == BYTE else (np.int16, g.SHORT)
+    index_view = buf.view(np.concatenate([at for at, _ in shapes]).astype(dtype))
+    value_view = buf.view(np.concatenate([steps for _, steps in shapes]).astype(values))
+    out, start = [], 0
+    for at, steps in shapes:
+        sparse = g.Sparse(count=int(len(at)),
+                          indices=g.AccessorSparseIndices(bufferView=index_view, componentType=component,
+                                                          byteOffset=start * np.dtype(dtype).itemsize),
+                          values=g.AccessorSparseValues(bufferView=value_view,
+                                                        byteOffset=start * 3 * np.dtype(values).itemsize))
+        low, high = steps.min(axis=0), steps.max(axis=0)
+        if len(at) < count:  # the range of the accessor read whole: its zeros too
+            low, high = np.minimum(low, 0), np.maximum(high, 0)
+        out.append(g.Accessor(componentType=value_component, normalized=True, count=count, type=g.VEC3,
+                              sparse=sparse, byteOffset=None, min=[int(x) for x in low], max=[int(x) for x in high]))
+        start += len(at)
+    return out
 
 
 def _add_accessor(buf: GlbBuffer, accessor) -> int:
@@ -94,7 +105,9 @@ def skeletal_glb(data: bytes, name: str, skinned, result, fps: float,
 
 
 def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
-    """The correctives as morph targets of every skinned mesh they move, and a weights channel on its node."""
+    """The correctives as morph targets of the skinned meshes they move (each mesh only the shapes that move one
+    of its vertices), their offsets 8- or 16-bit integers (steps of each shape's scale, which its weight carries),
+    and a weights channel on each mesh's node."""
     import pygltflib as g
     if correctives.count == 0:
         return
@@ -105,35 +118,37 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
             by_mesh.setdefault(ref.mesh, {"node": ref.node, "primitives": {}})["primitives"][ref.primitive] = \
                 skinned.weld.of[offset:offset + count]
         offset += count
+    scales = np.array([shape_scale(values) for _, values in correctives.shapes])
     for m, entry in by_mesh.items():
         welded = entry["primitives"]
-        if not any(np.isin(of, correctives.vertices).any() for of in welded.values()):
+        mine = [k for k, (vertices, _) in enumerate(correctives.shapes)
+                if any(np.isin(of, vertices).any() for of in welded.values())]
+        if not mine:
             continue
         mesh = gltf.meshes[m]
         existing = len(mesh.primitives[0].targets or [])
         for p, prim in enumerate(mesh.primitives):
             count = gltf.accessors[prim.attributes.POSITION].count
-            targets = list(prim.targets or [])
-            for vertices, values in correctives.shapes:
-                accessor = _zeros_accessor(count)
-                if p in welded:
-                    of = welded[p]
-                    at = np.flatnonzero(np.isin(of, vertices))
-                    shape = values[np.searchsorted(vertices, of[at])]
-                    if len(at) * sparse_bytes(count) >= count * DENSE_BYTES:  # dense is smaller
-                        dense = np.zeros((count, 3), np.float32)
-                        dense[at] = shape
-                        targets.append({"POSITION": buf.add(dense, g.VEC3, g.FLOAT, g.ARRAY_BUFFER, minmax=True)})
-                        continue
-                    if len(at):
-                        accessor = _sparse_accessor(buf, count, at, shape)
-                targets.append({"POSITION": _add_accessor(buf, accessor)})
-            prim.targets = targets
+            moved = {}  # shape -> (its vertices in this primitive, their integer steps)
+            for k in mine:
+                vertices, values = correctives.shapes[k]
+                at = np.flatnonzero(np.isin(welded[p], vertices)) if p in welded else np.zeros(0, np.int64)
+                if len(at):
+                    q = correctives.quanta[k]
+                    moved[k] = (at, np.rint(values[np.searchsorted(vertices, welded[p][at])] / scales[k] * q))
+            sparse = {}
+            for q in np.unique(correctives.quanta):
+                group = [k for k in moved if correctives.quanta[k] == q]
+                if group:
+                    sparse.update(zip(group, _sparse_accessors(buf, count, [moved[k] for k in group], q)))
+            prim.targets = list(prim.targets or []) + [
+                {"POSITION": _add_accessor(buf, sparse.get(k) or _zeros_accessor(count))} for k in mine]
         defaults = list(mesh.weights or [0.0] * existing)
-        mesh.weights = defaults + [0.0] * correctives.count
+        mesh.weights = defaults + [0.0] * len(mine)
         names = list((mesh.extras or {}).get("targetNames", [f"target_{k}" for k in range(existing)]))
-        mesh.extras = {**(mesh.extras or {}),
-                       "targetNames": names + [f"corrective_{k:02d}" for k in range(correctives.count)]}
+        mesh.extras = {**(mesh.extras or {}), "targetNames": names + [f"corrective_{k:03d}" for k in mine]}
         weights = np.concatenate([np.tile(np.asarray(defaults, np.float32), (len(correctives.weights), 1)),
-                                  correctives.weights.astype(np.float32)], axis=1)
+                                  (correctives.weights[:, mine] * scales[mine]).astype(np.float32)], axis=1)
         key(entry["node"], "weights", weights.reshape(-1), g.SCALAR)
+    gltf.extensionsUsed = sorted(set(gltf.extensionsUsed or []) | {QUANTIZATION})
+    gltf.extensionsRequired = sorted(set(gltf.extensionsRequired or []) | {QUANTIZATION})

@@ -78,7 +78,7 @@ def skeletal_usd(skinned, result, fps: float, uvs: np.ndarray | None = None) -> 
     common = rest_skinning[0] if np.allclose(rest_skinning, rest_skinning[:1], atol=1e-9) else np.eye(4)
     to_skeleton = below @ common
     placed = Gf.Matrix4d(*above.T.reshape(-1).tolist())
-    names = [f"corrective_{k:02d}" for k in range(result.correctives.count)]
+    names = [f"corrective_{k:03d}" for k in range(result.correctives.count)]
 
     def build(stage) -> None:
         set_clip_time(stage, len(result.frames), fps)

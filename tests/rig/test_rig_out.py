@@ -11,7 +11,7 @@ from solver.errors import InputError
 from solver.io.sequences import animated_glb, read_sequence
 from solver.rig.skeletal_glb import skeletal_glb
 from solver.io.skinning import read_animated_source, skin_frames, skinning_matrices
-from solver.rig.delivery import Holds, rigid_pieces, skeletal_result, target_rig
+from solver.rig.delivery import PLANTED_SHARE, Holds, rigid_pieces, skeletal_result, target_rig
 from solver.rig.joint_fit import fit_joints
 
 STUDIO = REPO / "examples" / "studio" / "hand_on_hip_knee_bend"
@@ -85,8 +85,9 @@ def test_a_corrective_is_only_where_and_when_it_is_needed(clip):
 
 
 def test_a_planted_foot_stays_put_and_nothing_sinks_into_the_floor(clip):
-    """Correctives hold what the solve planted (a sole on the floor that does not move) to 10 µm, not 1 mm, so
-    the delivered foot does not slide; and no vertex within the tolerance is let under the floor."""
+    """Correctives hold what the solve planted (a sole on the floor that does not move) to a tenth of a
+    millimetre, not 1 mm, so the delivered foot does not slide; and no vertex within the tolerance is let under
+    the floor."""
     _, skinned, frames = clip
     wanted = dented(skinned, frames)
     up = np.array([0.0, 1.0, 0.0])  # (glTF's)
@@ -96,7 +97,7 @@ def test_a_planted_foot_stays_put_and_nothing_sinks_into_the_floor(clip):
     assert planted.sum() > 50
     result = skeletal_result(skinned, wanted, TOLERANCE, Holds(up, ground, 0.01))
     gap = np.linalg.norm(result.frames - wanted, axis=2)
-    assert gap[:, planted].max() <= 0.01 * TOLERANCE + 1e-9  # within 10 µm, not 1 mm
+    assert gap[:, planted].max() <= PLANTED_SHARE * TOLERANCE + 1e-9  # within 0.1 mm, not 1 mm
     assert gap.max() > 0.5 * TOLERANCE  # (elsewhere the tolerance is used)
     assert ((result.frames @ up) >= np.minimum(wanted @ up, ground) - 1e-9).all()
 
@@ -189,6 +190,7 @@ def test_blender_imports_an_armature_with_an_action_and_plays_the_delivered_fram
     frames, the meshes parented to it and skinned by it, the correctives as shape keys; its evaluated mesh at a
     frame is the delivered frame."""
     import subprocess
+    import pygltflib
     from scipy.spatial import cKDTree
     data, skinned, frames = clip
     result = skeletal_result(skinned, dented(skinned, frames), TOLERANCE)
@@ -202,9 +204,12 @@ def test_blender_imports_an_armature_with_an_action_and_plays_the_delivered_fram
     assert {tuple(a["frame_range"]) for a in found["actions"]} == {(0.0, 23.0)}
     armature = found["armatures"][0]["name"]
     assert len(found["meshes"]) == 2  # the body and the armour
+    gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
+    targets = {m.name: len(m.primitives[0].targets or []) for m in gltf.meshes}  # each mesh: the shapes moving it
+    assert sum(targets.values()) >= result.correctives.count and min(targets.values()) > 0
     for mesh in found["meshes"]:
         assert mesh["parent"] == armature and "ARMATURE" in mesh["modifiers"]
-        assert mesh["shape_keys"] == result.correctives.count + 1  # and the basis
+    assert sorted(m["shape_keys"] - 1 for m in found["meshes"]) == sorted(targets.values())  # (and each a basis)
     points = np.concatenate([np.asarray(p) for p in found["points"]])
     points = np.stack([points[:, 0], points[:, 2], -points[:, 1]], axis=1)  # Blender's Z up to glTF's Y up
     ours = skinned.weld.unwelded(result.frames[12])
