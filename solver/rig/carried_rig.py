@@ -3,11 +3,12 @@ the template's fit, so that a bare mesh (a scan, a sculpt, an OBJ) comes back ri
 
 - Joints: the source's tree and names; each joint's rest position carried by the affine map that takes the
   template's vertices around it (weighted to it or its parent) onto the template fitted to the target: a joint
-  stays inside the limb it turns, however the target's girth, length or rest turn differs. Rest rotations are the source's (world), scale 1, so the
-  carried skeleton stands in the scene's units with no node scale.
+  stays inside the limb it turns, however the target's girth, length or rest turn differs. Rest rotations are
+  the source's (world), scale 1, so the carried skeleton stands in the scene's units with no node scale.
 - Weights: each target vertex takes the source's skin weights at the template point it sits on (the carry
   map's face and barycentric coordinates; the template's own vertices where the target is the template's
-  mesh), the MAX_INFLUENCES largest kept, summing to 1.
+  mesh), smoothed over the target's surface where carried (SMOOTHING_STEPS), the MAX_INFLUENCES largest kept,
+  summing to 1.
 - The file: the target's mesh as read (its vertex order, UVs and material) with JOINTS_0/WEIGHTS_0, the
   joint nodes, a skin whose inverse bind matrices put the bind pose exactly at the target's rest.
 """
@@ -18,6 +19,10 @@ import scipy.sparse as sp
 MAX_INFLUENCES = 4
 # vertices around a joint (weighted to it or its parent), not all in a plane, for its local affine carry
 MIN_AROUND = 12
+# passes of averaging each vertex's weights with its neighbours' on the target: the template point a vertex sits
+# on jumps where the two meshes' surfaces differ (an armpit, a crotch, another mesh's coarser triangles), and a
+# weight that switches joint from one vertex to the next creases the skin when the joint bends
+SMOOTHING_STEPS = 4
 
 
 def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.ndarray:
@@ -51,10 +56,29 @@ def carried_joints(source, template_rest: np.ndarray, fitted: np.ndarray) -> np.
     return out
 
 
-def carried_weights(source_weights: sp.csr_matrix, faces: np.ndarray, where) -> sp.csr_matrix:
-    """(k, J) skin weights of the target's vertices: the source's (n, J) at the template point each sits on
-    (``where``: solver.registration.carry.CarryMap on the template's ``faces``; None: the target is the template's own
-    vertices), the MAX_INFLUENCES largest of each, rows summing to 1."""
+def smoothed_weights(weights: sp.csr_matrix, vertices: np.ndarray, faces: np.ndarray,
+                     steps: int = SMOOTHING_STEPS) -> sp.csr_matrix:
+    """(k, J) ``weights`` of the mesh (``vertices`` (k, 3), ``faces``) after ``steps`` passes of each vertex's
+    weights averaged half with its neighbours' mean, over the surface with its seams welded (the copies of a
+    vertex keep one weight, so the skin does not split along a UV seam); rows still sum to what they did."""
+    from solver.io.weld import weld_seams
+    from solver.mesh import vertex_adjacency
+    weld = weld_seams(vertices, faces)
+    A = vertex_adjacency(weld.faces, len(weld.first)).tocsr().astype(float)
+    degree = np.asarray(A.sum(axis=1)).ravel()
+    mean = sp.diags(np.where(degree > 0, 1.0 / np.maximum(degree, 1), 0.0)) @ A + sp.diags((degree == 0) * 1.0)
+    W = weights.tocsr()[weld.first]
+    for _ in range(steps):
+        W = 0.5 * (W + mean @ W)
+    return W.tocsr()[weld.of]
+
+
+def carried_weights(source_weights: sp.csr_matrix, faces: np.ndarray, where, target_vertices: np.ndarray,
+                    target_faces: np.ndarray) -> sp.csr_matrix:
+    """(k, J) skin weights of the target's vertices (``target_vertices`` (k, 3), ``target_faces``): the source's
+    (n, J) at the template point each sits on (``where``: solver.registration.carry.CarryMap on the template's
+    ``faces``, then smoothed_weights; None: the target is the template's own vertices, which keep the source's
+    weights as authored), the MAX_INFLUENCES largest of each, rows summing to 1."""
     if where is None:
         weights = source_weights.tocsr()
     else:
@@ -62,7 +86,7 @@ def carried_weights(source_weights: sp.csr_matrix, faces: np.ndarray, where) -> 
         corners = faces[where.face]                                             # (k, 3)
         at = sp.csr_matrix((where.bary.reshape(-1), (np.repeat(np.arange(k), 3), corners.reshape(-1))),
                            shape=(k, source_weights.shape[0]))
-        weights = (at @ source_weights).tocsr()
+        weights = smoothed_weights(at @ source_weights, target_vertices, target_faces)
     dense = weights.toarray()
     keep = np.argsort(-dense, axis=1)[:, :MAX_INFLUENCES]
     kept = np.zeros_like(dense)
@@ -112,7 +136,7 @@ def carried_rig(source, template_rest: np.ndarray, template_faces: np.ndarray, f
     vertices on it; None: they are the template's)."""
     from solver.io.meshes import mesh_bytes
     worlds = carried_joints(source, template_rest, fitted)
-    weights = carried_weights(source.weights, template_faces, where)
+    weights = carried_weights(source.weights, template_faces, where, target_vertices, target_faces)
     return rigged_glb(mesh_bytes(target_vertices, target_faces, "glb", visual), source.joint_names,
                       source.joint_parents, worlds, weights)
 

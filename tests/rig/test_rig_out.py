@@ -159,6 +159,7 @@ def test_a_bare_mesh_comes_back_rigged_with_the_sources_skeleton(tmp_path):
     import cli
     from solver.io.meshes import read_mesh
     from solver.io.skinning import read_skinned
+    from solver.mesh import vertex_adjacency
     walk = REPO / "examples" / "skinned" / "walk_thin_to_big"
     target = REPO / "examples" / "targets" / "hands_on_hips_thin_to_big_remeshed.glb"
     out, report = tmp_path / "walk.glb", tmp_path / "report.json"
@@ -170,6 +171,11 @@ def test_a_bare_mesh_comes_back_rigged_with_the_sources_skeleton(tmp_path):
     assert len(rigged.joint_names) == 104 and rigged.joint_names[:2] == read_skinned(
         (walk / "character.glb").read_bytes(), "character.glb").joint_names[:2]
     assert np.abs(np.asarray(rigged.weights.sum(axis=1)).ravel() - 1.0).max() < 1e-6
+    # smoothed: no vertex's weights switch joint from its neighbour's (the closest points alone jump wholly, a
+    # change of 1.41 across 1 % of the edges)
+    edges = vertex_adjacency(rigged.faces, len(rigged.rest)).tocoo()
+    change = rigged.weights.tocsr()[edges.row] - rigged.weights.tocsr()[edges.col]
+    assert np.percentile(np.sqrt(np.asarray(change.multiply(change).sum(axis=1)).ravel()), 99) < 0.5
     assert np.abs(rigged.weld.unwelded(rigged.rest) - V).max() < 1e-5  # bound where the target rests
     import igl
     joints = rigged.doc.world_matrices()[0][rigged.joint_nodes][:, :3, 3]
