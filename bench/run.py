@@ -1,10 +1,16 @@
 """The benchmark: every example case through the solver's presets and every baseline.
 
     python -m bench.run [--cases NAME ...] [--root examples] [--presets default paper] [--repeats N]
-                        [--max-iters N] [--out bench/out]
+                        [--max-iters N] [--no-studio] [--out bench/out]
 
 --root bench/heldout runs the held-out cases (bodies and poses the solver was
 not tuned on; bench/heldout/README.md) instead of the bundled examples.
+
+Over all the bundled examples it then runs the studio-like characters' animation
+(bench.studio: examples/studio/, both ways through the command line's whole run
+beside a plain bone retarget of the same motion, and anny's A-posed walk onto
+the T-posed character) into <out>/studio.json and a section of results.md;
+--no-studio skips it.
 
 Every method is measured with solver.evaluation.metrics on the same case setup, so the
 numbers compare. Writes <out>/results.md (the table), <out>/results.json
@@ -33,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.render import BASE_COLOR, render_views
+from bench.studio import studio_markdown, studio_runs
 from cli.evaluate import COLUMNS, format_table, summary_row
 from solver.io.cases import Case, case_inputs, case_options, list_cases, load_case
 from solver.solve.deformation_transfer import deformation_transfer
@@ -190,6 +197,8 @@ def main(argv=None) -> int:
     parser.add_argument("--presets", nargs="*", default=["default", "paper"], choices=sorted(PRESETS))
     parser.add_argument("--repeats", type=int, default=3, help="solver runs per method; seconds is their median")
     parser.add_argument("--max-iters", type=int, help="override every preset's iteration cap")
+    parser.add_argument("--no-studio", action="store_true",
+                        help="skip the studio-like characters' animations (run over all the bundled examples)")
     parser.add_argument("--out", type=Path, default=Path("bench/out"))
     args = parser.parse_args(argv)
     paths = list_cases(args.root) if not args.cases else [args.root / name for name in args.cases]
@@ -202,7 +211,13 @@ def main(argv=None) -> int:
     info = machine()
     summary = {"machine": info, "arguments": vars(args), "cases": results}
     (args.out / "results.json").write_text(json.dumps(summary, indent=1, default=str))
-    (args.out / "results.md").write_text(markdown(results, args, info))
+    text = markdown(results, args, info)
+    if args.root == EXAMPLES and not args.cases and not args.no_studio:
+        print("studio characters...", file=sys.stderr, flush=True)
+        runs = studio_runs(args.out)
+        (args.out / "studio.json").write_text(json.dumps(runs, indent=1, default=float))
+        text += "\n## Studio-like characters (bench.studio)\n\n" + studio_markdown(runs) + "\n"
+    (args.out / "results.md").write_text(text)
     print(format_table(HEADER, table_rows(results)))
     for line in failures(results):
         print("failed:", line)

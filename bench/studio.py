@@ -1,7 +1,7 @@
 """The studio-like characters' benchmark: the bundled Mixamo-style animation (examples/studio/) retargeted both
 ways through the command line's whole run, beside a plain bone retarget of the same motion.
 
-    python -m bench.studio [--out bench/out]
+    python -m bench.studio [--out bench/out]     (python -m bench.run runs it too, after the bundled cases)
 
 Per direction, in one process: the whole run (reading, welding, segmenting, solving, filtering, writing the GLB)
 timed, then the frames as delivered measured every frame (solver.sequence.metrics: inside another part,
@@ -137,23 +137,33 @@ def table(results: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
-    args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
-    results = {name: run_direction(name, args.out) for name in DIRECTIONS}
-    walk = another_mesh(args.out)
-    (args.out / "studio.json").write_text(json.dumps({**results, "walk_onto_t_pose": walk}, indent=1,
-                                                     default=float))
+def studio_runs(out: Path) -> dict:
+    """Both directions beside the bone retarget, and the A-posed walk onto the T-posed character: what
+    <out>/studio.json holds."""
+    return {**{name: run_direction(name, out) for name in DIRECTIONS}, "walk_onto_t_pose": another_mesh(out)}
+
+
+def studio_markdown(runs: dict) -> str:
+    """The table of both directions and the walk's line, as docs/benchmark.md shows them."""
+    walk = runs["walk_onto_t_pose"]
     s = walk["summary"]
-    text = table(results) + (
+    return table({name: runs[name] for name in DIRECTIONS}) + (
         f"\n\nanny's A-posed walk, {walk['frames']} frames, onto the T-posed big character (another mesh): whole run "
         f"{walk['seconds']:.1f} s (the fit {walk['fit_seconds']:.1f} s, turned back from "
         f"{walk['fit']['rest_pose_turned']['deg']:.0f} degrees at {walk['fit']['rest_pose_turned']['part']}), "
         f"deepest vertex inside {s['penetration_max_depth_mm']['worst']:.2f} mm, edge error "
         f"{s['edge_error_mean_pct']['mean']:.2f} %, smoothness {walk['temporal']['smoothness_ratio']:.2f}, "
         f"foot sliding {walk['temporal']['foot_sliding_mm']['max']:.1f} mm")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "out")
+    args = parser.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = studio_runs(args.out)
+    (args.out / "studio.json").write_text(json.dumps(runs, indent=1, default=float))
+    text = studio_markdown(runs)
     (args.out / "studio.md").write_text(text + "\n")
     print(text)
 
