@@ -54,11 +54,15 @@ class Correctives:
         return np.unique(np.concatenate([v for v, _ in self.shapes])) if self.shapes else np.zeros(0, np.int64)
 
     def offsets(self, n: int) -> np.ndarray:
-        """(F, n, 3) the bind-space offset of every vertex in every frame."""
-        out = np.zeros((len(self.weights), n, 3))
-        for k, (vertices, values) in enumerate(self.shapes):
-            out[:, vertices] += self.weights[:, k, None, None] * values[None]
-        return out
+        """(F, n, 3) the bind-space offset of every vertex in every frame: the weights (F, K) times the shapes as
+        one sparse (K, 3n) matrix (a loop over the shapes costs a temporary a shape, ten times the time)."""
+        if not self.shapes:
+            return np.zeros((len(self.weights), n, 3))
+        shape_of = np.concatenate([np.full(3 * len(v), k) for k, (v, _) in enumerate(self.shapes)])
+        column = np.concatenate([(3 * v[:, None] + np.arange(3)).ravel() for v, _ in self.shapes])
+        value = np.concatenate([x.ravel() for _, x in self.shapes])
+        S = sp.csc_matrix((value, (column, shape_of)), shape=(3 * n, self.count))  # duplicates (none) would add
+        return np.ascontiguousarray((S @ self.weights.T).T).reshape(len(self.weights), n, 3)
 
 
 def shape_scale(values: np.ndarray) -> float:

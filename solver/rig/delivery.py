@@ -85,10 +85,12 @@ def held_shares(frames: np.ndarray, rest: np.ndarray, holds: Holds) -> np.ndarra
         planted = low[1:] & low[:-1] & (np.linalg.norm(step, axis=2) < STILL * holds.radius)
         shares[1:][planted] = PLANTED_SHARE
         shares[:-1][planted] = PLANTED_SHARE
-    for f, X in enumerate(frames):
+    rest32 = rest.astype(np.float32)  # (half a million pairs a frame on a 15k-vertex body: their rest gaps in
+    for f, X in enumerate(frames):    # single precision, squared, take half the time)
         pairs = cKDTree(X).query_pairs(holds.radius, output_type="ndarray")
         if len(pairs):
-            apart = np.linalg.norm(rest[pairs[:, 0]] - rest[pairs[:, 1]], axis=1) > APART * holds.radius
+            gap = rest32[pairs[:, 0]] - rest32[pairs[:, 1]]
+            apart = np.einsum("ij,ij->i", gap, gap) > (APART * holds.radius) ** 2
             shares[f, pairs[apart].ravel()] = TOUCHING_SHARE
     return shares
 
