@@ -278,3 +278,18 @@ def test_the_usd_result_is_usdskel_and_skins_to_the_delivered_frames(clip, tmp_p
         assert skinning.ComputeSkinnedPoints(skeleton_query.ComputeSkinningTransforms(code), skinned_points, code)
         world = np.array(skinned_points, np.float64) @ to_world[:3, :3].T + to_world[:3, 3]
         assert np.abs(world - skinned.weld.unwelded(result.frames[k])).max() < 2e-5
+
+
+def test_a_sixty_fps_clip_on_the_skeleton_is_a_tenth_of_its_vertex_animation(tmp_path):
+    """The studio animation thin onto big at 60 fps (58 frames onto 16,660 file vertices) through the command
+    line's whole run: the skeletal GLB (the target's own file, the clip, the correctives) is at most a tenth of
+    the same delivered frames as vertex animation, and still delivers them within the tolerance."""
+    import cli
+    out, report = tmp_path / "clip.glb", tmp_path / "report.json"
+    assert cli.main(["run", "--source-animated", str(STUDIO / "character.glb"), "--target-rest",
+                     str(STUDIO / "target.glb"), "--fps", "60", "--rig-out", "skeletal", "--out", str(out),
+                     "--report", str(report), "--quiet"]) == 0
+    frames = read_sequence(out)
+    assert len(frames.frames) >= 58
+    assert out.stat().st_size <= len(animated_glb(frames.frames, frames.faces, frames.fps)) / 10
+    assert json.loads(report.read_text())["rig"]["delivered_max_mm"] <= 1.0 + 1e-6
