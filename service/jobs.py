@@ -300,19 +300,28 @@ class Jobs:
             raise ApiError(409, f"job is {self._status(record).status}: the result exists once it has finished")
         return path
 
-    def download_name(self, job_id: str, owner: str | None, fmt: str) -> str:
+    def download_name(self, job_id: str, owner: str | None, fmt: str, what: str = "") -> str:
         """The file name a download of result.<fmt> gets: the example's name or the uploaded target's, then the
-        job id (``target-20261215T212837-f29fdb2b9d.glb``), so repeated runs stay apart and say what they are."""
+        job id (``target-20261215T212837-f29fdb2b9d.glb``), so repeated runs stay apart and say what they are;
+        ``what`` names another file of the job after the id (``...-f29fdb2b9d-report.json``)."""
         record = self.record(job_id, owner)
         base = record.example or Path(record.uploaded_names.get("target_rest", "")).stem
         base = re.sub(r"[^A-Za-z0-9_.-]+", "_", base).strip("._")[:60] or "result"
-        return f"{base}-{job_id}.{fmt}"
+        return f"{base}-{job_id}{'-' + what if what else ''}.{fmt}"
 
     def _finished(self, job_id: str, owner: str | None) -> JobRecord:
         record = self.record(job_id, owner)
         if record.status != "finished":
             raise ApiError(409, f"job is {self._status(record).status}: this exists once it has finished")
         return record
+
+    def report(self, job_id: str, owner: str | None) -> dict:
+        """The quality report of a finished job (report.json, as the worker wrote it); 409 before that."""
+        self._finished(job_id, owner)
+        data = self.storage.read_json(job_id, "report.json")
+        if data is None:
+            raise ApiError(404, "this job has no report.json")
+        return data
 
     def highlights(self, job_id: str, owner: str | None) -> Highlights:
         """Per-vertex flags of a finished job's result (highlights.json, written by the worker)."""

@@ -6,7 +6,7 @@ records the job store writes (JobRecord, ProgressMeta) are jobstore.records.
 from datetime import datetime
 from typing import Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from jobstore.records import JobKind, JobStatusName
 from solver.options import ContactKind
@@ -73,9 +73,14 @@ class Progress(BaseModel):
     fraction: float = Field(description="iteration / max_iterations (the solver may converge earlier).")
     elapsed_s: float
     eta_s: float | None = Field(description="Time left if every remaining iteration runs: an upper bound.")
-    frames_done: int | None = Field(None, description="Sequence jobs: frames solved so far by all chunks (then "
-                                                      "iteration counts frames too).")
-    frames: int | None = Field(None, description="Sequence jobs: frames the chunks solve (overlaps included).")
+    frames_done: int | None = Field(None, description="Sequence jobs: the clip's frames solved so far, each once "
+                                                      "(a chunk's warm-up overlap not counted; then iteration "
+                                                      "counts frames too).")
+    frames: int | None = Field(None, description="Sequence jobs: the clip's frames.")
+    parts_done: int | None = Field(None, description="Sequence jobs once every frame is solved (phases writing and "
+                                                     "measuring): the finishing parts done, of `parts`.")
+    parts: int | None = Field(None, description="Sequence jobs once every frame is solved: the finishing parts, "
+                                                "the smoothing, one finish per chunk and the assembly.")
 
 
 class JobLinks(BaseModel):
@@ -90,6 +95,7 @@ class JobLinks(BaseModel):
     result_usdc: str | None = Field(None, description="USD (usd-core's crate format): the mesh; for a sequence job "
                                                       "its points time-sampled at the sequence's frame rate.")
     highlights: str
+    report: str = Field(description="The quality report (report.json) of the finished job.")
     snapshots: str
     contacts: str | None = Field(None, description="One-pose jobs: the source pose's contact groups.")
     inputs: dict[str, str] = Field(description="Input meshes as GLB, by field: source_rest, source_pose (one-pose "
@@ -191,6 +197,18 @@ class EnergyCurves(BaseModel):
     iterations: list[int]
     terms: dict[str, list[float]]
     complete: bool
+
+
+class QualityReport(BaseModel):
+    """A finished job's report.json as the worker wrote it: the fields below, and more by kind (a one-pose job's
+    `iterations`, `converged`, `contacts`, `contact_groups`, `penetrations`, `final_energies`, `from_job`; a
+    sequence job's `frames`, `fps`, `chunks`, `stages`, `per_frame`, `rig`)."""
+    model_config = ConfigDict(extra="allow")
+    quality: dict = Field(description="The quality measures (`solver.evaluation.metrics`; a sequence job's "
+                                      "`summary`, `per_frame` and `temporal`), as the status's `quality`.")
+    seconds: float = Field(description="Wall seconds of the solve (a sequence job: of all its parts).")
+    options: dict = Field(description="The solver options the job ran with.")
+    ground: float | None = Field(None, description="The ground height along the up axis, input units; null: none.")
 
 
 class Highlights(BaseModel):

@@ -7,8 +7,11 @@ running or retrying and the progress. A terminal status that only RQ knows
 written to job.json before it is answered, so no later answer can differ:
 a terminal answer is never reversed (jobstore.records.JobRecord.advanced).
 
-A sequence job's progress is per frame: the frames solved so far by all its
-chunks (their overlap frames included) out of all the frames the chunks solve.
+A sequence job's progress is per frame: the clip's frames solved so far, each
+counted once by the chunk that owns it (a chunk's warm-up frames, those it
+solves again before its own, count for nothing), out of the clip's frames;
+once every frame is solved, the finishing parts done (the smoothing, one finish
+job per chunk, the assembly) out of all of them.
 """
 from rq.exceptions import NoSuchJobError
 from rq.job import Job
@@ -16,7 +19,7 @@ from rq.job import Job
 from jobstore.inputs import NAIVE_FIELD, iteration_cap
 from jobstore.queue import LOST, WAITING_STATES
 from jobstore.records import MESH_FIELDS, TERMINAL, JobRecord, ProgressMeta
-from jobstore.sequences import smooth_job_id
+from jobstore.sequences import finish_job_id, smooth_job_id
 from jobstore.storage import Storage, utcnow
 from service.schemas import JobLinks, JobStatus, Progress
 
@@ -30,7 +33,7 @@ def job_links(job_id: str, naive: bool = False) -> JobLinks:
     names = (*MESH_FIELDS, NAIVE_FIELD) if naive else MESH_FIELDS
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
                     result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply", result_usdc=f"{base}/result.usdc",
-                    highlights=f"{base}/highlights", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
+                    highlights=f"{base}/highlights", report=f"{base}/report.json", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
                     inputs={name: f"{base}/inputs/{name}.glb" for name in names})
 
 
@@ -112,7 +115,8 @@ def _fetch(redis, job_id: str) -> Job | None:
 def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested: bool = False) -> JobStatus:
     """The JobStatus of a sequence job: progress summed over its chunks, in frames."""
     chunks = record.sequence["chunks"]
-    total = sum(c["stop"] - c["first"] for c in chunks)
+    total = sum(c["stop"] - c["start"] for c in chunks)  # the clip's frames
+    parts_done = parts = None
     status, error, progress, energies, quality = record.status, record.error, None, None, None
     if status not in TERMINAL:
         assembly = _fetch(queue.redis, record.id)
@@ -125,9 +129,9 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                 state = job.get_status(refresh=False) if job is not None else None
                 meta = (job.meta.get("progress") if job is not None else None) or {}
                 if state == "finished":
-                    done += c["stop"] - c["first"]
-                else:
-                    done += meta.get("frames_done", 0)
+                    done += c["stop"] - c["start"]
+                else:  # frames_done counts from the chunk's first frame, its warm-up included
+                    done += max(0, meta.get("frames_done", 0) - (c["start"] - c["first"]))
                     solved = False
                 if state in ("started", "finished"):
                     started = True
@@ -140,9 +144,11 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                 phase, status = "fitting", "running"
             elif a_state == "started":
                 phase = (assembly.meta.get("progress") or {}).get("phase", "writing")
-                status = "running"
+                status, parts_done, parts = "running", len(chunks) + 1, len(chunks) + 2
             elif started:
-                phase, status = (finishing_phase(queue.redis, record.id) if solved else "solving"), "running"
+                phase, status = "solving", "running"
+                if solved:
+                    phase, parts_done, parts = finishing(queue.redis, record)
             else:
                 status = live_status(record, a_state)
                 if status in TERMINAL:
@@ -151,7 +157,8 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
             eta = elapsed / done * (total - done) if done else None
             progress = Progress(phase=phase, iteration=done, max_iterations=total,
                                 fraction=round(done / total, 4) if total else 0.0, elapsed_s=round(elapsed, 3),
-                                eta_s=None if eta is None else round(eta, 3), frames_done=done, frames=total)
+                                eta_s=None if eta is None else round(eta, 3), frames_done=done, frames=total,
+                                parts_done=parts_done, parts=parts)
     if status == "finished":
         report = storage.read_json(record.id, "report.json") or {}
         quality = report.get("quality")
@@ -170,11 +177,16 @@ def sequence_status(record: JobRecord, queue, storage: Storage, cancel_requested
                      source_read=record.sequence.get("source_read"))
 
 
-def finishing_phase(redis, job_id: str) -> str:
-    """The phase of sequence job ``job_id`` once its chunks are solved: ``writing`` while they are smoothed,
-    ``measuring`` while its finish jobs run (jobstore.sequences)."""
-    smoothing = _fetch(redis, smooth_job_id(job_id))
-    return "measuring" if smoothing is not None and smoothing.get_status(refresh=False) == "finished" else "writing"
+def finishing(redis, record: JobRecord) -> tuple[str, int, int]:
+    """(phase, parts done, parts) of sequence job ``record`` once its chunks are solved, before its assembly
+    starts: ``writing`` while they are smoothed, ``measuring`` while its finish jobs run (jobstore.sequences);
+    the parts are the smoothing, one finish job per chunk and the assembly."""
+    smoothing = _fetch(redis, smooth_job_id(record.id))
+    if smoothing is None or smoothing.get_status(refresh=False) != "finished":
+        return "writing", 0, len(record.sequence["chunks"]) + 2
+    finishes = [_fetch(redis, finish_job_id(record.id, c["index"])) for c in record.sequence["chunks"]]
+    done = sum(1 for f in finishes if f is not None and f.get_status(refresh=False) == "finished")
+    return "measuring", 1 + done, len(finishes) + 2
 
 
 def sequence_links(job_id: str):

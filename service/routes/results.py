@@ -1,4 +1,5 @@
-"""/v1/jobs/{id}/energy and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip,usdc}."""
+"""/v1/jobs/{id}/energy, /v1/jobs/{id}/report.json and /v1/jobs/{id}/result.{glb,obj,ply,npz,zip,usdc}."""
+import json
 from pathlib import Path
 from typing import Literal
 
@@ -9,7 +10,7 @@ from service import deps
 from service.auth import caller
 from service.errors import error_responses
 from service.jobs import Jobs
-from service.schemas import EnergyCurves
+from service.schemas import EnergyCurves, QualityReport
 
 router = APIRouter(prefix="/v1/jobs", tags=["results"])
 
@@ -36,6 +37,20 @@ def energy(job_id: str, request: Request, format: Literal["json", "csv"] | None 
     if format == "csv" or (format is None and "text/csv" in request.headers.get("accept", "")):
         return PlainTextResponse(jobs.energy_csv(curves), media_type="text/csv")
     return curves
+
+
+@router.get("/{job_id}/report.json", response_model=QualityReport, summary="The quality report of a finished job",
+            description="report.json as the worker wrote it: the quality measures (as the status's `quality`), "
+                        "the options, timings and, by kind, the contact groups or the per-frame reports. "
+                        "Downloaded as `<example or uploaded target's name>-<id>-report.json`. `409` before the "
+                        "job has finished.",
+            responses=error_responses(401, 404, 409))
+def report(job_id: str, owner: str | None = Depends(caller), jobs: Jobs = Depends(deps.jobs)) -> Response:
+    # sent as stored: validated and dumped again, a long sequence's per-frame report would cost as much as its read
+    body = json.dumps(jobs.report(job_id, owner), allow_nan=False)
+    name = jobs.download_name(job_id, owner, "json", "report")
+    return Response(body, media_type="application/json",
+                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 @router.get("/{job_id}/result.{fmt}", summary="The result mesh (vertex order of the inputs kept)",

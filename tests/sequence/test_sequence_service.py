@@ -59,8 +59,9 @@ def test_chunked_sequence_on_two_workers_matches_a_local_run(client, two_workers
         return s if s["status"] in ("finished", "failed") else None
     done = wait_for(progressed, 120, interval=0.2, what="the sequence job to finish")
     assert done["status"] == "finished", done
-    assert done["progress"]["frames"] == 7 and done["progress"]["fraction"] == 1.0  # 6 frames + 1 overlap
-    assert seen and seen == sorted(seen)  # progress read while it ran, never going back
+    # the clip's own 6 frames (the chunks solve 7: one warm-up overlap), counted once each
+    assert done["progress"]["frames"] == 6 and done["progress"]["fraction"] == 1.0
+    assert seen and seen == sorted(seen) and max(seen) <= 6  # progress read while it ran, never going back
 
     glb = client.get(f"/v1/jobs/{job_id}/result.glb")
     assert glb.status_code == 200 and glb.headers["content-type"] == "model/gltf-binary"
