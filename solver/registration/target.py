@@ -13,7 +13,7 @@ import numpy as np
 
 from solver.errors import InputError
 from solver.registration.carry import CarryMap, carried, carry_map
-from solver.terms.pieces import mesh_pieces, place_rigidly
+from solver.terms.pieces import mesh_pieces, piece_joints, place_together
 from solver.registration.template_fit import TemplateFit, fit_template, part_fit_errors, part_turns
 from solver.io.transfer_inputs import TransferInputs
 from solver.units import up_vector
@@ -43,6 +43,7 @@ class TargetFit:
     faces: np.ndarray  # (l, 3) the target's own faces
     rest: np.ndarray | None = None  # (k, 3) the target's own vertices, where its rigid pieces' shapes are
     pieces: tuple = ()  # the target's own rigid pieces (solver.terms.pieces.mesh_pieces), kept rigid when carried
+    joints: tuple = ()  # where those pieces are held together (solver.terms.pieces.piece_joints)
 
     def report(self) -> dict:
         """JSON-ready: the fit error (input units), the largest part turn (degrees, and which part), the fit's
@@ -152,14 +153,15 @@ def fit_target(inputs: TransferInputs, options: TransferOptions,
     return replace(inputs, target_rest=fit.vertices), TargetFit(fit, where, F_t, *own_pieces(inputs, where))
 
 
-def own_pieces(inputs: TransferInputs, where: CarryMap) -> tuple[np.ndarray, tuple]:
-    """(the target mesh's vertices (k, 3), its rigid pieces): what TargetFit keeps rigid when it carries a result
-    onto them (armour on the target that the source's template does not have). Each target vertex is in the
-    part of the template corner ``where`` puts it nearest: a target made only of pieces has no skin
-    (solver.terms.pieces.rigid_pieces)."""
+def own_pieces(inputs: TransferInputs, where: CarryMap) -> tuple[np.ndarray, tuple, tuple]:
+    """(the target mesh's vertices (k, 3), its rigid pieces, where they are held together): what TargetFit keeps
+    rigid when it carries a result onto them (armour on the target that the source's template does not have, a
+    robot's shells and ball joints). Each target vertex is in the part of the template corner ``where`` puts it
+    nearest: a target made only of pieces has no skin (solver.terms.pieces.rigid_pieces)."""
     V, F = np.asarray(inputs.target.vertices, np.float64), np.asarray(inputs.target.faces, np.int64)
     labels = np.asarray(inputs.segmentation.labels)[inputs.faces[where.face, np.argmax(where.bary, axis=1)]]
-    return V, mesh_pieces(V, F, labels)
+    pieces = mesh_pieces(V, F, labels)
+    return V, pieces, piece_joints(V, pieces)
 
 
 def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):
@@ -169,8 +171,12 @@ def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: Target
     if target_fit is None:
         return vertices, inputs.faces, visual
     V = carried(vertices, inputs.faces, target_fit.where)
-    if target_fit.pieces:  # the target's own pieces kept to their shape, at their best fit to the carried points
-        V = place_rigidly(V, target_fit.rest, target_fit.pieces)
+    if target_fit.pieces:
+        # the target's own pieces kept to their shape, at their best fit to the carried points, held together: a
+        # piece in a gap of the template's surface (a robot's ball joint, inside the skin the template stretches
+        # over its joints) is carried from faces of the parts around it far off their surface, and on its own
+        # went 9.9 mm off the shell it turns with as the knee and elbow bent
+        V = place_together(V, target_fit.rest, target_fit.pieces, target_fit.joints)
     return V, target_fit.faces, visual
 
 
