@@ -42,7 +42,7 @@ async def events(job_id: str, request: Request, owner: str | None = Depends(call
     poll = jobs.settings.events_poll_interval_s
 
     async def stream():
-        last_status, last_iteration, last_sent = None, None, time.monotonic()
+        last_status, last_step, last_sent = None, None, time.monotonic()
         while True:
             try:
                 status = await run_in_threadpool(jobs.status, job_id, owner)
@@ -56,9 +56,11 @@ async def events(job_id: str, request: Request, owner: str | None = Depends(call
             if status.status != last_status:
                 out.append(sse("status", status.model_dump(mode="json")))
                 last_status = status.status
-            if status.progress is not None and status.progress.iteration != last_iteration:
+            # a new iteration, or a sequence's next finishing part (its frames all solved, it writes on)
+            step = None if status.progress is None else (status.progress.iteration, status.progress.parts_done)
+            if step is not None and step != last_step:
                 out.append(sse("progress", {**status.progress.model_dump(), "energies": status.energies}))
-                last_iteration = status.progress.iteration
+                last_step = step
             if not out and time.monotonic() - last_sent > KEEPALIVE_S:
                 out.append(": keepalive\n\n")
             for chunk in out:

@@ -44,8 +44,8 @@ export const getHighlights = (id) => json(`/v1/jobs/${id}/highlights`);
 export const getContacts = (id, vertices = false) => json(`/v1/jobs/${id}/contacts${vertices ? '?vertices=true' : ''}`);
 export const getSnapshots = (id) => json(`/v1/jobs/${id}/snapshots`);
 export const cancelJob = (id) => json(`/v1/jobs/${id}`, { method: 'DELETE' });
-// a finished, failed or cancelled job and its files (204)
-export const deleteJob = (id) => request(`/v1/jobs/${id}?purge=true`, { method: 'DELETE' });
+// a finished, failed or cancelled job and its files (204); keepalive: sent even as the page closes
+export const deleteJob = (id, keepalive = false) => request(`/v1/jobs/${id}?purge=true`, { method: 'DELETE', keepalive });
 
 // formData: FormData with `example` or the four files, plus `options` (JSON text)
 export const submitJob = (formData) => json('/v1/jobs', { method: 'POST', body: formData });

@@ -18,7 +18,8 @@ const ENERGY_REFRESH_MS = 700;  // at most this often while a job runs: the curv
 
 const state = { examples: [], job: null, stopFollow: null, curves: null, energyAt: 0, energyTimer: null,
                 viewer: null, viewerReady: null, view: null, snapshots: null, contacts: null, before: null,
-                player: { frame: 0, frames: 0, playing: false, raf: null, started: 0, from: 0 }, jobsOffset: 0 };
+                player: { frame: 0, frames: 0, fps: 30, playing: false, raf: null, started: 0, from: 0 }, jobsOffset: 0,
+                deleting: new Map() };  // job id -> the timer of its Delete, until sent
 
 // ---------------------------------------------------------------- submit
 function selectedSource() {
@@ -202,6 +203,7 @@ function age(iso) {
 }
 
 const JOBS_PAGE = 10;
+const UNDO_MS = 5000;  // a confirmed Delete waits this long, with an Undo, before the page sends it
 
 // What a job is: its example, or the names of the files uploaded (posed source, frames or animated → target).
 function jobName(job) {
@@ -235,10 +237,12 @@ async function refreshJobs() {
       dateTime: job.created_at, title: `submitted ${created.toLocaleString()}, ${age(job.created_at)} ago`,
       textContent: created.toLocaleTimeString([], { hour: '2-digit', minute: '2-digit', hour12: false }) });
     const live = !api.TERMINAL.has(job.status);
+    const verb = state.deleting.has(job.id) ? 'Undo' : live ? 'Cancel' : 'Delete';
     const action = Object.assign(document.createElement('button'), { type: 'button', className: 'secondary small',
-                                                                     textContent: live ? 'Cancel' : 'Delete' });
-    Object.assign(action.dataset, { action: live ? 'cancel' : 'delete', job: job.id });
-    action.setAttribute('aria-label', `${live ? 'Cancel' : 'Delete'} job ${jobName(job)} (${job.id})`);
+                                                                     textContent: verb });
+    Object.assign(action.dataset, { action: verb.toLowerCase(), job: job.id });
+    action.setAttribute('aria-label', `${verb === 'Undo' ? 'Undo the deletion of' : verb} job ${jobName(job)} (${job.id})`);
+    row.classList.toggle('deleting', state.deleting.has(job.id));
     const cells = [link, job.options?.preset ?? '', status, time, action];
     row.replaceChildren(...cells.map((c) => {
       const td = document.createElement('td');
@@ -254,21 +258,49 @@ async function refreshJobs() {
   $('jobs-older').disabled = !list.next;
 }
 
-// The list's Cancel (a live job) and Delete (a finished, failed or cancelled one: DELETE ?purge=true).
+// The list's Cancel (a live job), Delete (a finished, failed or cancelled one: DELETE ?purge=true, asked first,
+// then sent UNDO_MS later unless Undo is pressed) and Undo.
 async function jobAction(event) {
   const button = event.target.closest('button[data-action]');
   if (!button) return;
-  const id = button.dataset.job;
-  button.disabled = true;
+  const id = button.dataset.job, name = button.closest('tr').querySelector('a').textContent;
   $('jobs-error').textContent = '';
-  try {
-    if (button.dataset.action === 'cancel') {
-      const status = await api.cancelJob(id);
-      if (state.job?.id === id) renderStatus(status);
-    } else {
-      await api.deleteJob(id);
-      if (state.job?.id === id) location.hash = '';
+  if (button.dataset.action === 'delete') {
+    if (confirm(`Delete job ${name} (${id}) and all its files? You can undo it for ${UNDO_MS / 1000} s.`)) {
+      deleteLater(id, name);
     }
+    return;
+  }
+  if (button.dataset.action === 'undo') { undoDelete(id, name); return; }
+  button.disabled = true;
+  try {
+    const status = await api.cancelJob(id);
+    if (state.job?.id === id) renderStatus(status);
+  } catch (err) {
+    $('jobs-error').textContent = `${id}: ${err.message}`;
+  }
+  refreshJobs();
+}
+
+function deleteLater(id, name) {
+  state.deleting.set(id, setTimeout(() => sendDelete(id), UNDO_MS));
+  $('jobs-note').textContent = `Job ${name} is deleted in ${UNDO_MS / 1000} s: Undo keeps it.`;
+  refreshJobs();
+}
+
+function undoDelete(id, name) {
+  clearTimeout(state.deleting.get(id));
+  state.deleting.delete(id);
+  $('jobs-note').textContent = `Job ${name} kept.`;
+  refreshJobs();
+}
+
+async function sendDelete(id, keepalive = false) {
+  state.deleting.delete(id);
+  try {
+    await api.deleteJob(id, keepalive);
+    if (state.job?.id === id) location.hash = '';
+    $('jobs-note').textContent = `Job ${id} deleted.`;
   } catch (err) {
     $('jobs-error').textContent = `${id}: ${err.message}`;
   }
@@ -429,17 +461,20 @@ function renderProgress(p, status) {
   }
 }
 
-// A sequence job's progress counts frames: those its chunks have solved (their warm-up overlaps included).
+// A sequence job's progress counts the clip's own frames (each once: not a chunk's warm-up overlap), then the
+// finishing parts done (the smoothing, a finish job per chunk, the assembly) while it writes and measures.
 function renderFrameProgress(p, status) {
   const at = ` after ${p.frames_done} / ${p.frames} frames`;
+  const phase = `${p.phase[0].toUpperCase()}${p.phase.slice(1)}…`;
+  const finishing = p.parts ? ` ${Math.round((p.parts_done / p.parts) * 100)} % (${p.parts_done} of ${p.parts} ` +
+                              'finishing steps done)' : '';
   $('progress-text').textContent = {
     finished: `Finished: ${state.job?.frames ?? p.frames} frames in ${seconds(p.elapsed_s)}.`,
     cancelled: `Cancelled${at}.`, failed: `Failed${at}.`,
   }[status] ?? (state.job?.cancel_requested ? 'Cancelling: the job stops at its next progress report…'
-    : p.phase === 'solving' ? `Frame ${p.frames_done} / ${p.frames} solved (chunk overlaps included) · ` +
+    : p.phase === 'solving' ? `Frame ${p.frames_done} / ${p.frames} solved · ` +
                               `${Math.round((p.fraction || 0) * 100)} % · about ${seconds(p.eta_s)} left`
-      : p.phase === 'measuring' ? 'Measuring every frame…'
-        : `${p.phase[0].toUpperCase()}${p.phase.slice(1)}…`);
+      : p.phase === 'measuring' ? `Measuring every frame…${finishing}` : `${phase}${finishing}`);
 }
 
 // Refetch the curves at most every ENERGY_REFRESH_MS while progress events arrive. The worker writes them with
@@ -490,19 +525,29 @@ async function finished(status) {
   await loadViewer(status, true);
 }
 
-// The result links; the name a download gets is the API's own (Content-Disposition: `<example|target>-<id>.<fmt>`,
-// so the result links carry an empty download attribute); the energies are named the same way here.
+// The result links and the report; the name a download gets is the API's own (Content-Disposition:
+// `<example|target>-<id>.<fmt>`, `...-report.json`, so those links carry an empty download attribute); the
+// energies are named the same way here. An animation offers GLB and USD (on a skinned target its own skeleton),
+// NPZ and a ZIP of PLY frames; a pose GLB, OBJ, PLY and USD.
 function setDownloads(status) {
   const sequence = status?.kind === 'sequence';
   const links = { 'dl-glb': 'result_glb', 'dl-obj': 'result_obj', 'dl-ply': 'result_ply', 'dl-npz': 'result_npz',
-                  'dl-zip': 'result_zip', 'dl-usdc': 'result_usdc' };
+                  'dl-zip': 'result_zip', 'dl-usdc': 'result_usdc', 'dl-report': 'report' };
   for (const [id, key] of Object.entries(links)) {
     enable($(id), status && status.links[key], '');
-    $(id).parentElement.hidden = ['dl-npz', 'dl-zip'].includes(id) ? !sequence : sequence && id !== 'dl-glb';
+    if (['dl-npz', 'dl-zip'].includes(id)) $(id).parentElement.hidden = !sequence;
+    if (['dl-obj', 'dl-ply'].includes(id)) $(id).parentElement.hidden = sequence;
   }
-  const base = `${status?.example || 'result'}-${status?.id}-energy`;
+  const base = `${status ? downloadBase(status) : 'result'}-${status?.id}-energy`;
   enable($('dl-csv'), status && `${status.links.energy}?format=csv`, `${base}.csv`);
   enable($('dl-json'), status && `${status.links.energy}?format=json`, `${base}.json`);
+}
+
+// What the API names a job's downloads by (service.jobs.Jobs.download_name): the example, or the uploaded
+// target's name without its extension, in file-name-safe characters.
+function downloadBase(status) {
+  const name = status.example || (status.uploaded_names?.target_rest || '').replace(/\.[^.]*$/, '');
+  return name.replace(/[^A-Za-z0-9_.-]+/g, '_').replace(/^[._]+|[._]+$/g, '').slice(0, 60) || 'result';
 }
 
 function enable(link, href, filename) {
@@ -696,17 +741,25 @@ function showGround(status) {
 
 // ---------------------------------------------------------------- animation
 // The frames of the open sequence job: the source frames and (once finished) the result, shown in step; the
-// slider and the fps are the player's, the chart under them the per-frame quality of the report.
+// slider, the steps, loop and speed are the player's, the chart under them the per-frame quality of the report.
+// Times are the clip's own (frame k at k / the job's fps), whatever speed it plays at.
 function setupTimeline(status) {
   const frames = state.viewer.frameCount();
   if (!frames) return;
-  state.player.frames = frames;
+  Object.assign(state.player, { frames, fps: status.fps || 30 });
   const slider = $('frame-slider');
   slider.max = String(frames - 1);
-  if (!state.player.playing) $('play-fps').value = String(Math.round(status.fps || 30));
+  if (!state.player.playing) playAtSpeed();
+  $('clip-fps').textContent = `(the clip: ${frames} frames at ${state.player.fps} fps, ` +
+                              `the last at ${clipTime(frames - 1)} s)`;
   $('timeline').hidden = false;
   showFrame(Math.min(state.player.frame, frames - 1));
   drawFrames();
+}
+
+// Seconds of frame k into the clip (frame 0 at 0 s), as text to the hundredth.
+function clipTime(k) {
+  return (k / state.player.fps).toFixed(2);
 }
 
 function showFrame(k) {
@@ -716,9 +769,34 @@ function showFrame(k) {
   slider.value = String(k);
   const text = `Frame ${k + 1} of ${state.player.frames}`;
   slider.setAttribute('aria-valuetext', text);
-  $('frame-value').textContent = `${k + 1} / ${state.player.frames}`;
-  $('timeline').dataset.frame = String(k);
+  $('frame-value').textContent = `${k + 1} / ${state.player.frames} · ${clipTime(k)} s`;
+  Object.assign($('timeline').dataset, { frame: String(k), time: clipTime(k) });
   drawFrames();
+  renderFrameFigures(k);
+}
+
+// One frame back or forward (delta -1 or 1), paused; past either end it wraps when Loop is on, else stays.
+function step(delta) {
+  const n = state.player.frames;
+  if (!n) return;
+  stopPlaying();
+  const k = state.player.frame + delta;
+  showFrame($('loop-toggle').checked ? (k + n) % n : Math.min(n - 1, Math.max(0, k)));
+}
+
+// The speed chosen plays the clip at that multiple of its own frame rate (the fps field then says which rate).
+function playAtSpeed() {
+  const speed = Number($('play-speed').value);
+  if (speed) $('play-fps').value = String(+(state.player.fps * speed).toFixed(3));
+  if (state.player.playing) { stopPlaying(); play(); }
+}
+
+// A rate typed in: the speed list shows its multiple when it is one of them, else "other".
+function playAtFps() {
+  const speed = Number($('play-fps').value) / state.player.fps;
+  const listed = [...$('play-speed').options].find((o) => o.value && Math.abs(Number(o.value) - speed) < 1e-3);
+  $('play-speed').value = listed ? listed.value : '';
+  if (state.player.playing) { stopPlaying(); play(); }
 }
 
 // The report's per-frame rows (finished jobs): penetrating vertices and contacts kept on the measured frames
@@ -738,6 +816,33 @@ function frameSeries() {
   ];
 }
 
+// The figures of the frame shown, beside it: the report's measures where that frame was measured (every
+// quality_every-th), the foot slide on every frame; nothing before the job has finished.
+function renderFrameFigures(k) {
+  const q = state.job?.status === 'finished' ? state.job.quality : null;
+  const box = $('frame-figures');
+  box.dataset.frame = String(k);
+  if (!q) { box.replaceChildren(); return; }
+  const m = (q.per_frame || []).find((f) => f.frame === k);
+  const slide = q.temporal?.foot_sliding_mm?.per_frame?.[k];
+  const pctOf = (v) => (v == null ? '—' : `${Math.round(v * 100)} %`);
+  const measured = (q.per_frame || []).map((f) => f.frame);  // every quality_every-th frame
+  const every = measured.length > 1 ? measured[1] - measured[0] : null;
+  const rows = m ? [
+    ['Penetrating vertices', `${m.penetrating_vertices ?? 0}` +
+                             (m.penetration_max_depth_mm ? ` (${m.penetration_max_depth_mm.toFixed(1)} mm deep)` : '')],
+    ['Contact pairs kept', pctOf(m.contacts_kept_fraction)],
+    ['Ground contacts kept', pctOf(m.ground_kept_fraction)],
+    ['Edge length error', m.edge_error_mean_pct == null ? '—' : `${m.edge_error_mean_pct.toFixed(2)} % mean`],
+  ] : [['Measures', `not measured on this frame${every ? ` (one in ${every} is)` : ''}`]];
+  rows.unshift(['Frame', `${k + 1} · ${clipTime(k)} s`]);
+  if (slide != null) rows.push(['Foot slide', `${slide.toFixed(2)} mm`]);
+  box.dataset.measured = String(!!m);
+  box.replaceChildren(...rows.flatMap(([name, v]) => [
+    Object.assign(document.createElement('dt'), { textContent: name }),
+    Object.assign(document.createElement('dd'), { textContent: v })]));
+}
+
 function drawFrames() {
   const drawn = drawFrameChart($('frame-chart'), frameSeries(), state.player.frames, state.player.frame);
   Object.assign($('frame-chart').dataset, { rows: String(drawn), frame: String(state.player.frame) });
@@ -752,20 +857,25 @@ function stopPlaying() {
   $('play-button').setAttribute('aria-pressed', 'false');
 }
 
-// Play from the frame shown at the fps set, looping; requestAnimationFrame, so a slow browser drops frames
-// rather than falling behind.
+// Play from the frame shown at the fps set, looping (or, Loop off, up to the last frame, then paused: Play there
+// starts again from the first); requestAnimationFrame, so a slow browser drops frames rather than falling behind.
 function play() {
   if (state.player.playing) { stopPlaying(); return; }
-  if (!state.player.frames) return;
+  const n = state.player.frames;
+  if (!n) return;
+  const loop = () => $('loop-toggle').checked;
+  if (!loop() && state.player.frame === n - 1) showFrame(0);
   Object.assign(state.player, { playing: true, started: performance.now(), from: state.player.frame });
   $('play-button').textContent = 'Pause';
   $('play-button').setAttribute('aria-pressed', 'true');
   const tick = (now) => {
     if (!state.player.playing) return;
-    const fps = Math.max(1, Number($('play-fps').value) || 30);
+    const fps = Math.max(0.5, Number($('play-fps').value) || state.player.fps);
     // a frame's timestamp may precede the click's performance.now(): never a negative time
     const elapsed = Math.max(0, now - state.player.started) / 1000;
-    const k = (state.player.from + Math.floor(elapsed * fps)) % state.player.frames;
+    const at = state.player.from + Math.floor(elapsed * fps);
+    if (!loop() && at >= n - 1) { showFrame(n - 1); stopPlaying(); return; }
+    const k = at % n;
     if (k !== state.player.frame) showFrame(k);
     state.player.raf = requestAnimationFrame(tick);
   };
@@ -934,7 +1044,10 @@ function init() {
     stopPlaying();
     showFrame(Number($('frame-slider').value));
   });
-  $('play-fps').addEventListener('change', () => { if (state.player.playing) { stopPlaying(); play(); } });
+  $('play-fps').addEventListener('change', playAtFps);
+  $('play-speed').addEventListener('change', playAtSpeed);
+  $('step-back').addEventListener('click', () => step(-1));
+  $('step-forward').addEventListener('click', () => step(1));
   $('frame-chart').addEventListener('click', (e) => {
     if (!state.player.frames) return;
     const box = e.target.getBoundingClientRect();
@@ -956,9 +1069,15 @@ function init() {
     if (e.ctrlKey || e.metaKey || e.altKey || !state.viewer) return;
     if (e.target.closest('input, select, textarea, [contenteditable]')) return;
     if (e.key === 'f' || e.key === 'Home') { e.preventDefault(); state.viewer.frame(); }
+    if ((e.key === ',' || e.key === '.') && state.player.frames) step(e.key === ',' ? -1 : 1);  // as in Blender
   });
   $('downloads').addEventListener('click', downloadWithKey);
   window.addEventListener('hashchange', () => openJob(jobFromHash()));
+  // a Delete confirmed, its Undo time not yet over, when the page closes: sent now, as asked
+  window.addEventListener('pagehide', () => state.deleting.forEach((timer, id) => {
+    clearTimeout(timer);
+    sendDelete(id, true);
+  }));
   new ResizeObserver(() => drawChart()).observe($('energy-chart'));
   setupDrops();
   showSource();

@@ -6,7 +6,9 @@ validator accepts; and submits a bad file to see the API's reason next to its fi
 opened by link in fresh pages (and from the list) draws all three meshes with one viewer; cancelling a
 running and a queued job updates the text; dropping a contact group and re-solving gives a second job
 that does not hold it. A sequence onto a skinned target plays its skeletal result.glb itself (AnimationMixer),
-each frame's skinned vertices those of its ``?rig=vertex`` frames. Every request the page makes must stay on the
+each frame's skinned vertices those of its ``?rig=vertex`` frames, reviewed frame by frame (steps, loop, speed, the
+clip's time, the frame's figures). The quality report downloads as JSON; Delete asks first and can be undone for
+5 s; an animation's progress counts the clip's own frames and gives its finishing steps a percentage. Every request the page makes must stay on the
 loopback server (no CDN), and but for the bad-file test none may answer 4xx/5xx (a normal session logs no
 console error).
 
@@ -16,6 +18,7 @@ contact list (the PNGs docs/web.md shows).
 import io
 import json
 import os
+import re
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -213,6 +216,14 @@ def test_submit_example_watch_compare_download(page, one_worker, tmp_path):
     assert report["issues"]["numErrors"] == 0, report["issues"]
     csv_href = page.get_attribute("#dl-csv", "href")
     assert csv_href == f"/v1/jobs/{job_id}/energy?format=csv"
+    assert page.get_attribute("#dl-csv", "download") == f"{EXAMPLE}-{job_id}-energy.csv"
+    # the quality report downloads as JSON, named after the job, the status's quality in it
+    with page.expect_download() as download:
+        page.click("#dl-report")
+    assert download.value.suggested_filename == f"{EXAMPLE}-{job_id}-report.json"
+    report = json.loads(Path(download.value.path()).read_text())
+    status = page.evaluate("studio.job")
+    assert report["quality"] == status["quality"] and report["iterations"] == status["iterations"] == ITERATIONS
     # the job list names it, with its preset and status
     row = page.locator(f"#job-rows tr[data-job='{job_id}']")
     assert [c.strip() for c in row.locator("td").all_inner_texts()[:3]] == [EXAMPLE, "paper", "finished"]
@@ -395,10 +406,32 @@ def test_cancel_updates_the_text(page, client, one_worker):
     page.wait_for_function("document.getElementById('viewer-message').textContent === 'Cancelled: there is no result.'")
     assert "left" not in page.inner_text("#progress-text")
 
-    # the list's Delete removes a cancelled job and its files (DELETE ?purge=true)
+    # the list's Delete asks first: declined, nothing happens; accepted, the row offers Undo for 5 s
+    asked = []
+
+    def answer(accept):
+        page.once("dialog", lambda d: (asked.append(d.message), d.accept() if accept else d.dismiss()))
+    answer(False)
+    page.click(f"#job-rows button[data-action='delete'][data-job='{running}']")
+    assert len(asked) == 1 and asked[0].startswith(f"Delete job {EXAMPLE} ({running})"), asked
+    assert page.is_visible(f"#job-rows button[data-action='delete'][data-job='{running}']")
+    answer(True)
+    page.click(f"#job-rows button[data-action='delete'][data-job='{running}']")
+    page.click(f"#job-rows tr.deleting button[data-action='undo'][data-job='{running}']")  # undone: it stays
+    page.wait_for_selector(f"#job-rows button[data-action='delete'][data-job='{running}']")
+    # then the waiting one, deleted: its row leaves once the undo time is over, with every file (DELETE ?purge=true)
+    answer(True)
+    clicked = time.monotonic()
     page.click(f"#job-rows button[data-action='delete'][data-job='{waiting}']")
-    page.wait_for_selector(f"#job-rows tr[data-job='{waiting}']", state="detached")
+    page.wait_for_selector(f"#job-rows tr.deleting[data-job='{waiting}']")
+    if os.environ.get("STUDIO_SCREENSHOTS"):
+        page.locator("table.job-list").screenshot(path=str(Path(os.environ["STUDIO_SCREENSHOTS"]) / "studio-delete-undo.png"))
+    assert client.get(f"/v1/jobs/{waiting}").status_code == 200  # not yet sent
+    page.wait_for_selector(f"#job-rows tr[data-job='{waiting}']", state="detached", timeout=15000)
+    assert time.monotonic() - clicked >= 5 and len(asked) == 3
     assert client.get(f"/v1/jobs/{waiting}").status_code == 404
+    assert client.get(f"/v1/jobs/{running}").status_code == 200  # its Undo, pressed before, held
+    assert "deleted" in page.inner_text("#jobs-note")
 
 
 def test_drop_a_contact_group_and_resolve(page, client, one_worker):
@@ -504,6 +537,15 @@ def plays_in_step(page, fps: int, frames: int, reach: int) -> dict:
     return summary
 
 
+# every text #progress-text shows from now on, in window.progressTexts
+SEEN_TEXTS = """() => {
+  window.progressTexts = [];
+  const text = document.getElementById('progress-text');
+  new MutationObserver(() => window.progressTexts.push(text.textContent))
+    .observe(text, {childList: true, characterData: true, subtree: true});
+}"""
+
+
 def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     """An animation through the page: frames uploaded (8 frames of the bundled walk, as .npz), per-frame
     progress, then the source frames and the animated result play in step with the per-frame quality chart."""
@@ -529,6 +571,7 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
         page.set_input_files(f"#{field}", str(tmp_path / name))
     page.fill("#max_iterations", "6")
     page.fill("#quality_every", "2")
+    page.evaluate(SEEN_TEXTS)
     # one column at 800 px: the page scrolls to the job once submitted
     page.set_viewport_size({"width": 800, "height": 900})
     page.click("#submit-button")
@@ -547,6 +590,11 @@ def test_sequence_upload_plays_in_step(page, one_worker, tmp_path):
     page.wait_for_function(f"document.getElementById('viewer').dataset.loaded === 'result' && "
                            f"document.getElementById('viewer').dataset.job === '{job_id}'", timeout=30000)
     assert page.inner_text("#progress-text").startswith("Finished: 8 frames")
+    texts = page.evaluate("window.progressTexts")
+    counts = [t for t in texts if t.startswith("Frame ")]
+    assert counts and all(re.match(r"Frame [0-8] / 8 solved", t) for t in counts), texts
+    finishing = [t for t in texts if t.startswith(("Writing", "Measuring"))]
+    assert finishing and all(re.search(r"\d+ % \(\d of \d finishing steps done\)$", t) for t in finishing), texts
     summary = page.evaluate("studio.viewer.summary()")
     assert summary["source_pose"]["frame"] == 0 and summary["result"]["frame"] == 0, summary
     assert page.is_hidden("#energy-box") and page.is_hidden("#dl-obj")
@@ -581,6 +629,9 @@ def test_bundled_sequence_plays(page, client, one_worker):
     try:
         page.wait_for_selector("#timeline:not([hidden])", timeout=30000)
         assert page.get_attribute("#frame-slider", "max") == "35"
+        # progress counts the clip's own 36 frames (its 3 chunks solve 48, their warm-up overlaps included)
+        page.wait_for_function("/^Frame \\d+ \\/ 36 solved/.test(document.getElementById('progress-text').textContent)",
+                               timeout=30000)
         first = page.evaluate("studio.viewer.summary()")["source_pose"]
         before = np.array_split(pixels(page.locator("#viewer-canvas")), 3, axis=1)[0]
         page.fill("#play-fps", "10")
@@ -787,5 +838,41 @@ def plays_on_its_skeleton(page, job_id: str, frames: int, fps: float, vertex: np
     # Play: the mixer follows the frames shown, in step with the source frames
     summary = plays_in_step(page, fps=2, frames=frames, reach=2)
     assert abs(summary["result"]["rig"]["time"] - (frames - 1) / fps) < 1e-6, summary
+    reviews_frame_by_frame(page, frames, fps)
     page.evaluate("document.activeElement.blur()")
     screenshot(page, "studio-skeletal.png")
+
+
+def reviews_frame_by_frame(page, frames: int, fps: float) -> None:
+    """The animator's controls on the open sequence job (finished, measured every 3rd frame): steps back and
+    forward (wrapping with Loop on, held at the ends with it off), the clip's time of the frame shown, its
+    figures beside it, a speed, and Play with Loop off stopping at the last frame."""
+    def shown():
+        return int(page.get_attribute("#timeline", "data-frame")), page.inner_text("#frame-value")
+    go_to_frame(page, 0)
+    assert page.is_checked("#loop-toggle") and shown() == (0, f"1 / {frames} · 0.00 s")
+    page.click("#step-forward")
+    assert shown() == (1, f"2 / {frames} · {1 / fps:.2f} s")
+    assert page.evaluate("studio.viewer.summary()")["result"]["rig"]["time"] == pytest.approx(1 / fps, abs=1e-6)
+    figures = page.locator("#frame-figures")
+    assert figures.get_attribute("data-measured") == "false" and "not measured on this frame (one in 3 is)" in figures.inner_text()
+    page.click("#step-back")
+    page.click("#step-back")  # Loop on: from the first frame to the last
+    assert shown() == (frames - 1, f"{frames} / {frames} · {(frames - 1) / fps:.2f} s")
+    assert figures.get_attribute("data-measured") == "true" and "Penetrating vertices" in figures.inner_text()
+    page.uncheck("#loop-toggle")
+    page.click("#step-forward")  # Loop off: it stays on the last frame
+    assert shown()[0] == frames - 1
+    page.keyboard.press(",")  # the keys , and . step too
+    assert shown()[0] == frames - 2
+    # speed: half the clip's rate; Play, Loop off, plays to the last frame once and stops there
+    page.select_option("#play-speed", "0.5")
+    assert float(page.input_value("#play-fps")) == fps / 2
+    go_to_frame(page, 0)
+    page.evaluate("document.activeElement.blur()")
+    started = time.monotonic()
+    page.click("#play-button")
+    page.wait_for_function("document.getElementById('play-button').getAttribute('aria-pressed') === 'false'",
+                           timeout=20000)
+    assert shown()[0] == frames - 1 and time.monotonic() - started >= (frames - 1) / (fps / 2) * 0.9
+    page.check("#loop-toggle")
