@@ -1072,6 +1072,8 @@ function init() {
     if ((e.key === ',' || e.key === '.') && state.player.frames) step(e.key === ',' ? -1 : 1);  // as in Blender
   });
   $('downloads').addEventListener('click', downloadWithKey);
+  // the skip link moves focus to the job view without touching the #job= address
+  $('skip-link').addEventListener('click', (e) => { e.preventDefault(); $('job-view').focus(); });
   window.addEventListener('hashchange', () => openJob(jobFromHash()));
   // a Delete confirmed, its Undo time not yet over, when the page closes: sent now, as asked
   window.addEventListener('pagehide', () => state.deleting.forEach((timer, id) => {

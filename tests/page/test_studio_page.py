@@ -331,6 +331,12 @@ def test_viewer_tools_and_layout(browser, api_url, client, one_worker):
     with studio(browser, api_url, f"/#job={job_id}") as page:
         page.set_viewport_size({"width": 1280, "height": 720})
         assert_three_meshes(page, job_id)
+        # the first Tab reaches a skip link past the form and the job list; it keeps the job open
+        page.keyboard.press("Tab")
+        assert page.evaluate("document.activeElement.id") == "skip-link" and page.is_visible("#skip-link")
+        page.keyboard.press("Enter")
+        assert page.evaluate("document.activeElement.id") == "job-view" and page.evaluate("location.hash") == f"#job={job_id}"
+        page.evaluate("window.scrollTo(0, 0)")
         # at 1280x720 the views are on screen without scrolling, every vertex inside its view
         box = page.eval_on_selector("#viewer-canvas", "c => c.getBoundingClientRect().toJSON()")
         assert page.evaluate("window.scrollY") == 0 and 0 < box["top"] and box["bottom"] <= 720, box
