@@ -9,9 +9,9 @@ region by region (the vertices a joint carries most), the first singular vectors
 K shapes on the region's vertices (each only where it moves a vertex by more than a small share of the
 tolerance), their K weights keyed per frame. K is the fewest that bring 99 % of the region's vertex-frames within
 the tolerance. What they leave (a hand pressed into a hip, a sole held on the floor, which must stay within a
-share of the tolerance: solver.rig.delivery.held_shares) is keyed: a shape at a key frame, blended linearly in time to the next key, and a patch
-on a frame between where the blend is not close enough (frame_shapes), so that every delivered vertex is within
-the tolerance and every held one within its share of it. Shapes on one region rather than the whole body are what
+share of the tolerance: solver.rig.delivery.held_shares) is keyed: a shape at a key frame, blended linearly in
+time to the next key, and a patch on a frame between where the blend is not close enough (frame_shapes), so
+that every delivered vertex is within the tolerance and every held one within its share of it. Shapes on one region rather than the whole body are what
 a rigger's correctives are, and they cost what they move: over the whole body the same fidelity took twice the
 stored offsets; keys instead of a shape a frame take a third less again (bench.rig_out, 58 frames).
 """
@@ -33,8 +33,10 @@ PATCH_SHARE = 0.5
 FLOOR_SLACK = 1e-4
 # a shape's offsets are stored as integers in steps of 1/quantum of its largest component (KHR_mesh_quantization;
 # the weight carries the scale): 16-bit (a third of a micrometre on a centimetre's shape, for half the bytes of
-# floats), or 8-bit where its steps are under SPARSE_SHARE of the tolerance (a quarter of the bytes)
-SHORT, BYTE = 32767, 127
+# floats), or 8-bit where its steps are under SPARSE_SHARE of the tolerance (a quarter of the bytes); a rigid
+# piece's whole correction stays 32-bit float (FLOAT): a centimetre's move in 16-bit steps is a micrometre of
+# noise, 1 % of the edges of a 2 mm ball joint
+SHORT, BYTE, FLOAT = 32767, 127, 0
 
 
 @dataclass
@@ -71,8 +73,10 @@ def shape_scale(values: np.ndarray) -> float:
 
 
 def on_grid(values: np.ndarray, quantum: int) -> np.ndarray:
-    """A shape's offsets ``values`` (c, 3) rounded onto ``quantum`` steps of its largest component, as the GLB
-    stores them (solver.rig.skeletal_glb): what is measured is what a viewer shows."""
+    """A shape's offsets ``values`` (c, 3) rounded onto ``quantum`` steps of its largest component (FLOAT: to
+    32-bit floats), as the GLB stores them (solver.rig.skeletal_glb): what is measured is what a viewer shows."""
+    if quantum == FLOAT:
+        return values.astype(np.float32).astype(np.float64)
     step = shape_scale(values) / quantum
     return np.rint(values / step) * step
 
@@ -107,10 +111,11 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
                       floor: tuple[np.ndarray, float, float] | None = None) -> Correctives:
     """The Correctives that bring skinned ``bind`` (n, 3) under ``blended`` (F, n, 3, 4) onto ``frames``
     (F, n, 3) to within ``tolerance`` (the frames' units), each vertex-frame within its ``shares`` (F, n) of it
-    (None: all of it; what touches something, less): each of the ``regions`` (n,) labels' shared shapes (clip_shapes), then keyed shapes for the vertices
-    still beyond their bound (frame_shapes). ``pieces`` (n,): each vertex's rigid piece (a
-    plate bound whole to one joint; -1: none); a piece is not in the shared shapes, and is corrected whole, onto
-    the solved frame, on each frame where one of its vertices is beyond its bound: it stays rigid. ``floor``
+    (None: all of it; what touches something, less): each of the ``regions`` (n,) labels' shared shapes
+    (clip_shapes), then keyed shapes for the vertices still beyond their bound (frame_shapes). ``pieces`` (n,):
+    each vertex's rigid piece (a plate bound whole to one joint; -1: none); a piece is not in the shared or keyed
+    shapes, and is corrected whole, onto the solved frame, by a shape of that frame alone on each frame where one
+    of its vertices is beyond its bound: it stays rigid. ``floor``
     (up (3,), ground height, near): a vertex that would lie lower than the ground (or than its solved frame,
     where that is lower), or lower than its solved frame within ``near`` of the ground, is beyond its bound too:
     a sole may not sink into the floor, nor pull down what lies on the floor between its vertices (the
@@ -157,7 +162,7 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
     if floor is not None:  # what the shared shapes leave under the floor
         below = (frames[:, vertices] - np.einsum("fnij,fnj->fni", linear, left)) @ floor[0] < lowest[:, vertices]
         beyond |= below
-    beyond = (beyond & ~rigid[vertices][None]) | whole[:, vertices]
+    beyond &= ~rigid[vertices][None]
 
     def within(f: int, at: np.ndarray, correction: np.ndarray) -> np.ndarray:
         """(c,) whether ``correction`` (c, 3) brings the vertices ``at`` (into ``vertices``) of frame ``f``
@@ -168,15 +173,22 @@ def corrective_shapes(blended: np.ndarray, bind: np.ndarray, frames: np.ndarray,
             ok &= (frames[f, vertices[at]] - gap) @ floor[0] >= lowest[f, vertices[at]]
         return ok
 
-    shapes, weights = frame_shapes(left, beyond, whole[:, vertices].any(axis=1), within)
+    shapes, weights = frame_shapes(left, beyond, within)
+    quanta = [SHORT] * len(shapes)
+    whole = whole[:, vertices]
+    for f in np.flatnonzero(whole.any(axis=1)):  # a piece onto its solved frame, on that frame alone: a blend
+        at = np.flatnonzero(whole[f])            # of two frames' corrections would bend it
+        shapes.append((at, left[f, at]))
+        weights.append(np.eye(n_frames)[f])
+        quanta.append(FLOAT)
     keyed = gridded([(vertices[at], values) for at, values in shapes],
-                    np.stack(weights, axis=1) if weights else np.zeros((n_frames, 0)), np.full(len(shapes), SHORT))
+                    np.stack(weights, axis=1) if weights else np.zeros((n_frames, 0)), quanta)
     return Correctives(moved.shapes + corrected.shapes + keyed.shapes,
                        np.concatenate([moved.weights, corrected.weights, keyed.weights], axis=1),
                        np.concatenate([moved.quanta, corrected.quanta, keyed.quanta]))
 
 
-def frame_shapes(left: np.ndarray, beyond: np.ndarray, whole: np.ndarray, within
+def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
                  ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray]]:
     """(shapes (indices, offsets (c, 3)), their weights (F,) each) that correct the ``beyond`` (F, a) vertices of
     each frame by what the clip's shapes ``left`` (F, a, 3). A planted sole or a hand held on a hip needs a
@@ -184,8 +196,8 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, whole: np.ndarray, within
     exactly, and the frames between two keys take the two shapes blended linearly in time (what glTF's LINEAR
     weights do between keys anyway), plus a patch of their own on the vertices the blend does not hold
     (``within(f, at, correction)``: (c,) bool). Each key is as far from the last as the patches allow (each at
-    most PATCH_SHARE of the keys' vertices); a frame whose rigid piece is corrected whole (``whole`` (F,)) is
-    never blended: a piece is corrected onto its solved frame, not near it."""
+    most PATCH_SHARE of the keys' vertices). Rigid pieces are not keyed: a blend of two frames' corrections
+    would bend them (corrective_shapes corrects a piece whole on the frame that needs it)."""
     n_frames, a = beyond.shape
     needing = np.flatnonzero(beyond.any(axis=1))
     if len(needing) == 0:
@@ -204,7 +216,7 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, whole: np.ndarray, within
         correction[at1] += t * s1
         touched = np.union1d(np.union1d(at0, at1), np.flatnonzero(beyond[f]))
         patch = touched[~within(f, touched, correction[touched])]
-        if whole[f] or len(patch) > PATCH_SHARE * max(len(at0), len(at1), 1):
+        if len(patch) > PATCH_SHARE * max(len(at0), len(at1), 1):
             return None
         return [patch, left[f, patch] - correction[patch]]
 

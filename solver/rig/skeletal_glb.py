@@ -13,7 +13,7 @@ from solver.errors import InputError
 from solver.io.glb_buffer import GlbBuffer
 from solver.io.gltf_scene import load_gltf
 from solver.limits import DEFAULT_LIMITS, InputLimits
-from solver.rig.correctives import BYTE, shape_scale
+from solver.rig.correctives import BYTE, FLOAT, shape_scale
 
 CLIP_NAME = "retargeted"
 # KHR_mesh_quantization: morph target offsets as normalized 8- and 16-bit integers (three.js, Blender and the Khronos
@@ -36,13 +36,15 @@ def _zeros_accessor(count: int):
 
 def _sparse_accessors(buf: GlbBuffer, count: int, shapes: list[tuple[np.ndarray, np.ndarray]], quantum: int
                       ) -> list:
-    """One VEC3 normalized integer accessor (8-bit for ``quantum`` BYTE, else 16-bit) per (indices (c,)
-    increasing, integer steps (c, 3)) of ``shapes`` on ``count`` vertices: zeros but at the indices, where it is
-    the steps (each read as steps / quantum). All the shapes' indices are one buffer view and all their values
-    another (a view per shape would cost more JSON than a small shape's offsets)."""
+    """One VEC3 accessor per (indices (c,) increasing, integer steps (c, 3)) of ``shapes`` on ``count``
+    vertices, normalized 8-bit for ``quantum`` BYTE, 16-bit for SHORT, or the offsets as floats for FLOAT: zeros
+    but at the indices, where it is the steps (each read as steps / quantum). All the shapes' indices are one
+    buffer view and all their values another (a view per shape would cost more JSON than a small shape's
+    offsets)."""
     import pygltflib as g
     dtype, component = index_type(count)
-    values, value_component = (np.int8, g.BYTE) if quantum == BYTE else (np.int16, g.SHORT)
+    values, value_component = {BYTE: (np.int8, g.BYTE), FLOAT: (np.float32, g.FLOAT)}.get(
+        quantum, (np.int16, g.SHORT))
     index_view = buf.view(np.concatenate([at for at, _ in shapes]).astype(dtype))
     value_view = buf.view(np.concatenate([steps for _, steps in shapes]).astype(values))
     out, start = [], 0
@@ -55,8 +57,11 @@ def _sparse_accessors(buf: GlbBuffer, count: int, shapes: list[tuple[np.ndarray,
         low, high = steps.min(axis=0), steps.max(axis=0)
         if len(at) < count:  # the range of the accessor read whole: its zeros too
             low, high = np.minimum(low, 0), np.maximum(high, 0)
-        out.append(g.Accessor(componentType=value_component, normalized=True, count=count, type=g.VEC3,
-                              sparse=sparse, byteOffset=None, min=[int(x) for x in low], max=[int(x) for x in high]))
+        number = float if quantum == FLOAT else int
+        out.append(g.Accessor(componentType=value_component, normalized=None if quantum == FLOAT else True,
+                              count=count,
+                              type=g.VEC3, sparse=sparse, byteOffset=None, min=[number(x) for x in low],
+                              max=[number(x) for x in high]))
         start += len(at)
     return out
 
@@ -118,7 +123,8 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
             by_mesh.setdefault(ref.mesh, {"node": ref.node, "primitives": {}})["primitives"][ref.primitive] = \
                 skinned.weld.of[offset:offset + count]
         offset += count
-    scales = np.array([shape_scale(values) for _, values in correctives.shapes])
+    scales = np.array([1.0 if q == FLOAT else shape_scale(values)  # (what each shape's weight carries)
+                       for (_, values), q in zip(correctives.shapes, correctives.quanta)])
     for m, entry in by_mesh.items():
         welded = entry["primitives"]
         mine = [k for k, (vertices, _) in enumerate(correctives.shapes)
@@ -134,8 +140,8 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
                 vertices, values = correctives.shapes[k]
                 at = np.flatnonzero(np.isin(welded[p], vertices)) if p in welded else np.zeros(0, np.int64)
                 if len(at):
-                    q = correctives.quanta[k]
-                    moved[k] = (at, np.rint(values[np.searchsorted(vertices, welded[p][at])] / scales[k] * q))
+                    q, mine_values = correctives.quanta[k], values[np.searchsorted(vertices, welded[p][at])]
+                    moved[k] = (at, mine_values if q == FLOAT else np.rint(mine_values / scales[k] * q))
             sparse = {}
             for q in np.unique(correctives.quanta):
                 group = [k for k in moved if correctives.quanta[k] == q]

@@ -92,16 +92,15 @@ def test_the_robot_as_the_target_is_delivered_on_its_own_vertices_on_the_ground(
 
 
 def test_the_robots_shells_are_kept_rigid(onto_robot):
-    """Every one of the 17 shells keeps its shape on the robot as the target (the largest, its head, was taken
-    for a skin and bent with the result). The ball joints are not asserted: skinned back onto the robot's
-    skeleton with correctives (solver.rig) the ankles' come back 1.45 % off, where the solve carried onto the
-    robot's vertices (--rig-out vertex) keeps every ball within 0.01 %: the delivery's error, not the solve's."""
+    """Every one of the 17 shells and the ball joints keeps its shape on the robot as the target (the largest
+    shell, its head, was taken for a skin and bent with the result; skinned back onto the robot's skeleton, an
+    ankle's ball was bent 1.45 % by corrections blended between two frames)."""
     _, frames, _ = onto_robot
     V0, F = read_mesh(ROBOT)
     piece = shells(V0, F)
     E = igl.edges(F)
     rest = np.linalg.norm(V0[E[:, 0]] - V0[E[:, 1]], axis=1)
-    for s in range(17):
+    for s in range(piece.max() + 1):
         e = E[piece[E[:, 0]] == s]
         r = rest[piece[E[:, 0]] == s]
         for V in frames:
