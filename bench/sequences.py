@@ -10,6 +10,8 @@ Per sequence (examples/sequences/*), in one process, one run:
   each reached;
 - smoothness: mean second difference of the vertex trajectories, result
   against source (target ≤ 1.2), before and after the filter;
+- contact frames: the frames whose source holds contact pairs and the share of them the delivered frames keep,
+  by pairs and on the surface (solver.sequence.metrics.contact_frames), beside the smoothness ratio;
 - foot sliding: largest horizontal motion from one frame to the next of the
   pinned ground contacts where the source's own are planted (target < 5 mm),
   raw (the pins alone) and final (filter + lock), and how far the lock moved
@@ -43,7 +45,7 @@ from solver.segmentation import load_segmentation
 from solver.sequence.solve import (LOCK_RADIUS_RATIO, SequenceOptions, finish_frames, frame_templates, retarget_sequence,
                              second_difference, sequence_template, smooth_frames)
 from solver.io.sequences import list_sequence_cases, load_sequence_case, npz_bytes
-from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+from solver.sequence.metrics import contact_frames, frame_quality, summarise, temporal_quality
 from solver.solve.transfer import prepare_template, solve_pose
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,6 +102,7 @@ def run_sequence(path: Path, cold_every: int, chunked_vs_chain: bool) -> dict:
                                  "iterations_mean": float(np.mean([r.iterations for r in cold_chunk_starts]))},
            "cold_resolves": cold,
            "temporal": temporal, "quality": {"summary": summarise(per_frame), "per_frame": per_frame},
+           "contact_frames": contact_frames(per_frame),
            "source_quality_summary": source_quality,
            "report": {k: rep[k] for k in ("seconds_per_frame", "iterations_per_frame", "timings")}}
     if chunked_vs_chain:
@@ -206,17 +209,22 @@ def markdown(results: list[dict], service: dict | None, meta: dict) -> str:
               "cold solve's; finish: the filter, the foot lock and the last step (penetrations out) on the delivered "
               "frames, per frame, which every frame needs once, warm or cold.", "",
               "## Smoothness and foot sliding", "",
-              "| sequence | 2nd diff source mm | raw | filtered | smoothness ratio | ratio, positions 6 / 2 Hz | foot sliding raw max mm | final max mm | lock moved ≤ mm |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| sequence | 2nd diff source mm | raw | filtered | smoothness ratio | ratio, positions 6 / 2 Hz "
+              "| contact frames | kept by pairs | on the surface | foot sliding raw max mm | final max mm "
+              "| lock moved ≤ mm |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
-        t = r["temporal"]
+        t, c = r["temporal"], r["contact_frames"]
         lines.append(f"| {r['name']} | {fmt(t['second_difference_source_mm'], 3)} | {fmt(t['second_difference_raw_mm'], 3)} "
                      f"| {fmt(t['second_difference_result_mm'], 3)} | {fmt(t['smoothness_ratio'])} "
                      f"| {fmt(t['smoothness_ratio_positions_6hz'])} / {fmt(t['smoothness_ratio_positions_2hz'])} "
+                     f"| {c['frames']} | {fmt(c['kept_by_pairs'])} | {fmt(c['kept_on_surface'])} "
                      f"| {fmt(t['foot_sliding_raw_mm']['max'])} | {fmt(t['foot_sliding_mm']['max'])} "
                      f"| {fmt(t['lock_moved_max_mm'])} |")
     lines += ["", "Smoothness ratio: mean second difference of the result's vertex trajectories over the source's "
-              "(target ≤ 1.2); the paper's filter of the positions at 6 and 2 Hz for comparison. Foot sliding: largest horizontal motion between consecutive frames of a pinned "
+              "(target ≤ 1.2); the paper's filter of the positions at 6 and 2 Hz for comparison. Contact frames: those whose "
+              "source holds contact pairs; kept by pairs: the share of them keeping 90 % of their pairs within 2t; on "
+              "the surface: the share where every held group touches the part it touches. Foot sliding: largest horizontal motion between consecutive frames of a pinned "
               "ground contact whose source vertex is planted (< 1 mm); raw = the solver's pins alone (free within "
               "pin_slack·t), final = after the filter and the lock (target < 5 mm).", "",
               "## Quality over the sequence (every frame)", "",

@@ -193,14 +193,15 @@ def smooth(job_id: str) -> dict:
     def work(settings: Settings, storage: Storage, job, record: JobRecord) -> dict:
         tic, cpu = time.perf_counter(), time.process_time()
         publish(job, {"phase": "writing"}, job_id)
-        with storage.inputs_folder(job_id) as folder:  # no fit needed: the source's frames and height
-            inputs, frames = load_job_inputs(folder, record, settings.examples_dir, settings.input_limits)
+        # with the fit: the held contacts are put back on the template (solver.sequence.solve.hold_contacts)
+        inputs, frames, _ = sequence_inputs(settings, storage, record)
         options = TransferOptions(**record.options)
         raw, pinned, _ = _raw_frames(storage, record)
         # the lock radius of solver.sequence.solve.finish_frames: a fraction of the template's scale
         radius = LOCK_RADIUS_RATIO * character_height(inputs.source_rest, up_vector(options.up))
         out = smooth_frames(raw, frames.frames, pinned, record.sequence["fps"],
-                            SequenceOptions(**record.sequence["options"]), radius)
+                            SequenceOptions(**record.sequence["options"]), radius,
+                            job_template(inputs, options, record))
         for c in record_chunks(record):
             storage.write_file(job_id, f"chunks/smoothed{c.index}.npy", npy_bytes(out[c.start:c.stop]))
         storage.write_json(job_id, "chunks/smoothed.json", _timed(tic, cpu, job))

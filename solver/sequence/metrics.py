@@ -6,10 +6,16 @@ Summary: mean over frames and the worst frame of each headline figure.
 Temporal: smoothness (mean second difference of the vertex trajectories,
 result against source) and foot sliding (horizontal motion of pinned ground
 contacts from one frame to the next).
+Contact frames: the frames whose source holds part-to-part contact pairs, and the share of them kept, by pairs
+(at least FRAME_PAIRS_KEPT of the frame's held pairs within 2t of the point they touched) and on the surface
+(every held group has a vertex within 2t of the surface of the part it touches), beside the smoothness ratio:
+a filter can smooth a brief contact away.
 """
+import igl
 import numpy as np
 
-from solver.evaluation.metrics import MM, measure, metric_setup
+from solver.evaluation.metrics import MM, MetricSetup, measure, metric_setup
+from solver.terms.contact import KEPT_FACTOR
 from solver.options import TransferOptions
 from solver.sequence.solve import ground_contacts, pin_drift, second_difference
 from solver.units import character_height, up_vector
@@ -29,6 +35,37 @@ HEADLINES = (
 )
 
 
+# a contact frame keeps its pairs when at least this share of them is kept (a pair or two of a patch's rim
+# may lie past 2t where the target's surfaces curve otherwise)
+FRAME_PAIRS_KEPT = 0.9
+
+
+def groups_on_surface(V: np.ndarray, setup: MetricSetup) -> tuple[int, int]:
+    """(held part-to-part groups, those of them touching): a group touches when one of its vertices lies
+    within 2t of the surface of the part its pairs touch (any point of it, not only the one each pair touched)."""
+    held = [g for g in setup.groups if g.held and len(g.pairs)]
+    touching = 0
+    for g in held:
+        vertices = setup.recorded.pairs[g.pairs, 0]
+        part = setup.labels[setup.recorded.faces[g.pairs[0], 0]]
+        surface = setup.faces[setup.geo.face_part == part]
+        d2, _, _ = igl.point_mesh_squared_distance(V[vertices], V, surface)
+        touching += bool(np.sqrt(d2.min()) <= KEPT_FACTOR * setup.t)
+    return len(held), touching
+
+
+def contact_frames(per_frame: list[dict]) -> dict:
+    """The frames whose source holds contact pairs (of those measured) and the share of them kept by pairs
+    (FRAME_PAIRS_KEPT of them) and on the surface (every held group touching, groups_on_surface); None where
+    there is none."""
+    held = [f for f in per_frame if f.get("held_pairs")]
+    if not held:
+        return {"frames": 0, "kept_by_pairs": None, "kept_on_surface": None}
+    return {"frames": len(held),
+            "kept_by_pairs": float(np.mean([f["contacts_kept_fraction"] >= FRAME_PAIRS_KEPT for f in held])),
+            "kept_on_surface": float(np.mean([f["held_groups_touching"] == f["held_groups"] for f in held]))}
+
+
 def _get(d, path):
     for key in path:
         if d is None:
@@ -44,8 +81,11 @@ def frame_quality(source_rest, target_rest, faces, segmentation, source_frames, 
     for k in (range(len(result_frames)) if frames is None else frames):
         inputs = validate_inputs({"source_rest": (source_rest, faces), "source_pose": (source_frames[k], faces),
                                   "target_rest": (target_rest, faces)}, segmentation)
-        m = measure(np.asarray(result_frames[k], np.float64), metric_setup(inputs, options))
-        out.append({"frame": int(k), **{name: _get(m, path) for name, path, _ in HEADLINES}})
+        V, setup = np.asarray(result_frames[k], np.float64), metric_setup(inputs, options)
+        m = measure(V, setup)
+        groups, touching = groups_on_surface(V, setup)
+        out.append({"frame": int(k), **{name: _get(m, path) for name, path, _ in HEADLINES},
+                    "held_pairs": m["contacts"]["pairs"], "held_groups": groups, "held_groups_touching": touching})
     return out
 
 
@@ -108,11 +148,12 @@ def source_pins(source_frames: np.ndarray, options: TransferOptions, height: flo
 
 def sequence_quality(source_rest, target_rest, faces, segmentation, source_frames, result_frames,
                      options: TransferOptions, frames: list[int] | None = None) -> dict:
-    """{"summary", "per_frame", "temporal"} of delivered ``result_frames`` (F, n, 3) against their source frames:
-    frame_quality of every frame (or only ``frames``), summarised, and temporal_quality over the source's ground
-    contacts (source_pins); options.ground numeric."""
+    """{"summary", "per_frame", "temporal", "contact_frames"} of delivered ``result_frames`` (F, n, 3) against their
+    source frames: frame_quality of every frame (or only ``frames``), summarised, temporal_quality over the source's
+    ground contacts (source_pins) and contact_frames; options.ground numeric."""
     per_frame = frame_quality(source_rest, target_rest, faces, segmentation, source_frames, result_frames, options,
                               frames)
     pins = source_pins(source_frames, options, character_height(np.asarray(source_rest), up_vector(options.up)))
     return {"summary": summarise(per_frame), "per_frame": per_frame,
-            "temporal": temporal_quality(source_frames, result_frames, pins, options.up)}
+            "temporal": temporal_quality(source_frames, result_frames, pins, options.up),
+            "contact_frames": contact_frames(per_frame)}

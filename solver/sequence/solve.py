@@ -24,6 +24,11 @@ Arrays in, arrays out; reading and writing files is solver.io.sequences.
   and lifts off), so with ``lock_pins`` every ground contact is held at its
   mean position over its contact run, the correction fading out smoothly
   around it (see ``lock_pinned``).
+- The filter also smooths away a contact held for a frame or two (a swinging hand brushing a thigh): with
+  ``hold_contacts`` every frame's held contact pairs (recomputed from its source frame, as its solve held them)
+  are put back where the raw solve had them relative to the surface point they touch, which the filter moved
+  smoothly, the correction fading over the surface around them and over the frames around them (see
+  ``hold_contacts``); the last step (resolve_frames) then removes what that pushed inside.
 """
 import dataclasses
 import time
@@ -33,7 +38,8 @@ from typing import Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from solver.terms.contact import checked_pairs
+from solver.terms.contact import SourceContacts, checked_pairs
+from solver.terms.contact_setup import contact_setup
 from solver.units import heights, up_vector
 from solver.errors import InputError
 from solver.options import TransferOptions
@@ -44,6 +50,10 @@ from solver.solve.transfer import Progress, Template, resolve_pose, solve_pose
 DEFAULT_FPS = 30.0
 # Pinned-vertex corrections fade over this fraction of the height (≈ 5 cm at 1.75 m): a foot's size.
 LOCK_RADIUS_RATIO = 0.03
+# Held-contact corrections fade over this fraction of the height along the surface (≈ 10 cm at 1.75 m): a hand.
+HOLD_RADIUS_RATIO = 0.06
+# Rounds of the held contacts' corrections in a frame (see hold_contacts)
+HOLD_ROUNDS = 6
 # Edge rings over which the warm start blends the rotations of two parts at their seam.
 SEAM_RINGS = 16
 
@@ -119,6 +129,10 @@ class SequenceOptions(BaseModel):
     lock_pins: bool = Field(True, description=(
         "After filtering, hold every pinned ground contact where it was in the previous frame, the correction "
         "fading out over the foot (feet do not slide)."))
+    hold_contacts: bool = Field(True, description=(
+        "After filtering, put every held contact pair of every frame (a hand on a hip, a hand brushing a thigh) "
+        "back where the raw solve had it relative to the surface point it touches, the correction fading over "
+        "the surface and the frames around it (the filter smooths a contact held a frame or two away)."))
     chunk_frames: int = Field(16, ge=0, le=CHUNK_FRAMES_MAX, description=(
         "Solve the sequence in chunks of this many frames, each starting cold (0: one warm-started chain). The "
         "service runs the chunks in parallel; the local run solves the same chunks one after the other, so both "
@@ -443,20 +457,110 @@ def lock_pinned(filtered: np.ndarray, pinned: np.ndarray, radius: float) -> np.n
     return out
 
 
+def frame_held_pairs(template: Template, pose: np.ndarray) -> SourceContacts:
+    """The contacts the solve of source frame ``pose`` (n, 3, input units) holds (solver.terms.contact_setup, as
+    solver.solve.iteration.pose_terms sets them up): their pairs' vertices, faces and barycentric points."""
+    tp, o = template, template.options
+    ground = None if o.ground == "none" else float(o.ground) / tp.scale
+    return contact_setup(tp.source_rest, pose / tp.scale, tp.faces, tp.segmentation, tp.geometry, tp.seam_free, o,
+                         ground, tp.retreat).held
+
+
+def surface_graph(V: np.ndarray, faces: np.ndarray):
+    """(n, n) sparse matrix of the mesh's edges weighted by their lengths in V (n, 3): distances along the surface."""
+    import scipy.sparse as sp
+    e = np.unique(np.sort(np.vstack([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1), axis=0)
+    w = np.linalg.norm(V[e[:, 0]] - V[e[:, 1]], axis=1)
+    return sp.coo_matrix((w, (e[:, 0], e[:, 1])), shape=(len(V), len(V))).tocsr()
+
+
+def held_corrections(filtered: np.ndarray, raw: np.ndarray, held: SourceContacts) -> tuple[np.ndarray, np.ndarray]:
+    """(h,) the distinct held vertices of one frame and (h, 3) what each must move so that it sits where the raw
+    solve had it relative to the surface point it touches (followed into the filtered frame): filtered and raw
+    (n, 3) of that frame. A vertex of several pairs takes the mean of their corrections."""
+    i = held.pairs[:, 0]
+    touched = lambda V: np.einsum("ck,ckj->cj", held.bary, V[held.faces])  # noqa: E731
+    wanted = touched(filtered) + raw[i] - touched(raw)
+    vertices, which = np.unique(i, return_inverse=True)
+    sums = np.zeros((len(vertices), 3))
+    np.add.at(sums, which, wanted - filtered[i])
+    return vertices, sums / np.bincount(which)[:, None]
+
+
+def hold_contacts(filtered: np.ndarray, raw: np.ndarray, source: np.ndarray, template: Template, fps: float,
+                  cutoff_hz: float) -> np.ndarray:
+    """Filtered frames (F, n, 3) with every held contact pair of every frame put back where the raw solve had it.
+
+    The filter smooths the offsets of a contact held a frame or two (a swinging hand brushing a thigh) towards
+    the free frames around it: the hand ends 12-23 mm off the thigh. In each frame the held pairs of its source
+    frame (frame_held_pairs) take held_corrections: the raw solve's placement relative to the point they touch,
+    which the filter moved smoothly with its surface. Moving them alone would tear the surface and step in time,
+    so each correction fades with exp(-(d / r)²) of the distance d along the surface (the target's rest, r =
+    HOLD_RADIUS_RATIO of the height, within 3 r) from the nearest held vertex, and in time with exp(-(Δt / τ)²)
+    from the nearest frame that corrects the vertex, τ = 1 / (2π cutoff_hz) the filter's own time scale: exact on
+    the held vertices of their frame, the brief contact's approach and departure smoothed as the filter's.
+    Input units; template with the sequence's ground (sequence_template).
+    """
+    from scipy.sparse.csgraph import dijkstra
+    radius = HOLD_RADIUS_RATIO * template.scale
+    graph = surface_graph(template.target_rest * template.scale, template.faces)
+    correction = np.zeros_like(filtered)
+    keyed = np.zeros(filtered.shape[:2], bool)
+    for f, pose in enumerate(source):
+        held = frame_held_pairs(template, pose)
+        if not len(held.pairs):
+            continue
+        vertices = np.unique(held.pairs[:, 0])
+        dist, _, nearest = dijkstra(graph, indices=vertices, min_only=True, limit=3 * radius,
+                                    return_predecessors=True)
+        near = np.isfinite(dist)
+        at, w = np.searchsorted(vertices, nearest[near]), np.exp(-(dist[near] / radius) ** 2)[:, None]
+        # Both surfaces of a contact hold pairs (the hand's vertices on the thigh, the thigh's on the hand), each
+        # put back against the other where the other is now: half of every correction a round, so that two that
+        # face each other close their gap together, and a one-sided one converges (1 - 2^-HOLD_ROUNDS of it).
+        for _ in range(HOLD_ROUNDS):
+            _, c = held_corrections(filtered[f] + correction[f], raw[f], held)
+            correction[f, near] += 0.5 * w * c[at]
+        keyed[f, near] = True
+    if not keyed.any():
+        return filtered.copy()
+    return filtered + faded_in_time(correction, keyed, fps / (2 * np.pi * cutoff_hz))
+
+
+def faded_in_time(correction: np.ndarray, keyed: np.ndarray, tau_frames: float) -> np.ndarray:
+    """(F, n, 3) corrections ``correction`` kept where ``keyed`` (F, n) and, in the other frames, the nearest keyed
+    frame's times exp(-(Δ / tau_frames)²), Δ the frames between them (0 for a vertex keyed in no frame)."""
+    frames = np.arange(len(keyed))[:, None]
+    big = len(keyed) + 1
+    # the nearest keyed frame of every (frame, vertex), from before and from after
+    before = np.maximum.accumulate(np.where(keyed, frames, -big), axis=0)
+    after = np.minimum.accumulate(np.where(keyed, frames, 2 * big)[::-1], axis=0)[::-1]
+    nearest = np.where(frames - before <= after - frames, before, after)
+    found = (nearest >= 0) & (nearest < len(keyed))
+    f, v = np.nonzero(found)
+    out = np.zeros_like(correction)
+    out[f, v] = np.exp(-((f - nearest[f, v]) / tau_frames) ** 2)[:, None] * correction[nearest[f, v], v]
+    return out
+
+
 def smooth_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: float, seq: SequenceOptions,
-                  lock_radius: float) -> np.ndarray:
-    """The temporal filter of seq applied to raw results (F, n, 3), then the pins locked (if seq.lock_pins).
+                  lock_radius: float, template: Template | None = None) -> np.ndarray:
+    """The temporal filter of seq applied to raw results (F, n, 3), then the pins locked (if seq.lock_pins) and,
+    given the template (with the sequence's ground), the held contacts put back (if seq.hold_contacts).
 
     lock_radius: input units (see lock_pinned); LOCK_RADIUS_RATIO of the character's height.
     """
     out = raw.copy()
-    if seq.filter and len(raw) >= 3:
+    filtered = seq.filter and len(raw) >= 3
+    if filtered:
         if seq.filter_signal == "offsets":
             out = source + lowpass(raw - source, fps, seq.cutoff_hz, seq.filter_order)
         else:
             out = lowpass(raw, fps, seq.cutoff_hz, seq.filter_order)
     if seq.lock_pins and pinned.any():
         out = lock_pinned(out, pinned, lock_radius)
+    if filtered and seq.hold_contacts and template is not None:
+        out = hold_contacts(out, raw, source, template, fps, seq.cutoff_hz)
     return out
 
 
@@ -478,9 +582,9 @@ def resolve_frames(template: Template, source: np.ndarray, frames: np.ndarray) -
 
 def finish_frames(raw: np.ndarray, source: np.ndarray, pinned: np.ndarray, fps: float, seq: SequenceOptions,
                   template: Template) -> np.ndarray:
-    """The delivered frames: raw results (F, n, 3) filtered and their pins locked (smooth_frames), then
-    resolved (resolve_frames) if the template's options resolve penetrations."""
-    out = smooth_frames(raw, source, pinned, fps, seq, LOCK_RADIUS_RATIO * template.scale)
+    """The delivered frames: raw results (F, n, 3) filtered, their pins locked and their held contacts put back
+    (smooth_frames), then resolved (resolve_frames) if the template's options resolve penetrations."""
+    out = smooth_frames(raw, source, pinned, fps, seq, LOCK_RADIUS_RATIO * template.scale, template)
     return resolve_frames(template, source, out) if template.options.resolve_penetrations else out
 
 
