@@ -140,8 +140,8 @@ def test_submit_source_frames_wait_downloads_the_animated_glb(api_url, one_worke
     assert rc == 0, terminal
     assert f"{out}: job " in stdout and f"finished, {FRAMES} frames at 24 fps" in stdout, stdout
     job_id = stdout.split("job ")[1].split()[0]
-    # the bar counted frames: 2 chunks of 2 frames, the second also solving 1 overlap frame
-    assert re.search(rf" [1-{FRAMES + 1}]/{FRAMES + 1} \[[^]]*frame", terminal), terminal
+    # the bar counts the clip's own frames (2 chunks of 2; the second's 1 overlap frame, solved again, is not one)
+    assert re.search(rf" [1-{FRAMES}]/{FRAMES} \[[^]]*frame", terminal), terminal
 
     # the flags reached the job
     record = json.loads((settings.storage_dir / "jobs" / job_id / "job.json").read_text())
