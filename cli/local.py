@@ -246,14 +246,15 @@ def run_sequence(args, files: dict[str, InputFile], inputs: TransferInputs, targ
     if read is not None:
         report["source_read"] = read
     if args.report is not None:  # measured on the frames as delivered, as the service's report is
-        from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+        from solver.sequence.metrics import contact_frames, frame_quality, summarise, temporal_quality
         from solver.sequence.solve import with_sequence_ground
         report["temporal"] = temporal_quality(frames.frames, measured_frames, result.pinned, options.up, result.raw)
         measured = [k for k in range(len(result.frames)) if seq.quality_every and k % seq.quality_every == 0]
         per_frame = frame_quality(inputs.source_rest, inputs.target_rest, inputs.faces,
                                   inputs.segmentation.to_json(), frames.frames, measured_frames,
                                   with_sequence_ground(options, result.ground), measured)
-        report["quality"] = {"summary": summarise(per_frame), "per_frame": per_frame}
+        report["quality"] = {"summary": summarise(per_frame), "per_frame": per_frame,
+                             "contact_frames": contact_frames(per_frame)}
         write_bytes_atomic(args.report, json.dumps(report, indent=1, default=float).encode())
     per = report["seconds_per_frame"]
     print(f"{args.out}: {len(result.frames)} frames at {result.fps:g} fps, {result.seconds:.1f} s "

@@ -205,7 +205,8 @@ class QualityReport(BaseModel):
     sequence job's `frames`, `fps`, `chunks`, `stages`, `per_frame`, `rig`)."""
     model_config = ConfigDict(extra="allow")
     quality: dict = Field(description="The quality measures (`solver.evaluation.metrics`; a sequence job's "
-                                      "`summary`, `per_frame` and `temporal`), as the status's `quality`.")
+                                      "`summary`, `per_frame`, `contact_frames` and `temporal`), as the status's "
+                                      "`quality`.")
     seconds: float = Field(description="Wall seconds of the solve (a sequence job: of all its parts).")
     options: dict = Field(description="The solver options the job ran with.")
     ground: float | None = Field(None, description="The ground height along the up axis, input units; null: none.")

@@ -51,7 +51,7 @@ from solver.sequence.solve import (LOCK_RADIUS_RATIO, FrameReport, SequenceOptio
 from solver.io.sequences import sequence_bytes
 from solver.rig.carried_rig import source_rig_carrier
 from solver.rig.delivery import deliver, skeletal_file, solve_holds, target_rig
-from solver.sequence.metrics import frame_quality, summarise, temporal_quality
+from solver.sequence.metrics import contact_frames, frame_quality, summarise, temporal_quality
 from solver.registration.target import fit_target, output_frames
 from solver.units import character_height, up_vector
 from solver.solve.transfer import prepare_template
@@ -332,6 +332,7 @@ def write_sequence_result(settings: Settings, storage: Storage, job, record: Job
                               "warm_mean": float(np.mean([r["seconds"] for r in warm])) if warm else None},
         "per_frame": reports,
         "quality": {"summary": summarise(per_frame), "per_frame": per_frame,
+                    "contact_frames": contact_frames(per_frame),
                     "temporal": temporal_quality(frames.frames, measured, pinned, options.up, raw)},
         "options": record.options, "sequence_options": record.sequence["options"],
         "target_fit": None if target_fit is None else target_fit.report(),

@@ -57,7 +57,9 @@ def test_the_feet_stay_and_the_motion_is_as_smooth_as_the_sources(delivered):
 
 
 def test_the_hand_on_the_hip_is_kept(delivered):
-    source, animation, _, frames, _, _ = delivered
+    source, animation, _, frames, report, _ = delivered
+    held = report["quality"]["contact_frames"]  # the frames the source holds a contact in, measured as delivered
+    assert held["frames"] > 0 and held["kept_on_surface"] >= 0.8
     src = animated_source((STUDIO / source).read_bytes(), source, animation=animation)
     parts, labels = src.segmentation.parts, np.asarray(src.segmentation.labels)
     hand, torso = labels == parts.index("hand_r"), np.isin(labels, [parts.index("hips"), parts.index("belly")])
