@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 from solver.segmentation import part_motions
 from solver.sparse_solve import factor_spd, nested_dissection
 from solver.units import heights
+from solver.bvh import Refit, TriangleTree, closest, refit, triangle_tree
 from solver.mesh import vertex_adjacency, vertex_normals
 
 # Stiffness schedule of the non-rigid ICP (weight of the displacement Laplacian against unit-weight matches,
@@ -68,20 +69,39 @@ def similarity_start(template: np.ndarray, target: np.ndarray, up: np.ndarray) -
     return V + shift + up * (ht.min() - heights(V + shift, up).min())
 
 
-def closest_matches(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray):
+@dataclass(frozen=True)
+class MatchTrees:
+    """What every ICP step's matches are found with: the target's face hierarchy at its (fixed) positions and its
+    vertex normals, built once; the template's face hierarchy, refitted at each step's positions. libigl's
+    point_mesh_squared_distance built both trees on every call: four fifths of a fit's time."""
+    target: TriangleTree
+    target_fit: Refit
+    target_normals: np.ndarray
+    template: TriangleTree
+
+
+def match_trees(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray) -> MatchTrees:
+    """The MatchTrees of the template (V (n, 3) at its start, F) and the target (Vt (k, 3), Ft)."""
+    target = triangle_tree(Vt, Ft)
+    return MatchTrees(target, refit(target, Vt), vertex_normals(Vt, Ft), triangle_tree(V, F))
+
+
+def closest_matches(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, trees: MatchTrees):
     """Both-way closest-point matches between the template (V, F) and the target (Vt, Ft), height units:
     (template vertex ids (a,), their points on the target (a, 3), target vertex ids (b,), the template faces
-    (b,) and barycentric coordinates (b, 3) of their closest points on the template)."""
-    sq, faces_t, C = igl.point_mesh_squared_distance(V, Vt, Ft)
-    Nt = vertex_normals(Vt, Ft)
+    (b,) and barycentric coordinates (b, 3) of their closest points on the template); ``trees``: match_trees."""
+    # (a match farther than MATCH_DISTANCE is dropped: no search beyond it; face -1 there, masked below)
+    on_target = closest(trees.target, trees.target_fit, Vt, V, MATCH_DISTANCE)
+    sq, faces_t, B = on_target.sq, on_target.face, on_target.bary
+    C = np.einsum("ij,ijk->ik", B, Vt[Ft[faces_t]])
+    Nt = trees.target_normals
     N = vertex_normals(V, F)
     # the normal at the matched point: the target face's vertex normals, barycentric
-    B = igl.barycentric_coordinates(C, *(Vt[Ft[faces_t, k]] for k in range(3)))
     Nc = np.einsum("ij,ijk->ik", B, Nt[Ft[faces_t]])
     Nc /= np.linalg.norm(Nc, axis=1, keepdims=True) + 1e-12
     keep = (np.einsum("ij,ij->i", N, Nc) >= np.cos(np.radians(MATCH_NORMAL_DEG))) & (sq <= MATCH_DISTANCE ** 2)
-    sq_t, faces_s, Cs = igl.point_mesh_squared_distance(Vt, V, F)
-    Bs = igl.barycentric_coordinates(Cs, *(V[F[faces_s, k]] for k in range(3)))
+    on_template = closest(trees.template, refit(trees.template, V), V, Vt, MATCH_DISTANCE)
+    sq_t, faces_s, Bs = on_template.sq, on_template.face, on_template.bary
     Ns = np.einsum("ij,ijk->ik", Bs, N[F[faces_s]])
     keep_t = (np.einsum("ij,ij->i", Nt, Ns) >= np.cos(np.radians(MATCH_NORMAL_DEG)) * np.linalg.norm(Ns, axis=1)) \
         & (sq_t <= MATCH_DISTANCE ** 2)
@@ -100,14 +120,14 @@ def match_operator(n: int, F: np.ndarray, ids: np.ndarray, faces: np.ndarray, ba
     return sp.csr_matrix((vals, (rows, cols)), shape=(a + b, n))
 
 
-def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, steps: int = AFFINE_STEPS,
-               check: Callable[[], None] | None = None) -> np.ndarray:
-    """(n, 3) V moved by the affine map that best fits its both-way matches on the target, ``steps`` times;
-    ``check()`` before each step (see fit_template)."""
+def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, trees: MatchTrees,
+               steps: int = AFFINE_STEPS, check: Callable[[], None] | None = None) -> np.ndarray:
+    """(n, 3) V moved by the affine map that best fits its both-way matches on the target, ``steps`` times
+    (``trees``: match_trees); ``check()`` before each step (see fit_template)."""
     for _ in range(steps):
         if check is not None:
             check()
-        ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
+        ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft, trees)
         M = match_operator(len(V), F, ids, faces, bary)
         src = M @ V
         dst = np.concatenate([C, Vt[ids_t]])
@@ -117,12 +137,12 @@ def affine_icp(V: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, ste
     return V
 
 
-def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
+def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray, trees: MatchTrees,
                  stiffness: tuple[float, ...] = STIFFNESS, steps: int = STEPS_PER_STIFFNESS,
                  check: Callable[[], None] | None = None) -> np.ndarray:
     """(n, 3) V0 deformed onto the target: per stiffness s, ``steps`` times, the V minimising
-    s² |L (V − V0)|² + |M V − matches|² (L: the graph Laplacian over the mean edge length, M: match_operator);
-    ``check()`` before each step (see fit_template)."""
+    s² |L (V − V0)|² + |M V − matches|² (L: the graph Laplacian over the mean edge length, M: match_operator;
+    ``trees``: match_trees); ``check()`` before each step (see fit_template)."""
     n = len(V0)
     A = vertex_adjacency(F, n).astype(float)
     deg = np.asarray(A.sum(axis=1)).ravel()
@@ -136,7 +156,7 @@ def nonrigid_icp(V0: np.ndarray, F: np.ndarray, Vt: np.ndarray, Ft: np.ndarray,
         for _ in range(steps):
             if check is not None:
                 check()
-            ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft)
+            ids, C, ids_t, faces, bary = closest_matches(V, F, Vt, Ft, trees)
             M = match_operator(n, F, ids, faces, bary)
             dst = np.concatenate([C, Vt[ids_t]])
             solve = factor_spd((s * s * LtL + M.T @ M + 1e-8 * sp.eye(n)).tocsc(), order)
@@ -189,7 +209,8 @@ def fit_template(template: np.ndarray, F: np.ndarray, target: np.ndarray, target
     height = float(ht.max() - ht.min())
     V = similarity_start(template, target, up) / height
     Vt = target / height
-    V = affine_icp(V, F, Vt, target_faces, check=check)
-    V = nonrigid_icp(V, F, Vt, target_faces, check=check)
+    trees = match_trees(V, F, Vt, target_faces)
+    V = affine_icp(V, F, Vt, target_faces, trees, check=check)
+    V = nonrigid_icp(V, F, Vt, target_faces, trees, check=check)
     fitted = V * height
     return TemplateFit(fitted, fit_error(fitted, F, target, threshold_ratio * height), time.perf_counter() - tic)
