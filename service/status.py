@@ -33,7 +33,8 @@ def job_links(job_id: str, naive: bool = False) -> JobLinks:
     names = (*MESH_FIELDS, NAIVE_FIELD) if naive else MESH_FIELDS
     return JobLinks(self=base, events=f"{base}/events", energy=f"{base}/energy", result_glb=f"{base}/result.glb",
                     result_obj=f"{base}/result.obj", result_ply=f"{base}/result.ply", result_usdc=f"{base}/result.usdc",
-                    highlights=f"{base}/highlights", report=f"{base}/report.json", snapshots=f"{base}/snapshots", contacts=f"{base}/contacts",
+                    highlights=f"{base}/highlights", report=f"{base}/report.json", snapshots=f"{base}/snapshots",
+                    contacts=f"{base}/contacts",
                     inputs={name: f"{base}/inputs/{name}.glb" for name in names})
 
 

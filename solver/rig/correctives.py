@@ -11,9 +11,10 @@ tolerance), their K weights keyed per frame. K is the fewest that bring 99 % of 
 the tolerance. What they leave (a hand pressed into a hip, a sole held on the floor, which must stay within a
 share of the tolerance: solver.rig.delivery.held_shares) is keyed: a shape at a key frame, blended linearly in
 time to the next key, and a patch on a frame between where the blend is not close enough (frame_shapes), so
-that every delivered vertex is within the tolerance and every held one within its share of it. Shapes on one region rather than the whole body are what
-a rigger's correctives are, and they cost what they move: over the whole body the same fidelity took twice the
-stored offsets; keys instead of a shape a frame take a third less again (bench.rig_out, 58 frames).
+that every delivered vertex is within the tolerance and every held one within its share of it. Shapes on one
+region rather than the whole body are what a rigger's correctives are, and they cost what they move: over the
+whole body the same fidelity took twice the stored offsets; keys instead of a shape a frame take a third less
+again (bench.rig_out, 58 frames).
 """
 from dataclasses import dataclass
 
