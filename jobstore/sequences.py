@@ -139,7 +139,9 @@ def stored_fit(folder: Path, inputs: TransferInputs) -> tuple[TransferInputs, Ta
     with np.load(folder / TARGET_FIT_FILE, allow_pickle=False) as data:
         fit = TemplateFit(data["vertices"], json.loads(data["error"].tobytes().decode()), float(data["seconds"]))
         where = CarryMap(data["face"], data["bary"], data["offset"])
-        target_fit = TargetFit(fit, where, data["faces"], *own_pieces(inputs, where))
+        # as fit_target: the template's own mesh split along UV seams is carried exactly, with no pieces placed
+        pieces = () if fit.error.get("seam_split") else own_pieces(inputs, where)
+        target_fit = TargetFit(fit, where, data["faces"], *pieces)
     return replace(inputs, target_rest=fit.vertices), target_fit
 
 

@@ -157,11 +157,14 @@ def own_pieces(inputs: TransferInputs, where: CarryMap) -> tuple[np.ndarray, tup
     """(the target mesh's vertices (k, 3), its rigid pieces, where they are held together): what TargetFit keeps
     rigid when it carries a result onto them (armour on the target that the source's template does not have, a
     robot's shells and ball joints). Each target vertex is in the part of the template corner ``where`` puts it
-    nearest: a target made only of pieces has no skin (solver.terms.pieces.rigid_pieces)."""
+    nearest: a target made only of pieces has no skin (solver.terms.pieces.rigid_pieces). Only such a target's
+    pieces are held together: on a skin the pieces (eyes, teeth, armour) each follow the skin they sit on, and two
+    eyes are no joint."""
     V, F = np.asarray(inputs.target.vertices, np.float64), np.asarray(inputs.target.faces, np.int64)
     labels = np.asarray(inputs.segmentation.labels)[inputs.faces[where.face, np.argmax(where.bary, axis=1)]]
     pieces = mesh_pieces(V, F, labels)
-    return V, pieces, piece_joints(V, pieces)
+    skinless = sum(len(p) for p in pieces) == len(np.unique(F))
+    return V, pieces, piece_joints(V, pieces) if skinless else ()
 
 
 def output_mesh(vertices: np.ndarray, inputs: TransferInputs, target_fit: TargetFit | None):
