@@ -25,6 +25,9 @@ import scipy.sparse as sp
 WITHIN_SHARE = 0.99
 # a corrective's entry moving a vertex by less than this share of the tolerance, at its largest weight, is dropped
 SPARSE_SHARE = 0.05
+# a shared shape is stored 8-bit where rounding it so moves a vertex by at most this share of the tolerance (what
+# that leaves beyond a vertex's bound, the keyed shapes computed after it take exactly)
+BYTE_SHARE = 0.1
 # the shapes that move a rigid piece (an affine map: 12, and a base shape where a weight changes sign); a piece
 # that needs correcting on fewer frames than this is corrected whole on each of them instead
 PIECE_SHAPES = 13
@@ -34,7 +37,7 @@ PATCH_SHARE = 0.5
 FLOOR_SLACK = 1e-4
 # a shape's offsets are stored as integers in steps of 1/quantum of its largest component (KHR_mesh_quantization;
 # the weight carries the scale): 16-bit (a third of a micrometre on a centimetre's shape, for half the bytes of
-# floats), or 8-bit where its steps are under SPARSE_SHARE of the tolerance (a quarter of the bytes); a rigid
+# floats), or 8-bit where its steps are under BYTE_SHARE of the tolerance (a quarter of the bytes); a rigid
 # piece's whole correction stays 32-bit float (FLOAT): a centimetre's move in 16-bit steps is a micrometre of
 # noise, 1 % of the edges of a 2 mm ball joint
 SHORT, BYTE, FLOAT = 32767, 127, 0
@@ -84,9 +87,9 @@ def on_grid(values: np.ndarray, quantum: int) -> np.ndarray:
 
 def quantum(values: np.ndarray, scale: float, tolerance: float) -> int:
     """BYTE where rounding a shape's offsets ``values`` (c, 3) (bind units; ``scale`` of them in the frames')
-    onto 8-bit steps moves a vertex by under SPARSE_SHARE of ``tolerance``, else SHORT."""
+    onto 8-bit steps moves a vertex by under BYTE_SHARE of ``tolerance``, else SHORT."""
     worst = np.sqrt(3.0) / 2.0 * shape_scale(values) / BYTE * scale
-    return BYTE if worst <= SPARSE_SHARE * tolerance else SHORT
+    return BYTE if worst <= BYTE_SHARE * tolerance else SHORT
 
 
 def gridded(shapes: list[tuple[np.ndarray, np.ndarray]], weights: np.ndarray, quanta) -> Correctives:
@@ -196,8 +199,8 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
     correction that changes slowly from frame to frame, so it is keyed: a key frame's shape is its correction
     exactly, and the frames between two keys take the two shapes blended linearly in time (what glTF's LINEAR
     weights do between keys anyway), plus a patch of their own on the vertices the blend does not hold
-    (``within(f, at, correction)``: (c,) bool). Each key is as far from the last as the patches allow (each at
-    most PATCH_SHARE of the keys' vertices). Rigid pieces are not keyed: a blend of two frames' corrections
+    (``within(f, at, correction)``: (c,) bool). Each next key is the one whose span stores the fewest offsets a
+    frame (its own and its patches', each patch at most PATCH_SHARE of the keys' vertices). Rigid pieces are not keyed: a blend of two frames' corrections
     would bend them (corrective_shapes corrects a piece whole on the frame that needs it)."""
     n_frames, a = beyond.shape
     needing = np.flatnonzero(beyond.any(axis=1))
@@ -227,11 +230,14 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
     tent[start] = 1.0
     while start < needing[-1]:
         end, patches = start + 1, []
-        for later in range(start + 2, n_frames):  # the farthest next key the frames between can be blended to
+        cost = len(key(end)[0])  # offsets stored per frame the span covers: the next key's and the patches'
+        for later in range(start + 2, n_frames):  # the next key that stores the fewest offsets a frame
             trial = [blended(f, start, later) for f in range(start + 1, later)]
             if any(p is None for p in trial):
                 break
-            end, patches = later, trial
+            stored = (len(key(later)[0]) + sum(len(at) for at, _ in trial)) / (later - start)
+            if stored < cost:
+                end, patches, cost = later, trial, stored
         shapes.append(key(start))
         steps = np.arange(start, end + 1)
         tent[steps] = 1.0 - (steps - start) / (end - start)
