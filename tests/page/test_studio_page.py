@@ -643,10 +643,12 @@ def test_bundled_sequence_plays(page, client, one_worker):
         page.fill("#play-fps", "10")
         page.click("#play-button")
         page.wait_for_function("Number(document.getElementById('timeline').dataset.frame) >= 5", timeout=20000)
-        page.click("#play-button")  # pause
+        page.click("#play-button")  # pause: the timeline settles on the frame the views show (one may be drawing)
+        page.wait_for_function("studio.viewer.summary().source_pose.frame === "
+                               "Number(document.getElementById('timeline').dataset.frame)", timeout=10000)
         shown = int(page.get_attribute("#timeline", "data-frame"))
         now = page.evaluate("studio.viewer.summary()")["source_pose"]
-        assert first["frame"] == 0 and now["frame"] == shown >= 5, (first, now)
+        assert first["frame"] == 0 and now["frame"] == shown >= 4, (first, now)
         assert page.get_attribute("#frame-slider", "aria-valuetext") == f"Frame {shown + 1} of 36"
         moved = np.linalg.norm(np.subtract(now["centroid"], first["centroid"]))
         assert moved > 0.005, f"the walk's source moved {moved:.4f} m from frame 0 to frame {shown}"
