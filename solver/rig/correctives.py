@@ -207,14 +207,12 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
     if len(needing) == 0:
         return [], []
 
-    def key(f: int) -> tuple[np.ndarray, np.ndarray]:
-        at = np.flatnonzero(beyond[f])
-        return at, left[f, at]
+    keys = [(np.flatnonzero(b), left[f, np.flatnonzero(b)]) for f, b in enumerate(beyond)]  # each frame's own
 
     def blended(f: int, start: int, end: int) -> list | None:
         """The patch (vertices, offsets) of frame f between keys ``start`` and ``end``, None where too big."""
         t = (f - start) / (end - start)
-        (at0, s0), (at1, s1) = key(start), key(end)
+        (at0, s0), (at1, s1) = keys[start], keys[end]
         correction = np.zeros((a, 3))
         correction[at0] += (1 - t) * s0
         correction[at1] += t * s1
@@ -230,15 +228,15 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
     tent[start] = 1.0
     while start < needing[-1]:
         end, patches = start + 1, []
-        cost = len(key(end)[0])  # offsets stored per frame the span covers: the next key's and the patches'
+        cost = len(keys[end][0])  # offsets stored per frame the span covers: the next key's and the patches'
         for later in range(start + 2, n_frames):  # the next key that stores the fewest offsets a frame
             trial = [blended(f, start, later) for f in range(start + 1, later)]
             if any(p is None for p in trial):
                 break
-            stored = (len(key(later)[0]) + sum(len(at) for at, _ in trial)) / (later - start)
+            stored = (len(keys[later][0]) + sum(len(at) for at, _ in trial)) / (later - start)
             if stored < cost:
                 end, patches, cost = later, trial, stored
-        shapes.append(key(start))
+        shapes.append(keys[start])
         steps = np.arange(start, end + 1)
         tent[steps] = 1.0 - (steps - start) / (end - start)
         weights.append(tent)
@@ -249,7 +247,7 @@ def frame_shapes(left: np.ndarray, beyond: np.ndarray, within
                 shapes.append((at, values))
                 weights.append(np.eye(n_frames)[f])
         start = end
-    shapes.append(key(start))
+    shapes.append(keys[start])
     weights.append(tent)
     return [(at, values) for at, values in shapes if len(at)], [w for (at, _), w in zip(shapes, weights) if len(at)]
 

@@ -127,8 +127,9 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
                        for (_, values), q in zip(correctives.shapes, correctives.quanta)])
     for m, entry in by_mesh.items():
         welded = entry["primitives"]
-        mine = [k for k, (vertices, _) in enumerate(correctives.shapes)
-                if any(np.isin(of, vertices).any() for of in welded.values())]
+        hits = {(k, p): np.flatnonzero(np.isin(of, vertices))  # each shape's file vertices in each primitive
+                for k, (vertices, _) in enumerate(correctives.shapes) for p, of in welded.items()}
+        mine = [k for k in range(correctives.count) if any(len(hits[k, p]) for p in welded)]
         if not mine:
             continue
         mesh = gltf.meshes[m]
@@ -138,7 +139,7 @@ def _add_correctives(gltf, buf: GlbBuffer, skinned, correctives, key) -> None:
             moved = {}  # shape -> (its vertices in this primitive, their integer steps)
             for k in mine:
                 vertices, values = correctives.shapes[k]
-                at = np.flatnonzero(np.isin(welded[p], vertices)) if p in welded else np.zeros(0, np.int64)
+                at = hits.get((k, p), ())
                 if len(at):
                     q, mine_values = correctives.quanta[k], values[np.searchsorted(vertices, welded[p][at])]
                     moved[k] = (at, mine_values if q == FLOAT else np.rint(mine_values / scales[k] * q))
